@@ -1,0 +1,61 @@
+"""``blfanbg``: the offline and ROS command line.
+
+Each subcommand lives in its own module ``blfanbg_ros.cmd_<name>`` with
+``add_arguments(parser)`` and ``run(args) -> int``; modules are imported only
+when their subcommand runs, so ``blfanbg simulate`` never imports rclpy.
+Bad input (a missing file, malformed YAML, a parameter that breaks a rule)
+ends in one line naming the problem and exit status 2, not a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import List, Optional
+
+from .schema import ConfigFileError, ParameterError
+
+SUBCOMMANDS = {
+    "simulate": "run a params file offline (no ROS) and print per-joint metrics",
+    "paper": "rerun the paper's Section 5 and write report.md, results.json and figures",
+    "docs": "write the parameter reference generated from the schema",
+    "bringup": "start blfanbg_sim and blfanbg_controller as processes, run, stop, print metrics",
+    "echo": "print a topic's messages as YAML, like ros2 topic echo",
+    "replay": "republish a recorded bag",
+    "report": "recompute metrics and figures from a bag",
+    "bag": "bag utilities (recover, info)",
+    "bench": "measure the hot paths against their ceilings",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="blfanbg", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, help_text in SUBCOMMANDS.items():
+        try:
+            module = importlib.import_module(f"blfanbg_ros.cmd_{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"blfanbg_ros.cmd_{name}":
+                continue  # not shipped yet
+            raise
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except (ParameterError, ConfigFileError) as exc:
+        print(f"blfanbg {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

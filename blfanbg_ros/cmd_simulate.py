@@ -1,0 +1,37 @@
+"""``blfanbg simulate CONFIG.yaml``: one offline run, a metrics table, optional JSON/plot/bag."""
+
+from __future__ import annotations
+
+import json
+
+from .metrics import format_table, run_metrics
+from .simulation import load_scenario, simulate
+
+
+def add_arguments(p) -> None:
+    p.add_argument("config", help="ROS 2 params file (config/*.yaml)")
+    p.add_argument("--controller", help="override controller.type (blf_anbg, blf_gss, blf_error_gain, "
+                                        "blf_rate_gain, backstepping, smc, pd_gravity)")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="write tracking/error/torque figure")
+    p.add_argument("--bag", metavar="DIR", help="write the run as a rosbag2 MCAP bag (same topics as a ROS run)")
+
+
+def run(args) -> int:
+    overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
+    scenario = load_scenario(args.config, overrides)
+    result = simulate(scenario, duration=args.duration, progress=True)
+    c = scenario.controller
+    metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
+    print(format_table(metrics))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as stream:
+            json.dump(metrics.as_dict(), stream, indent=2)
+    if args.plot:
+        from .plotting import plot_run
+        plot_run(result, args.plot)
+    if args.bag:
+        from .bag import write_result_bag
+        write_result_bag(result, scenario, args.bag)
+    return 0

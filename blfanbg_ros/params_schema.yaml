@@ -1,0 +1,703 @@
+# The one parameter schema of blfanbg_ros.
+#
+# Layout follows generate_parameter_library (ros2_controllers): each entry has a
+# type, a default_value, a description and validation rules.  Two extra keys:
+#   nodes:     which node blocks of a params file carry it (sim, controller)
+#   unit:      SI unit, shown in the docs and descriptors
+#   read_only: may not change after start-up (ParameterDescriptor.read_only)
+#
+# Per-joint arrays must have one element per entry of `joints`
+# (`size_of_joints<>`).  Cross-field rules (delta > xi, torque.min < torque.max,
+# y_min < y_max for all t, ...) live in schema.py, CROSS_RULES, and are listed in
+# the generated docs too.  docs/parameters.md is generated from this file
+# (`blfanbg docs`); a test checks that it is current.
+#
+# Paper defaults: Table 1 (plant), Table 2 (controller), Section 5 (bounds and
+# references).  Values the paper does not give are marked "(ours)".
+
+joints:
+  type: string_array
+  default_value: ["joint1", "joint2"]
+  description: "Joint names. Order of every per-joint array and of /effort_controller/commands."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    not_empty<>: []
+    unique<>: []
+
+dt:
+  type: double
+  default_value: 0.0001
+  unit: s
+  description: "Control and integration period (paper: sampling period 1e-4 s). The plant uses RK4 with zero-order-hold torque over one period."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    gt<>: [0.0]
+    lt_eq<>: [0.1]
+
+arm.model:
+  type: string
+  default_value: "two_link"
+  description: "Serial chain: two_link is the paper's eq. 51 closed form; planar_chain is an n-link planar arm with point masses at the link tips (equal to two_link for n = 2)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    one_of<>: [["two_link", "planar_chain"]]
+
+arm.link_masses:
+  type: double_array
+  default_value: [0.5, 0.5]
+  unit: kg
+  description: "Point mass at the tip of each link (Table 1: m1, m2)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+arm.link_lengths:
+  type: double_array
+  default_value: [1.0, 1.0]
+  unit: m
+  description: "Length of each link (Table 1: l1, l2)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+arm.gravity:
+  type: double
+  default_value: 9.81
+  unit: m/s^2
+  description: "Gravitational acceleration, acting in the arm's plane (ours: the paper does not give g)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    gt_eq<>: [0.0]
+
+drive.gear_ratio:
+  type: double_array
+  default_value: [0.01, 0.01]
+  unit: "1"
+  description: "Reduction ratio mu of Property 1, q = mu * theta (Table 1 prints it as eta = diag{0.01, 0.01})."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+drive.rotor_inertia:
+  type: double_array
+  default_value: [0.0025, 0.0025]
+  unit: kg*m^2
+  description: "PMSM rotor inertia J_m (Table 1). Enters M_bar = mu*M + J_m/mu (eq. 8)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+    element_gt_eq<>: [0.0]
+
+drive.motor_damping:
+  type: double_array
+  default_value: [6.0, 6.0]
+  unit: N*m*s/rad
+  description: "PMSM viscous friction R_m (Table 1). How it enters C_bar depends on drive.reading."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+    element_gt_eq<>: [0.0]
+
+drive.reading:
+  type: string
+  default_value: "joint_side_damping"
+  description: "joint_side_damping (default): Table 1's R_m is the motor damping reflected to the joint, so C_bar = mu*C + mu*R_m. literal: C_bar = mu*C + R_m/mu as printed in eq. 8 (600 N*m*s/rad; the arm cannot move under +-20 N*m)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    one_of<>: [["joint_side_damping", "literal"]]
+
+friction.viscous:
+  type: double_array
+  default_value: [5.0, 5.0]
+  unit: N*m*s/rad
+  description: "Joint viscous friction R_f of eq. 2 (Table 1)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+    element_gt_eq<>: [0.0]
+
+friction.coulomb:
+  type: double_array
+  default_value: [3.0, 3.0]
+  unit: N*m
+  description: "Joint Coulomb friction F_c of eq. 2 (Table 1)."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+    element_gt_eq<>: [0.0]
+
+friction.sign_smoothing:
+  type: double
+  default_value: 0.001
+  unit: rad/s
+  description: "sgn(dq) of eq. 2 is replaced by tanh(dq / v_s) with this v_s (ours); 0 gives the exact sign."
+  nodes: [sim, controller]
+  read_only: true
+  validation:
+    gt_eq<>: [0.0]
+
+torque.min:
+  type: double_array
+  default_value: [-20.0, -20.0]
+  unit: N*m
+  description: "Lower electromagnetic torque limit tau_min of eq. 9 (Section 5: -20 N*m)."
+  nodes: [sim, controller]
+  validation:
+    size_of_joints<>: []
+
+torque.max:
+  type: double_array
+  default_value: [20.0, 20.0]
+  unit: N*m
+  description: "Upper electromagnetic torque limit tau_max of eq. 9 (Section 5: +20 N*m)."
+  nodes: [sim, controller]
+  validation:
+    size_of_joints<>: []
+
+initial.position:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: rad
+  description: "q(0) (Section 5: 0)."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+
+initial.velocity:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: rad/s
+  description: "dq(0)."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints<>: []
+
+errors.inertia_scale:
+  type: double
+  default_value: 0.0
+  unit: "1"
+  description: "Delta_M = s * M(q) (Table 5: 0.15)."
+  nodes: [sim]
+  validation:
+    gt<>: [-1.0]
+
+errors.coriolis_scale:
+  type: double
+  default_value: 0.0
+  unit: "1"
+  description: "Delta_C = s * C(q, dq) (Table 5: 0.25)."
+  nodes: [sim]
+  validation:
+    bounds<>: [-10.0, 10.0]
+
+errors.gravity_scale:
+  type: double
+  default_value: 0.0
+  unit: "1"
+  description: "Delta_G = s * G(q) (Table 5 prints 0.2 M(q); see errors.gravity_reading)."
+  nodes: [sim]
+  validation:
+    bounds<>: [-10.0, 10.0]
+
+errors.gravity_reading:
+  type: string
+  default_value: "gravity"
+  description: "gravity (default): Delta_G = s * G(q). literal_inertia: Table 5's printed s * M(q), read as the vector s * M(q) * [1..1] (a matrix cannot be a gravity vector)."
+  nodes: [sim]
+  validation:
+    one_of<>: [["gravity", "literal_inertia"]]
+
+errors.rotor_inertia_scale:
+  type: double
+  default_value: 0.0
+  unit: "1"
+  description: "Delta_J_m = s * J_m (Table 5: 0.1)."
+  nodes: [sim]
+  validation:
+    gt<>: [-1.0]
+
+load.amplitude:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: N*m
+  description: "Unknown load tau_L = A sin(w t + phi) at the joint (Table 5: 10 sin(0.5 t + pi/2)). Enters eq. 8 as mu * tau_L."
+  nodes: [sim]
+  validation:
+    size_of_joints<>: []
+
+load.frequency:
+  type: double_array
+  default_value: [0.5, 0.5]
+  unit: rad/s
+  description: "w of the load torque."
+  nodes: [sim]
+  validation:
+    size_of_joints<>: []
+
+load.phase:
+  type: double_array
+  default_value: [1.5707963267948966, 1.5707963267948966]
+  unit: rad
+  description: "phi of the load torque."
+  nodes: [sim]
+  validation:
+    size_of_joints<>: []
+
+measurement.amplitude:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: N*m
+  description: "Measurement disturbance Delta_E = A cos(w t + phi) (Table 5: 0.1 cos 0.5t). Enters eq. 8 as the torque mu * Delta_E, as the paper writes it."
+  nodes: [sim]
+  validation:
+    size_of_joints<>: []
+
+measurement.frequency:
+  type: double_array
+  default_value: [0.5, 0.5]
+  unit: rad/s
+  description: "w of Delta_E."
+  nodes: [sim]
+  validation:
+    size_of_joints<>: []
+
+measurement.phase:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: rad
+  description: "phi of Delta_E."
+  nodes: [sim]
+  validation:
+    size_of_joints<>: []
+
+controller.type:
+  type: string
+  default_value: "blf_anbg"
+  description: "blf_anbg (paper), blf_gss (no network), blf_error_gain (eq. 18 only), blf_rate_gain (eq. 19 only), backstepping, smc, pd_gravity."
+  nodes: [controller]
+  read_only: true
+  validation:
+    one_of<>: [["blf_anbg", "blf_gss", "blf_error_gain", "blf_rate_gain", "backstepping", "smc", "pd_gravity"]]
+
+controller.e2_rate:
+  type: string
+  default_value: "backward_difference"
+  description: "How de2/dt for the surface-2 rate gain (eq. 19) is obtained: backward_difference of e2 over one period (ours), or model, which predicts dx2 from the nominal model and the last saturated torque."
+  nodes: [controller]
+  validation:
+    one_of<>: [["backward_difference", "model"]]
+
+controller.x2d_rate:
+  type: string
+  default_value: "frozen_gain"
+  description: "How dx2d/dt in eq. 34 is obtained: frozen_gain uses eq. 35 (ddx_d - (dk1 + k_bar1) de1, gains held constant over the period); backward_difference differentiates x2d numerically."
+  nodes: [controller]
+  validation:
+    one_of<>: [["frozen_gain", "backward_difference"]]
+
+reference.offset:
+  type: double_array
+  default_value: [1.0, 1.0]
+  unit: rad
+  description: "x_d(t) = offset + sum_k A_k sin(w_k t + phi_k). A unit step is offset 1 with no sinusoid (amplitude 0)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+reference.amplitude:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: rad
+  description: "Sinusoid amplitudes A_k, joint-major: K components per joint, K = len / n (Section 5.2 periodic: 0.8 and 0.9)."
+  nodes: [controller]
+  validation:
+    size_multiple_of_joints<>: []
+
+reference.frequency:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: rad/s
+  description: "Sinusoid frequencies w_k, laid out like reference.amplitude."
+  nodes: [controller]
+  validation:
+    size_multiple_of_joints<>: []
+
+reference.phase:
+  type: double_array
+  default_value: [0.0, 0.0]
+  unit: rad
+  description: "Sinusoid phases phi_k, laid out like reference.amplitude."
+  nodes: [controller]
+  validation:
+    size_multiple_of_joints<>: []
+
+bounds.lower.offset:
+  type: double_array
+  default_value: [-0.3, -0.3]
+  unit: rad
+  description: "y_min(t) = offset + A sin(w t + phi) (Section 5.1 step: -0.3 + 0.1 sin(0.8 t + pi/3))."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+bounds.lower.amplitude:
+  type: double_array
+  default_value: [0.1, 0.1]
+  unit: rad
+  description: "A of y_min(t)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+bounds.lower.frequency:
+  type: double_array
+  default_value: [0.8, 0.8]
+  unit: rad/s
+  description: "w of y_min(t)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+bounds.lower.phase:
+  type: double_array
+  default_value: [1.0471975511965976, 1.0471975511965976]
+  unit: rad
+  description: "phi of y_min(t)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+bounds.upper.offset:
+  type: double_array
+  default_value: [1.3, 1.3]
+  unit: rad
+  description: "y_max(t) = offset + A sin(w t + phi) (Section 5.1 step: 1.3 + 0.2 sin(0.5 t + pi/2))."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+bounds.upper.amplitude:
+  type: double_array
+  default_value: [0.2, 0.2]
+  unit: rad
+  description: "A of y_max(t)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+bounds.upper.frequency:
+  type: double_array
+  default_value: [0.5, 0.5]
+  unit: rad/s
+  description: "w of y_max(t)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+bounds.upper.phase:
+  type: double_array
+  default_value: [1.5707963267948966, 1.5707963267948966]
+  unit: rad
+  description: "phi of y_max(t)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+
+gains.surface1.alpha:
+  type: double_array
+  default_value: [1000.0, 1000.0]
+  unit: 1/s
+  description: "alpha_1j of eq. 18: magnification of the error gain (Table 2: alpha_11, alpha_12)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+gains.surface1.beta:
+  type: double_array
+  default_value: [0.5, 0.5]
+  unit: rad
+  description: "beta_1j of eq. 18: scale of the error gain, in (0, 1) (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_open_bounds<>: [0.0, 1.0]
+
+gains.surface1.delta:
+  type: double_array
+  default_value: [2000.0, 2000.0]
+  unit: 1/s
+  description: "delta_1j of eqs 18-19: base gain (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+gains.surface1.xi:
+  type: double_array
+  default_value: [1800.0, 1800.0]
+  unit: 1/s
+  description: "xi_1j of eq. 19: magnification of the rate gain; delta > xi (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+gains.surface1.zeta:
+  type: double_array
+  default_value: [0.5, 0.5]
+  unit: rad/s
+  description: "zeta_1j of eq. 19: scale of the rate gain, in (0, 1) (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_open_bounds<>: [0.0, 1.0]
+
+gains.surface1.sigma:
+  type: double_array
+  default_value: [0.5, 0.5]
+  unit: rad
+  description: "sigma_1j of eq. 20: width of the smooth-switching function (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+gains.surface2.alpha:
+  type: double_array
+  default_value: [5.0, 5.0]
+  unit: 1/s
+  description: "alpha_2j of eq. 18 (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+gains.surface2.beta:
+  type: double_array
+  default_value: [0.05, 0.05]
+  unit: rad/s
+  description: "beta_2j of eq. 18, in (0, 1) (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_open_bounds<>: [0.0, 1.0]
+
+gains.surface2.delta:
+  type: double_array
+  default_value: [270.0, 270.0]
+  unit: 1/s
+  description: "delta_2j of eqs 18-19 (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+gains.surface2.xi:
+  type: double_array
+  default_value: [250.0, 250.0]
+  unit: 1/s
+  description: "xi_2j of eq. 19; delta > xi (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+gains.surface2.zeta:
+  type: double_array
+  default_value: [0.05, 0.05]
+  unit: rad/s^2
+  description: "zeta_2j of eq. 19, in (0, 1) (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_open_bounds<>: [0.0, 1.0]
+
+gains.surface2.sigma:
+  type: double_array
+  default_value: [10.0, 10.0]
+  unit: rad/s
+  description: "sigma_2j of eq. 20 (Table 2)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+blf.a:
+  type: double
+  default_value: 1.0
+  unit: 1/s
+  description: "Constant a > 0 of k_bar_1(t) in eq. 32 (ours: the paper gives no value)."
+  nodes: [controller]
+  validation:
+    gt<>: [0.0]
+
+network.psi:
+  type: double
+  default_value: 10.0
+  unit: "1"
+  description: "Adaptation gain psi of eq. 17 (Table 2)."
+  nodes: [controller]
+  validation:
+    gt<>: [0.0]
+
+network.q_diag:
+  type: double_array
+  default_value: [60.0, 60.0, 60.0, 60.0]
+  unit: "1"
+  description: "Diagonal of Q in PA + A^T P = -Q (eq. 17, Table 2: diag{60,60,60,60}); first n entries weight e1, last n weight de1. Positive, so Q is positive definite."
+  nodes: [controller]
+  validation:
+    size_of_twice_joints<>: []
+    element_gt<>: [0.0]
+
+network.centers:
+  type: double_array
+  default_value: [-1.0, -0.5, 0.0, 0.5, 1.0]
+  unit: "rad, rad/s"
+  description: "One entry per hidden neuron (paper: 5): neuron k's centre c_k of eq. 15 is this value in every component of z = [e1; de1] (ours)."
+  nodes: [controller]
+  read_only: true
+  validation:
+    not_empty<>: []
+
+network.widths:
+  type: double_array
+  default_value: [2.0, 2.0, 2.0, 2.0, 2.0]
+  unit: "rad, rad/s"
+  description: "Width b_k of each neuron in eq. 15, one per entry of network.centers (ours)."
+  nodes: [controller]
+  read_only: true
+  validation:
+    element_gt<>: [0.0]
+
+network.initial_weight:
+  type: double
+  default_value: 0.0
+  unit: N*m
+  description: "Every entry of the initial weight matrix w_hat(0) of eq. 16 (ours)."
+  nodes: [controller]
+  read_only: true
+  validation: {}
+
+backstepping.preset:
+  type: string
+  default_value: "big"
+  description: "Fixed gains of the backstepping baseline: big uses the top of the BLF-ANBG gain range (k_i = delta_i + alpha_i), small its bottom (k_i = delta_i - xi_i), custom uses backstepping.k1 and backstepping.k2 (ours: the paper does not give them)."
+  nodes: [controller]
+  validation:
+    one_of<>: [["big", "small", "custom"]]
+
+backstepping.k1:
+  type: double_array
+  default_value: [3000.0, 3000.0]
+  unit: 1/s
+  description: "Surface-1 gain when backstepping.preset is custom."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+backstepping.k2:
+  type: double_array
+  default_value: [275.0, 275.0]
+  unit: 1/s
+  description: "Surface-2 gain when backstepping.preset is custom."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+smc.lambda:
+  type: double_array
+  default_value: [20.0, 20.0]
+  unit: 1/s
+  description: "Sliding surface s = de1 + lambda e1 (ours)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+smc.k:
+  type: double_array
+  default_value: [20.0, 20.0]
+  unit: 1/s
+  description: "Linear reaching gain on s (ours)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt_eq<>: [0.0]
+
+smc.rho:
+  type: double_array
+  default_value: [5.0, 5.0]
+  unit: rad/s^2
+  description: "Switching gain on sgn(s) (ours)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt_eq<>: [0.0]
+
+smc.boundary_layer:
+  type: double
+  default_value: 0.0
+  unit: rad/s
+  description: "sgn(s) is replaced by sat(s / phi) for phi > 0; 0 keeps the discontinuous sign, and its chattering (ours)."
+  nodes: [controller]
+  validation:
+    gt_eq<>: [0.0]
+
+pd.kp:
+  type: double_array
+  default_value: [20.0, 20.0]
+  unit: N*m/rad
+  description: "Proportional gain of PD with gravity compensation (ours)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt<>: [0.0]
+
+pd.kd:
+  type: double_array
+  default_value: [2.0, 2.0]
+  unit: N*m*s/rad
+  description: "Derivative gain of PD with gravity compensation (ours)."
+  nodes: [controller]
+  validation:
+    size_of_joints<>: []
+    element_gt_eq<>: [0.0]
+
+metrics.steady_start:
+  type: double
+  default_value: 2.0
+  unit: s
+  description: "Start of the steady window used by the error band, jitter and network metrics (ours; the paper's Fig. 9 says the network settles within 2 s)."
+  nodes: [controller]
+  validation:
+    gt_eq<>: [0.0]
+
+metrics.jitter_window:
+  type: double
+  default_value: 0.05
+  unit: s
+  description: "Length of the centred moving average removed from e before the jitter range is taken (ours)."
+  nodes: [controller]
+  validation:
+    gt<>: [0.0]

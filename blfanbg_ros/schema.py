@@ -1,0 +1,419 @@
+"""The one parameter schema: definitions, validation and params-file loading.
+
+``params_schema.yaml`` beside this module is the single source.  The ROS nodes
+declare their parameters from it, the offline CLI validates config files with
+it, and ``docs/parameters.md`` is generated from it.  Imports no ROS.
+
+Every rule failure raises :class:`ParameterError` (a ``ValueError``) whose
+message names the parameter and the rule, e.g.::
+
+    gains.surface1.beta: element 0 is 1.5, rule element_open_bounds<>: must be in (0, 1)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import yaml
+
+SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "params_schema.yaml")
+NODE_NAMES = {"sim": "blfanbg_sim", "controller": "blfanbg_controller"}
+
+
+class ParameterError(ValueError):
+    """A parameter value broke a schema rule; the message names both."""
+
+
+class ConfigFileError(ValueError):
+    """A params file is missing, unreadable or not a ROS 2 params file."""
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    name: str
+    type: str  # double, double_array, string, string_array, integer, bool
+    default: Any
+    description: str
+    nodes: Tuple[str, ...]
+    unit: str = ""
+    read_only: bool = False
+    validation: Tuple[Tuple[str, Tuple[Any, ...]], ...] = field(default_factory=tuple)
+
+
+_TYPES = ("double", "double_array", "string", "string_array", "integer", "bool")
+
+
+@lru_cache(maxsize=1)
+def load_schema() -> Dict[str, ParamDef]:
+    """Return ``{name: ParamDef}`` in file order."""
+    with open(SCHEMA_PATH, "r", encoding="utf-8") as stream:
+        raw = yaml.safe_load(stream)
+    schema: Dict[str, ParamDef] = {}
+    for name, entry in raw.items():
+        if entry["type"] not in _TYPES:
+            raise AssertionError(f"schema: {name} has unknown type {entry['type']}")
+        rules = tuple((rule, tuple(args or ())) for rule, args in (entry.get("validation") or {}).items())
+        schema[name] = ParamDef(
+            name=name,
+            type=entry["type"],
+            default=entry["default_value"],
+            description=entry["description"],
+            nodes=tuple(entry["nodes"]),
+            unit=str(entry.get("unit", "")),
+            read_only=bool(entry.get("read_only", False)),
+            validation=rules,
+        )
+    return schema
+
+
+def params_for(node: str) -> Dict[str, ParamDef]:
+    """The parameters one node block carries (``node`` is ``sim`` or ``controller``)."""
+    return {name: p for name, p in load_schema().items() if node in p.nodes}
+
+
+def defaults(node: str) -> Dict[str, Any]:
+    return {name: _copy(p.default) for name, p in params_for(node).items()}
+
+
+def _copy(value: Any) -> Any:
+    return list(value) if isinstance(value, list) else value
+
+
+# --------------------------------------------------------------------------- types
+
+def check_type(p: ParamDef, value: Any) -> Any:
+    """Return ``value`` in canonical Python form, or raise naming the expected type.
+
+    As strict as rclpy: an integer is not a double (write ``1.0``), so a file
+    that passes here also loads with ``--params-file`` on a real Jazzy install.
+    """
+    def fail(got: str) -> ParameterError:
+        return ParameterError(f"{p.name}: expected {p.type}, got {got}")
+
+    kind = p.type
+    if kind == "double":
+        if isinstance(value, float):
+            return value
+        raise fail(_describe(value))
+    if kind == "integer":
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise fail(_describe(value))
+    if kind == "bool":
+        if isinstance(value, bool):
+            return value
+        raise fail(_describe(value))
+    if kind == "string":
+        if isinstance(value, str):
+            return value
+        raise fail(_describe(value))
+    if not isinstance(value, (list, tuple)):
+        raise fail(_describe(value))
+    values = list(value)
+    if kind == "double_array":
+        for i, v in enumerate(values):
+            if not isinstance(v, float):
+                raise ParameterError(
+                    f"{p.name}: expected double_array, element {i} is {_describe(v)}"
+                    + (" (write it with a decimal point)" if isinstance(v, int) and not isinstance(v, bool) else ""))
+        return values
+    if kind == "string_array":
+        for i, v in enumerate(values):
+            if not isinstance(v, str):
+                raise ParameterError(f"{p.name}: expected string_array, element {i} is {_describe(v)}")
+        return values
+    raise AssertionError(kind)
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"bool {value}"
+    if isinstance(value, int):
+        return f"integer {value} (write {value}.0 for a double)"
+    if isinstance(value, float):
+        return f"double {value}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, (list, tuple)):
+        return f"array {list(value)!r}"
+    return type(value).__name__
+
+
+# --------------------------------------------------------------------------- rules
+
+def _elements(value: Any) -> List[Any]:
+    return list(value) if isinstance(value, list) else [value]
+
+
+def _check_rule(p: ParamDef, rule: str, args: Tuple[Any, ...], value: Any, n_joints: Optional[int]) -> None:
+    def fail(detail: str, explanation: str) -> None:
+        raise ParameterError(f"{p.name}: {detail}, rule {rule}: {explanation}")
+
+    if rule in ("gt<>", "gt_eq<>", "lt<>", "lt_eq<>", "bounds<>"):
+        if not math.isfinite(value):
+            fail(f"value is {value}", "must be finite")
+        if rule == "gt<>" and not value > args[0]:
+            fail(f"value is {value}", f"must be > {args[0]}")
+        if rule == "gt_eq<>" and not value >= args[0]:
+            fail(f"value is {value}", f"must be >= {args[0]}")
+        if rule == "lt<>" and not value < args[0]:
+            fail(f"value is {value}", f"must be < {args[0]}")
+        if rule == "lt_eq<>" and not value <= args[0]:
+            fail(f"value is {value}", f"must be <= {args[0]}")
+        if rule == "bounds<>" and not args[0] <= value <= args[1]:
+            fail(f"value is {value}", f"must be in [{args[0]}, {args[1]}]")
+    elif rule == "one_of<>":
+        if value not in args[0]:
+            fail(f"value is {value!r}", f"must be one of {', '.join(args[0])}")
+    elif rule == "not_empty<>":
+        if len(value) == 0:
+            fail("it is empty", "must not be empty")
+    elif rule == "unique<>":
+        seen = set()
+        for v in value:
+            if v in seen:
+                fail(f"{v!r} appears twice", "entries must be unique")
+            seen.add(v)
+    elif rule in ("size_of_joints<>", "size_of_twice_joints<>", "size_multiple_of_joints<>"):
+        if n_joints is None:
+            return
+        size = len(value)
+        if rule == "size_of_joints<>" and size != n_joints:
+            fail(f"has {size} elements", f"must have one per joint ({n_joints})")
+        if rule == "size_of_twice_joints<>" and size != 2 * n_joints:
+            fail(f"has {size} elements", f"must have two per joint ({2 * n_joints})")
+        if rule == "size_multiple_of_joints<>" and (size == 0 or size % n_joints):
+            fail(f"has {size} elements", f"must be a non-zero multiple of the joint count ({n_joints})")
+    elif rule.startswith("element_"):
+        for i, v in enumerate(_elements(value)):
+            if not math.isfinite(v):
+                fail(f"element {i} is {v}", "elements must be finite")
+            ok = {
+                "element_gt<>": lambda: v > args[0],
+                "element_gt_eq<>": lambda: v >= args[0],
+                "element_open_bounds<>": lambda: args[0] < v < args[1],
+                "element_bounds<>": lambda: args[0] <= v <= args[1],
+            }[rule]()
+            if not ok:
+                text = {
+                    "element_gt<>": f"must be > {args[0]}",
+                    "element_gt_eq<>": f"must be >= {args[0]}",
+                    "element_open_bounds<>": f"must be in ({args[0]:g}, {args[1]:g})",
+                    "element_bounds<>": f"must be in [{args[0]:g}, {args[1]:g}]",
+                }[rule]
+                fail(f"element {i} is {v}", text)
+    else:
+        raise AssertionError(f"schema: unknown rule {rule} on {p.name}")
+
+
+def _finite_check(p: ParamDef, value: Any) -> None:
+    if p.type in ("double", "double_array"):
+        for i, v in enumerate(_elements(value)):
+            if not math.isfinite(v):
+                where = f"element {i} is" if p.type == "double_array" else "value is"
+                raise ParameterError(f"{p.name}: {where} {v}, rule finite: must be a finite number")
+
+
+def validate_value(name: str, value: Any, n_joints: Optional[int]) -> Any:
+    """Type-check and rule-check one value; return it in canonical form."""
+    schema = load_schema()
+    if name not in schema:
+        raise ParameterError(f"{name}: unknown parameter")
+    p = schema[name]
+    value = check_type(p, value)
+    _finite_check(p, value)
+    for rule, args in p.validation:
+        _check_rule(p, rule, args, value, n_joints)
+    return value
+
+
+# --------------------------------------------------------------------------- cross-field rules
+
+def _per_joint_pairs(values: Mapping[str, Any], a: str, b: str):
+    if a in values and b in values:
+        for i, (x, y) in enumerate(zip(values[a], values[b])):
+            yield i, x, y
+
+
+def _rule_delta_gt_xi(values):
+    for s in ("1", "2"):
+        for i, d, x in _per_joint_pairs(values, f"gains.surface{s}.delta", f"gains.surface{s}.xi"):
+            if not d > x:
+                return (f"gains.surface{s}.delta", f"element {i} is {d} and gains.surface{s}.xi is {x}",
+                        "delta > xi, so the rate gain of eq. 19 stays positive")
+    return None
+
+
+def _rule_torque_order(values):
+    for i, lo, hi in _per_joint_pairs(values, "torque.min", "torque.max"):
+        if not lo < hi:
+            return ("torque.min", f"element {i} is {lo} and torque.max is {hi}", "torque.min < torque.max (eq. 9)")
+    return None
+
+
+def _rule_bounds_order(values):
+    keys = ["bounds.lower.offset", "bounds.lower.amplitude", "bounds.upper.offset", "bounds.upper.amplitude"]
+    if not all(k in values for k in keys):
+        return None
+    for i, (lo, la, hi, ha) in enumerate(zip(*(values[k] for k in keys))):
+        if not hi - lo > abs(la) + abs(ha):
+            return ("bounds.upper.offset",
+                    f"element {i}: upper.offset - lower.offset = {hi - lo:g} but |lower.amplitude| + |upper.amplitude| = {abs(la) + abs(ha):g}",
+                    "y_min(t) < y_max(t) for all t needs upper.offset - lower.offset > |lower.amplitude| + |upper.amplitude|")
+    return None
+
+
+def _rule_reference_layout(values):
+    keys = ["reference.amplitude", "reference.frequency", "reference.phase"]
+    if all(k in values for k in keys):
+        sizes = [len(values[k]) for k in keys]
+        if len(set(sizes)) != 1:
+            return ("reference.frequency", f"sizes are amplitude {sizes[0]}, frequency {sizes[1]}, phase {sizes[2]}",
+                    "reference.amplitude, reference.frequency and reference.phase must have the same size")
+    return None
+
+
+def _rule_network_layout(values):
+    if "network.centers" in values and "network.widths" in values:
+        if len(values["network.centers"]) != len(values["network.widths"]):
+            return ("network.widths", f"has {len(values['network.widths'])} elements, network.centers has {len(values['network.centers'])}",
+                    "one width per neuron")
+    return None
+
+
+def _rule_two_link(values):
+    if values.get("arm.model") == "two_link" and "joints" in values and len(values["joints"]) != 2:
+        return ("arm.model", f"is two_link with {len(values['joints'])} joints", "two_link (eq. 51) has exactly 2 joints; use planar_chain")
+    return None
+
+
+CROSS_RULES: Tuple[Tuple[str, Callable[[Mapping[str, Any]], Optional[Tuple[str, str, str]]]], ...] = (
+    ("delta > xi (eq. 19)", _rule_delta_gt_xi),
+    ("torque.min < torque.max (eq. 9)", _rule_torque_order),
+    ("y_min(t) < y_max(t) for all t", _rule_bounds_order),
+    ("reference arrays share one layout", _rule_reference_layout),
+    ("one width per neuron", _rule_network_layout),
+    ("two_link has 2 joints", _rule_two_link),
+)
+
+
+def check_cross_rules(values: Mapping[str, Any]) -> None:
+    for _, rule in CROSS_RULES:
+        broken = rule(values)
+        if broken:
+            name, detail, explanation = broken
+            raise ParameterError(f"{name}: {detail}, rule: {explanation}")
+
+
+def validate_params(node: str, values: Mapping[str, Any]) -> Dict[str, Any]:
+    """Validate a full node parameter set (defaults filled in); return it canonical."""
+    known = params_for(node)
+    for name in values:
+        if name not in known:
+            hint = "" if name not in load_schema() else f" (it belongs to the {'/'.join(NODE_NAMES[n] for n in load_schema()[name].nodes)} block)"
+            raise ParameterError(f"{name}: unknown parameter for {NODE_NAMES[node]}{hint}")
+    merged = defaults(node)
+    merged.update(values)
+    if "joints" in values or True:
+        merged["joints"] = validate_value("joints", merged["joints"], None)
+    n = len(merged["joints"])
+    out = {name: validate_value(name, merged[name], n) for name in known}
+    check_cross_rules(out)
+    return out
+
+
+# --------------------------------------------------------------------------- params files
+
+def _flatten(prefix: str, tree: Any, out: Dict[str, Any]) -> None:
+    if isinstance(tree, dict):
+        for key, sub in tree.items():
+            _flatten(f"{prefix}.{key}" if prefix else str(key), sub, out)
+    else:
+        out[prefix] = tree
+
+
+def read_params_file(path: str) -> Dict[str, Dict[str, Any]]:
+    """Read a ROS 2 params file; return the raw flat parameters per node block.
+
+    Understands the forms rcl does: ``node_name:``, ``/node_name:`` and the
+    ``/**:`` wildcard, each holding ``ros__parameters:``.  Wildcard values come
+    first and node-specific ones override them.
+    """
+    if not os.path.exists(path):
+        raise ConfigFileError(f"{path}: no such file")
+    try:
+        with open(path, "r", encoding="utf-8") as stream:
+            doc = yaml.safe_load(stream)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigFileError(f"{path}: malformed YAML{where}: {problem}") from None
+    except OSError as exc:
+        raise ConfigFileError(f"{path}: cannot read: {exc.strerror}") from None
+    if not isinstance(doc, dict):
+        raise ConfigFileError(f"{path}: not a ROS 2 params file (expected a mapping of node names)")
+    blocks: Dict[str, Dict[str, Any]] = {"sim": {}, "controller": {}}
+    order = sorted(doc.keys(), key=lambda k: 0 if str(k).strip("/") == "**" else 1)
+    for key in order:
+        body = doc[key]
+        node_name = str(key).strip("/")
+        if not isinstance(body, dict) or "ros__parameters" not in body:
+            raise ConfigFileError(f"{path}: block {key!r} has no ros__parameters")
+        flat: Dict[str, Any] = {}
+        _flatten("", body["ros__parameters"] or {}, flat)
+        targets = [n for n, full in NODE_NAMES.items() if node_name in ("**", full)]
+        if not targets:
+            raise ConfigFileError(f"{path}: unknown node block {key!r}; expected {', '.join(NODE_NAMES.values())} or /**")
+        for target in targets:
+            for name, value in flat.items():
+                if node_name == "**" and name not in params_for(target):
+                    continue  # a wildcard value may be meant for the other node
+                blocks[target][name] = value
+    return blocks
+
+
+def load_params_file(path: str) -> Dict[str, Dict[str, Any]]:
+    """Read and validate both node blocks; return ``{"sim": {...}, "controller": {...}}``."""
+    blocks = read_params_file(path)
+    out = {}
+    for node, values in blocks.items():
+        try:
+            out[node] = validate_params(node, values)
+        except ParameterError as exc:
+            raise ParameterError(f"{path}: {NODE_NAMES[node]}: {exc}") from None
+    for name in ("joints", "dt"):
+        if out["sim"][name] != out["controller"][name]:
+            raise ParameterError(f"{path}: {name}: blfanbg_sim has {out['sim'][name]!r} but blfanbg_controller has "
+                                 f"{out['controller'][name]!r}, rule: both nodes must agree")
+    return out
+
+
+# --------------------------------------------------------------------------- docs
+
+def render_docs() -> str:
+    """Markdown reference generated from the schema (docs/parameters.md)."""
+    lines = ["# Parameters", "",
+             "Generated from `blfanbg_ros/params_schema.yaml` by `blfanbg docs`; do not edit by hand.", "",
+             "Per-joint arrays have one element per entry of `joints`. Doubles must be written with a decimal point",
+             "(`1.0`, not `1`), as rclpy requires.", ""]
+    for node, full in NODE_NAMES.items():
+        lines += [f"## `{full}`", "", "| name | type | default | unit | rules | read-only | description |",
+                  "|---|---|---|---|---|---|---|"]
+        for p in params_for(node).values():
+            rules = ", ".join(f"`{r}{list(a) if a else ''}`" for r, a in p.validation) or "-"
+            default = yaml.safe_dump(p.default, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
+            lines.append(f"| `{p.name}` | {p.type} | `{default}` | {p.unit or '-'} | {rules} | "
+                         f"{'yes' if p.read_only else 'no'} | {p.description} |")
+        lines.append("")
+    lines += ["## Cross-field rules", ""]
+    lines += [f"- {title}" for title, _ in CROSS_RULES]
+    lines += ["- both blocks agree on `joints` and `dt`",
+              "- the initial position lies strictly inside [y_min(0), y_max(0)]", ""]
+    return "\n".join(lines)

@@ -1,0 +1,221 @@
+"""Offline closed loop: plant + controller at a fixed period, no ROS.
+
+A :class:`Scenario` is what a params file describes (both node blocks);
+:class:`ClosedLoop` advances it one period at a time (the ROS lockstep mode
+runs the same two calls on two processes), and :func:`simulate` runs it to the
+end and returns a :class:`SimResult` of numpy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .controllers import Controller, make_controller
+from .integrator import rk4_step
+from .plant import Plant, lumped_disturbance, plant_from_params
+from .references import Bounds, SumOfSinusoids, bounds_from_params, reference_from_params
+from .schema import ParameterError, load_params_file
+
+
+@dataclass
+class Scenario:
+    name: str
+    sim: Dict            # validated blfanbg_sim block
+    controller: Dict     # validated blfanbg_controller block
+    plant: Plant
+    reference: SumOfSinusoids
+    bounds: Bounds
+
+    @property
+    def joints(self) -> List[str]:
+        return list(self.sim["joints"])
+
+    @property
+    def dt(self) -> float:
+        return self.sim["dt"]
+
+
+def scenario_from_params(name: str, sim: Dict, controller: Dict) -> Scenario:
+    sc = Scenario(name, sim, controller, plant_from_params(sim), reference_from_params(controller),
+                  bounds_from_params(controller))
+    check_initial_state(sc)
+    return sc
+
+
+def load_scenario(path: str, overrides: Optional[Dict[str, Dict]] = None) -> Scenario:
+    """Load and validate a params file (plus optional per-block overrides)."""
+    blocks = load_params_file(path)
+    if overrides:
+        from .schema import validate_params
+        for node, values in overrides.items():
+            raw = dict(blocks[node])
+            raw.update(values)
+            blocks[node] = validate_params(node, raw)
+    name = os.path.splitext(os.path.basename(path))[0]
+    return scenario_from_params(name, blocks["sim"], blocks["controller"])
+
+
+def check_initial_state(sc: Scenario) -> None:
+    """A start outside the output constraints is rejected: the BLF (eq. 28) is undefined there."""
+    b = sc.bounds.sample(0.0)
+    for i, q0 in enumerate(sc.sim["initial.position"]):
+        if not b.y_min[i] < q0 < b.y_max[i]:
+            raise ParameterError(
+                f"initial.position: element {i} is {q0} but the constraint at t = 0 is "
+                f"({b.y_min[i]:.6g}, {b.y_max[i]:.6g}), rule: the start must lie strictly inside [y_min(0), y_max(0)]")
+    r = sc.reference.sample(0.0)
+    for i, xd in enumerate(r.x_d):
+        if not b.y_min[i] < xd < b.y_max[i]:
+            raise ParameterError(
+                f"reference.offset: x_d({i}) at t = 0 is {xd:.6g}, outside ({b.y_min[i]:.6g}, {b.y_max[i]:.6g}), "
+                "rule: the reference must lie inside the constraints (Assumption 4)")
+
+
+class PlantRunner:
+    """The simulator's side: holds x = [q; dq] and integrates one period per command."""
+
+    def __init__(self, sim_params: Dict, plant: Optional[Plant] = None) -> None:
+        self.plant = plant or plant_from_params(sim_params)
+        self.n = self.plant.n
+        self.dt = sim_params["dt"]  # s
+        self.k = 0
+        self.x = list(sim_params["initial.position"]) + list(sim_params["initial.velocity"])
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt  # s; k*dt, not a running sum, so both nodes agree exactly
+
+    @property
+    def q(self) -> List[float]:
+        return self.x[:self.n]
+
+    @property
+    def dq(self) -> List[float]:
+        return self.x[self.n:]
+
+    def advance(self, tau_cmd: Sequence[float]):
+        """Apply sat(tau_cmd) (eq. 9) over [t, t + dt] with RK4; return (tau_s, f_ext at t)."""
+        n, t = self.n, self.t
+        tau_s = self.plant.drive.saturate(tau_cmd)
+        x_next, k1 = rk4_step(self.plant.dynamics, t, self.x, tau_s, self.dt)
+        f_ext = self.plant.external_disturbance(t, self.x[:n], self.x[n:], k1[n:])
+        self.x = x_next
+        self.k += 1
+        return tau_s, f_ext
+
+
+class ControllerRunner:
+    """The controller's side: reference, bounds and control law at one instant."""
+
+    def __init__(self, controller_params: Dict, controller_name: Optional[str] = None,
+                 controller: Optional[Controller] = None) -> None:
+        self.params = controller_params
+        self.controller = controller or make_controller(controller_params, controller_name)
+        self.reference = reference_from_params(controller_params)
+        self.bounds = bounds_from_params(controller_params)
+
+    def compute(self, t: float, q: Sequence[float], dq: Sequence[float]):
+        """Return (ref, bounds, ControlOutput) for the state measured at t."""
+        ref = self.reference.sample(t)
+        bnd = self.bounds.sample(t)
+        return ref, bnd, self.controller.step(t, q, dq, ref, bnd)
+
+
+class ClosedLoop:
+    """One plant, one controller, one period at a time (zero-order hold)."""
+
+    def __init__(self, scenario: Scenario, controller_name: Optional[str] = None) -> None:
+        self.sc = scenario
+        self.plant = PlantRunner(scenario.sim, scenario.plant)
+        self.ctrl = ControllerRunner(scenario.controller, controller_name)
+        self.controller = self.ctrl.controller
+
+    def step(self):
+        """Control at t_k, integrate to t_{k+1}; return what was measured and applied at t_k."""
+        t, q, dq = self.plant.t, self.plant.q, self.plant.dq
+        ref, bnd, out = self.ctrl.compute(t, q, dq)
+        tau_s, f_ext = self.plant.advance(out.tau_sat)
+        return t, q, dq, ref, bnd, out, tau_s, lumped_disturbance(f_ext, out.diag.tau, tau_s)
+
+
+@dataclass
+class SimResult:
+    """Time series of one run; arrays are (steps,) or (steps, n)."""
+    scenario: str
+    controller: str
+    joints: List[str]
+    dt: float
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    y_min: np.ndarray
+    y_max: np.ndarray
+    tau: np.ndarray        # unsaturated command
+    tau_sat: np.ndarray    # applied
+    dk1: np.ndarray
+    dk2: np.ndarray
+    zeta: np.ndarray
+    f_hat: np.ndarray
+    f_true: np.ndarray
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    extra: Dict = field(default_factory=dict)
+
+    @property
+    def e(self) -> np.ndarray:
+        return self.q - self.q_d
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] + self.dt) if len(self.t) else 0.0
+
+
+SERIES = ("q", "dq", "q_d", "dq_d", "y_min", "y_max", "tau", "tau_sat", "dk1", "dk2", "zeta", "f_hat", "f_true")
+
+
+def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration: float = 10.0,
+             progress: bool = False) -> SimResult:
+    """Run the closed loop for ``duration`` seconds (steps = round(duration / dt))."""
+    loop = ClosedLoop(scenario, controller_name=controller_name)
+    steps = int(round(duration / scenario.dt))
+    if steps <= 0:
+        raise ParameterError(f"duration: {duration} s is shorter than one period dt = {scenario.dt} s, rule: duration >= dt")
+    rec = {k: [] for k in SERIES}
+    t_list = []
+    show = progress and sys.stderr.isatty()
+    chunk = max(1, steps // 50)
+    for k in range(steps):
+        t, q, dq, ref, bnd, out, tau_s, f_true = loop.step()
+        d = out.diag
+        t_list.append(t)
+        rec["q"].append(q)
+        rec["dq"].append(dq)
+        rec["q_d"].append(ref.x_d)
+        rec["dq_d"].append(ref.dx_d)
+        rec["y_min"].append(bnd.y_min)
+        rec["y_max"].append(bnd.y_max)
+        rec["tau"].append(d.tau)
+        rec["tau_sat"].append(tau_s)
+        rec["dk1"].append(d.dk1)
+        rec["dk2"].append(d.dk2)
+        rec["zeta"].append(d.zeta)
+        rec["f_hat"].append(d.f_hat)
+        rec["f_true"].append(f_true)
+        if show and k % chunk == 0:
+            sys.stderr.write(f"\r{scenario.name}/{loop.controller.name}: {100 * k // steps:3d}%")
+            sys.stderr.flush()
+    if show:
+        sys.stderr.write("\r" + " " * 60 + "\r")
+    arrays = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
+    drive = scenario.plant.drive
+    return SimResult(scenario=scenario.name, controller=loop.controller.name, joints=scenario.joints,
+                     dt=scenario.dt, t=np.asarray(t_list), tau_min=np.asarray(drive.tau_min),
+                     tau_max=np.asarray(drive.tau_max), **arrays)

@@ -1,0 +1,109 @@
+# Section 5.3: periodic reference with Table 5's modelling errors and loads.
+# ROS 2 params file: ros2 run blfanbg_ros sim_node --ros-args --params-file config/periodic_table5.yaml
+# Offline: blfanbg simulate config/periodic_table5.yaml.  Every parameter is documented in docs/parameters.md.
+blfanbg_sim:
+  ros__parameters:
+    joints: [joint1, joint2]
+    dt: 0.0001
+    arm:
+      model: two_link
+      link_masses: [0.5, 0.5]
+      link_lengths: [1.0, 1.0]
+      gravity: 9.81
+    drive:
+      gear_ratio: [0.01, 0.01]
+      rotor_inertia: [0.0025, 0.0025]
+      motor_damping: [6.0, 6.0]
+      reading: joint_side_damping
+    friction:
+      viscous: [5.0, 5.0]
+      coulomb: [3.0, 3.0]
+      sign_smoothing: 0.001
+    torque:
+      min: [-20.0, -20.0]
+      max: [20.0, 20.0]
+    initial:
+      position: [0.0, 0.0]
+      velocity: [0.0, 0.0]
+    errors: {inertia_scale: 0.15, coriolis_scale: 0.25, gravity_scale: 0.2, gravity_reading: gravity, rotor_inertia_scale: 0.1}
+    load:
+      amplitude: [10.0, 10.0]
+      frequency: [0.5, 0.5]
+      phase: [1.5707963267948966, 1.5707963267948966]
+    measurement:
+      amplitude: [0.1, 0.1]
+      frequency: [0.5, 0.5]
+      phase: [0.0, 0.0]
+blfanbg_controller:
+  ros__parameters:
+    joints: [joint1, joint2]
+    dt: 0.0001
+    arm:
+      model: two_link
+      link_masses: [0.5, 0.5]
+      link_lengths: [1.0, 1.0]
+      gravity: 9.81
+    drive:
+      gear_ratio: [0.01, 0.01]
+      rotor_inertia: [0.0025, 0.0025]
+      motor_damping: [6.0, 6.0]
+      reading: joint_side_damping
+    friction:
+      viscous: [5.0, 5.0]
+      coulomb: [3.0, 3.0]
+      sign_smoothing: 0.001
+    torque:
+      min: [-20.0, -20.0]
+      max: [20.0, 20.0]
+    controller: {type: blf_anbg, e2_rate: backward_difference, x2d_rate: frozen_gain}
+    reference:
+      offset: [0.0, 0.0]
+      amplitude: [0.8, 0.9]
+      frequency: [0.5, 0.8]
+      phase: [1.5707963267948966, 1.0471975511965976]
+    bounds:
+      lower:
+        offset: [-1.1, -1.1]
+        amplitude: [0.1, 0.1]
+        frequency: [0.6, 0.6]
+        phase: [1.0471975511965976, 1.0471975511965976]
+      upper:
+        offset: [1.2, 1.2]
+        amplitude: [0.2, 0.2]
+        frequency: [0.5, 0.5]
+        phase: [0.0, 0.0]
+    gains:
+      surface1:
+        alpha: [1000.0, 1000.0]
+        beta: [0.5, 0.5]
+        delta: [2000.0, 2000.0]
+        xi: [1800.0, 1800.0]
+        zeta: [0.5, 0.5]
+        sigma: [0.5, 0.5]
+      surface2:
+        alpha: [5.0, 5.0]
+        beta: [0.05, 0.05]
+        delta: [270.0, 270.0]
+        xi: [250.0, 250.0]
+        zeta: [0.05, 0.05]
+        sigma: [10.0, 10.0]
+    blf: {a: 1.0}
+    network:
+      psi: 10.0
+      q_diag: [60.0, 60.0, 60.0, 60.0]
+      centers: [-1.0, -0.5, 0.0, 0.5, 1.0]
+      widths: [2.0, 2.0, 2.0, 2.0, 2.0]
+      initial_weight: 0.0
+    backstepping:
+      preset: big
+      k1: [3000.0, 3000.0]
+      k2: [275.0, 275.0]
+    smc:
+      lambda: [20.0, 20.0]
+      k: [20.0, 20.0]
+      rho: [5.0, 5.0]
+      boundary_layer: 0.0
+    pd:
+      kp: [20.0, 20.0]
+      kd: [2.0, 2.0]
+    metrics: {steady_start: 2.0, jitter_window: 0.05}

@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'blfanbg_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name],
+    package_data={package_name: ['params_schema.yaml']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='blfanbg_ros maintainers',
+    maintainer_email='maintainers@blfanbg-ros.invalid',
+    description='BLF-ANBG manipulator control for ROS 2 Jazzy',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'blfanbg = blfanbg_ros.cli:main',
+        ],
+    },
+)
