@@ -23,6 +23,10 @@ setup(
     entry_points={
         'console_scripts': [
             'blfanbg = blfanbg_ros.cli:main',
+            'sim_node = blfanbg_ros.sim_node:main',
+            'controller_node = blfanbg_ros.controller_node:main',
+            'recorder_node = blfanbg_ros.recorder_node:main',
+            'replay_node = blfanbg_ros.replay_node:main',
         ],
     },
 )

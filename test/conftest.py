@@ -1,0 +1,102 @@
+"""Shared test fixtures.
+
+ROS tests run real DDS across processes, confined to this machine:
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a fresh ``ROS_DOMAIN_ID`` per
+test and ``ROS_LOG_DIR`` in the test's temp dir.  ``ros_env`` yields that
+environment; processes started with ``ros_env.spawn`` are stopped (SIGINT,
+then SIGKILL) after the test, and Fast DDS shared-memory files the test left
+in /dev/shm are checked and removed.
+"""
+
+from __future__ import annotations
+
+import glob
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIG = os.path.join(ROOT, "config")
+_domain_ids = itertools.count(1 + (os.getpid() % 40) * 5)
+
+
+def shm_files():
+    return set(glob.glob("/dev/shm/fastrtps_*") + glob.glob("/dev/shm/sem.fastrtps_*")
+               + glob.glob("/dev/shm/fast_datasharing*"))
+
+
+class RosEnv(dict):
+    """An environment dict for child processes, plus process bookkeeping."""
+
+    def __init__(self, tmp_path):
+        super().__init__(os.environ)
+        self.domain_id = next(_domain_ids) % 200 + 1
+        self.log_dir = str(tmp_path / "ros_log")
+        os.makedirs(self.log_dir, exist_ok=True)
+        self.update({
+            "ROS_DOMAIN_ID": str(self.domain_id),
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "ROS_LOG_DIR": self.log_dir,
+            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+            "PYTHONUNBUFFERED": "1",
+        })
+        self.update({"AMENT_PREFIX_PATH": self.get("AMENT_PREFIX_PATH", sys.prefix)})
+        self.procs = []
+
+    def spawn(self, argv, **kwargs):
+        """Start a child process in this environment (own process group)."""
+        kwargs.setdefault("stdout", subprocess.PIPE)
+        kwargs.setdefault("stderr", subprocess.PIPE)
+        kwargs.setdefault("text", True)
+        proc = subprocess.Popen(argv, env=dict(self), start_new_session=True, **kwargs)
+        self.procs.append(proc)
+        return proc
+
+    def python(self, module, *args, **kwargs):
+        return self.spawn([sys.executable, "-m", module, *args], **kwargs)
+
+    def stop_all(self, grace=5.0):
+        for proc in self.procs:
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + grace
+        for proc in self.procs:
+            remaining = max(0.1, deadline - time.monotonic())
+            try:
+                proc.wait(timeout=remaining)
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                proc.wait()
+
+
+@pytest.fixture
+def ros_env(tmp_path, monkeypatch):
+    """Environment for multi-process DDS tests; also applied to this process."""
+    before = shm_files()
+    env = RosEnv(tmp_path)
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR", "RMW_IMPLEMENTATION",
+                "AMENT_PREFIX_PATH"):
+        monkeypatch.setenv(key, env[key])
+    yield env
+    env.stop_all()
+    # A process killed with SIGKILL cannot remove its Fast DDS segments; remove what this test left.
+    for path in shm_files() - before:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+
+
+def config(name):
+    return os.path.join(CONFIG, name)
