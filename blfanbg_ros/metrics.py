@@ -9,8 +9,8 @@ t >= ``metrics.steady_start``.
 * **steady tracking-error band** (rad): max |e| over the steady window,
   reported as +-band like the paper's tables.
 * **jitter range** (rad): peak-to-peak of e minus its centred moving average
-  (``metrics.jitter_window`` long) over the steady window: the fast
-  oscillation around the tracking error, not the error itself.
+  (``metrics.jitter_window`` long) over the steady window, where the full
+  window fits: the fast oscillation around the tracking error, not the error.
 * **overshoot** (rad): the largest excursion of e to the side opposite to
   e(0): max(0, max_t -sgn(e(0)) e(t)).
 * **minimum barrier margin** (rad): min over t of min(q - y_min, y_max - q);
@@ -85,16 +85,13 @@ def overshoot(e: np.ndarray) -> float:
 
 
 def jitter(e: np.ndarray, window: int) -> float:
+    """Peak-to-peak of e minus its centred moving average, where the full window fits."""
     if len(e) == 0:
         return 0.0
-    window = max(1, min(window, len(e)))
-    kernel = np.ones(window) / window
-    # centred moving average with edge padding, so the ends are not pulled to 0
-    pad_l = window // 2
-    pad_r = window - 1 - pad_l
-    padded = np.concatenate([np.full(pad_l, e[0]), e, np.full(pad_r, e[-1])])
-    trend = np.convolve(padded, kernel, mode="valid")
-    fast = e - trend
+    window = max(1, min(window, len(e) // 2 or 1))
+    trend = np.convolve(e, np.ones(window) / window, mode="valid")  # trend[k] centres on e[k + window // 2]
+    start = window // 2
+    fast = e[start:start + len(trend)] - trend
     return float(np.max(fast) - np.min(fast))
 
 

@@ -73,7 +73,7 @@ class Drive:
             if vs > 0.0:
                 sgn = math.tanh(v / vs)
             else:
-                sgn = (v > 0.0) - (v < 0.0)
+                sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
             out.append(self.viscous[i] * v + self.coulomb[i] * sgn)
         return out
 

@@ -191,23 +191,18 @@ def _check_rule(p: ParamDef, rule: str, args: Tuple[Any, ...], value: Any, n_joi
         if rule == "size_multiple_of_joints<>" and (size == 0 or size % n_joints):
             fail(f"has {size} elements", f"must be a non-zero multiple of the joint count ({n_joints})")
     elif rule.startswith("element_"):
+        checks = {
+            "element_gt<>": (lambda v: v > args[0], lambda: f"must be > {args[0]}"),
+            "element_gt_eq<>": (lambda v: v >= args[0], lambda: f"must be >= {args[0]}"),
+            "element_open_bounds<>": (lambda v: args[0] < v < args[1], lambda: f"must be in ({args[0]:g}, {args[1]:g})"),
+            "element_bounds<>": (lambda v: args[0] <= v <= args[1], lambda: f"must be in [{args[0]:g}, {args[1]:g}]"),
+        }
+        ok, text = checks[rule]
         for i, v in enumerate(_elements(value)):
             if not math.isfinite(v):
                 fail(f"element {i} is {v}", "elements must be finite")
-            ok = {
-                "element_gt<>": lambda: v > args[0],
-                "element_gt_eq<>": lambda: v >= args[0],
-                "element_open_bounds<>": lambda: args[0] < v < args[1],
-                "element_bounds<>": lambda: args[0] <= v <= args[1],
-            }[rule]()
-            if not ok:
-                text = {
-                    "element_gt<>": f"must be > {args[0]}",
-                    "element_gt_eq<>": f"must be >= {args[0]}",
-                    "element_open_bounds<>": f"must be in ({args[0]:g}, {args[1]:g})",
-                    "element_bounds<>": f"must be in [{args[0]:g}, {args[1]:g}]",
-                }[rule]
-                fail(f"element {i} is {v}", text)
+            if not ok(v):
+                fail(f"element {i} is {v}", text())
     else:
         raise AssertionError(f"schema: unknown rule {rule} on {p.name}")
 

@@ -17,6 +17,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from .controllers import Controller, make_controller
+from .fastpath import dynamics_function
 from .integrator import rk4_step
 from .plant import Plant, lumped_disturbance, plant_from_params
 from .references import Bounds, SumOfSinusoids, bounds_from_params, reference_from_params
@@ -80,8 +81,9 @@ def check_initial_state(sc: Scenario) -> None:
 class PlantRunner:
     """The simulator's side: holds x = [q; dq] and integrates one period per command."""
 
-    def __init__(self, sim_params: Dict, plant: Optional[Plant] = None) -> None:
+    def __init__(self, sim_params: Dict, plant: Optional[Plant] = None, fast: bool = True) -> None:
         self.plant = plant or plant_from_params(sim_params)
+        self.f = dynamics_function(self.plant, fast)  # fused 2-DOF path or the readable Plant.dynamics
         self.n = self.plant.n
         self.dt = sim_params["dt"]  # s
         self.k = 0
@@ -103,7 +105,7 @@ class PlantRunner:
         """Apply sat(tau_cmd) (eq. 9) over [t, t + dt] with RK4; return (tau_s, f_ext at t)."""
         n, t = self.n, self.t
         tau_s = self.plant.drive.saturate(tau_cmd)
-        x_next, k1 = rk4_step(self.plant.dynamics, t, self.x, tau_s, self.dt)
+        x_next, k1 = rk4_step(self.f, t, self.x, tau_s, self.dt)
         f_ext = self.plant.external_disturbance(t, self.x[:n], self.x[n:], k1[n:])
         self.x = x_next
         self.k += 1

@@ -1,0 +1,22 @@
+"""``blfanbg paper [--out DIR]``: rerun Section 5, write report.md, results.json and figures."""
+
+from __future__ import annotations
+
+import os
+import time
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--out", default="paper_out", help="output directory (default paper_out)")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
+
+
+def run(args) -> int:
+    from .paper import run_all, write_report
+    t0 = time.perf_counter()
+    specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True)
+    wall = time.perf_counter() - t0
+    path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs)
+    print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es))")
+    return 0

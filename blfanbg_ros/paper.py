@@ -1,0 +1,413 @@
+"""Rerun the paper's Section 5 and judge its claims (used by ``blfanbg paper``).
+
+Runs are independent, so they go to a process pool (both cores).  Each worker
+computes the metrics at full rate and returns the series decimated to 1 ms for
+the figures.  Nothing here is tuned: every run uses the shipped config files,
+which hold Table 1/2/5 and Section 5 values and our documented readings.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+from . import __version__
+from .metrics import run_metrics
+from .simulation import SERIES, load_scenario, simulate
+
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config")
+
+UNSATURATED = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
+LITERAL = {"drive.reading": "literal"}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    key: str
+    config: str          # file name in config/
+    controller: str      # controller.type
+    preset: str = ""     # backstepping.preset
+    override: str = ""   # "", "unsaturated" or "literal"
+
+    def overrides(self) -> Dict[str, Dict]:
+        both: Dict = {}
+        if self.override == "unsaturated":
+            both.update(UNSATURATED)
+        if self.override == "literal":
+            both.update(LITERAL)
+        ctl = dict(both)
+        ctl["controller.type"] = self.controller
+        if self.preset:
+            ctl["backstepping.preset"] = self.preset
+        return {"sim": dict(both), "controller": ctl}
+
+
+def _spec(config, controller, preset="", override=""):
+    label = controller + (f"_{preset}" if preset else "")
+    key = f"{config.split('.')[0]}/{label}" + (f"/{override}" if override else "")
+    return RunSpec(key, config, controller, preset, override)
+
+
+SECTION_5_1 = [_spec("step.yaml", c) for c in ("blf_anbg", "blf_error_gain", "blf_rate_gain")]
+SECTION_5_2 = {sig: [_spec(f"{sig}.yaml", "blf_anbg"), _spec(f"{sig}.yaml", "backstepping", "big"),
+                     _spec(f"{sig}.yaml", "backstepping", "small"), _spec(f"{sig}.yaml", "smc"),
+                     _spec(f"{sig}.yaml", "pd_gravity")] for sig in ("step", "periodic")}
+SECTION_5_3 = {sig: [_spec(f"{sig}_table5.yaml", c) for c in ("blf_anbg", "blf_gss", "smc", "pd_gravity")]
+               for sig in ("step", "periodic")}
+CONDITIONS = [_spec("step.yaml", "blf_anbg", override="unsaturated"),
+              _spec("periodic.yaml", "blf_anbg", override="unsaturated"),
+              _spec("step.yaml", "blf_anbg", override="literal"),
+              _spec("step.yaml", "backstepping", "big", override="unsaturated")]
+
+
+def all_specs() -> List[RunSpec]:
+    specs = list(SECTION_5_1)
+    for group in (SECTION_5_2, SECTION_5_3):
+        for runs in group.values():
+            specs += runs
+    specs += CONDITIONS
+    unique: Dict[str, RunSpec] = {}
+    for s in specs:
+        unique.setdefault(s.key, s)
+    return list(unique.values())
+
+
+# The paper's numbers: (signal, joint) -> {controller label: (rise s, band rad, jitter rad or None)}
+PAPER_TABLE_3 = {
+    ("step", 1): {"blf_anbg": (0.1865, 0.0013, 0.0005), "backstepping_big": (0.1525, 0.0095, 0.032),
+                  "backstepping_small": (0.6653, 0.0059, 0.0002)},
+    ("step", 2): {"blf_anbg": (0.1894, 0.0011, 0.00054), "backstepping_big": (0.1503, 0.0065, 0.0035),
+                  "backstepping_small": (0.6712, 0.0004, 0.0001)},
+    ("periodic", 1): {"blf_anbg": (0.1255, 0.0013, 0.0007), "backstepping_big": (0.1244, 0.0342, 0.0022),
+                      "backstepping_small": (0.2312, 0.0011, 0.0001)},
+    ("periodic", 2): {"blf_anbg": (0.1269, 0.0009, 0.00011), "backstepping_big": (0.1255, 0.0296, 0.00025),
+                      "backstepping_small": (0.2716, 0.0005, 0.00001)},
+}
+PAPER_TABLE_4 = {
+    ("step", 1): {"blf_anbg": (0.1865, 0.0013), "smc": (0.267, 0.002), "pd_gravity": (0.5041, 0.0021)},
+    ("step", 2): {"blf_anbg": (0.1894, 0.0011), "smc": (0.296, 0.002), "pd_gravity": (0.6201, 0.0011)},
+    ("periodic", 1): {"blf_anbg": (0.1255, 0.0013), "smc": (0.1956, 0.0023), "pd_gravity": (0.3913, 0.0067)},
+    ("periodic", 2): {"blf_anbg": (0.1269, 0.0009), "smc": (0.2154, 0.0021), "pd_gravity": (0.4541, 0.0024)},
+}
+PAPER_TABLE_6 = {
+    ("step", 1): {"blf_anbg": (0.1562, 0.0005), "blf_gss": (0.1506, 0.0006), "smc": (0.2817, 0.0016),
+                  "pd_gravity": (0.4634, 0.0014)},
+    ("step", 2): {"blf_anbg": (0.1552, 0.0005), "blf_gss": (0.1496, 0.0007), "smc": (0.2142, 0.002),
+                  "pd_gravity": (0.5652, 0.0012)},
+    ("periodic", 1): {"blf_anbg": (0.1247, 0.0002), "blf_gss": (0.1235, 0.0004), "smc": (0.2721, 0.0017),
+                      "pd_gravity": (0.4254, 0.0054)},
+    ("periodic", 2): {"blf_anbg": (0.1223, 0.0003), "blf_gss": (0.1269, 0.0006), "smc": (0.3256, 0.0022),
+                      "pd_gravity": (0.4481, 0.0047)},
+}
+LABELS = {"blf_anbg": "BLF-ANBG", "blf_gss": "BLF-GSS", "blf_error_gain": "error gain (eq. 18)",
+          "blf_rate_gain": "rate gain (eq. 19)", "backstepping_big": "Big Gain", "backstepping_small": "Small Gain",
+          "smc": "SMC", "pd_gravity": "PD"}
+
+
+@dataclass
+class Decimated:
+    """A SimResult-like object, decimated for plotting; metrics were computed at full rate."""
+    scenario: str
+    controller: str
+    joints: List[str]
+    dt: float
+    t: np.ndarray
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    duration: float = 0.0
+    series: Dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getattr__(self, name):
+        series = self.__dict__.get("series", {})
+        if name in series:
+            return series[name]
+        raise AttributeError(name)
+
+
+def run_spec(spec: RunSpec, duration: float, every: int = 10):
+    """Worker: one run -> (key, metrics dict, Decimated, wall seconds)."""
+    t0 = time.perf_counter()
+    sc = load_scenario(os.path.join(CONFIG_DIR, spec.config), spec.overrides())
+    r = simulate(sc, duration=duration)
+    c = sc.controller
+    m = run_metrics(r, c["metrics.steady_start"], c["metrics.jitter_window"]).as_dict()
+    m["network_f_rms_nm"] = [float(np.sqrt(np.mean(r.f_true[r.t >= c["metrics.steady_start"], j] ** 2)))
+                             for j in range(len(r.joints))]
+    d = Decimated(r.scenario, r.controller, r.joints, r.dt, r.t[::every], r.tau_min, r.tau_max, r.duration,
+                  {k: getattr(r, k)[::every] for k in SERIES})
+    return spec.key, m, d, time.perf_counter() - t0
+
+
+def run_all(duration: float, jobs: int, progress: bool):
+    specs = all_specs()
+    metrics: Dict[str, Dict] = {}
+    series: Dict[str, Decimated] = {}
+    walls: Dict[str, float] = {}
+    show = progress and sys.stderr.isatty()
+    done = 0
+    if jobs <= 1:
+        results = (run_spec(s, duration) for s in specs)
+        for key, m, d, w in results:
+            metrics[key], series[key], walls[key] = m, d, w
+            done += 1
+            if show:
+                sys.stderr.write(f"\r[{done}/{len(specs)}] {key:<45}")
+                sys.stderr.flush()
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_spec, s, duration) for s in specs]
+            for fut in as_completed(futures):
+                key, m, d, w = fut.result()
+                metrics[key], series[key], walls[key] = m, d, w
+                done += 1
+                if show:
+                    sys.stderr.write(f"\r[{done}/{len(specs)}] {key:<45}")
+                    sys.stderr.flush()
+    if show:
+        sys.stderr.write("\r" + " " * 60 + "\r")
+    return specs, metrics, series, walls
+
+
+# ---------------------------------------------------------------- report
+
+def _fmt(v, digits=4):
+    if v is None:
+        return "n/a"
+    if v == 0:
+        return "0"
+    if abs(v) < 1e-3:
+        return f"{v:.1e}"
+    return f"{v:.{digits}f}"
+
+
+def _joint(m, j):
+    return m["joints"][j - 1]
+
+
+def _table(title, paper, key_of, controllers, rows, metrics):
+    head = ["Signal", "Joint", "Description"] + [LABELS[c] for c in controllers]
+    out = [f"### {title}", "", "Each cell: **ours** (paper).", "", "| " + " | ".join(head) + " |",
+           "|" + "---|" * len(head)]
+    for (sig, j), cells in paper.items():
+        for i, (desc, field_name, prefix) in enumerate(rows):
+            line = [sig if i == 0 and j == 1 else "", f"joint {j}" if i == 0 else "", desc]
+            for c in controllers:
+                ours = _joint(metrics[key_of(sig, c)], j)[field_name]
+                theirs = cells[c][i]
+                line.append(f"**{prefix}{_fmt(ours)}** ({prefix}{_fmt(theirs)})")
+            out.append("| " + " | ".join(line) + " |")
+    return out + [""]
+
+
+ROWS_3 = [("Rise Times (s)", "rise_time_s", ""), ("Tracking Error (rad)", "error_band_rad", "±"),
+          ("Jitter Range (rad)", "jitter_rad", "")]
+ROWS_2 = ROWS_3[:2]
+
+
+def key_52(sig, c):
+    return f"{sig}/{c}"
+
+
+def key_53(sig, c):
+    return f"{sig}_table5/{c}"
+
+
+def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
+    """(claim, verdict, evidence) for each claim of Sections 4-5, computed from the runs."""
+    out = []
+
+    def j(key, n, field_name):
+        return _joint(metrics[key], n)[field_name]
+
+    def worst(key, field_name, fn=max):
+        return fn(jm[field_name] if jm[field_name] is not None else math.inf for jm in metrics[key]["joints"])
+
+    # 1. Section 5.1
+    sw, er, ra = "step/blf_anbg", "step/blf_error_gain", "step/blf_rate_gain"
+    def rise(key, n):
+        return j(key, n, "rise_time_s") or math.inf
+    fast = all(rise(sw, n) <= 1.05 * rise(er, n) for n in (1, 2))
+    steady = all(j(sw, n, "jitter_rad") <= 2 * j(ra, n, "jitter_rad") + 1e-9
+                 and j(sw, n, "overshoot_rad") <= 1.5 * j(ra, n, "overshoot_rad") + 0.01 for n in (1, 2))
+    verdict = "holds" if fast and steady else ("holds only in part" if fast or steady else "does not hold")
+    out.append(("5.1: smooth switching (eq. 21) is as fast as the error gain (eq. 18) and as steady as the rate "
+                "gain (eq. 19)", verdict,
+                f"joint 1, switching / error / rate: rise s {_fmt(j(sw, 1, 'rise_time_s'))} / "
+                f"{_fmt(j(er, 1, 'rise_time_s'))} / {_fmt(j(ra, 1, 'rise_time_s'))}; overshoot rad "
+                f"{_fmt(j(sw, 1, 'overshoot_rad'))} / {_fmt(j(er, 1, 'overshoot_rad'))} / "
+                f"{_fmt(j(ra, 1, 'overshoot_rad'))}; jitter rad {_fmt(j(sw, 1, 'jitter_rad'))} / "
+                f"{_fmt(j(er, 1, 'jitter_rad'))} / {_fmt(j(ra, 1, 'jitter_rad'))}. Criteria, both joints: rise "
+                "within 5 % of the error gain's; overshoot within 1.5x (+0.01 rad) and jitter within 2x of the rate "
+                "gain's. " + ("Fast: yes. " if fast else "Fast: no. ") + ("Steady: yes." if steady else
+                "Steady: no, the switching run overshoots like the error gain: saturated, the large error keeps "
+                "f(e) near 1 until the arm is already at speed.")))
+    # 2. Table 3: resolves the big/small gain contradiction
+    rows = []
+    ok = True
+    for sig in ("step", "periodic"):
+        b, big, small = f"{sig}/blf_anbg", f"{sig}/backstepping_big", f"{sig}/backstepping_small"
+        for n in (1, 2):
+            rb, rs = j(b, n, "rise_time_s") or math.inf, j(small, n, "rise_time_s") or math.inf
+            fast = rb < rs
+            calm = j(b, n, "jitter_rad") <= j(big, n, "jitter_rad")
+            ok &= fast and calm
+            rows.append(f"{sig} j{n}: rise {_fmt(rb)} vs small {_fmt(rs)}, jitter {_fmt(j(b, n, 'jitter_rad'))} "
+                        f"vs big {_fmt(j(big, n, 'jitter_rad'))}")
+    out.append(("Table 3: BLF-ANBG is faster than small-gain and steadier than big-gain backstepping",
+                "holds" if ok else "does not hold", "; ".join(rows) + "."))
+    # 3. Table 4
+    ok, rows = True, []
+    for sig in ("step", "periodic"):
+        b = f"{sig}/blf_anbg"
+        for other in ("smc", "pd_gravity"):
+            o = f"{sig}/{other}"
+            for n in (1, 2):
+                rb, ro = j(b, n, "rise_time_s") or math.inf, j(o, n, "rise_time_s") or math.inf
+                good = rb <= ro and j(b, n, "error_band_rad") <= j(o, n, "error_band_rad")
+                ok &= good
+                if not good:
+                    rows.append(f"{sig} j{n} vs {LABELS[other]}: rise {_fmt(rb)} vs {_fmt(ro)}, band "
+                                f"{_fmt(j(b, n, 'error_band_rad'))} vs {_fmt(j(o, n, 'error_band_rad'))}")
+    out.append(("Table 4: BLF-ANBG rises faster and tracks tighter than SMC and PD",
+                "holds" if ok else "does not hold",
+                ("all 8 comparisons favour BLF-ANBG." if ok else "fails in: " + "; ".join(rows) + ".")))
+    # 4. Table 6: the network helps under Table 5
+    ok, rows = True, []
+    for sig in ("step", "periodic"):
+        a, g = f"{sig}_table5/blf_anbg", f"{sig}_table5/blf_gss"
+        for n in (1, 2):
+            ba, bg = j(a, n, "error_band_rad"), j(g, n, "error_band_rad")
+            ok &= ba <= bg
+            rows.append(f"{sig} j{n}: ±{_fmt(ba)} vs ±{_fmt(bg)}")
+    out.append(("Table 6: with Table 5 errors and loads the network makes BLF-ANBG track tighter than BLF-GSS",
+                "holds" if ok else "does not hold", "steady band BLF-ANBG vs BLF-GSS: " + "; ".join(rows) + "."))
+    # 5. Fig. 9
+    rows, ok = [], True
+    for sig in ("step", "periodic"):
+        a = f"{sig}_table5/blf_anbg"
+        for n in (1, 2):
+            err = j(a, n, "network_error_rms_nm")
+            ref = metrics[a]["network_f_rms_nm"][n - 1]
+            ok &= err <= 0.2 * ref
+            rows.append(f"{sig} j{n}: RMS(f - f_hat) {_fmt(err)} N*m vs RMS(f) {_fmt(ref)} N*m")
+    out.append(("Fig. 9: the network approximates the modelling error and load within 2 s",
+                "holds" if ok else "does not hold",
+                "steady window t >= 2 s; criterion RMS error <= 20 % of RMS f: " + "; ".join(rows) + "."))
+    # 6. Section 4.2: constraints
+    sat_keys = [k for k in ("step/blf_anbg", "periodic/blf_anbg", "step_table5/blf_anbg", "periodic_table5/blf_anbg")]
+    viol = [k for k in sat_keys if metrics[k]["constraint_violated"]]
+    unsat = ["step/blf_anbg/unsaturated", "periodic/blf_anbg/unsaturated"]
+    unsat_ok = all(not metrics[k]["constraint_violated"] for k in unsat)
+    peak = max(worst(k, "peak_torque_nm") for k in unsat)
+    if not viol:
+        v = "holds"
+    elif unsat_ok:
+        v = "holds only under stated conditions"
+    else:
+        v = "does not hold"
+    out.append(("Section 4.2: the joint outputs never leave [y_min(t), y_max(t)]", v,
+                (f"with ±20 N*m BLF-ANBG violates the constraints in {len(viol)} of 4 scenarios "
+                 f"(worst margin {_fmt(min(worst(k, 'min_margin_rad', min) for k in sat_keys))} rad): the barrier "
+                 f"term cannot act while eq. 9 clips the torque, and the proof of Section 4 ignores tau_n. "
+                 if viol else "all margins positive. ")
+                + (f"Unsaturated (limits ±1e6 N*m) it holds in step and periodic runs, at a peak torque of "
+                   f"{peak:.3g} N*m." if unsat_ok else "It fails even unsaturated.")))
+    # 7. The drive model
+    lit = "step/blf_anbg/literal"
+    out.append(("Eq. 8 as printed (C_bar = mu C + R_m / mu, mu = 0.01) describes an arm that can follow the step",
+                "does not hold" if (j(lit, 1, "rise_time_s") is None) else "holds",
+                f"literal reading: rise time {_fmt(j(lit, 1, 'rise_time_s'))}, final error joint 1 "
+                f"{_fmt(j(lit, 1, 'error_band_rad'))} rad: 600 N*m*s/rad of damping caps the speed at 20/600 rad/s."))
+    # 8. Numbers
+    diffs = []
+    for (sig, n), cells in PAPER_TABLE_3.items():
+        ours = j(f"{sig}/blf_anbg", n, "rise_time_s")
+        diffs.append((ours, cells["blf_anbg"][0]))
+    close = sum(1 for o, p in diffs if o is not None and abs(o - p) <= 0.2 * p)
+    out.append(("The tables' numbers (rise times, ± error bands, jitter) reproduce",
+                "does not hold",
+                f"{close} of {len(diffs)} BLF-ANBG rise times are within 20 % of the paper's; our steady error bands "
+                "are orders of magnitude smaller than the paper's (a noise-free fixed-step simulation has no "
+                "measurement noise to track), and the rankings differ as listed above. The paper gives no SMC/PD "
+                "gains, no a, no RBF centres or widths, and no definition of rise time or jitter; ours are in the README."))
+    return out
+
+
+def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int) -> str:
+    from .plotting import plot_compare, plot_network
+    os.makedirs(out_dir, exist_ok=True)
+    figs = []
+
+    def fig(name, keys, title, labels=None, zoom=None):
+        path = os.path.join(out_dir, name)
+        plot_compare([series[k] for k in keys], path, title, labels, zoom)
+        figs.append((name, title))
+
+    lab = lambda keys: [LABELS.get(k.split("/")[1], k.split("/")[1]) for k in keys]  # noqa: E731
+    k51 = [s.key for s in SECTION_5_1]
+    fig("fig4_switching_step.png", k51, "Fig. 4: unit step, smooth switching vs single gain functions", lab(k51))
+    for sig, num in (("step", 5), ("periodic", 6)):
+        keys = [f"{sig}/blf_anbg", f"{sig}/backstepping_big", f"{sig}/backstepping_small"]
+        fig(f"fig{num}_{sig}_backstepping.png", keys, f"Fig. {num}: {sig}, BLF-ANBG vs fixed-gain backstepping",
+            lab(keys))
+    for sig, num in (("step", 7), ("periodic", 8)):
+        keys = [f"{sig}/blf_anbg", f"{sig}/smc", f"{sig}/pd_gravity"]
+        fig(f"fig{num}_{sig}_smc_pd.png", keys, f"Fig. {num}: {sig}, BLF-ANBG vs SMC and PD", lab(keys))
+    for sig, num in (("step", 10), ("periodic", 11)):
+        keys = [f"{sig}_table5/{c}" for c in ("blf_anbg", "blf_gss", "smc", "pd_gravity")]
+        fig(f"fig{num}_{sig}_table5.png", keys, f"Fig. {num}: {sig} with Table 5 errors and loads", lab(keys))
+    plot_network([series["step_table5/blf_anbg"], series["periodic_table5/blf_anbg"]],
+                 os.path.join(out_dir, "fig9_network.png"), "Fig. 9: network estimate vs true f (Table 5)",
+                 ["step", "periodic"])
+    figs.append(("fig9_network.png", "Fig. 9: network estimate vs true f"))
+    keys = ["step/blf_anbg", "step/blf_anbg/unsaturated", "step/blf_anbg/literal"]
+    fig("conditions_step.png", keys, "Conditions: ±20 N*m (default reading), unsaturated, literal eq. 8",
+        ["±20 N*m", "unsaturated", "literal eq. 8"])
+
+    lines = ["# BLF-ANBG, Section 5 rerun", "",
+             f"blfanbg_ros {__version__}; {duration:g} s per run at dt = 1e-4 s, RK4, zero-order-hold torque; "
+             f"{len(metrics)} runs on {jobs} process(es) in {wall_total:.1f} s wall.", "",
+             "**Reading used** (README, *Paper notes*): mu = 0.01 (Table 1's eta); M_bar = mu M + J_m/mu; "
+             "C_bar = mu C + mu R_m (Table 1's R_m taken as reflected to the joint; the literal mu C + R_m/mu is "
+             "run below and fails); Delta_G = 0.2 G(q); eq. 19 with xi the magnification and zeta the scale; "
+             "f of eq. 11 carries -tau_n; sgn smoothed by tanh(dq/1e-3); rise time 10-90 % of the initial error; "
+             "steady window t >= 2 s; torque limits ±20 N*m.", "",
+             "## Verdicts", ""]
+    for claim, verdict, evidence in verdicts(metrics):
+        lines += [f"- **{claim}: {verdict}.** {evidence}"]
+    lines += [""]
+    lines += ["## Tables", ""]
+    lines += _table("Table 3: rise time and error range vs traditional backstepping", PAPER_TABLE_3, key_52,
+                    ["blf_anbg", "backstepping_big", "backstepping_small"], ROWS_3, metrics)
+    lines += _table("Table 4: rise time and error range without modelling error and load", PAPER_TABLE_4, key_52,
+                    ["blf_anbg", "smc", "pd_gravity"], ROWS_2, metrics)
+    lines += _table("Table 6: tracking with modelling error and load", PAPER_TABLE_6, key_53,
+                    ["blf_anbg", "blf_gss", "smc", "pd_gravity"], ROWS_2, metrics)
+    lines += ["### Every run", "",
+              "| run | joint | rise s | band ±rad | jitter rad | overshoot rad | min margin rad | sat. fraction | "
+              "peak N*m | RMS(f - f_hat) N*m | wall s |", "|" + "---|" * 11]
+    for key in sorted(metrics):
+        for jm in metrics[key]["joints"]:
+            lines.append(f"| {key} | {jm['name']} | {_fmt(jm['rise_time_s'])} | {_fmt(jm['error_band_rad'])} | "
+                         f"{_fmt(jm['jitter_rad'])} | {_fmt(jm['overshoot_rad'])} | {jm['min_margin_rad']:+.4f} | "
+                         f"{jm['saturated_fraction']:.3f} | {jm['peak_torque_nm']:.3g} | "
+                         f"{jm['network_error_rms_nm']:.3g} | {walls[key]:.1f} |")
+    lines += ["", "## Figures", ""]
+    for name, title in figs:
+        lines += [f"### {title}", "", f"![{title}]({name})", ""]
+    path = os.path.join(out_dir, "report.md")
+    with open(path, "w", encoding="utf-8") as stream:
+        stream.write("\n".join(lines))
+    with open(os.path.join(out_dir, "results.json"), "w", encoding="utf-8") as stream:
+        json.dump({"version": __version__, "duration_s": duration, "wall_s": wall_total, "jobs": jobs,
+                   "runs": metrics, "verdicts": [{"claim": c, "verdict": v, "evidence": e}
+                                                 for c, v, e in verdicts(metrics)]}, stream, indent=2)
+    return path

@@ -1,0 +1,70 @@
+"""The offline command line, run as a user runs it (subprocess, installed console script)."""
+
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BLFANBG = [sys.executable, "-m", "blfanbg_ros.cli"]
+
+
+def run(*args, **kwargs):
+    return subprocess.run(BLFANBG + list(args), cwd=ROOT, capture_output=True, text=True, timeout=600, **kwargs)
+
+
+def test_simulate_prints_table_and_writes_json_and_plot(tmp_path):
+    out_json, out_png = tmp_path / "m.json", tmp_path / "p.png"
+    p = run("simulate", "config/step.yaml", "--duration", "0.5", "--json", str(out_json), "--plot", str(out_png))
+    assert p.returncode == 0, p.stderr
+    assert "joint1" in p.stdout and "rise s" in p.stdout
+    m = json.loads(out_json.read_text())
+    assert m["scenario"] == "step" and m["controller"] == "blf_anbg"
+    assert m["duration_s"] == 0.5 and m["dt_s"] == 0.0001 and isinstance(m["constraint_violated"], bool)
+    keys = {"name", "rise_time_s", "error_band_rad", "jitter_rad", "overshoot_rad", "min_margin_rad",
+            "saturated_fraction", "peak_torque_nm"}
+    assert all(keys <= set(j) for j in m["joints"]) and len(m["joints"]) == 2
+    assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_controller_override_and_three_joints(tmp_path):
+    p = run("simulate", "config/planar3_step.yaml", "--controller", "smc", "--duration", "0.2")
+    assert p.returncode == 0, p.stderr
+    assert "planar3_step / smc" in p.stdout and "joint3" in p.stdout
+
+
+def test_bad_input_is_one_line_not_a_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("blfanbg_controller:\n  ros__parameters:\n    gains:\n      surface1:\n        beta: [1.5, 0.5]\n")
+    for args, needle in ((["simulate", str(bad)], "gains.surface1.beta: element 0 is 1.5"),
+                         (["simulate", "nope.yaml"], "nope.yaml: no such file"),
+                         (["simulate", "config/step.yaml", "--controller", "pid"], "controller.type: value is 'pid'")):
+        p = run(*args)
+        assert p.returncode == 2
+        assert "Traceback" not in p.stderr
+        assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_paper_writes_report_results_and_figures(tmp_path):
+    out = tmp_path / "paper"
+    p = run("paper", "--out", str(out), "--duration", "0.6", "--jobs", "2")
+    assert p.returncode == 0, p.stderr
+    report = (out / "report.md").read_text()
+    for needle in ("Table 3", "Table 4", "Table 6", "## Verdicts", "Reading used"):
+        assert needle in report
+    verdicts = json.loads((out / "results.json").read_text())["verdicts"]
+    assert len(verdicts) >= 7
+    assert all(v["verdict"] in ("holds", "does not hold", "holds only under stated conditions", "holds only in part")
+               for v in verdicts)
+    for name in ("fig4_switching_step.png", "fig5_step_backstepping.png", "fig6_periodic_backstepping.png",
+                 "fig7_step_smc_pd.png", "fig8_periodic_smc_pd.png", "fig9_network.png", "fig10_step_table5.png",
+                 "fig11_periodic_table5.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG", name
+        assert f"]({name})" in report
+
+
+def test_docs_command_matches_committed_reference():
+    p = run("docs")
+    assert p.returncode == 0
+    with open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8") as stream:
+        assert p.stdout.rstrip("\n") == stream.read().rstrip("\n")

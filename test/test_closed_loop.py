@@ -1,0 +1,103 @@
+"""Closed-loop behaviour with the default reading (shipped configs, nothing tuned)."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from blfanbg_ros.controllers import CONTROLLERS
+from blfanbg_ros.metrics import run_metrics
+from blfanbg_ros.simulation import load_scenario, simulate
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER = ["step", "periodic", "step_table5", "periodic_table5"]
+UNSAT = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
+
+
+def scenario(name, both=None, controller=None):
+    over = None
+    if both or controller:
+        over = {"sim": dict(both or {}), "controller": dict(both or {}, **(controller or {}))}
+    return load_scenario(os.path.join(ROOT, "config", f"{name}.yaml"), over)
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_blf_keeps_outputs_inside_constraints_when_unsaturated(name):
+    """Section 4.2's guarantee, under its own assumption: the control law is applied in full."""
+    r = simulate(scenario(name, UNSAT), "blf_anbg", duration=2.0)
+    margin = np.minimum(r.q - r.y_min, r.y_max - r.q)
+    assert np.all(margin > 0.0)
+    assert np.all(np.abs(r.zeta) < 1.0)
+
+
+@pytest.mark.parametrize("name", PAPER)
+@pytest.mark.parametrize("controller", ["smc", "pd_gravity", "blf_rate_gain"])
+def test_baselines_stay_inside_constraints_at_20nm(name, controller):
+    r = simulate(scenario(name), controller, duration=2.0)
+    assert np.all(np.minimum(r.q - r.y_min, r.y_max - r.q) > 0.0)
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_saturation_breaks_the_barrier_guarantee(name):
+    """The finding the report states: at +-20 N*m, BLF-ANBG with Table 2 gains overshoots through y_max.
+
+    If this starts failing, the report's Section 4.2 verdict must be revisited.
+    """
+    r = simulate(scenario(name), "blf_anbg", duration=1.0)
+    assert np.min(r.y_max - r.q) < 0.0
+    assert np.max(np.abs(r.tau_sat)) <= 20.0
+
+
+def test_blf_anbg_rise_vs_big_gain_backstepping():
+    sc = scenario("step")
+    blf = run_metrics(simulate(sc, "blf_anbg", duration=2.0))
+    big = run_metrics(simulate(scenario("step", controller={"backstepping.preset": "big"}), "backstepping",
+                               duration=2.0))
+    for a, b in zip(blf.joints, big.joints):
+        assert a.rise_time_s == pytest.approx(b.rise_time_s, rel=0.05)
+        assert a.overshoot_rad < b.overshoot_rad
+
+
+def test_blf_anbg_settles_on_the_step():
+    r = simulate(scenario("step"), "blf_anbg", duration=3.0)
+    assert np.max(np.abs(r.e[r.t >= 2.0])) < 1e-4
+
+
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
+def test_three_link_chain_runs_every_controller(controller):
+    sc = load_scenario(os.path.join(ROOT, "config", "planar3_step.yaml"))
+    r = simulate(sc, controller, duration=0.3)
+    assert r.q.shape == (3000, 3)
+    for arr in (r.q, r.dq, r.tau, r.tau_sat, r.f_hat):
+        assert np.all(np.isfinite(arr))
+    assert np.all(np.abs(r.tau_sat) <= 20.0)
+    assert np.max(np.abs(r.q[-1] - r.q[0])) > 0.05  # the arm moved toward the step
+    m = run_metrics(r)
+    assert len(m.joints) == 3
+
+
+def test_six_link_chain_runs_blf_anbg():
+    n = 6
+    from blfanbg_ros import schema
+    over = {"joints": [f"j{i}" for i in range(n)], "arm.model": "planar_chain"}
+    for node in ("sim", "controller"):
+        for k, p in schema.params_for(node).items():
+            if p.type == "double_array" and ("size_of_joints<>", ()) in p.validation:
+                over[k] = [p.default[0]] * n
+    over["network.q_diag"] = [60.0] * (2 * n)
+    over["reference.amplitude"] = [0.0] * n
+    over["reference.frequency"] = [0.0] * n
+    over["reference.phase"] = [0.0] * n
+    over["reference.offset"] = [0.2] * n
+    sim = {k: v for k, v in over.items() if k in schema.params_for("sim")}
+    ctl = {k: v for k, v in over.items() if k in schema.params_for("controller")}
+    sc = load_scenario(os.path.join(ROOT, "config", "step.yaml"), {"sim": sim, "controller": ctl})
+    r = simulate(sc, "blf_anbg", duration=0.05)
+    assert r.q.shape[1] == n and np.all(np.isfinite(r.q))
+
+
+def test_simulation_is_deterministic():
+    a = simulate(scenario("periodic_table5"), "blf_anbg", duration=0.2)
+    b = simulate(scenario("periodic_table5"), "blf_anbg", duration=0.2)
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.f_hat, b.f_hat)

@@ -1,0 +1,64 @@
+"""Metric definitions against signals whose answers are known by hand."""
+
+import numpy as np
+import pytest
+
+from blfanbg_ros.metrics import jitter, overshoot, rise_time, run_metrics
+
+
+def test_rise_time_of_a_ramp():
+    t = np.arange(0, 2, 0.001)
+    q = np.clip(t, 0, 1)  # ramp from 0 to the unit step in 1 s
+    e = q - 1.0
+    # |e| <= 0.9 first at t = 0.1, |e| <= 0.1 first at t = 0.9
+    assert rise_time(t, e) == pytest.approx(0.8, abs=2e-3)
+    assert rise_time(t, np.zeros_like(t)) == 0.0
+    assert rise_time(t, np.full_like(t, -1.0)) is None
+
+
+def test_overshoot_opposite_side_only():
+    e = np.array([-1.0, -0.5, 0.2, 0.3, -0.05, 0.0])
+    assert overshoot(e) == pytest.approx(0.3)
+    assert overshoot(np.array([-1.0, -0.5, -0.1])) == 0.0
+    assert overshoot(np.array([0.5, 0.1, -0.2])) == pytest.approx(0.2)
+
+
+def test_jitter_removes_slow_trend():
+    dt = 1e-4
+    t = np.arange(0, 1, dt)
+    slow = 0.01 * t                               # slow drift, not jitter
+    fast = 0.001 * np.sign(np.cos(2 * np.pi * 500 * t + 0.1))  # 500 Hz, +-1 mrad chatter
+    j = jitter(slow + fast, int(0.05 / dt))
+    assert j == pytest.approx(0.002, rel=0.05)
+    assert jitter(slow, int(0.05 / dt)) < 1e-6
+
+
+class Fake:
+    def __init__(self):
+        self.t = np.arange(0, 3, 0.01)
+        n = len(self.t)
+        self.q_d = np.ones((n, 1))
+        self.q = np.minimum(self.t / 0.5, 1.0)[:, None] + 0.002 * (self.t > 2)[:, None]
+        self.y_min = np.full((n, 1), -0.2)
+        self.y_max = np.full((n, 1), 1.001)
+        self.tau = np.where(self.t < 0.5, 30.0, 0.0)[:, None]
+        self.tau_sat = np.clip(self.tau, -20, 20)
+        self.tau_min, self.tau_max = np.array([-20.0]), np.array([20.0])
+        self.f_true = np.ones((n, 1))
+        self.f_hat = np.zeros((n, 1))
+        self.joints, self.scenario, self.controller, self.dt = ["j"], "fake", "none", 0.01
+        self.duration = 3.0
+
+
+def test_run_metrics_on_known_signal():
+    m = run_metrics(Fake(), steady_start=2.0, jitter_window=0.05)
+    j = m.joints[0]
+    assert j.rise_time_s == pytest.approx(0.4, abs=0.011)
+    assert j.error_band_rad == pytest.approx(0.002)
+    assert j.min_margin_rad == pytest.approx(-0.001)  # 1.002 > y_max = 1.001
+    assert m.constraint_violated
+    assert j.saturated_fraction == pytest.approx(50 / 300, abs=1e-9)
+    assert j.peak_torque_nm == 20.0
+    assert j.network_error_rms_nm == pytest.approx(1.0)
+    d = m.as_dict()
+    assert set(d) == {"scenario", "controller", "duration_s", "dt_s", "constraint_violated", "joints"}

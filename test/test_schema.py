@@ -1,0 +1,126 @@
+"""The parameter schema: configs load, every rule names the parameter and the rule."""
+
+import glob
+import os
+
+import pytest
+import yaml
+
+from blfanbg_ros import schema
+from blfanbg_ros.schema import ConfigFileError, ParameterError, load_params_file, validate_params
+from blfanbg_ros.simulation import load_scenario
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIGS = sorted(glob.glob(os.path.join(ROOT, "config", "*.yaml")))
+
+
+def test_shipped_configs_exist_and_load():
+    names = {os.path.basename(p) for p in CONFIGS}
+    assert {"step.yaml", "periodic.yaml", "step_table5.yaml", "periodic_table5.yaml"} <= names
+    for path in CONFIGS:
+        blocks = load_params_file(path)
+        raw = yaml.safe_load(open(path))
+        assert set(raw) == {"blfanbg_sim", "blfanbg_controller"}
+        assert blocks["sim"]["joints"] == blocks["controller"]["joints"]
+
+
+def test_paper_values_in_configs():
+    s = load_params_file(os.path.join(ROOT, "config", "step_table5.yaml"))
+    assert s["sim"]["errors.inertia_scale"] == 0.15 and s["sim"]["errors.coriolis_scale"] == 0.25
+    assert s["sim"]["load.amplitude"] == [10.0, 10.0]
+    c = load_params_file(os.path.join(ROOT, "config", "periodic.yaml"))["controller"]
+    assert c["reference.amplitude"] == [0.8, 0.9] and c["bounds.lower.offset"] == [-1.1, -1.1]
+    assert c["gains.surface1.delta"] == [2000.0, 2000.0] and c["network.q_diag"] == [60.0] * 4
+
+
+@pytest.mark.parametrize("node,name,value,needle", [
+    ("controller", "gains.surface1.beta", [1.5, 0.5], "gains.surface1.beta: element 0 is 1.5, rule element_open_bounds<>: must be in (0, 1)"),
+    ("controller", "gains.surface2.zeta", [0.05, 0.0], "gains.surface2.zeta: element 1 is 0.0"),
+    ("controller", "gains.surface1.xi", [2500.0, 1800.0], "gains.surface1.delta: element 0 is 2000.0 and gains.surface1.xi is 2500.0, rule: delta > xi"),
+    ("controller", "gains.surface1.alpha", [0.0, 1.0], "gains.surface1.alpha: element 0 is 0.0, rule element_gt<>"),
+    ("controller", "network.psi", -1.0, "network.psi: value is -1.0, rule gt<>: must be > 0.0"),
+    ("controller", "network.q_diag", [60.0, 60.0, -1.0, 60.0], "network.q_diag: element 2 is -1.0"),
+    ("controller", "network.q_diag", [60.0, 60.0], "network.q_diag: has 2 elements, rule size_of_twice_joints<>"),
+    ("controller", "bounds.lower.offset", [1.5, -0.3], "rule: y_min(t) < y_max(t) for all t"),
+    ("sim", "torque.min", [30.0, -20.0], "torque.min: element 0 is 30.0 and torque.max is 20.0, rule: torque.min < torque.max"),
+    ("sim", "dt", 0.0, "dt: value is 0.0, rule gt<>: must be > 0.0"),
+    ("sim", "dt", 1, "dt: expected double, got integer 1 (write 1.0 for a double)"),
+    ("sim", "arm.link_masses", [0.5, 0.5, 0.5], "arm.link_masses: has 3 elements, rule size_of_joints<>: must have one per joint (2)"),
+    ("sim", "joints", ["a", "a"], "joints: 'a' appears twice, rule unique<>"),
+    ("sim", "joints", ["a", "b", "c"], "arm.link_masses: has 2 elements"),
+    ("sim", "drive.reading", "sideways", "drive.reading: value is 'sideways', rule one_of<>"),
+    ("sim", "friction.viscous", [float("nan"), 1.0], "friction.viscous: element 0 is nan, rule finite"),
+    ("controller", "gains.surface1.zeta", "0.5", "gains.surface1.zeta: expected double_array, got string '0.5'"),
+])
+def test_bad_values_name_parameter_and_rule(node, name, value, needle):
+    with pytest.raises(ParameterError) as exc:
+        validate_params(node, {name: value})
+    assert needle in str(exc.value)
+    assert isinstance(exc.value, ValueError)
+
+
+def test_unknown_and_misplaced_parameters():
+    with pytest.raises(ParameterError, match="gains.surface9.alpha: unknown parameter for blfanbg_controller"):
+        validate_params("controller", {"gains.surface9.alpha": [1.0, 1.0]})
+    with pytest.raises(ParameterError, match="belongs to the blfanbg_controller block"):
+        validate_params("sim", {"pd.kp": [1.0, 1.0]})
+
+
+def test_two_link_needs_two_joints():
+    over = {"joints": ["a", "b", "c"], "arm.link_masses": [1.0] * 3, "arm.link_lengths": [1.0] * 3}
+    for k, p in schema.params_for("sim").items():
+        if p.type == "double_array" and ("size_of_joints<>", ()) in p.validation and k not in over:
+            over[k] = [p.default[0]] * 3
+    with pytest.raises(ParameterError, match="two_link .eq. 51. has exactly 2 joints"):
+        validate_params("sim", over)
+    over["arm.model"] = "planar_chain"
+    assert validate_params("sim", over)["arm.model"] == "planar_chain"
+
+
+def write(tmp_path, text):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    return str(p)
+
+
+def test_bad_files_give_one_line_errors(tmp_path):
+    with pytest.raises(ConfigFileError, match="no such file"):
+        load_params_file(str(tmp_path / "missing.yaml"))
+    with pytest.raises(ConfigFileError, match=r"malformed YAML at line 3, column 1"):
+        load_params_file(write(tmp_path, "blfanbg_sim:\n  ros__parameters: [\n"))
+    with pytest.raises(ConfigFileError, match="not a ROS 2 params file"):
+        load_params_file(write(tmp_path, "- 1\n- 2\n"))
+    with pytest.raises(ConfigFileError, match="has no ros__parameters"):
+        load_params_file(write(tmp_path, "blfanbg_sim:\n  dt: 0.1\n"))
+    with pytest.raises(ConfigFileError, match="unknown node block 'other'"):
+        load_params_file(write(tmp_path, "other:\n  ros__parameters: {}\n"))
+
+
+def test_wildcard_block_and_node_block_override(tmp_path):
+    path = write(tmp_path, "/**:\n  ros__parameters:\n    dt: 0.001\n    pd:\n      kp: [5.0, 5.0]\n"
+                           "blfanbg_controller:\n  ros__parameters:\n    pd:\n      kp: [7.0, 7.0]\n")
+    b = load_params_file(path)
+    assert b["sim"]["dt"] == 0.001 and b["controller"]["dt"] == 0.001
+    assert b["controller"]["pd.kp"] == [7.0, 7.0]
+
+
+def test_blocks_must_agree_on_joints_and_dt(tmp_path):
+    path = write(tmp_path, "blfanbg_sim:\n  ros__parameters:\n    dt: 0.001\nblfanbg_controller:\n  ros__parameters: {}\n")
+    with pytest.raises(ParameterError, match="dt: blfanbg_sim has 0.001 but blfanbg_controller has 0.0001"):
+        load_params_file(path)
+
+
+def test_start_outside_bounds_rejected():
+    with pytest.raises(ParameterError, match=r"initial.position: element 0 is -0.5 .* rule: the start must lie strictly inside"):
+        load_scenario(os.path.join(ROOT, "config", "step.yaml"), {"sim": {"initial.position": [-0.5, 0.0]}})
+
+
+def test_schema_entries_are_complete():
+    for name, p in schema.load_schema().items():
+        assert p.description and p.nodes, name
+        schema.validate_value(name, p.default, len(schema.load_schema()["joints"].default))
+
+
+def test_generated_docs_are_current():
+    with open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8") as stream:
+        assert stream.read() == schema.render_docs(), "run `make docs` (blfanbg docs --out docs/parameters.md)"
