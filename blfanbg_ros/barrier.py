@@ -2,8 +2,9 @@
 
 Guards: eqs 28 and 33 blow up as |zeta| -> 1.  Where the error reaches or
 passes a barrier (or the reference itself leaves the bounds, y_a <= 0 or
-y_b <= 0), denominators are floored at ``BARRIER_FLOOR * y^2`` (and y at
-``WIDTH_FLOOR``), so everything stays finite; :func:`barrier_state` reports
+y_b <= 0), the denominator y^2 - e^2 is floored at ``floor * y^2``
+(parameter ``blf.barrier_floor``, default 1e-6, so eta <= 1e6 / y^2) and y at
+``WIDTH_FLOOR``; everything stays finite, and :func:`barrier_state` reports
 the breach so callers can log it.
 """
 
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-BARRIER_FLOOR = 1e-6   # 1, relative floor on 1 - zeta^2
+BARRIER_FLOOR = 1e-6   # 1, default relative floor on 1 - zeta^2 (blf.barrier_floor)
 WIDTH_FLOOR = 1e-9     # rad, floor on y_a, y_b
 
 
@@ -41,7 +42,7 @@ def blf_value(zeta: float) -> float:
     return 0.5 * math.log(1.0 / (1.0 - zeta * zeta))
 
 
-def eta_coefficient(e1: float, y_a: float, y_b: float) -> float:
+def eta_coefficient(e1: float, y_a: float, y_b: float, floor: float = BARRIER_FLOOR) -> float:
     """The eq. 33 cross-term coefficient used as eta in eq. 34.
 
     ``(1 - lambda) / (y_a^2 - e1^2) + lambda / (y_b^2 - e1^2)``, the partial
@@ -49,7 +50,7 @@ def eta_coefficient(e1: float, y_a: float, y_b: float) -> float:
     """
     y = y_b if e1 > 0.0 else y_a
     y = max(y, WIDTH_FLOOR)
-    return 1.0 / max(y * y - e1 * e1, BARRIER_FLOOR * y * y)
+    return 1.0 / max(y * y - e1 * e1, floor * y * y)
 
 
 def k_bar(y_a: float, dy_a: float, y_b: float, dy_b: float, a: float) -> float:
@@ -60,8 +61,8 @@ def k_bar(y_a: float, dy_a: float, y_b: float, dy_b: float, a: float) -> float:
 
 
 def barrier_state(e1: float, x_d: float, dx_d: float, y_min: float, dy_min: float, y_max: float, dy_max: float,
-                  a: float) -> BarrierState:
+                  a: float, floor: float = BARRIER_FLOOR) -> BarrierState:
     y_a, dy_a, y_b, dy_b = barrier_widths(x_d, dx_d, y_min, dy_min, y_max, dy_max)
     breached = y_a <= 0.0 or y_b <= 0.0 or not (-y_a < e1 < y_b)
     zeta = transform(e1, max(y_a, WIDTH_FLOOR), max(y_b, WIDTH_FLOOR))
-    return BarrierState(y_a, y_b, zeta, eta_coefficient(e1, y_a, y_b), k_bar(y_a, dy_a, y_b, dy_b, a), breached)
+    return BarrierState(y_a, y_b, zeta, eta_coefficient(e1, y_a, y_b, floor), k_bar(y_a, dy_a, y_b, dy_b, a), breached)

@@ -45,7 +45,8 @@ class Diagnostics:
     zeta: List[float]           # 1, eq. 27 (0 without a barrier)
     barrier_margin: List[float]  # rad, min(q - y_min, y_max - q); < 0 is a violation
     f_hat: List[float]          # N*m, network estimate (0 without one)
-    breached: bool              # some |zeta| >= 1
+    breached: bool              # some |zeta| >= 1 (the barrier terms were floored, see barrier.py)
+    fault: str = ""             # non-empty when the step fell back to a safe torque (see Controller.step)
 
 
 @dataclass
@@ -59,7 +60,12 @@ def _margins(q: Sequence[float], bounds: BoundsSample) -> List[float]:
 
 
 def _sign(x: float) -> float:
-    return (x > 0.0) - (x < 0.0)
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+def _finite(values) -> bool:
+    isfinite = math.isfinite
+    return all(isfinite(v) for v in values)
 
 
 class Controller:
@@ -79,10 +85,43 @@ class Controller:
 
     def step(self, t: float, q: Sequence[float], dq: Sequence[float], ref: RefSample,
              bounds: BoundsSample) -> ControlOutput:
-        tau, diag = self.command(t, q, dq, ref, bounds)
+        """One control period.  The output is always finite and inside [tau_min, tau_max].
+
+        Non-finite inputs (or a math error on absurd ones) leave the controller's
+        state (network weights, memories) untouched and return the safe torque
+        (0 clipped into the limits); a
+        non-finite command from finite but extreme inputs is replaced entry by
+        entry (+inf -> tau_max, -inf -> tau_min, nan -> safe).  ``diag.fault``
+        says which happened.
+        """
+        if not (math.isfinite(t) and _finite(q) and _finite(dq) and _finite(ref.x_d) and _finite(ref.dx_d)
+                and _finite(ref.ddx_d) and _finite(bounds.y_min) and _finite(bounds.y_max)
+                and _finite(bounds.dy_min) and _finite(bounds.dy_max)):
+            return self._safe_output(q, bounds, "non-finite input")
+        try:
+            tau, diag = self.command(t, q, dq, ref, bounds)
+        except (ArithmeticError, ValueError):  # e.g. cos(inf) from finite but absurd angles
+            return self._safe_output(q, bounds, "numeric error")
+        if not _finite(tau):
+            lo, hi = self.drive.tau_min, self.drive.tau_max
+            tau = [v if math.isfinite(v) else (hi[i] if v > 0 else (lo[i] if v < 0 else self._safe(i)))
+                   for i, v in enumerate(tau)]
+            diag.tau = tau
+            diag.fault = "non-finite command replaced"
         tau_sat = self.drive.saturate(tau)
         self.after_step(tau_sat)
         return ControlOutput(tau_sat, diag)
+
+    def _safe(self, i: int) -> float:
+        return min(max(0.0, self.drive.tau_min[i]), self.drive.tau_max[i])
+
+    def _safe_output(self, q, bounds, fault: str) -> ControlOutput:
+        n = self.n
+        tau = [self._safe(i) for i in range(n)]
+        zeros = [0.0] * n
+        margins = [m if math.isfinite(m) else 0.0 for m in _margins(q, bounds)]
+        diag = Diagnostics(list(tau), zeros, zeros, zeros, zeros, zeros, zeros, zeros, margins, zeros, False, fault)
+        return ControlOutput(tau, diag)
 
     def command(self, t, q, dq, ref, bounds):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -117,14 +156,21 @@ class BlfController(Controller):
         self.widths = tuple(params["network.widths"])
         self.e2_rate = params["controller.e2_rate"]
         self.x2d_rate = params["controller.x2d_rate"]
+        self.weight_limit = params["network.weight_limit"]  # N*m, 0 = no projection
+        self.leakage = params["network.leakage"]            # 1/s, sigma-modification, 0 = paper's eq. 17
+        self.barrier_floor = params["blf.barrier_floor"]
         super().__init__(params, drive)
 
     def reset(self) -> None:
-        w0 = self.params["network.initial_weight"]
-        self.weights = [[w0] * self.n for _ in self.centers]  # N*m, K x n
+        self.reset_network()
         self._e2_prev: Optional[List[float]] = None
         self._x2d_prev: Optional[List[float]] = None
         self._tau_prev: Optional[List[float]] = None
+
+    def reset_network(self) -> None:
+        """Set w_hat back to network.initial_weight (the nodes expose this as a service)."""
+        w0 = self.params["network.initial_weight"]
+        self.weights = [[w0] * self.n for _ in self.centers]  # N*m, K x n
 
     def network_estimate(self, e1: Sequence[float], de1: Sequence[float]) -> List[float]:
         if not self.use_network:
@@ -139,7 +185,7 @@ class BlfController(Controller):
         breached = False
         for i in range(n):
             b = barrier.barrier_state(e1[i], ref.x_d[i], ref.dx_d[i], bounds.y_min[i], bounds.dy_min[i],
-                                      bounds.y_max[i], bounds.dy_max[i], self.a)
+                                      bounds.y_max[i], bounds.dy_max[i], self.a, self.barrier_floor)
             breached |= b.breached
             kb[i], zeta[i], eta[i] = b.k_bar, b.zeta, b.eta
             dk1[i] = scheduled_gain(self.schedule, e1[i], de1[i], self.s1, i)
@@ -190,11 +236,16 @@ class BlfController(Controller):
             _, p12, p22 = rbf.lyapunov_2x2(a, b, q[j], q[n + j])
             zpb[j] = p12 * e1[j] + p22 * de1[j]
         rate = rbf.weight_rate(h, zpb, self.psi)
-        dt = self.dt
+        if not (_finite(zpb) and _finite(h)):
+            return  # never let a bad sample corrupt the weights
+        dt, leak, limit = self.dt, self.leakage * self.psi, self.weight_limit
         for k, row in enumerate(self.weights):
             rk = rate[k]
             for j in range(n):
-                row[j] += dt * rk[j]
+                w = row[j] + dt * (rk[j] - leak * row[j])
+                if limit > 0.0:
+                    w = limit if w > limit else (-limit if w < -limit else w)  # projection onto the box
+                row[j] = w
 
     def after_step(self, tau_sat):
         self._tau_prev = tau_sat

@@ -549,6 +549,16 @@ blf.a:
   validation:
     gt<>: [0.0]
 
+blf.barrier_floor:
+  type: double
+  default_value: 0.000001
+  unit: "1"
+  description: "Guard (ours): where |zeta| -> 1 or the output leaves the constraints, y^2 - e1^2 in eq. 33/34 is floored at this fraction of y^2, so eta stays finite (<= 1/(floor y^2)); the breach is reported."
+  nodes: [controller]
+  validation:
+    gt<>: [0.0]
+    lt<>: [1.0]
+
 network.psi:
   type: double
   default_value: 10.0
@@ -596,6 +606,24 @@ network.initial_weight:
   nodes: [controller]
   read_only: true
   validation: {}
+
+network.weight_limit:
+  type: double
+  default_value: 100.0
+  unit: N*m
+  description: "Guard (ours): after each update every weight is projected onto [-limit, limit]; 0 disables it. The paper's runs stay far inside it."
+  nodes: [controller]
+  validation:
+    gt_eq<>: [0.0]
+
+network.leakage:
+  type: double
+  default_value: 0.0
+  unit: 1/s
+  description: "Guard (ours): sigma-modification, w_hat' = psi (h z^T P B - leakage w_hat); 0 is the paper's eq. 17."
+  nodes: [controller]
+  validation:
+    gt_eq<>: [0.0]
 
 backstepping.preset:
   type: string

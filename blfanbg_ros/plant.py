@@ -78,9 +78,10 @@ class Drive:
         return out
 
     def saturate(self, tau: Sequence[float]) -> Vector:
-        """tau_s of eq. 9."""
+        """tau_s of eq. 9.  A NaN entry (no comparison holds) becomes 0 clipped into the limits."""
         lo, hi = self.tau_min, self.tau_max
-        return [hi[i] if t >= hi[i] else (lo[i] if t <= lo[i] else t) for i, t in enumerate(tau)]
+        return [hi[i] if t >= hi[i] else (lo[i] if t <= lo[i] else
+                (t if t == t else min(max(0.0, lo[i]), hi[i]))) for i, t in enumerate(tau)]
 
 
 def unexecuted_torque(tau: Sequence[float], tau_s: Sequence[float]) -> Vector:

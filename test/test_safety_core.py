@@ -1,0 +1,88 @@
+"""Core guards: any state in, a finite saturated torque out; weights stay bounded; barrier stays finite."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from blfanbg_ros import barrier
+from blfanbg_ros.controllers import CONTROLLERS, make_controller
+from blfanbg_ros.references import BoundsSample, RefSample
+from blfanbg_ros.schema import validate_params
+from blfanbg_ros.simulation import load_scenario, simulate
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PARAMS = validate_params("controller", {})
+anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                     st.floats(min_value=-1e3, max_value=1e3))
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
+
+
+def pair(elem):
+    return st.lists(elem, min_size=2, max_size=2)
+
+
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(t=anything, q=pair(anything), dq=pair(anything), xd=pair(finite), lo=pair(finite))
+def test_any_state_gives_finite_saturated_torque(name, t, q, dq, xd, lo):
+    ctl = make_controller(PARAMS, name)
+    ref = RefSample(xd, [0.0, 0.0], [0.0, 0.0])
+    bnd = BoundsSample(lo, [0.0, 0.0], [v + 1.0 for v in lo], [0.0, 0.0])
+    weights_before = [list(r) for r in getattr(ctl, "weights", [])]
+    for _ in range(3):
+        out = ctl.step(t, q, dq, ref, bnd)
+        assert all(math.isfinite(v) for v in out.tau_sat)
+        assert all(-20.0 <= v <= 20.0 for v in out.tau_sat)
+        assert all(math.isfinite(v) for v in out.diag.f_hat)
+    inputs_ok = all(math.isfinite(v) for v in [t] + q + dq)
+    if not inputs_ok:
+        assert out.diag.fault == "non-finite input"
+    if out.diag.fault in ("non-finite input", "numeric error"):
+        assert getattr(ctl, "weights", []) == weights_before  # a bad sample never touches the weights
+    for row in getattr(ctl, "weights", []):
+        assert all(math.isfinite(w) and abs(w) <= 100.0 for w in row)
+
+
+def test_weight_projection_and_leakage():
+    ref = RefSample([0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+    bnd = BoundsSample([-1.0, -1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0])
+    base = {"reference.offset": [0.0, 0.0], "network.psi": 1e9, "network.centers": [0.0], "network.widths": [5.0]}
+    limited = make_controller(validate_params("controller", dict(base, **{"network.weight_limit": 3.0})), "blf_anbg")
+    free = make_controller(validate_params("controller", dict(base, **{"network.weight_limit": 0.0})), "blf_anbg")
+    for k in range(50):
+        limited.step(k * 1e-4, [0.5, -0.5], [2.0, -2.0], ref, bnd)
+        free.step(k * 1e-4, [0.5, -0.5], [2.0, -2.0], ref, bnd)
+    assert limited.weights[0] == [3.0, -3.0]        # projected onto the box
+    assert abs(free.weights[0][0]) > 3.0            # without the guard it leaves it
+    leaky = make_controller(validate_params("controller", dict(base, **{"network.psi": 10.0, "network.leakage": 50.0,
+                                                                      "network.initial_weight": 1.0})), "blf_anbg")
+    for k in range(200):
+        leaky.step(k * 1e-4, [0.0, 0.0], [0.0, 0.0], ref, bnd)  # z = 0: only leakage acts
+    assert 0.0 < leaky.weights[0][0] < math.exp(-10 * 50 * 0.02) * 1.01
+    leaky.reset_network()
+    assert leaky.weights == [[1.0, 1.0]]
+
+
+def test_weight_limit_never_binds_in_paper_runs():
+    r = simulate(load_scenario(os.path.join(ROOT, "config", "step_table5.yaml")), "blf_anbg", duration=1.0)
+    assert np.max(np.abs(r.f_hat)) < 1.0
+
+
+@pytest.mark.parametrize("e", [0.4999999, 0.5, 0.5000001, 3.0, -1.3, -50.0])
+def test_barrier_terms_finite_at_and_beyond_the_bound(e):
+    s = barrier.barrier_state(e, 1.0, 0.0, -0.3, 0.0, 1.5, 0.0, 1.0, 1e-6)
+    assert math.isfinite(s.eta) and s.eta <= 1.0 / (1e-6 * min(s.y_a, s.y_b) ** 2) + 1e-9
+    assert s.breached == (not -s.y_a < e < s.y_b)
+
+
+def test_controller_near_bound_is_finite_and_reports_breach():
+    ctl = make_controller(PARAMS, "blf_anbg")
+    ref = RefSample([1.0, 1.0], [0.0, 0.0], [0.0, 0.0])
+    bnd = BoundsSample([-0.3, -0.3], [0.0, 0.0], [1.5, 1.5], [0.0, 0.0])
+    out = ctl.step(0.0, [1.5, 1.7], [0.0, 0.0], ref, bnd)  # joint 1 at y_max, joint 2 beyond it
+    assert out.diag.breached and all(math.isfinite(v) for v in out.tau_sat)
+    assert out.tau_sat == [-20.0, -20.0]
