@@ -342,6 +342,55 @@ def cdr_end(data: bytes, msgtype: str) -> int:
     raise BagError(f"cdr_end: unsupported type {msgtype}")
 
 
+class CdrTrimmer:
+    """Cut a serialized message to its CDR end (see :func:`cdr_end`), cached per message length.
+
+    Messages of one topic from one publisher share a layout, so the end
+    found for a length is reused while the structural bytes (sequence and
+    string lengths) match; anything else is parsed again.  Types it does not
+    know pass through unchanged.
+    """
+
+    def __init__(self, msgtype: str) -> None:
+        self.msgtype = msgtype
+        self.known = msgtype in ("sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock",
+                                 "std_msgs/msg/Float64MultiArray")
+        self._cache: Dict[int, Tuple[int, List[Tuple[int, int]], List[bytes]]] = {}
+        self.trimmed = 0
+
+    def __call__(self, data):
+        if not self.known:
+            return data
+        n = len(data)
+        hit = self._cache.get(n)
+        if hit is not None:
+            end, ranges, expect = hit
+            if all(data[a:b] == e for (a, b), e in zip(ranges, expect)):
+                if end < n:
+                    self.trimmed += 1
+                    return data[:end]
+                return data
+        try:
+            end, ranges = self._layout(data)
+        except (BagError, struct.error, ValueError):
+            return data  # not ours to judge: keep the bytes as received
+        self._cache[n] = (end, ranges, [bytes(data[a:b]) for a, b in ranges])
+        if end < n:
+            self.trimmed += 1
+            return data[:end]
+        return data
+
+    def _layout(self, data):
+        if self.msgtype == "rosgraph_msgs/msg/Clock":
+            _check_le(data)
+            return 12, []
+        if self.msgtype == "std_msgs/msg/Float64MultiArray":
+            return _parse_f64_multi_array(data)[-1], [(4, 8)]
+        marks: List[Tuple[int, int]] = []
+        end = _parse_joint_state(data, marks)[-1]
+        return end, marks
+
+
 def _rd_u32(data, pos, marks=None):
     pos += (-(pos - 4)) % 4
     if marks is not None:
@@ -478,6 +527,7 @@ class _Channel:
     count: int = 0
     seq: int = 0
     index: List[int] = field(default_factory=list)   # flat (log_time, offset) pairs of the open chunk
+    trim: Optional[Callable] = None
 
 
 def _compressor(kind: str) -> Callable[[bytes], bytes]:
@@ -618,8 +668,12 @@ class BagWriter:
     # -- topics and records
 
     def add_topic(self, topic: str, msgtype: str, offered_qos: Optional[List[Dict]] = None,
-                  type_hash: Optional[str] = None, definition: Optional[str] = None) -> int:
-        """Register a topic (channel + schema); returns the channel id. Idempotent per topic."""
+                  type_hash: Optional[str] = None, definition: Optional[str] = None, trim: bool = False) -> int:
+        """Register a topic (channel + schema); returns the channel id. Idempotent per topic.
+
+        ``trim=True`` cuts each message to its CDR end before writing (for
+        bytes from rclpy or DDS, which may carry Fast CDR's over-estimate).
+        """
         if topic in self._by_topic:
             return self._by_topic[topic].id
         from mcap.records import Channel, Schema
@@ -634,7 +688,8 @@ class BagWriter:
             self._guard(self._raw_write, rb.end())
         qos = list(offered_qos) if offered_qos is not None else default_offered_qos(topic)
         th = type_hash if type_hash is not None else type_description_hash(msgtype)
-        ch = _Channel(len(self._channels) + 1, topic, msgtype, self._schemas[msgtype], qos, th)
+        ch = _Channel(len(self._channels) + 1, topic, msgtype, self._schemas[msgtype], qos, th,
+                      trim=CdrTrimmer(msgtype) if trim else None)
         self._channels[ch.id] = ch
         self._by_topic[topic] = ch
         rb = _rb()
@@ -674,6 +729,8 @@ class BagWriter:
             self.dropped += 1
             return False
         ch = self._channels[channel]
+        if ch.trim is not None:
+            data = ch.trim(data)
         buf = self._chunk
         if not buf:
             self._chunk_start = self._chunk_end = log_time

@@ -1,0 +1,47 @@
+"""``blfanbg replay DIR``: republish a bag with its original timing (see replay_node)."""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_arguments(p) -> None:
+    p.add_argument("bag", help="bag directory (rosbag2 layout, MCAP)")
+    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1: as recorded)")
+    p.add_argument("--clock", type=float, nargs="?", const=40.0, default=0.0, metavar="HZ",
+                   help="publish /clock from the bag's time at HZ (wall clock, default 40 Hz if given "
+                        "without a value); the bag's own /clock is then not republished")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+
+
+def run(args) -> int:
+    from . import bag as B
+    if args.rate <= 0:
+        print(f"blfanbg replay: error: --rate {args.rate} must be > 0", file=sys.stderr)
+        return 2
+    try:
+        B.bag_info(args.bag)
+    except B.BagError as exc:
+        print(f"blfanbg replay: error: {exc}", file=sys.stderr)
+        return 2
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from .replay_node import ReplayNode
+    rclpy.init()
+    node = None
+    try:
+        node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock, loop=args.loop, topics=args.topics)
+        n = node.play()
+        print(f"published {n} messages", file=sys.stderr)
+        return 0
+    except B.BagError as exc:
+        print(f"blfanbg replay: error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,280 @@
+"""``blfanbg_recorder``: record the run's topics into a rosbag2 (MCAP) bag.
+
+Parameters
+
+* ``output`` (string): bag directory (default ``blfanbg_YYYY_MM_DD-HH_MM_SS``
+  in the working directory, like ``ros2 bag record``); it must not hold a bag.
+* ``topics`` (string array): what to record, default ``topics.RECORDED``.
+* ``compression`` (string): MCAP chunk compression, ``zstd`` (default),
+  ``lz4`` or ``none``.
+* ``log_time`` (string): ``sim`` (default) stores each message at its sim
+  time (header stamp or Clock value; header-less messages get the latest sim
+  time seen), ``receive`` at the wall-clock receive time as rosbag2 does.
+  publish_time is always the publisher's DDS source timestamp (wall clock).
+* ``depth`` (integer): keep-last depth of every subscription (default 20000:
+  seconds of buffering at lockstep rates, so a busy disk never drops).
+* ``params_file`` (string): a params file whose two node blocks go into the
+  manifest at once; without it the recorder asks ``/blfanbg_sim`` and
+  ``/blfanbg_controller`` for their parameters when they appear.
+
+Subscriptions are raw (serialized CDR is written unchanged) and made at start
+for every topic, whether or not it is published yet; the types come from
+``topics.TYPES``.  The bag writer runs on its own thread behind a queue, so a
+DDS callback never waits on the disk.  SIGINT or SIGTERM stops spinning,
+takes what is still queued in the subscriptions, drains the writer and
+finalises the bag (summary, metadata.yaml); the per-topic counts are logged.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import signal
+import struct
+import threading
+import time
+from typing import Dict, List, Optional
+
+import rclpy
+import rclpy.signals
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import bag as B
+from . import topics as T
+
+NODE_NAME = "blfanbg_recorder"
+PARAM_NODES = ("blfanbg_sim", "blfanbg_controller")
+
+
+def message_class(msgtype: str):
+    pkg, ns, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def subscription_qos(depth: int, reliable: bool = True) -> QoSProfile:
+    """Keep-last ``depth``, volatile; reliable unless a publisher offers only best effort."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        default_out = time.strftime("blfanbg_%Y_%m_%d-%H_%M_%S")
+        self.declare_parameter("output", default_out)
+        self.declare_parameter("topics", list(T.RECORDED))
+        self.declare_parameter("compression", "zstd")
+        self.declare_parameter("log_time", "sim")
+        self.declare_parameter("depth", 20000)
+        self.declare_parameter("params_file", "")
+        self.output = self.get_parameter("output").value or default_out
+        self.topic_names: List[str] = list(self.get_parameter("topics").value or T.RECORDED)
+        compression = self.get_parameter("compression").value or "zstd"
+        self.log_time_mode = self.get_parameter("log_time").value
+        if self.log_time_mode not in ("sim", "receive"):
+            raise B.BagError(f"log_time: {self.log_time_mode!r} is not 'sim' or 'receive'")
+        depth = int(self.get_parameter("depth").value)
+        unknown = [t for t in self.topic_names if t not in T.TYPES]
+        if unknown:
+            raise B.BagError(f"topics: {', '.join(unknown)} not in the topic contract (topics.TYPES)")
+
+        self._manifest: Optional[Dict[str, str]] = None
+        params_file = self.get_parameter("params_file").value
+        if params_file:
+            from .schema import load_params_file
+            blocks = load_params_file(params_file)
+            self._manifest = B.build_manifest(blocks["sim"], blocks["controller"],
+                                              scenario=os.path.splitext(os.path.basename(params_file))[0],
+                                              source="blfanbg_recorder (params_file)")
+        self._error_logged = False
+        writer = B.BagWriter(self.output, compression=compression, chunk_interval=1.0,
+                             manifest=self._manifest, on_error=self._on_writer_error,
+                             custom_data={"blfanbg.version": B.__version__, "blfanbg.log_time": self.log_time_mode})
+        self.bag_dir = writer.path
+        self.received: Dict[str, int] = {t: 0 for t in self.topic_names}
+        self._qos_known = set()
+        self._last_sim = 0
+        self._stamped = {}
+        channels = {}
+        for topic in self.topic_names:
+            channels[topic] = writer.add_topic(topic, T.TYPES[topic], trim=True)
+        self.writer = B.ThreadedBagWriter(writer)
+        put = self.writer.put
+        receive_mode = self.log_time_mode == "receive"
+        unpack = struct.Struct("<iI").unpack_from
+        self._subs = []
+        self._sub_of: Dict[str, object] = {}
+        self._callbacks = {}
+        self._depth = depth
+        for topic in self.topic_names:
+            msgtype = T.TYPES[topic]
+            ch = channels[topic]
+            stamped = msgtype in B._STAMPED
+            counts = self.received
+
+            def cb(data, info, ch=ch, stamped=stamped, topic=topic):
+                if receive_mode:
+                    lt = info["received_timestamp"]
+                elif stamped and len(data) >= 12:
+                    sec, nsec = unpack(data, 4)
+                    lt = sec * 1_000_000_000 + nsec
+                    if lt > self._last_sim:
+                        self._last_sim = lt
+                else:
+                    lt = self._last_sim
+                put((ch, data, lt, info["source_timestamp"], info["publication_sequence_number"] & 0xFFFFFFFF))
+                counts[topic] += 1
+
+            self._callbacks[topic] = cb
+            sub = self.create_subscription(message_class(msgtype), topic, cb, subscription_qos(depth), raw=True)
+            self._subs.append(sub)
+            self._sub_of[topic] = sub
+        self._param_clients = {}
+        self._param_results: Dict[str, Dict] = {}
+        self._pending = {}
+        self._discovery = self.create_timer(0.5, self._discover)
+        self.get_logger().info(f"recording {len(self.topic_names)} topics to {self.bag_dir} "
+                               f"({compression}, log_time={self.log_time_mode})")
+
+    # -- discovery: offered QoS for metadata, parameters for the manifest
+
+    def _discover(self) -> None:
+        for topic in self.topic_names:
+            if topic in self._qos_known:
+                continue
+            infos = [i for i in self.get_publishers_info_by_topic(topic) if i.node_name != NODE_NAME]
+            if infos:
+                profiles = [B.qos_from_rclpy(i.qos_profile) for i in infos]
+                self.writer.call(lambda w, t, p: w.set_offered_qos(t, p), topic, profiles)
+                self._qos_known.add(topic)
+                if any(p["reliability"] == "best_effort" for p in profiles):
+                    self._resubscribe(topic, reliable=False)
+        if self._manifest is None:
+            self._fetch_params()
+
+    def _resubscribe(self, topic: str, reliable: bool) -> None:
+        """Like rosbag2: a reliable reader would not match a best-effort writer, so read best effort."""
+        old = self._sub_of[topic]
+        self.drain()
+        new = self.create_subscription(message_class(T.TYPES[topic]), topic, self._callbacks[topic],
+                                       subscription_qos(self._depth, reliable), raw=True)
+        self._subs[self._subs.index(old)] = new
+        self._sub_of[topic] = new
+        self.destroy_subscription(old)
+        self.get_logger().info(f"{topic}: a publisher offers best effort; subscribed best effort")
+
+    def _fetch_params(self) -> None:
+        from rclpy.parameter import parameter_value_to_python
+        from rclpy.parameter_client import AsyncParameterClient
+        names = {n for n, _ in self.get_node_names_and_namespaces()}
+        for node in PARAM_NODES:
+            if node in self._param_results or node not in names:
+                continue
+            client = self._param_clients.get(node)
+            if client is None:
+                client = self._param_clients[node] = AsyncParameterClient(self, node)
+            state = self._pending.get(node)
+            if state is None:
+                if client.services_are_ready():
+                    self._pending[node] = ("list", client.list_parameters([], 0))
+            elif state[0] == "list" and state[1].done():
+                res = state[1].result()
+                pnames = [n for n in res.result.names if n != "use_sim_time"] if res else []
+                self._pending[node] = ("get", client.get_parameters(pnames), pnames)
+            elif state[0] == "get" and state[1].done():
+                res = state[1].result()
+                values = {}
+                if res is not None:
+                    for n, v in zip(state[2], res.values):
+                        values[n] = parameter_value_to_python(v)
+                self._param_results[node] = values
+        if all(n in self._param_results for n in PARAM_NODES):
+            sim, ctrl = self._param_results["blfanbg_sim"], self._param_results["blfanbg_controller"]
+            self._manifest = B.build_manifest(sim, ctrl, source="blfanbg_recorder (node parameters)")
+            self.writer.call(lambda w, m: w.add_metadata(B.MANIFEST_NAME, m), self._manifest)
+            custom = {"blfanbg.controller": self._manifest["controller"],
+                      "blfanbg.params_sha256": self._manifest["params_sha256"]}
+            self.writer.call(lambda w, c: w.custom_data.update(c), custom)
+            self.get_logger().info(f"manifest: parameters of {', '.join(PARAM_NODES)} "
+                                   f"(sha256 {self._manifest['params_sha256'][:12]})")
+
+    def _on_writer_error(self, message: str) -> None:
+        if not self._error_logged:
+            self._error_logged = True
+            self.get_logger().error(message)
+
+    # -- shutdown
+
+    def drain(self) -> int:
+        """Take every message the subscriptions hold now, without the executor."""
+        taken = 0
+        for sub in self._subs:
+            cb = sub.callback
+            handle = sub.handle
+            take = handle.take_message
+            msg_type = sub.msg_type
+            try:
+                with handle:
+                    while True:
+                        r = take(msg_type, True)
+                        if r is None:
+                            break
+                        cb(r[0], r[1])
+                        taken += 1
+            except Exception:  # noqa: BLE001 - a handle already gone has nothing to give
+                continue
+        return taken
+
+    def finish(self) -> Dict:
+        """Drain, close the bag, log per-topic counts; returns the bag metadata."""
+        self._discovery.cancel()
+        self.drain()
+        meta = self.writer.close()
+        w = self.writer.writer
+        written = w.counts()
+        lines = [f"  {t}: {written.get(t, 0)} written / {self.received[t]} received" for t in self.topic_names]
+        status = f" FAILED: {w.error} ({w.dropped} dropped)" if w.error else ""
+        self.get_logger().info(f"bag {self.bag_dir}: {meta['message_count']} messages{status}\n" + "\n".join(lines)
+                               + f"\n  writer backlog peak: {self.writer.max_backlog}")
+        return meta
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = None
+    try:
+        try:
+            node = RecorderNode()
+        except B.BagError as exc:
+            rclpy.logging.get_logger(NODE_NAME).error(str(exc))
+            raise SystemExit(2)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # Spin in slices so a signal (which only sets `stop`) is seen within 0.1 s.  Each wake-up
+        # then takes everything the subscriptions hold directly: the executor's per-callback cost
+        # (a wait set rebuilt per message) would cap recording far below lockstep rates.
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+            node.drain()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.finish()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

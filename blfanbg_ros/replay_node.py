@@ -1,0 +1,159 @@
+"""``blfanbg_replay``: republish a recorded bag with its original timing.
+
+Messages go out as the serialized bytes stored in the bag (raw publishers:
+``Publisher.publish(bytes)`` is rclpy's raw publish), in log_time order,
+message k at ``start + (log_time_k - log_time_0) / rate`` on the wall clock.
+With ``clock`` > 0, /clock is published at that many Hz (wall time) carrying
+the playback position in bag time, like ``ros2 bag play --clock``, and the
+bag's own /clock messages are not republished.  A publisher that cannot keep
+up (Python publishes some 30k messages/s) falls behind rather than dropping.
+
+Parameters (``replay_node --ros-args -p bag:=DIR ...``): ``bag`` (string),
+``rate`` (double, 1.0), ``clock`` (double Hz, 0 = off), ``loop`` (bool),
+``topics`` (string array, empty = all).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Dict, List, Optional, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import bag as B
+from . import topics as T
+from .recorder_node import message_class
+
+NODE_NAME = "blfanbg_replay"
+
+
+def publisher_qos(offered: List[Dict]) -> QoSProfile:
+    """The recorded offer (reliability, durability), keep-last 1000 so a burst is not cut."""
+    p = offered[0] if offered else {}
+    reliable = p.get("reliability", "reliable") != "best_effort"
+    transient = p.get("durability") == "transient_local"
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+class ReplayNode(Node):
+    def __init__(self, bag: Optional[str] = None, rate: Optional[float] = None, clock: Optional[float] = None,
+                 loop: Optional[bool] = None, topics: Optional[Sequence[str]] = None, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.declare_parameter("bag", bag or "")
+        self.declare_parameter("rate", 1.0 if rate is None else float(rate))
+        self.declare_parameter("clock", 0.0 if clock is None else float(clock))
+        self.declare_parameter("loop", bool(loop))
+        self.declare_parameter("topics", list(topics) if topics else [""])
+        self.bag = self.get_parameter("bag").value
+        self.rate = float(self.get_parameter("rate").value)
+        self.clock_hz = float(self.get_parameter("clock").value)
+        self.loop = bool(self.get_parameter("loop").value)
+        want = [t for t in (self.get_parameter("topics").value or []) if t]
+        if not self.bag:
+            raise B.BagError("bag: no bag directory given")
+        if self.rate <= 0:
+            raise B.BagError(f"rate: {self.rate} must be > 0")
+        meta = B.bag_info(self.bag)
+        self.topics: Dict[str, str] = {}
+        self.pubs = {}
+        for t in meta["topics_with_message_count"]:
+            md = t["topic_metadata"]
+            name = md["name"]
+            if want and name not in want:
+                continue
+            if self.clock_hz > 0 and name == T.CLOCK:
+                continue
+            self.topics[name] = md["type"]
+            self.pubs[name] = self.create_publisher(message_class(md["type"]), name,
+                                                    publisher_qos(md.get("offered_qos_profiles") or []))
+        missing = [t for t in want if t not in self.topics and not (t == T.CLOCK and self.clock_hz > 0)]
+        if missing:
+            raise B.BagError(f"topics: {', '.join(missing)} not in {self.bag}")
+        self.clock_pub = None
+        if self.clock_hz > 0:
+            from rosgraph_msgs.msg import Clock
+            self._Clock = Clock
+            self.clock_pub = self.create_publisher(Clock, T.CLOCK, QoSProfile(depth=10))
+        self.published = {t: 0 for t in self.topics}
+        self.get_logger().info(f"replaying {self.bag} ({len(self.topics)} topics) at rate {self.rate:g}"
+                               + (f", /clock at {self.clock_hz:g} Hz" if self.clock_pub else "")
+                               + (", looping" if self.loop else ""))
+
+    def _publish_clock(self, bag_ns: int) -> None:
+        m = self._Clock()
+        m.clock.sec, m.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
+        self.clock_pub.publish(m)
+
+    def play_once(self, should_stop=lambda: False) -> int:
+        """Play the bag once; returns the number of messages published."""
+        names = list(self.topics)
+        start_wall = None
+        first = None
+        next_clock = 0.0
+        period = 1.0 / self.clock_hz if self.clock_hz > 0 else None
+        count = 0
+        for f in B.find_mcap_files(self.bag):
+            with open(f, "rb") as stream:
+                reader = B._reader(stream)
+                for _, channel, message in reader.iter_messages(topics=names, log_time_order=True):
+                    if first is None:
+                        first = message.log_time
+                        start_wall = time.monotonic()
+                    target = start_wall + (message.log_time - first) / 1e9 / self.rate
+                    while True:
+                        if should_stop() or not rclpy.ok():
+                            return count
+                        now = time.monotonic()
+                        if period is not None and now >= next_clock:
+                            pos = first + int((now - start_wall) * self.rate * 1e9)
+                            self._publish_clock(min(pos, message.log_time))
+                            next_clock = now + period
+                        if now >= target:
+                            break
+                        wait = target - now
+                        if period is not None:
+                            wait = min(wait, max(0.0, next_clock - now))
+                        if wait > 0:
+                            time.sleep(wait)
+                    self.pubs[channel.topic].publish(bytes(message.data))
+                    self.published[channel.topic] += 1
+                    count += 1
+        if self.clock_pub is not None and first is not None:
+            self._publish_clock(first + int((time.monotonic() - start_wall) * self.rate * 1e9))
+        return count
+
+    def play(self, should_stop=lambda: False) -> int:
+        total = 0
+        while True:
+            total += self.play_once(should_stop)
+            if not self.loop or should_stop() or not rclpy.ok():
+                return total
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = ReplayNode()
+        except B.BagError as exc:
+            rclpy.logging.get_logger(NODE_NAME).error(str(exc))
+            raise SystemExit(2)
+        n = node.play()
+        node.get_logger().info(f"published {n} messages")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,82 @@
+"""Test helper (not a test): publish JointState / Clock / commands at a known rate and count.
+
+    python bagtool_pub.py --topics /a /b --count N --rate HZ [--wait-subs 1]
+
+Waits until every publisher has ``--wait-subs`` matched subscriptions, then
+publishes ``count`` messages per topic, message i stamped i*dt (dt = --dt),
+paced at ``rate`` rounds per second, and prints ``PUBLISHED <total>``.
+"""
+
+import argparse
+import sys
+import time
+
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--topics", nargs="+", required=True)
+    ap.add_argument("--count", type=int, default=1000)
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--wait-subs", type=int, default=1)
+    ap.add_argument("--depth", type=int, default=1000)
+    ap.add_argument("--linger", type=float, default=1.0)
+    a = ap.parse_args()
+    rclpy.init()
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    node = rclpy.create_node("bagtool_pub")
+    pubs = []
+    for t in a.topics:
+        if t == "/clock":
+            typ, qos = Clock, QoSProfile(depth=a.depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+        elif t == "/effort_controller/commands":
+            typ, qos = Float64MultiArray, QoSProfile(depth=a.depth)
+        else:
+            typ, qos = JointState, QoSProfile(depth=a.depth)
+        pubs.append((t, typ, node.create_publisher(typ, t, qos)))
+    deadline = time.monotonic() + 20
+    while any(p.get_subscription_count() < a.wait_subs for _, _, p in pubs):
+        if time.monotonic() > deadline:
+            print("NO SUBSCRIBER", flush=True)
+            return 1
+        time.sleep(0.05)
+    time.sleep(0.2)
+    print("MATCHED", flush=True)
+    js = JointState()
+    js.name = ["joint1", "joint2"]
+    clk = Clock()
+    cmd = Float64MultiArray()
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(a.count):
+        ns = int(round(i * a.dt * 1e9))
+        sec, nsec = divmod(ns, 1_000_000_000)
+        js.header.stamp.sec = sec
+        js.header.stamp.nanosec = nsec
+        js.position = [0.001 * i, -0.001 * i]
+        js.effort = [float(i), 2.0 * i]
+        clk.clock.sec = sec
+        clk.clock.nanosec = nsec
+        cmd.data = [float(i), -float(i)]
+        for t, typ, p in pubs:
+            p.publish(clk if typ is Clock else cmd if typ is Float64MultiArray else js)
+            total += 1
+        target = t0 + (i + 1) / a.rate
+        now = time.perf_counter()
+        if target > now:
+            time.sleep(target - now)
+    elapsed = time.perf_counter() - t0
+    print(f"PUBLISHED {total} in {elapsed:.3f} s", flush=True)
+    time.sleep(a.linger)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
