@@ -1237,6 +1237,11 @@ def result_from_bag(path: str):
     dt = sim_p.get("dt") or ctrl_p.get("dt")
     if not dt:
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    elif len(common):
+        # the nodes stamp t_k = k*dt; rebuild exactly that float when the stamps sit on the grid
+        k = np.rint(common / (dt * 1e9))
+        if np.all(np.abs(k * dt * 1e9 - common) <= 1.0):
+            t = k * dt
     tau_min = np.asarray(sim_p.get("torque.min") or ctrl_p.get("torque.min") or [-np.inf] * n, dtype=float)
     tau_max = np.asarray(sim_p.get("torque.max") or ctrl_p.get("torque.max") or [np.inf] * n, dtype=float)
     tau, tau_sat = col(T.TORQUE, 0), col(T.TORQUE, 2)
