@@ -13,6 +13,10 @@ def add_arguments(p) -> None:
                         "without a value); the bag's own /clock is then not republished")
     p.add_argument("--loop", action="store_true", help="start again at the end")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+    p.add_argument("--delay", type=float, default=0.0, metavar="SEC",
+                   help="wait SEC seconds before playing, so subscribers can match")
+    p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                   help="first wait (up to 60 s) until every replayed topic has N subscriptions")
 
 
 def run(args) -> int:
@@ -32,7 +36,8 @@ def run(args) -> int:
     rclpy.init()
     node = None
     try:
-        node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock, loop=args.loop, topics=args.topics)
+        node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock, loop=args.loop, topics=args.topics,
+                          delay=args.delay, wait_subscribers=args.wait_for_subscribers)
         n = node.play()
         print(f"published {n} messages", file=sys.stderr)
         return 0

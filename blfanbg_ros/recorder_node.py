@@ -13,6 +13,8 @@ Parameters
   publish_time is always the publisher's DDS source timestamp (wall clock).
 * ``depth`` (integer): keep-last depth of every subscription (default 20000:
   seconds of buffering at lockstep rates, so a busy disk never drops).
+* ``chunk_size`` (integer): bytes per MCAP chunk (default 1 MiB); a chunk
+  also closes after 1 s, so a SIGKILL loses at most about a second.
 * ``params_file`` (string): a params file whose two node blocks go into the
   manifest at once; without it the recorder asks ``/blfanbg_sim`` and
   ``/blfanbg_controller`` for their parameters when they appear.
@@ -71,6 +73,7 @@ class RecorderNode(Node):
         self.declare_parameter("log_time", "sim")
         self.declare_parameter("depth", 20000)
         self.declare_parameter("params_file", "")
+        self.declare_parameter("chunk_size", B.DEFAULT_CHUNK_SIZE)
         self.output = self.get_parameter("output").value or default_out
         self.topic_names: List[str] = list(self.get_parameter("topics").value or T.RECORDED)
         compression = self.get_parameter("compression").value or "zstd"
@@ -92,6 +95,7 @@ class RecorderNode(Node):
                                               source="blfanbg_recorder (params_file)")
         self._error_logged = False
         writer = B.BagWriter(self.output, compression=compression, chunk_interval=1.0,
+                             chunk_size=int(self.get_parameter("chunk_size").value),
                              manifest=self._manifest, on_error=self._on_writer_error,
                              custom_data={"blfanbg.version": B.__version__, "blfanbg.log_time": self.log_time_mode})
         self.bag_dir = writer.path

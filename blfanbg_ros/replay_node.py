@@ -10,7 +10,9 @@ up (Python publishes some 30k messages/s) falls behind rather than dropping.
 
 Parameters (``replay_node --ros-args -p bag:=DIR ...``): ``bag`` (string),
 ``rate`` (double, 1.0), ``clock`` (double Hz, 0 = off), ``loop`` (bool),
-``topics`` (string array, empty = all).
+``topics`` (string array, empty = all), ``delay`` (double s before playing,
+so subscribers can match first), ``wait_subscribers`` (integer: first wait,
+up to 60 s, until every publisher has this many subscriptions).
 """
 
 from __future__ import annotations
@@ -43,13 +45,18 @@ def publisher_qos(offered: List[Dict]) -> QoSProfile:
 
 class ReplayNode(Node):
     def __init__(self, bag: Optional[str] = None, rate: Optional[float] = None, clock: Optional[float] = None,
-                 loop: Optional[bool] = None, topics: Optional[Sequence[str]] = None, **kwargs) -> None:
+                 loop: Optional[bool] = None, topics: Optional[Sequence[str]] = None, delay: Optional[float] = None,
+                 wait_subscribers: Optional[int] = None, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameter("bag", bag or "")
         self.declare_parameter("rate", 1.0 if rate is None else float(rate))
         self.declare_parameter("clock", 0.0 if clock is None else float(clock))
         self.declare_parameter("loop", bool(loop))
         self.declare_parameter("topics", list(topics) if topics else [""])
+        self.declare_parameter("delay", 0.0 if delay is None else float(delay))
+        self.delay = float(self.get_parameter("delay").value)
+        self.declare_parameter("wait_subscribers", int(wait_subscribers or 0))
+        self.wait_subscribers = int(self.get_parameter("wait_subscribers").value)
         self.bag = self.get_parameter("bag").value
         self.rate = float(self.get_parameter("rate").value)
         self.clock_hz = float(self.get_parameter("clock").value)
@@ -130,6 +137,17 @@ class ReplayNode(Node):
 
     def play(self, should_stop=lambda: False) -> int:
         total = 0
+        if self.wait_subscribers > 0:
+            pubs = list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else [])
+            deadline = time.monotonic() + 60.0
+            while any(p.get_subscription_count() < self.wait_subscribers for p in pubs):
+                if time.monotonic() > deadline or should_stop() or not rclpy.ok():
+                    self.get_logger().warn("replay: not every topic has a subscriber after 60 s; playing anyway")
+                    break
+                time.sleep(0.05)
+        end = time.monotonic() + self.delay
+        while time.monotonic() < end and rclpy.ok() and not should_stop():
+            time.sleep(min(0.05, max(0.0, end - time.monotonic())))
         while True:
             total += self.play_once(should_stop)
             if not self.loop or should_stop() or not rclpy.ok():

@@ -1,0 +1,179 @@
+"""Recorder and replay over real DDS (separate processes, see conftest.ros_env).
+
+The recorder runs as ``python -m blfanbg_ros.recorder_node``; a helper
+process publishes known counts; signals are real (SIGINT, SIGTERM, SIGKILL).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from blfanbg_ros import bag as B, topics as T
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PUB = os.path.join(HERE, "bagtool_pub.py")
+LISTEN = os.path.join(HERE, "bagtool_listen.py")
+
+FIVE = [T.JOINT_STATES, T.COMMANDS, T.REFERENCE, T.BOUNDS_LOWER, T.TORQUE]
+
+
+def start_recorder(ros_env, out, topics=None, extra=()):
+    args = ["--ros-args", "-p", f"output:={out}"]
+    if topics:
+        args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in topics) + "]"]
+    for kv in extra:
+        args += ["-p", kv]
+    return ros_env.python("blfanbg_ros.recorder_node", *args)
+
+
+def wait_line(proc, prefix, timeout=20.0):
+    """Read proc's stdout until a line starting with prefix; return it."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        if line.startswith(prefix):
+            return line
+    raise AssertionError(f"no {prefix!r} from {proc.args}: rc={proc.poll()} stderr={proc.stderr.read()[-2000:]}")
+
+
+def publish(ros_env, topics, count, rate, dt=1e-3, linger=1.0):
+    pub = ros_env.spawn([sys.executable, PUB, "--topics", *topics, "--count", str(count), "--rate", str(rate),
+                         "--dt", str(dt), "--depth", "5000", "--linger", str(linger)])
+    line = wait_line(pub, "PUBLISHED", timeout=60)
+    assert pub.wait(timeout=30) == 0
+    return int(line.split()[1]), float(line.split()[3])
+
+
+def stop(proc, sig, timeout=30.0):
+    os.killpg(proc.pid, sig)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def counts(meta):
+    return {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_finalises_a_complete_bag_without_drops(ros_env, tmp_path, sig):
+    """5 topics x 1000 Hz for 2 s (5000 messages/s): every published message is in the bag."""
+    out = str(tmp_path / "run")
+    rec = start_recorder(ros_env, out, FIVE)
+    total, elapsed = publish(ros_env, FIVE, count=2000, rate=1000.0)
+    assert total == 10000 and elapsed < 4.0
+    rc, _, err = stop(rec, sig)
+    assert rc == 0, err
+    meta = B.read_metadata_yaml(out)
+    assert meta["message_count"] == total, err
+    assert counts(meta) == {t: 2000 for t in FIVE}
+    # a finished file: footer, summary, statistics; the recorder logged the counts
+    from mcap.reader import make_reader
+    with open(os.path.join(out, "run_0.mcap"), "rb") as f:
+        st = make_reader(f).get_summary().statistics
+    assert st.message_count == total
+    assert "2000 written / 2000 received" in err
+    # log_time is the sim stamp: message i at i*dt
+    stamps = [lt for topic, _, lt, _, _ in B.iter_raw(out, [T.JOINT_STATES])]
+    assert stamps == [i * 1_000_000 for i in range(2000)]
+    # every message decodes in rosbags (trailing-padding fix), including the ones ending in empty arrays
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(out) as reader:
+        n = sum(1 for c, t, raw in reader.messages() if store.deserialize_cdr(raw, c.msgtype) is not None)
+    assert n == total
+    # offered QoS of the publishers was discovered and stored
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in meta["topics_with_message_count"]}
+    assert qos[T.JOINT_STATES][0]["reliability"] == "reliable"
+
+
+def test_sigkill_leaves_a_file_that_recover_makes_valid(ros_env, tmp_path):
+    out = str(tmp_path / "killed")
+    rec = start_recorder(ros_env, out, FIVE, extra=["chunk_size:=65536"])
+    total, _ = publish(ros_env, FIVE, count=1500, rate=1000.0, linger=0.5)
+    time.sleep(0.5)
+    os.killpg(rec.pid, signal.SIGKILL)
+    rec.wait(timeout=10)
+    assert not os.path.exists(os.path.join(out, "metadata.yaml"))
+    with pytest.raises(B.BagError):
+        B.bag_info(out)
+    from blfanbg_ros import cli
+    assert cli.main(["bag", "recover", out]) == 0
+    meta = B.read_metadata_yaml(out)
+    from mcap.reader import make_reader
+    with open(os.path.join(out, "killed_0.mcap"), "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.message_count == meta["message_count"]
+    assert all(ci.message_index_length > 0 for ci in summary.chunk_indexes)
+    # at most the chunk being filled is lost: a 64 KiB chunk holds < 1000 of these messages
+    assert total - 1000 <= meta["message_count"] <= total
+    assert set(counts(meta)) == set(FIVE)
+
+
+def test_unwritable_output_is_a_clear_error(ros_env, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rec = start_recorder(ros_env, str(blocker / "bag"), FIVE)
+    out, err = rec.communicate(timeout=30)
+    assert rec.returncode == 2
+    assert "cannot create bag directory" in err and "file/bag" in err
+    assert "Traceback" not in err
+
+
+def small_bag(path, n=40, spacing_ns=20_000_000):
+    w = B.BagWriter(path)
+    ch = w.add_topic(T.JOINT_STATES, T.TYPES[T.JOINT_STATES])
+    clk = w.add_topic(T.CLOCK, T.TYPES[T.CLOCK])
+    for i in range(n):
+        t = 1_000_000_000 + i * spacing_ns
+        w.write(ch, B.encode_joint_state(t, ["joint1"], [float(i)]), t)
+        w.write(clk, B.encode_clock(t), t)
+    w.close()
+
+
+def test_replay_scales_timing_by_rate_and_publishes_clock(ros_env, tmp_path):
+    d = str(tmp_path / "small")
+    small_bag(d)
+    listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, T.CLOCK, "--count", "40",
+                            "--timeout", "30"])
+    wait_line(listen, "READY")
+    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "2", "--clock", "50", "--delay", "0.5",
+                         "--wait-for-subscribers", "1")
+    got = json.loads(wait_line(listen, "{", timeout=40))
+    assert rep.wait(timeout=30) == 0, rep.stderr.read()
+    js = np.array(got[T.JOINT_STATES])
+    assert len(js) == 40
+    assert list(js[:, 1].astype(np.int64)) == [1_000_000_000 + i * 20_000_000 for i in range(40)]
+    gaps = np.diff(js[:, 0])
+    assert abs(np.median(gaps) - 0.010) < 0.003, gaps          # 20 ms in the bag, played at rate 2
+    assert abs((js[-1, 0] - js[0, 0]) - 0.39) < 0.06
+    clock = np.array(got[T.CLOCK])
+    assert len(clock) >= 10                                   # ~50 Hz for ~0.4 s, not the bag's 40 /clock
+    values = clock[:, 1]
+    assert np.all(np.diff(values) >= 0)
+    assert 1_000_000_000 <= values[0] and values[-1] <= 1_000_000_000 + 39 * 20_000_000 + 50_000_000
+
+
+def test_replay_without_clock_republishes_the_bags_clock(ros_env, tmp_path):
+    d = str(tmp_path / "small")
+    small_bag(d, n=10)
+    listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.CLOCK, "--count", "10", "--timeout", "20"])
+    wait_line(listen, "READY")
+    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "4", "--delay", "0.5", "--topics", T.CLOCK,
+                         "--wait-for-subscribers", "1")
+    got = json.loads(wait_line(listen, "{", timeout=30))
+    assert rep.wait(timeout=30) == 0
+    assert [v for _, v in got[T.CLOCK]] == [1_000_000_000 + i * 20_000_000 for i in range(10)]
