@@ -1112,11 +1112,66 @@ def read_manifest(path: str) -> Dict[str, str]:
     return {}
 
 
+def _decompress(kind: str, data: bytes, size: int) -> bytes:
+    if kind == "":
+        return data
+    if kind == "zstd":
+        import zstandard
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if kind == "lz4":
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise BagError(f"unsupported chunk compression {kind!r}")
+
+
+def _iter_chunks_fast(stream, summary, want_ids):
+    """Messages of an indexed file, chunk by chunk in file order, parsed with struct (no per-record objects)."""
+    hdr = struct.Struct("<HIQQ")
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if want_ids is not None and ci.message_index_offsets and not (set(ci.message_index_offsets) & want_ids):
+            continue
+        stream.seek(ci.chunk_start_offset)
+        rec = stream.read(ci.chunk_length)
+        if len(rec) != ci.chunk_length or rec[0] != 0x06:
+            raise BagError("chunk index points at no chunk; the file is damaged (try `blfanbg bag recover`)")
+        pos = 9 + 8 + 8
+        usize, _crc, clen = struct.unpack_from("<QII", rec, pos)
+        pos += 16
+        comp = rec[pos:pos + clen].decode()
+        pos += clen
+        (rlen,) = struct.unpack_from("<Q", rec, pos)
+        pos += 8
+        buf = _decompress(comp, rec[pos:pos + rlen], usize)
+        p, end = 0, len(buf)
+        unpack_q = struct.Struct("<BQ").unpack_from
+        while p < end:
+            op, length = unpack_q(buf, p)
+            if op == 0x05:
+                cid, seq, log, pub = hdr.unpack_from(buf, p + 9)
+                if want_ids is None or cid in want_ids:
+                    yield cid, log, pub, buf[p + 31:p + 9 + length]
+            p += 9 + length
+
+
 def iter_raw(path: str, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, str, int, int, bytes]]:
     """(topic, type, log_time, publish_time, cdr bytes) in file order."""
     want = set(topics) if topics else None
     for f in find_mcap_files(path):
         with open(f, "rb") as stream:
+            reader = _reader(stream)
+            try:
+                summary = reader.get_summary()
+            except Exception:  # noqa: BLE001 - no summary: the library's scan below
+                summary = None
+            if summary is not None and summary.chunk_indexes:
+                ids = None if want is None else {cid for cid, ch in summary.channels.items() if ch.topic in want}
+                info = {cid: (ch.topic, summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "")
+                        for cid, ch in summary.channels.items()}
+                for cid, log, pub, data in _iter_chunks_fast(stream, summary, ids):
+                    topic, typ = info[cid]
+                    yield topic, typ, log, pub, data
+                continue
+            stream.seek(0)
             reader = _reader(stream)
             for schema, channel, message in reader.iter_messages(topics=list(want) if want else None,
                                                                  log_time_order=False):
