@@ -481,6 +481,9 @@ def params_hash(sim_params: Dict, controller_params: Dict) -> str:
 
 
 def _jsonable(v):
+    import array
+    if isinstance(v, array.array):
+        return v.tolist()
     if isinstance(v, dict):
         return {str(k): _jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
