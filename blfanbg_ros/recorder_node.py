@@ -187,7 +187,10 @@ class RecorderNode(Node):
                     self._pending[node] = ("list", client.list_parameters([], 0))
             elif state[0] == "list" and state[1].done():
                 res = state[1].result()
-                pnames = [n for n in res.result.names if n != "use_sim_time"] if res else []
+                # the node's own parameters (the schema's), not rclpy's use_sim_time & co.
+                from .schema import params_for
+                known = set(params_for("sim" if node == "blfanbg_sim" else "controller"))
+                pnames = [n for n in res.result.names if n in known] if res else []
                 self._pending[node] = ("get", client.get_parameters(pnames), pnames)
             elif state[0] == "get" and state[1].done():
                 res = state[1].result()

@@ -24,12 +24,29 @@ def main():
     ap.add_argument("--wait-subs", type=int, default=1)
     ap.add_argument("--depth", type=int, default=1000)
     ap.add_argument("--linger", type=float, default=1.0)
+    ap.add_argument("--fake-nodes", metavar="PARAMS.yaml",
+                    help="also run stand-ins named blfanbg_sim and blfanbg_controller that declare that "
+                         "file's parameters (for the recorder's manifest)")
     a = ap.parse_args()
     rclpy.init()
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     node = rclpy.create_node("bagtool_pub")
+    if a.fake_nodes:
+        import threading
+
+        from rclpy.executors import MultiThreadedExecutor
+
+        from blfanbg_ros.schema import load_params_file
+        blocks = load_params_file(a.fake_nodes)
+        ex = MultiThreadedExecutor()
+        for name, key in (("blfanbg_sim", "sim"), ("blfanbg_controller", "controller")):
+            n = rclpy.create_node(name)
+            for k, v in blocks[key].items():
+                n.declare_parameter(k, v)
+            ex.add_node(n)
+        threading.Thread(target=ex.spin, daemon=True).start()
     pubs = []
     for t in a.topics:
         if t == "/clock":

@@ -48,9 +48,9 @@ def wait_line(proc, prefix, timeout=20.0):
     raise AssertionError(f"no {prefix!r} from {proc.args}: rc={proc.poll()} stderr={proc.stderr.read()[-2000:]}")
 
 
-def publish(ros_env, topics, count, rate, dt=1e-3, linger=1.0):
+def publish(ros_env, topics, count, rate, dt=1e-3, linger=1.0, extra=()):
     pub = ros_env.spawn([sys.executable, PUB, "--topics", *topics, "--count", str(count), "--rate", str(rate),
-                         "--dt", str(dt), "--depth", "5000", "--linger", str(linger)])
+                         "--dt", str(dt), "--depth", "5000", "--linger", str(linger), *extra])
     line = wait_line(pub, "PUBLISHED", timeout=60)
     assert pub.wait(timeout=30) == 0
     return int(line.split()[1]), float(line.split()[3])
@@ -121,6 +121,24 @@ def test_sigkill_leaves_a_file_that_recover_makes_valid(ros_env, tmp_path):
     # at most the chunk being filled is lost: a 64 KiB chunk holds < 1000 of these messages
     assert total - 1000 <= meta["message_count"] <= total
     assert set(counts(meta)) == set(FIVE)
+
+
+def test_manifest_from_the_nodes_parameters(ros_env, tmp_path):
+    """Without params_file the recorder asks /blfanbg_sim and /blfanbg_controller for their parameters."""
+    from blfanbg_ros.schema import load_params_file
+    from conftest import config
+    out = str(tmp_path / "man")
+    rec = start_recorder(ros_env, out, [T.JOINT_STATES])
+    publish(ros_env, [T.JOINT_STATES], count=200, rate=100.0, linger=2.0, extra=["--fake-nodes", config("step.yaml")])
+    rc, _, err = stop(rec, signal.SIGINT)
+    assert rc == 0, err
+    man = B.read_manifest(out)
+    blocks = load_params_file(config("step.yaml"))
+    assert json.loads(man["params.blfanbg_sim"]) == json.loads(json.dumps(blocks["sim"]))
+    assert json.loads(man["params.blfanbg_controller"]) == json.loads(json.dumps(blocks["controller"]))
+    assert man["params_sha256"] == B.params_hash(blocks["sim"], blocks["controller"])
+    assert man["controller"] == "blf_anbg"
+    assert B.read_metadata_yaml(out)["custom_data"]["blfanbg.params_sha256"] == man["params_sha256"]
 
 
 def test_unwritable_output_is_a_clear_error(ros_env, tmp_path):
