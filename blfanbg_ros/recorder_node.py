@@ -15,6 +15,8 @@ Parameters
   seconds of buffering at lockstep rates, so a busy disk never drops).
 * ``chunk_size`` (integer): bytes per MCAP chunk (default 1 MiB); a chunk
   also closes after 1 s, so a SIGKILL loses at most about a second.
+* ``scenario`` (string): scenario name for the manifest (bringup: the params
+  file's base name); ``blfanbg report`` titles its table with it.
 * ``params_file`` (string): a params file whose two node blocks go into the
   manifest at once; without it the recorder asks ``/blfanbg_sim`` and
   ``/blfanbg_controller`` for their parameters when they appear.
@@ -74,6 +76,8 @@ class RecorderNode(Node):
         self.declare_parameter("depth", 20000)
         self.declare_parameter("params_file", "")
         self.declare_parameter("chunk_size", B.DEFAULT_CHUNK_SIZE)
+        self.declare_parameter("scenario", "")
+        self.scenario = self.get_parameter("scenario").value
         self.output = self.get_parameter("output").value or default_out
         self.topic_names: List[str] = list(self.get_parameter("topics").value or T.RECORDED)
         compression = self.get_parameter("compression").value or "zstd"
@@ -91,7 +95,7 @@ class RecorderNode(Node):
             from .schema import load_params_file
             blocks = load_params_file(params_file)
             self._manifest = B.build_manifest(blocks["sim"], blocks["controller"],
-                                              scenario=os.path.splitext(os.path.basename(params_file))[0],
+                                              scenario=self.scenario or os.path.splitext(os.path.basename(params_file))[0],
                                               source="blfanbg_recorder (params_file)")
         self._error_logged = False
         writer = B.BagWriter(self.output, compression=compression, chunk_interval=1.0,
@@ -201,7 +205,8 @@ class RecorderNode(Node):
                 self._param_results[node] = values
         if all(n in self._param_results for n in PARAM_NODES):
             sim, ctrl = self._param_results["blfanbg_sim"], self._param_results["blfanbg_controller"]
-            self._manifest = B.build_manifest(sim, ctrl, source="blfanbg_recorder (node parameters)")
+            self._manifest = B.build_manifest(sim, ctrl, scenario=self.scenario,
+                                              source="blfanbg_recorder (node parameters)")
             self.writer.call(lambda w, m: w.add_metadata(B.MANIFEST_NAME, m), self._manifest)
             custom = {"blfanbg.controller": self._manifest["controller"],
                       "blfanbg.params_sha256": self._manifest["params_sha256"]}
