@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 from .metrics import format_table, run_metrics
 from .simulation import load_scenario, simulate
@@ -21,10 +22,15 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
     scenario = load_scenario(args.config, overrides)
+    t0 = time.perf_counter()
     result = simulate(scenario, duration=args.duration, progress=True)
+    wall = time.perf_counter() - t0
     c = scenario.controller
     metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
     print(format_table(metrics))
+    steps = len(result.t)
+    print(f"{steps} steps in {wall:.2f} s wall ({1e6 * wall / steps:.1f} us/step; the paper's period is "
+          f"{1e6 * result.dt:g} us)")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as stream:
             json.dump(metrics.as_dict(), stream, indent=2)

@@ -6,6 +6,8 @@ t >= ``metrics.steady_start``.
 * **rise time** (s): from the first instant |e| <= 0.9 |e(0)| to the first
   instant |e| <= 0.1 |e(0)|; for a unit step from rest this is the usual
   10 %-90 % rise.  0 if e(0) = 0; None if never reached.
+* **settling time** (s): the last instant |e| > 2 % of |e(0)| (0 if never);
+  how long the transient lasts, overshoot and ringing included.
 * **steady tracking-error band** (rad): max |e| over the steady window,
   reported as +-band like the paper's tables.
 * **jitter range** (rad): peak-to-peak of e minus its centred moving average
@@ -35,6 +37,7 @@ import numpy as np
 class JointMetrics:
     name: str
     rise_time_s: Optional[float]
+    settling_time_s: float
     error_band_rad: float
     jitter_rad: float
     overshoot_rad: float
@@ -77,6 +80,11 @@ def rise_time(t: np.ndarray, e: np.ndarray) -> Optional[float]:
     return float(t[hit10[0]] - t[hit90[0]])
 
 
+def settling_time(t: np.ndarray, e: np.ndarray, band: float = 0.02) -> float:
+    outside = np.flatnonzero(np.abs(e) > band * abs(e[0]))
+    return float(t[outside[-1]]) if len(outside) else 0.0
+
+
 def overshoot(e: np.ndarray) -> float:
     s = np.sign(e[0])
     if s == 0.0:
@@ -107,6 +115,7 @@ def joint_metrics(name: str, t, q, q_d, y_min, y_max, tau, tau_sat, tau_min, tau
     return JointMetrics(
         name=name,
         rise_time_s=rise_time(t, e),
+        settling_time_s=settling_time(t, e),
         error_band_rad=float(np.max(np.abs(es))),
         jitter_rad=jitter(es, int(round(jitter_window / dt))),
         overshoot_rad=overshoot(e),
@@ -130,7 +139,8 @@ def run_metrics(result, steady_start: float = 2.0, jitter_window: float = 0.05) 
 
 def format_table(m: RunMetrics) -> str:
     """A fixed-width per-joint table for the terminal."""
-    cols = [("joint", "name", "{}"), ("rise s", "rise_time_s", "{:.4f}"), ("band +-rad", "error_band_rad", "{:.2e}"),
+    cols = [("joint", "name", "{}"), ("rise s", "rise_time_s", "{:.4f}"), ("settle s", "settling_time_s", "{:.4f}"),
+            ("band +-rad", "error_band_rad", "{:.2e}"),
             ("jitter rad", "jitter_rad", "{:.2e}"), ("overshoot", "overshoot_rad", "{:.4f}"),
             ("min margin", "min_margin_rad", "{:+.4f}"), ("sat frac", "saturated_fraction", "{:.3f}"),
             ("peak N*m", "peak_torque_nm", "{:.2f}"), ("f err rms", "network_error_rms_nm", "{:.3g}")]

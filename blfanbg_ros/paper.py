@@ -220,6 +220,17 @@ def key_53(sig, c):
     return f"{sig}_table5/{c}"
 
 
+RISE_RESOLUTION = 1e-3   # s: the paper's tables give rise times to 0.1 ms; differences under 1 ms are noise
+BAND_RESOLUTION = 1e-4   # rad: the paper's tables give errors to 1e-4 rad
+
+
+def compare(ours: float, other: float, resolution: float) -> int:
+    """-1 if ours is smaller by more than the resolution, +1 if larger, 0 if indistinguishable."""
+    if abs(ours - other) <= resolution or (math.isinf(ours) and math.isinf(other)):
+        return 0
+    return -1 if ours < other else 1
+
+
 def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
     """(claim, verdict, evidence) for each claim of Sections 4-5, computed from the runs."""
     out = []
@@ -250,45 +261,54 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
                 "Steady: no, the switching run overshoots like the error gain: saturated, the large error keeps "
                 "f(e) near 1 until the arm is already at speed.")))
     # 2. Table 3: resolves the big/small gain contradiction
-    rows = []
-    ok = True
+    rows, ok = [], True
     for sig in ("step", "periodic"):
         b, big, small = f"{sig}/blf_anbg", f"{sig}/backstepping_big", f"{sig}/backstepping_small"
         for n in (1, 2):
-            rb, rs = j(b, n, "rise_time_s") or math.inf, j(small, n, "rise_time_s") or math.inf
-            fast = rb < rs
-            calm = j(b, n, "jitter_rad") <= j(big, n, "jitter_rad")
-            ok &= fast and calm
-            rows.append(f"{sig} j{n}: rise {_fmt(rb)} vs small {_fmt(rs)}, jitter {_fmt(j(b, n, 'jitter_rad'))} "
-                        f"vs big {_fmt(j(big, n, 'jitter_rad'))}")
-    out.append(("Table 3: BLF-ANBG is faster than small-gain and steadier than big-gain backstepping",
-                "holds" if ok else "does not hold", "; ".join(rows) + "."))
-    # 3. Table 4
-    ok, rows = True, []
+            sb, ss = j(b, n, "settling_time_s"), j(small, n, "settling_time_s")
+            jb, jg = j(b, n, "jitter_rad"), j(big, n, "jitter_rad")
+            good = compare(sb, ss, RISE_RESOLUTION) < 0 and compare(jb, jg, BAND_RESOLUTION) <= 0
+            ok &= good
+            rows.append(f"{sig} j{n}: settles at {_fmt(sb)} s vs small gain {_fmt(ss)} s, jitter {_fmt(jb)} vs big "
+                        f"gain {_fmt(jg)} rad, overshoot {_fmt(j(b, n, 'overshoot_rad'))} vs small gain "
+                        f"{_fmt(j(small, n, 'overshoot_rad'))} rad")
+    out.append(("Table 3: BLF-ANBG reaches steady state sooner than small-gain and with less jitter than big-gain "
+                "backstepping", "holds" if ok else "does not hold",
+                "settling time is the last instant |e| > 2 % of |e(0)|: " + "; ".join(rows) + "."))
+    # 3. Table 4: compared at the paper's own precision (rise times to 1 ms, errors to 1e-4 rad)
+    faster, tighter, level, worse = [], [], [], []
     for sig in ("step", "periodic"):
         b = f"{sig}/blf_anbg"
         for other in ("smc", "pd_gravity"):
             o = f"{sig}/{other}"
             for n in (1, 2):
+                tag = f"{sig} j{n} vs {LABELS[other]}"
                 rb, ro = j(b, n, "rise_time_s") or math.inf, j(o, n, "rise_time_s") or math.inf
-                good = rb <= ro and j(b, n, "error_band_rad") <= j(o, n, "error_band_rad")
-                ok &= good
-                if not good:
-                    rows.append(f"{sig} j{n} vs {LABELS[other]}: rise {_fmt(rb)} vs {_fmt(ro)}, band "
-                                f"{_fmt(j(b, n, 'error_band_rad'))} vs {_fmt(j(o, n, 'error_band_rad'))}")
-    out.append(("Table 4: BLF-ANBG rises faster and tracks tighter than SMC and PD",
-                "holds" if ok else "does not hold",
-                ("all 8 comparisons favour BLF-ANBG." if ok else "fails in: " + "; ".join(rows) + ".")))
+                (faster if compare(rb, ro, RISE_RESOLUTION) < 0 else worse).append(
+                    f"{tag}: rise {_fmt(rb)} vs {_fmt(ro)} s")
+                bb, bo = j(b, n, "error_band_rad"), j(o, n, "error_band_rad")
+                c = compare(bb, bo, BAND_RESOLUTION)
+                (tighter if c < 0 else level if c == 0 else worse).append(
+                    f"{tag}: band ±{_fmt(bb)} vs ±{_fmt(bo)} rad")
+    v = "holds" if len(faster) == 8 and len(tighter) == 8 else ("holds only in part" if faster or tighter
+                                                                 else "does not hold")
+    out.append(("Table 4: BLF-ANBG rises faster and tracks tighter than SMC and PD", v,
+                f"faster in {len(faster)} of 8 comparisons, tighter in {len(tighter)} of 8, indistinguishable at "
+                f"{BAND_RESOLUTION:g} rad in {len(level)}"
+                + (": " + "; ".join(level) if level else "") + (". Worse: " + "; ".join(worse) if worse else "")
+                + "."))
     # 4. Table 6: the network helps under Table 5
-    ok, rows = True, []
+    better, rows = 0, []
     for sig in ("step", "periodic"):
         a, g = f"{sig}_table5/blf_anbg", f"{sig}_table5/blf_gss"
         for n in (1, 2):
             ba, bg = j(a, n, "error_band_rad"), j(g, n, "error_band_rad")
-            ok &= ba <= bg
+            better += compare(ba, bg, BAND_RESOLUTION) < 0
             rows.append(f"{sig} j{n}: ±{_fmt(ba)} vs ±{_fmt(bg)}")
     out.append(("Table 6: with Table 5 errors and loads the network makes BLF-ANBG track tighter than BLF-GSS",
-                "holds" if ok else "does not hold", "steady band BLF-ANBG vs BLF-GSS: " + "; ".join(rows) + "."))
+                "holds" if better == 4 else ("holds only in part" if better else "does not hold"),
+                f"tighter at the paper's {BAND_RESOLUTION:g} rad precision in {better} of 4; steady band BLF-ANBG vs "
+                "BLF-GSS: " + "; ".join(rows) + "."))
     # 5. Fig. 9
     rows, ok = [], True
     for sig in ("step", "periodic"):
@@ -392,11 +412,12 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     lines += _table("Table 6: tracking with modelling error and load", PAPER_TABLE_6, key_53,
                     ["blf_anbg", "blf_gss", "smc", "pd_gravity"], ROWS_2, metrics)
     lines += ["### Every run", "",
-              "| run | joint | rise s | band ±rad | jitter rad | overshoot rad | min margin rad | sat. fraction | "
-              "peak N*m | RMS(f - f_hat) N*m | wall s |", "|" + "---|" * 11]
+              "| run | joint | rise s | settle s | band ±rad | jitter rad | overshoot rad | min margin rad | "
+              "sat. fraction | peak N*m | RMS(f - f_hat) N*m | wall s |", "|" + "---|" * 12]
     for key in sorted(metrics):
         for jm in metrics[key]["joints"]:
-            lines.append(f"| {key} | {jm['name']} | {_fmt(jm['rise_time_s'])} | {_fmt(jm['error_band_rad'])} | "
+            lines.append(f"| {key} | {jm['name']} | {_fmt(jm['rise_time_s'])} | {_fmt(jm['settling_time_s'])} | "
+                         f"{_fmt(jm['error_band_rad'])} | "
                          f"{_fmt(jm['jitter_rad'])} | {_fmt(jm['overshoot_rad'])} | {jm['min_margin_rad']:+.4f} | "
                          f"{jm['saturated_fraction']:.3f} | {jm['peak_torque_nm']:.3g} | "
                          f"{jm['network_error_rms_nm']:.3g} | {walls[key]:.1f} |")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from blfanbg_ros.metrics import jitter, overshoot, rise_time, run_metrics
+from blfanbg_ros.metrics import jitter, overshoot, rise_time, run_metrics, settling_time
 
 
 def test_rise_time_of_a_ramp():
@@ -14,6 +14,14 @@ def test_rise_time_of_a_ramp():
     assert rise_time(t, e) == pytest.approx(0.8, abs=2e-3)
     assert rise_time(t, np.zeros_like(t)) == 0.0
     assert rise_time(t, np.full_like(t, -1.0)) is None
+
+
+def test_settling_time_is_last_exit_from_2_percent_band():
+    t = np.arange(0, 1, 0.01)
+    e = np.where(t < 0.5, -1.0, 0.0)
+    e[70] = 0.03  # a late blip outside the 2 % band
+    assert settling_time(t, e) == pytest.approx(0.70)
+    assert settling_time(t, np.zeros_like(t)) == 0.0
 
 
 def test_overshoot_opposite_side_only():
@@ -55,6 +63,7 @@ def test_run_metrics_on_known_signal():
     j = m.joints[0]
     assert j.rise_time_s == pytest.approx(0.4, abs=0.011)
     assert j.error_band_rad == pytest.approx(0.002)
+    assert j.settling_time_s == pytest.approx(0.49, abs=0.011)
     assert j.min_margin_rad == pytest.approx(-0.001)  # 1.002 > y_max = 1.001
     assert m.constraint_violated
     assert j.saturated_fraction == pytest.approx(50 / 300, abs=1e-9)
