@@ -32,7 +32,6 @@ finalises the bag (summary, metadata.yaml); the per-topic counts are logged.
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import signal
 import struct

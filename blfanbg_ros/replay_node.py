@@ -17,7 +17,6 @@ up to 60 s, until every publisher has this many subscriptions).
 
 from __future__ import annotations
 
-import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
