@@ -6,6 +6,7 @@ import json
 import time
 
 from .metrics import format_table, run_metrics
+from .schema import ParameterError
 from .simulation import load_scenario, simulate
 
 
@@ -17,9 +18,15 @@ def add_arguments(p) -> None:
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="write tracking/error/torque figure")
     p.add_argument("--bag", metavar="DIR", help="write the run as a rosbag2 MCAP bag (same topics as a ROS run)")
+    p.add_argument("--bag-every", type=int, default=1, metavar="N",
+                   help="with --bag: record every N-th period (default 1, every period)")
+    p.add_argument("--bag-compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="with --bag: chunk compression (default zstd)")
 
 
 def run(args) -> int:
+    if args.bag_every < 1:
+        raise ParameterError(f"--bag-every: {args.bag_every}, rule: must be >= 1")
     overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
     scenario = load_scenario(args.config, overrides)
     t0 = time.perf_counter()
@@ -39,5 +46,5 @@ def run(args) -> int:
         plot_run(result, args.plot)
     if args.bag:
         from .bag import write_result_bag
-        write_result_bag(result, scenario, args.bag)
+        write_result_bag(result, scenario, args.bag, compression=args.bag_compression, every=args.bag_every)
     return 0

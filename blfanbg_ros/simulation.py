@@ -169,6 +169,10 @@ class SimResult:
     f_true: np.ndarray
     tau_min: np.ndarray
     tau_max: np.ndarray
+    e2: Optional[np.ndarray] = None      # rad/s, second error surface
+    ddq_d: Optional[np.ndarray] = None   # rad/s^2
+    dy_min: Optional[np.ndarray] = None  # rad/s
+    dy_max: Optional[np.ndarray] = None  # rad/s
     extra: Dict = field(default_factory=dict)
 
     @property
@@ -180,7 +184,8 @@ class SimResult:
         return float(self.t[-1] + self.dt) if len(self.t) else 0.0
 
 
-SERIES = ("q", "dq", "q_d", "dq_d", "y_min", "y_max", "tau", "tau_sat", "dk1", "dk2", "zeta", "f_hat", "f_true")
+SERIES = ("q", "dq", "q_d", "dq_d", "y_min", "y_max", "tau", "tau_sat", "dk1", "dk2", "zeta", "f_hat", "f_true",
+          "e2", "ddq_d", "dy_min", "dy_max")
 
 
 def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration: float = 10.0,
@@ -211,6 +216,10 @@ def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration
         rec["zeta"].append(d.zeta)
         rec["f_hat"].append(d.f_hat)
         rec["f_true"].append(f_true)
+        rec["e2"].append(d.e2)
+        rec["ddq_d"].append(ref.ddx_d)
+        rec["dy_min"].append(bnd.dy_min)
+        rec["dy_max"].append(bnd.dy_max)
         if show and k % chunk == 0:
             sys.stderr.write(f"\r{scenario.name}/{loop.controller.name}: {100 * k // steps:3d}%")
             sys.stderr.flush()
