@@ -1,0 +1,370 @@
+"""The fused 2-DOF fast paths (fastpath_control.py) against the readable path.
+
+The fast path is written to perform the readable path's floating-point
+operations in the same order, so the checks here ask for equal values, not
+merely close ones: every closed loop below is compared series by series with
+``==`` after first checking the documented contract (1e-12 relative and
+absolute).  A failure of the exact check with the contract still holding means
+an operation was reordered in one of the two paths; mirror the change.
+"""
+
+import copy
+import math
+import os
+import random
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from blfanbg_ros.controllers import ControlOutput, Diagnostics, make_controller
+from blfanbg_ros.fastpath import two_link_dynamics
+from blfanbg_ros.fastpath_control import (SUPPORTED, FastController, fast_rk4_two_link, make_fast_controller,
+                                          make_fast_sampler)
+from blfanbg_ros.integrator import rk4_step
+from blfanbg_ros.plant import plant_from_params
+from blfanbg_ros.references import BoundsSample, RefSample
+from blfanbg_ros.schema import validate_params
+from blfanbg_ros.simulation import ControllerRunner, PlantRunner, load_scenario
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIGS = ["step", "periodic", "step_table5", "periodic_table5"]
+STEPS = 3000  # 0.3 s at dt = 1e-4
+DIAG_FIELDS = ("tau", "e1", "de1", "e2", "dk1", "dk2", "k_bar", "zeta", "barrier_margin", "f_hat")
+
+
+def scenario(name, sim=None, controller=None):
+    over = None
+    if sim or controller:
+        over = {"sim": dict(sim or {}), "controller": dict(controller or {})}
+    return load_scenario(os.path.join(ROOT, "config", f"{name}.yaml"), over)
+
+
+def same(a, b):
+    """Equal floats, with nan equal to nan."""
+    return a == b or (a != a and b != b)
+
+
+def same_list(a, b):
+    return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+
+
+def assert_same_output(o1: ControlOutput, o2: ControlOutput, where=""):
+    assert type(o2) is ControlOutput and type(o2.diag) is Diagnostics
+    assert same_list(o1.tau_sat, o2.tau_sat), (where, "tau_sat", o1.tau_sat, o2.tau_sat)
+    for f in DIAG_FIELDS:
+        assert same_list(getattr(o1.diag, f), getattr(o2.diag, f)), (where, f, getattr(o1.diag, f), getattr(o2.diag, f))
+    assert o1.diag.breached == o2.diag.breached, (where, "breached")
+    assert o1.diag.fault == o2.diag.fault, (where, "fault", o1.diag.fault, o2.diag.fault)
+
+
+def run_pair(sc, name, steps=STEPS, fast_plant=False):
+    """Readable controller on one PlantRunner, fast one on another; return both recordings."""
+    fast = make_fast_controller(sc.controller, name)
+    assert isinstance(fast, FastController)
+    c_read = ControllerRunner(sc.controller, name)
+    c_fast = ControllerRunner(sc.controller, name, controller=fast)
+    p_read = PlantRunner(sc.sim, sc.plant)
+    p_fast = PlantRunner(sc.sim, sc.plant)
+    sample = make_fast_sampler(c_fast.reference, c_fast.bounds) if fast_plant else None
+    rk4 = fast_rk4_two_link(sc.plant) if fast_plant else None
+    rec = {"read": {k: [] for k in ("x", "tau_sat", "f_hat", "dk1", "dk2", "tau", "e2", "zeta")},
+           "fast": {k: [] for k in ("x", "tau_sat", "f_hat", "dk1", "dk2", "tau", "e2", "zeta")}}
+    for _ in range(steps):
+        _, _, o1 = c_read.compute(p_read.t, p_read.q, p_read.dq)
+        if fast_plant:
+            ref, bnd = sample(p_fast.t)
+            o2 = fast.step(p_fast.t, p_fast.q, p_fast.dq, ref, bnd)
+        else:
+            _, _, o2 = c_fast.compute(p_fast.t, p_fast.q, p_fast.dq)
+        assert o1.diag.fault == o2.diag.fault
+        p_read.advance(o1.tau_sat)
+        if fast_plant:
+            tau_s = p_fast.plant.drive.saturate(o2.tau_sat)
+            p_fast.x, _ = rk4(p_fast.t, p_fast.x, tau_s, p_fast.dt)
+            p_fast.k += 1
+        else:
+            p_fast.advance(o2.tau_sat)
+        for key, pr, o in (("read", p_read, o1), ("fast", p_fast, o2)):
+            r = rec[key]
+            r["x"].append(list(pr.x))
+            r["tau_sat"].append(o.tau_sat)
+            for f in ("f_hat", "dk1", "dk2", "tau", "e2", "zeta"):
+                r[f].append(getattr(o.diag, f))
+    return rec, c_read.controller, fast
+
+
+def assert_same_recordings(rec, where):
+    for key in rec["read"]:
+        a = np.asarray(rec["read"][key], dtype=float)
+        b = np.asarray(rec["fast"][key], dtype=float)
+        assert a.shape == b.shape
+        assert np.all(np.isfinite(a)), (where, key)
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12, err_msg=f"{where}: {key} (contract)")
+        assert np.array_equal(a, b), (where, key, "equal within 1e-12 but not exactly: an operation was reordered",
+                                      float(np.max(np.abs(a - b))))
+
+
+@pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.parametrize("name", SUPPORTED)
+def test_closed_loop_matches_readable_path(config, name):
+    sc = scenario(config)
+    rec, read, fast = run_pair(sc, name)
+    assert_same_recordings(rec, f"{config}/{name}")
+    assert fast.name == read.name and fast.n == read.n == 2
+    if hasattr(read, "weights"):
+        assert fast.weights == read.weights
+
+
+@pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.parametrize("name", ["blf_anbg", "smc"])
+def test_all_fast_closed_loop_matches_readable_path(config, name):
+    """Fast controller + fast sampler + fused RK4 against the readable controller + PlantRunner."""
+    rec, read, fast = run_pair(scenario(config), name, fast_plant=True)
+    assert_same_recordings(rec, f"{config}/{name} all fast")
+
+
+VARIANTS = [
+    ({}, {"controller.e2_rate": "model"}),
+    ({}, {"controller.x2d_rate": "backward_difference"}),
+    ({}, {"controller.e2_rate": "model", "controller.x2d_rate": "backward_difference"}),
+    ({}, {"network.weight_limit": 5e-4}),            # the projection binds within 0.3 s
+    ({}, {"network.weight_limit": 0.0, "network.psi": 1e4}),  # no projection
+    ({}, {"network.leakage": 20.0}),
+    ({}, {"network.leakage": 5.0, "network.weight_limit": 0.0}),
+    ({}, {"network.centers": [0.0, 0.4, 1.0], "network.widths": [0.5, 1.0, 3.0], "network.initial_weight": 0.3}),
+    ({}, {"blf.barrier_floor": 0.3, "blf.a": 5.0}),
+    ({"friction.sign_smoothing": 0.0}, {"friction.sign_smoothing": 0.0}),
+    ({"drive.reading": "literal"}, {"drive.reading": "literal"}),
+    ({}, {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}),
+    ({}, {"backstepping.preset": "small", "smc.boundary_layer": 0.05}),
+    ({}, {"backstepping.preset": "custom"}),
+]
+
+
+@pytest.mark.parametrize("sim,ctl", VARIANTS, ids=[",".join(f"{k}={v}" for k, v in {**s, **c}.items())[:60]
+                                                    for s, c in VARIANTS])
+@pytest.mark.parametrize("name", SUPPORTED)
+def test_option_variants_match_readable_path(sim, ctl, name):
+    sc = scenario("periodic_table5", sim, ctl)
+    rec, read, fast = run_pair(sc, name, steps=1500)
+    assert_same_recordings(rec, f"{name} {sim} {ctl}")
+    if hasattr(read, "weights"):
+        assert fast.weights == read.weights
+
+
+def test_projection_binds_in_the_weight_limit_variant():
+    """Make sure the weight_limit variant above exercises the projection."""
+    sc = scenario("periodic_table5", None, {"network.weight_limit": 5e-4})
+    _, read, fast = run_pair(sc, "blf_anbg", steps=1500)
+    assert max(abs(w) for row in fast.weights for w in row) == 5e-4
+    assert fast.weights == read.weights
+
+
+def test_literal_gravity_reading_plant():
+    sc = scenario("step_table5", {"errors.gravity_reading": "literal_inertia"})
+    rec, _, _ = run_pair(sc, "blf_anbg", steps=1000, fast_plant=True)
+    assert_same_recordings(rec, "literal_inertia plant")
+
+
+# --------------------------------------------------------------------- random inputs, faults
+
+PARAMS = validate_params("controller", {})
+anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(min_value=-1e3, max_value=1e3),
+                     st.sampled_from([0.0, -0.0, 1e308, -1e308, 5e-324]))
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
+
+
+def pair(elem):
+    return st.lists(elem, min_size=2, max_size=2)
+
+
+@pytest.mark.parametrize("name", SUPPORTED)
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(t=anything, q=pair(anything), dq=pair(anything), xd=pair(anything), dxd=pair(anything), ddxd=pair(anything),
+       lo=pair(anything), dlo=pair(anything), hi=pair(anything), dhi=pair(anything), steps=st.integers(1, 3))
+def test_random_inputs_give_the_readable_outputs_and_faults(name, t, q, dq, xd, dxd, ddxd, lo, dlo, hi, dhi, steps):
+    read = make_controller(PARAMS, name)
+    fast = make_fast_controller(PARAMS, name)
+    ref = RefSample(xd, dxd, ddxd)
+    bnd = BoundsSample(lo, dlo, hi, dhi)
+    good_ref = RefSample([0.2, -0.1], [0.0, 0.1], [0.0, 0.0])
+    good_bnd = BoundsSample([-1.0, -1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0])
+    for k in range(steps):  # a good sample first and between, so the memories (e2, x2d, tau) are live
+        o1 = read.step(0.0, [0.1, 0.05], [0.3, -0.2], good_ref, good_bnd)
+        o2 = fast.step(0.0, [0.1, 0.05], [0.3, -0.2], good_ref, good_bnd)
+        assert_same_output(o1, o2, "good")
+        o1 = read.step(t, list(q), list(dq), ref, bnd)
+        o2 = fast.step(t, list(q), list(dq), ref, bnd)
+        assert_same_output(o1, o2, f"random step {k}")
+        assert all(math.isfinite(v) and -20.0 <= v <= 20.0 for v in o2.tau_sat)
+    if hasattr(read, "weights"):
+        assert len(fast.weights) == len(read.weights)
+        assert all(same_list(a, b) for a, b in zip(read.weights, fast.weights))
+    if not all(math.isfinite(v) for v in [t] + q + dq + xd + dxd + ddxd + lo + dlo + hi + dhi):
+        assert o2.diag.fault == "non-finite input"
+
+
+@pytest.mark.parametrize("name", SUPPORTED)
+@settings(max_examples=100, deadline=None)
+@given(t=anything, q=pair(anything), dq=pair(anything), xd=pair(finite), lo=pair(finite))
+def test_any_state_gives_finite_saturated_torque(name, t, q, dq, xd, lo):
+    ctl = make_fast_controller(PARAMS, name)
+    ref = RefSample(xd, [0.0, 0.0], [0.0, 0.0])
+    bnd = BoundsSample(lo, [0.0, 0.0], [v + 1.0 for v in lo], [0.0, 0.0])
+    before = copy.deepcopy(ctl.weights)
+    for _ in range(3):
+        out = ctl.step(t, q, dq, ref, bnd)
+        assert all(math.isfinite(v) and -20.0 <= v <= 20.0 for v in out.tau_sat)
+        assert all(math.isfinite(v) for v in out.diag.f_hat)
+    if out.diag.fault in ("non-finite input", "numeric error"):
+        assert ctl.weights == before
+    for row in ctl.weights:
+        assert all(math.isfinite(w) and abs(w) <= 100.0 for w in row)
+
+
+@pytest.mark.parametrize("name", SUPPORTED)
+def test_fault_paths_match(name):
+    read, fast = make_controller(PARAMS, name), make_fast_controller(PARAMS, name)
+    ref = RefSample([1.0, 1.0], [0.0, 0.0], [0.0, 0.0])
+    bnd = BoundsSample([-0.3, -0.3], [0.0, 0.0], [1.5, 1.5], [0.0, 0.0])
+    cases = [
+        (0.0, [math.nan, 0.0], [0.0, 0.0], ref, bnd),                       # non-finite input
+        (math.inf, [0.0, 0.0], [0.0, 0.0], ref, bnd),
+        (0.0, [0.0, 0.0], [0.0, 0.0], ref, BoundsSample([-0.3, -0.3], [0.0, math.nan], [1.5, 1.5], [0.0, 0.0])),
+        (0.0, [1e308, 1e308], [0.0, 0.0], ref, bnd),                        # cos(inf): numeric error
+        (0.0, [1e300, -1e300], [1e300, 1e300], ref, bnd),                   # overflowed command
+        (0.0, [1.5, 1.7], [0.0, 0.0], ref, bnd),                            # at / beyond the barrier
+        (0.0, [1e308, 0.0], [0.0, 0.0], RefSample([-1e308, 0.0], [0.0, 0.0], [0.0, 0.0]), bnd),  # e1 = inf
+        (1e308, [0.1, 0.1], [1e308, -1e308], ref, bnd),                     # the input sum overflows
+    ]
+    faults = set()
+    for k, (t, q, dq, r, b) in enumerate(cases):
+        o1, o2 = read.step(t, q, dq, r, b), fast.step(t, q, dq, r, b)
+        assert_same_output(o1, o2, f"case {k}")
+        faults.add(o2.diag.fault)
+        o1 = read.step(0.0, [0.1, 0.2], [0.0, 0.0], ref, bnd)  # and the memories agree afterwards
+        o2 = fast.step(0.0, [0.1, 0.2], [0.0, 0.0], ref, bnd)
+        assert_same_output(o1, o2, f"after case {k}")
+    assert {"non-finite input", "numeric error"} <= faults
+
+
+def test_zero_division_is_a_numeric_error_in_both():
+    """A barrier floor that underflows to 0 makes eq. 33 divide by zero on a breach."""
+    p = validate_params("controller", {"blf.barrier_floor": 1e-310})
+    read, fast = make_controller(p, "blf_anbg"), make_fast_controller(p, "blf_anbg")
+    ref = RefSample([0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+    bnd = BoundsSample([-1e-10, -1.0], [0.0, 0.0], [1e-10, 1.0], [0.0, 0.0])
+    o1 = read.step(0.0, [1e-3, 0.0], [0.0, 0.0], ref, bnd)
+    o2 = fast.step(0.0, [1e-3, 0.0], [0.0, 0.0], ref, bnd)
+    assert o1.diag.fault == "numeric error"
+    assert_same_output(o1, o2)
+
+
+# --------------------------------------------------------------------- interface
+
+def test_reset_network_and_reset():
+    sc = scenario("periodic_table5", None, {"network.initial_weight": 0.25})
+    rec, read, fast = run_pair(sc, "blf_anbg", steps=500)
+    assert fast.weights == read.weights and fast.weights != [[0.25, 0.25]] * 5
+    read.reset_network()
+    fast.reset_network()
+    assert fast.weights == read.weights == [[0.25, 0.25]] * 5
+    # the memories (e2, x2d, tau) survive reset_network but not reset
+    ref = RefSample([0.5, 0.5], [0.1, 0.0], [0.0, 0.0])
+    bnd = BoundsSample([-1.0, -1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0])
+    assert_same_output(read.step(0.1, [0.2, 0.1], [0.0, 0.3], ref, bnd), fast.step(0.1, [0.2, 0.1], [0.0, 0.3], ref, bnd))
+    read.reset()
+    fast.reset()
+    assert fast.weights == read.weights == [[0.25, 0.25]] * 5
+    for k in range(5):
+        assert_same_output(read.step(0.1, [0.2, 0.1], [0.0, 0.3], ref, bnd),
+                           fast.step(0.1, [0.2, 0.1], [0.0, 0.3], ref, bnd), f"after reset {k}")
+
+
+def test_interface_and_weight_assignment():
+    fast = make_fast_controller(PARAMS, "blf_anbg")
+    read = make_controller(PARAMS, "blf_anbg")
+    assert fast.name == "blf_anbg" and fast.n == 2 and fast.params is PARAMS
+    assert fast.drive.tau_max == read.drive.tau_max and type(fast.drive.arm) is type(read.drive.arm)
+    assert fast.weights == read.weights
+    w = [[0.1 * k, -0.1 * k] for k in range(5)]
+    fast.weights = w
+    read.weights = [list(r) for r in w]
+    ref = RefSample([0.5, 0.5], [0.1, 0.0], [0.0, 0.0])
+    bnd = BoundsSample([-1.0, -1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0])
+    assert_same_output(read.step(0.0, [0.2, 0.1], [0.0, 0.3], ref, bnd), fast.step(0.0, [0.2, 0.1], [0.0, 0.3], ref, bnd))
+    assert fast.weights == read.weights
+    with pytest.raises(ValueError):
+        fast.weights = [[0.0, 0.0]]
+    with pytest.raises(ValueError):
+        fast.weights = [[math.inf, 0.0]] * 5
+    assert make_fast_controller(PARAMS, "backstepping").name == "backstepping_big"
+    assert make_fast_controller(PARAMS, "pd_gravity").weights == []
+
+
+def test_not_applicable_gives_none():
+    chain = validate_params("controller", {"arm.model": "planar_chain"})
+    assert make_fast_controller(chain, "blf_anbg") is None
+    assert make_fast_controller(PARAMS, "no_such_controller") is None
+    odd = dict(PARAMS, **{"controller.e2_rate": "some_future_option"})
+    assert make_fast_controller(odd, "blf_anbg") is None
+    assert make_fast_controller(dict(PARAMS, **{"network.widths": [1e200] * 5}), "blf_anbg") is None
+    assert make_fast_controller(PARAMS).name == PARAMS["controller.type"]
+
+
+# --------------------------------------------------------------------- plant and reference
+
+def random_states(rng, k):
+    return [[rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-20, 20), rng.uniform(-20, 20)] for _ in range(k)]
+
+
+PLANT_VARIANTS = [("step", {}), ("step_table5", {}), ("periodic_table5", {}),
+                  ("step_table5", {"errors.gravity_reading": "literal_inertia"}),
+                  ("step_table5", {"friction.sign_smoothing": 0.0}),
+                  ("step", {"drive.reading": "literal", "friction.sign_smoothing": 0.0}),
+                  ("step", {"load.amplitude": [3.0, 0.0]}),
+                  ("step", {"measurement.amplitude": [0.0, 0.2]})]
+
+
+@pytest.mark.parametrize("config,sim", PLANT_VARIANTS)
+def test_fused_rk4_equals_rk4_over_the_fused_dynamics(config, sim):
+    sc = scenario(config, sim)
+    plant = sc.plant
+    fast = fast_rk4_two_link(plant)
+    f = two_link_dynamics(plant)
+    rng = random.Random(7)
+    for x in random_states(rng, 300):
+        t = rng.uniform(0.0, 20.0)
+        u = [rng.uniform(-25, 25), rng.uniform(-25, 25)]
+        dt = rng.choice([1e-4, 1e-3, 5e-5])
+        x1, k1 = rk4_step(f, t, x, u, dt)
+        x2, k2 = fast(t, x, u, dt)
+        assert x1 == x2 and k1 == k2
+        x3, k3 = rk4_step(plant.dynamics, t, x, u, dt)   # the readable Plant.dynamics: close, not equal
+        np.testing.assert_allclose(x2, x3, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(k2, k3, rtol=1e-12, atol=1e-9)
+
+
+def test_fused_rk4_not_for_a_chain():
+    chain = validate_params("sim", {"arm.model": "planar_chain"})
+    assert fast_rk4_two_link(plant_from_params(chain)) is None
+
+
+@pytest.mark.parametrize("config", CONFIGS + ["planar3_step"])
+def test_fast_sampler_equals_the_readable_samplers(config):
+    sc = scenario(config)
+    sample = make_fast_sampler(sc.reference, sc.bounds)
+    rng = random.Random(3)
+    for t in [k * 1e-4 for k in range(2000)] + [rng.uniform(-1e3, 1e3) for _ in range(500)]:
+        assert sample(t) == (sc.reference.sample(t), sc.bounds.sample(t))
+
+
+def test_fast_sampler_several_components():
+    sc = scenario("periodic", None, {"reference.amplitude": [0.5, 0.0, 0.2, 0.3], "reference.frequency": [1.0, 2.0, 3.0, 4.0],
+                                      "reference.phase": [0.1, 0.2, 0.3, 0.4], "bounds.lower.amplitude": [0.0, 0.1]})
+    sample = make_fast_sampler(sc.reference, sc.bounds)
+    for k in range(3000):
+        t = k * 3.7e-3
+        assert sample(t) == (sc.reference.sample(t), sc.bounds.sample(t))
