@@ -79,6 +79,8 @@ class FastController(Controller):
         build(self)  # installs step / reset / reset_network and the weight accessors
         self.reset()
 
+    _stateful = False  # the BLF family keeps state (weights, previous e2, x2d and tau_sat)
+
     @property
     def weights(self) -> List[List[float]]:
         return self._get_weights()
@@ -89,8 +91,26 @@ class FastController(Controller):
             raise AttributeError(f"{self.name} has no network weights")
         self._set_weights(value)
 
-    def reset(self) -> None:  # replaced per instance by the builder
-        pass
+    # The readable BlfController's memories, under its attribute names (lists or None), so code that
+    # carries a controller's adaptive state over to a rebuilt one (controller_node.retuned_controller)
+    # works on this class too.
+    _e2_prev = property(lambda self: self._get_memory("e2"), lambda self, v: self._set_memory("e2", v))
+    _x2d_prev = property(lambda self: self._get_memory("x2d"), lambda self, v: self._set_memory("x2d", v))
+    _tau_prev = property(lambda self: self._get_memory("tau"), lambda self, v: self._set_memory("tau", v))
+
+    def reset(self) -> None:
+        """Shadowed per instance by the builder's closure.
+
+        This class-level version only *assigns* the state attributes, as
+        BlfController.reset does, so that running it against a recording stand-in
+        (controller_node.reset_attributes) names the state without touching it.
+        """
+        if getattr(self, "_stateful", False):
+            w0 = self.params["network.initial_weight"]
+            self.weights = [[w0] * self.n for _ in self.params["network.centers"]]
+            self._e2_prev = None
+            self._x2d_prev = None
+            self._tau_prev = None
 
     def reset_network(self) -> None:  # replaced per instance for the BLF family
         pass
@@ -262,7 +282,7 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
 
     # state: previous e2, x2d and tau_sat (None = first step), network weights (K x 2)
     e2p1 = e2p2 = x2dp1 = x2dp2 = tp1 = tp2 = 0.0
-    have_prev = have_tau = False
+    have_e2 = have_x2d = have_tau = False
     W: List[List[float]] = []
 
     def reset_network() -> None:
@@ -272,9 +292,9 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
         W = [[w0] * 2 for _ in centers]
 
     def reset() -> None:
-        nonlocal have_prev, have_tau
+        nonlocal have_e2, have_x2d, have_tau
         reset_network()
-        have_prev = have_tau = False
+        have_e2 = have_x2d = have_tau = False
 
     def get_weights():
         return W
@@ -290,7 +310,7 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
         W = rows
 
     def step(t, q, dq, ref, bounds) -> ControlOutput:
-        nonlocal e2p1, e2p2, x2dp1, x2dp2, tp1, tp2, have_prev, have_tau
+        nonlocal e2p1, e2p2, x2dp1, x2dp2, tp1, tp2, have_e2, have_x2d, have_tau
         qa, qb = q
         dqa, dqb = dq
         xda, xdb = ref.x_d
@@ -379,7 +399,7 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
             x2db = -gb * e1b + dxdb
             e2a = dqa - x2da
             e2b = dqb - x2db
-            if x2d_bd and have_prev:
+            if x2d_bd and have_x2d:
                 dx2da = (x2da - x2dp1) / dt
                 dx2db = (x2db - x2dp2) / dt
             else:
@@ -412,7 +432,7 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
                 det = mb00 * mb11 - mb01 * mb10
                 de2a = (mb11 * rha - mb01 * rhb) / det - dx2da
                 de2b = (mb00 * rhb - mb10 * rha) / det - dx2db
-            elif have_prev:
+            elif have_e2:
                 de2a = (e2a - e2p1) / dt
                 de2b = (e2b - e2p2) / dt
             else:
@@ -507,7 +527,7 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
         except (ArithmeticError, ValueError):  # e.g. cos(inf) from finite but absurd angles
             return safe_output(q, bounds, "numeric error")
         e2p1, e2p2, x2dp1, x2dp2 = e2a, e2b, x2da, x2db
-        have_prev = True
+        have_e2 = have_x2d = True
         ma = qa - lwa
         mb = upa - qa
         marg1 = mb if mb < ma else ma
@@ -526,11 +546,38 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
         have_tau = True
         return ControlOutput([tp1, tp2], diag)
 
+    def get_memory(which):
+        if which == "e2":
+            return [e2p1, e2p2] if have_e2 else None
+        if which == "x2d":
+            return [x2dp1, x2dp2] if have_x2d else None
+        return [tp1, tp2] if have_tau else None
+
+    def set_memory(which, value) -> None:
+        nonlocal e2p1, e2p2, x2dp1, x2dp2, tp1, tp2, have_e2, have_x2d, have_tau
+        if value is not None:
+            a, b = (float(v) for v in value)
+        if which == "e2":
+            have_e2 = value is not None
+            if have_e2:
+                e2p1, e2p2 = a, b
+        elif which == "x2d":
+            have_x2d = value is not None
+            if have_x2d:
+                x2dp1, x2dp2 = a, b
+        else:
+            have_tau = value is not None
+            if have_tau:
+                tp1, tp2 = a, b
+
     ctl.step = step
     ctl.reset = reset
     ctl.reset_network = reset_network
     ctl._get_weights = get_weights  # blf_gss keeps (unused) weights too, like the readable one
     ctl._set_weights = set_weights
+    ctl._get_memory = get_memory
+    ctl._set_memory = set_memory
+    ctl._stateful = True
 
 
 # ----------------------------------------------------------------------------- baselines
@@ -1078,3 +1125,92 @@ def _sampler_2(reference, bounds, RefSample, BoundsSample):
             hib, dhib = ucb, 0.0
         return ref, BoundsSample([loa, lob], [dloa, dlob], [hia, hib], [dhia, dhib])
     return sample
+
+
+# ----------------------------------------------------------------------------- plant: one period
+
+def fast_plant_advance(plant):
+    """``advance(t, x, tau_cmd, dt) -> (x_next, tau_s, f_ext)``: PlantRunner.advance's arithmetic, fused.
+
+    Equal to ``tau_s = drive.saturate(tau_cmd)``, ``x_next, k1 = rk4_step(two_link_dynamics(plant), t, x,
+    tau_s, dt)``, ``f_ext = plant.external_disturbance(t, x[:2], x[2:], k1[2:])``.  Returns None when the
+    arm is not a TwoLinkArm.
+    """
+    rk4 = fast_rk4_two_link(plant)
+    if rk4 is None:
+        return None
+    dr, d = plant.drive, plant.dist
+    lo1, lo2 = dr.tau_min
+    hi1, hi2 = dr.tau_max
+    safe1, safe2 = _safe_value(lo1, hi1), _safe_value(lo2, hi2)
+    ext = _external_disturbance_fn(plant) if d.any() else None
+
+    def advance(t, x, tau_cmd, dt):
+        u1, u2 = tau_cmd
+        tau_s = [hi1 if u1 >= hi1 else (lo1 if u1 <= lo1 else (u1 if u1 == u1 else safe1)),
+                 hi2 if u2 >= hi2 else (lo2 if u2 <= lo2 else (u2 if u2 == u2 else safe2))]
+        x_next, k1 = rk4(t, x, tau_s, dt)
+        if ext is None:
+            return x_next, tau_s, [0.0, 0.0]
+        return x_next, tau_s, ext(t, x[0], x[1], x[2], x[3], k1[2], k1[3])
+
+    return advance
+
+
+def _external_disturbance_fn(plant):
+    """Plant.external_disturbance for the two-link arm: (t, q1, q2, dq1, dq2, ddq1, ddq2) -> f_ext."""
+    arm, dr, d = plant.drive.arm, plant.drive, plant.dist
+    mc = _model_constants(dr)
+    a11, b2, a22, bc = mc["a11"], mc["b2"], mc["a22"], mc["b"]
+    gk1, gk2, gk3 = mc["k1"], mc["k2"], mc["k3"]
+    mu1, mu2 = dr.gear_ratio
+    si, rs, cs, gsc = d.inertia_scale, d.rotor_inertia_scale, d.coriolis_scale, d.gravity_scale
+    literal = d.gravity_reading == "literal_inertia"
+    need_m = bool(si or rs or (gsc and literal))
+    musi1, musi2 = mu1 * si, mu2 * si                  # mu[i] * inertia_scale * m[i][j]
+    er1 = rs * dr.rotor_inertia[0] / mu1               # rotor_inertia_scale * J_m / mu
+    er2 = rs * dr.rotor_inertia[1] / mu2
+    mucs1, mucs2 = mu1 * cs, mu2 * cs                  # mu[i] * coriolis_scale * cdq[i]
+    load = d.load if d.load_amplitude else None
+    meas = d.measurement if d.meas_amplitude else None
+    cos, sin = math.cos, math.sin
+
+    def ext(t, q1, q2, dq1, dq2, ddq1, ddq2):
+        e00 = e01 = e10 = e11 = 0.0
+        f1 = f2 = 0.0
+        if need_m:
+            c2 = cos(q2)
+            m12 = a22 + bc * c2
+            m00 = a11 + b2 * c2
+            if si:
+                e00 += musi1 * m00
+                e01 += musi1 * m12
+                e10 += musi2 * m12
+                e11 += musi2 * a22
+            if rs:
+                e00 += er1
+                e11 += er2
+        if cs:
+            h = bc * sin(q2)
+            f1 += mucs1 * (-h * dq2 * dq1 + (-h * dq1 - h * dq2) * dq2)
+            f2 += mucs2 * (h * dq1 * dq1 + 0.0 * dq2)
+        if gsc:
+            if literal:
+                f1 += mu1 * (gsc * (m00 + m12))
+                f2 += mu2 * (gsc * (m12 + a22))
+            else:
+                c1 = cos(q1)
+                c12 = cos(q1 + q2)
+                f1 += mu1 * (gsc * (gk1 * c1 + gk2 * c1 + gk3 * c12))
+                f2 += mu2 * (gsc * (gk3 * c12))
+        if load is not None:
+            v = load(t)
+            f1 += mu1 * v[0]
+            f2 += mu2 * v[1]
+        if meas is not None:
+            v = meas(t)
+            f1 += mu1 * v[0]
+            f2 += mu2 * v[1]
+        return [-f1 - (e00 * ddq1 + e01 * ddq2), -f2 - (e10 * ddq1 + e11 * ddq2)]
+
+    return ext

@@ -12,6 +12,7 @@ import copy
 import math
 import os
 import random
+import types
 
 import numpy as np
 import pytest
@@ -20,8 +21,8 @@ from hypothesis import strategies as st
 
 from blfanbg_ros.controllers import ControlOutput, Diagnostics, make_controller
 from blfanbg_ros.fastpath import two_link_dynamics
-from blfanbg_ros.fastpath_control import (SUPPORTED, FastController, fast_rk4_two_link, make_fast_controller,
-                                          make_fast_sampler)
+from blfanbg_ros.fastpath_control import (SUPPORTED, FastController, fast_plant_advance, fast_rk4_two_link,
+                                          make_fast_controller, make_fast_sampler)
 from blfanbg_ros.integrator import rk4_step
 from blfanbg_ros.plant import plant_from_params
 from blfanbg_ros.references import BoundsSample, RefSample
@@ -347,9 +348,26 @@ def test_fused_rk4_equals_rk4_over_the_fused_dynamics(config, sim):
         np.testing.assert_allclose(k2, k3, rtol=1e-12, atol=1e-9)
 
 
+@pytest.mark.parametrize("config,sim", PLANT_VARIANTS + [("step_table5", {"errors.inertia_scale": 0.0}),
+                                                        ("step_table5", {"errors.rotor_inertia_scale": 0.0,
+                                                                         "errors.coriolis_scale": 0.0})])
+def test_fast_plant_advance_equals_plant_runner(config, sim):
+    """Saturation, RK4 and the plant's part of eq. 11's f, as PlantRunner.advance computes them."""
+    sc = scenario(config, sim)
+    runner = PlantRunner(sc.sim, sc.plant)
+    advance = fast_plant_advance(sc.plant)
+    rng = random.Random(11)
+    for k, x in enumerate(random_states(rng, 300)):
+        u = [rng.uniform(-30, 30), rng.choice([rng.uniform(-30, 30), math.nan, math.inf])]
+        runner.x, runner.k = list(x), k
+        tau_s, f_ext = runner.advance(u)
+        x2, tau_s2, f_ext2 = advance(k * runner.dt, x, u, runner.dt)
+        assert x2 == runner.x and tau_s2 == tau_s and f_ext2 == f_ext
+
+
 def test_fused_rk4_not_for_a_chain():
-    chain = validate_params("sim", {"arm.model": "planar_chain"})
-    assert fast_rk4_two_link(plant_from_params(chain)) is None
+    chain = plant_from_params(validate_params("sim", {"arm.model": "planar_chain"}))
+    assert fast_rk4_two_link(chain) is None and fast_plant_advance(chain) is None
 
 
 @pytest.mark.parametrize("config", CONFIGS + ["planar3_step"])
@@ -368,3 +386,43 @@ def test_fast_sampler_several_components():
     for k in range(3000):
         t = k * 3.7e-3
         assert sample(t) == (sc.reference.sample(t), sc.bounds.sample(t))
+
+
+def state_attributes(controller):
+    """Names controller.reset() assigns, found by running the class's reset on a recording stand-in."""
+    assigned = []
+
+    class Recorder(types.SimpleNamespace):
+        def __setattr__(self, name, value):
+            assigned.append(name)
+            super().__setattr__(name, value)
+
+    probe = Recorder(**vars(controller))
+    assigned.clear()
+    type(controller).reset(probe)
+    return tuple(dict.fromkeys(assigned))
+
+
+@pytest.mark.parametrize("name", SUPPORTED)
+def test_adaptive_state_can_be_carried_to_a_rebuilt_controller(name):
+    """The readable attribute names (weights, _e2_prev, _x2d_prev, _tau_prev) read and write the fast state."""
+    sc = scenario("periodic_table5", None, {"controller.e2_rate": "model", "controller.x2d_rate": "backward_difference"})
+    rec, read, fast = run_pair(sc, name, steps=300)
+    attrs = state_attributes(fast)
+    assert attrs == (("weights", "_e2_prev", "_x2d_prev", "_tau_prev") if name.startswith("blf") else ())
+    for a in attrs:
+        assert getattr(fast, a) == getattr(read, a), a
+    retuned = make_fast_controller(sc.controller, name)
+    readable_retuned = make_controller(sc.controller, name)
+    for a in attrs:
+        setattr(retuned, a, copy.deepcopy(getattr(fast, a)))
+        setattr(readable_retuned, a, copy.deepcopy(getattr(read, a)))
+    ref = RefSample([0.5, 0.5], [0.1, 0.0], [0.0, 0.0])
+    bnd = BoundsSample([-1.0, -1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0])
+    for k in range(3):
+        o_fast = fast.step(0.1, [0.2, 0.1], [0.0, 0.3], ref, bnd)
+        assert_same_output(o_fast, retuned.step(0.1, [0.2, 0.1], [0.0, 0.3], ref, bnd), f"carried {k}")
+        assert_same_output(readable_retuned.step(0.1, [0.2, 0.1], [0.0, 0.3], ref, bnd), o_fast, f"readable {k}")
+    if attrs:
+        retuned._e2_prev = None
+        assert retuned._e2_prev is None and retuned._x2d_prev is not None
