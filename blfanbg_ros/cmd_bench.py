@@ -1,0 +1,40 @@
+"""``blfanbg bench [--quick] [--json FILE]``: measure the hot paths against their ceilings.
+
+Offline controller, plant and closed-loop times (readable and fast path)
+against the paper's 100 us sampling period; ROS lockstep against a raw rclpy
+ping-pong; the bag writer against a raw mcap writer; ``blfanbg paper`` against
+the time its closed loops alone take.  See blfanbg_ros/bench.py and
+docs/performance.md.  ``--quick`` finishes in well under a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+SECTIONS = ("offline", "ros", "recorder", "paper")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--quick", action="store_true",
+                   help="fewer rounds and steps, one executor, 0.3 s paper runs (under a minute)")
+    p.add_argument("--json", metavar="FILE", help="also write every figure with its ceiling and ratio as JSON")
+    p.add_argument("--only", metavar="SECTION", action="append", choices=SECTIONS,
+                   help=f"run only this section (repeatable): {', '.join(SECTIONS)}")
+    p.add_argument("--skip", metavar="SECTION", action="append", choices=SECTIONS, default=[],
+                   help="skip a section (repeatable)")
+    p.add_argument("--executor", action="append", choices=("events", "single_threaded"),
+                   help="ROS executor(s) to measure (default: events with --quick, both otherwise)")
+
+
+def run(args) -> int:
+    from .bench import Progress, format_table, run_bench
+    sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
+    executors = args.executor or (["events"] if args.quick else ["events", "single_threaded"])
+    report = run_bench(args.quick, sections, executors, Progress(sys.stderr.isatty()))
+    print(format_table(report))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(report, f, indent=1)
+            f.write("\n")
+    return 0

@@ -1,0 +1,97 @@
+"""``blfanbg bench``: it runs and reports every figure with its ceiling (no test asserts a time)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from blfanbg_ros import bench
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROW_KEYS = {"section", "name", "value", "unit", "ceiling", "ceiling_name", "ratio", "ratio_meaning", "path",
+            "executor", "note", "extra"}
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    before = bench.shm_files()
+    p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli", "bench", "--quick", "--json", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "\033[K" not in p.stderr  # no progress line when stderr is not a terminal
+    with open(out, encoding="utf-8") as f:
+        report = json.load(f)
+    return report, p.stdout, before
+
+
+def test_quick_bench_json_has_every_figure(quick_report):
+    report, _, _ = quick_report
+    assert report["quick"] is True and report["period_us"] == 100.0
+    rows = report["rows"]
+    assert all(set(r) == ROW_KEYS for r in rows)
+    assert {r["section"] for r in rows} == {"controller", "plant", "loop", "ros", "recorder", "paper"}
+    names = {(r["name"], r["path"]) for r in rows}
+    for name in ("blf_anbg n=2", "blf_gss n=2", "blf_error_gain n=2", "blf_rate_gain n=2", "smc n=2"):
+        assert (name, "readable") in names and (name, "fast") in names
+    for name in ("blf_anbg n=6", "pd_gravity n=6"):
+        assert (name, "readable") in names
+    assert ("closed loop blf_anbg step", "fast") in names and ("closed loop blf_anbg step", "readable") in names
+    assert ("plant RK4 step step", "fast") in names
+    for r in rows:
+        if r["value"] is None:
+            assert r["note"].startswith(("not available", "failed")), r
+            continue
+        assert r["value"] > 0
+        if r["ceiling"] is not None and r["ratio"] is not None:
+            assert r["ratio"] > 0
+    offline = [r for r in rows if r["section"] in ("controller", "plant", "loop")]
+    assert all(r["value"] is not None and r["ceiling"] == 100.0 and r["ratio"] == pytest.approx(100.0 / r["value"],
+               rel=1e-2) for r in offline)
+
+
+def test_quick_bench_ros_rows_name_their_executor(quick_report):
+    report, _, _ = quick_report
+    ros = [r for r in report["rows"] if r["section"] == "ros"]
+    assert {r["name"] for r in ros} >= {"raw ping-pong, two processes", "raw ping-pong, one process",
+                                        "lockstep sim + controller, two processes",
+                                        "lockstep sim + controller, one process"}
+    assert all(r["executor"] in ("rclpy.experimental.EventsExecutor", "SingleThreadedExecutor") for r in ros)
+    for r in ros:
+        if r["name"].startswith("lockstep") and r["value"] is not None:
+            assert r["ceiling_name"].startswith("raw ping-pong") and r["ratio"] is not None
+
+
+def test_quick_bench_prints_a_table_and_leaves_nothing_behind(quick_report):
+    report, stdout, before = quick_report
+    assert "== controller" in stdout and "== ros" in stdout and "ratio" in stdout
+    assert "--quick" in stdout
+    left = bench.shm_files() - before
+    assert not (left - bench._referenced_shm()), "stale Fast DDS files left behind"
+    own = subprocess.run(["pgrep", "-f", "blfanbg_ros.bench (ping|pong|pingpong|lockstep)"], capture_output=True,
+                         text=True)
+    assert own.stdout.strip() == ""
+
+
+def test_paper_row_says_it_is_short():
+    row = bench.Row("paper", "blfanbg paper --duration 0.3", 1.0, "s wall", 0.5, "", 0.5, "", note="--quick: 0.3 s")
+    text = bench.format_table({"rows": [vars(row)], "quick": True, "wall_s": 1.0,
+                               "machine": {"load_average": [0.0], "cpus": 2}})
+    assert "0.3" in text and "n/a" not in text
+
+
+def test_stale_shm_removal_spares_files_in_use(tmp_path):
+    path = f"/dev/shm/fastrtps_blfanbg_bench_test_{os.getpid()}"
+    before = bench.shm_files()
+    with open(path, "wb") as f:
+        f.write(b"x")
+        f.flush()
+        bench.remove_stale_shm(before)
+        assert os.path.exists(path)  # open in this process: kept
+    assert bench.remove_stale_shm(before) >= 1 and not os.path.exists(path)
+
+
+def test_domain_id_is_outside_the_test_fixture_range():
+    assert 200 < bench.domain_id() <= 232
