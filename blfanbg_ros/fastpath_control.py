@@ -25,9 +25,10 @@ an overflowed angle, a division by an exact zero) is performed here too, so a
 run takes the same branch and the same fault.  test/test_fastpath_control.py
 checks the closed loops on every shipped 2-DOF config and every controller for
 exact equality of every recorded series.  The only representational
-difference allowed is the sign of a zero (the readable ``sum()`` starts from
-+0.0); signed zeros compare equal and no operation on this path depends on
-the sign of a zero.
+difference is the sign of a zero weight in one corner (eq. 17 without leakage
+and with the projection on drops ``- 0.0 * w``); signed zeros compare equal
+and no operation on this path depends on the sign of a zero.  Even the
+``0.0 +`` that ``sum()`` starts from is kept.
 
 Anything the fast path does not know (another arm, another controller name, an
 option value added to the schema later) gives ``None``, and callers use the
@@ -427,8 +428,8 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
                 tfb = rf2 * dqb + fc2 * (1.0 if dqb > 0.0 else (-1.0 if dqb < 0.0 else 0.0))
             # ---- de2 (controller.e2_rate)
             if model_rate and have_tau:
-                rha = tp1 - gba - mu1 * tfa - (cb00 * dqa + cb01 * dqb)
-                rhb = tp2 - gbb - mu2 * tfb - (cb10 * dqa + c11 * dqb)
+                rha = tp1 - gba - mu1 * tfa - (0.0 + cb00 * dqa + cb01 * dqb)
+                rhb = tp2 - gbb - mu2 * tfb - (0.0 + cb10 * dqa + c11 * dqb)
                 det = mb00 * mb11 - mb01 * mb10
                 de2a = (mb11 * rha - mb01 * rhb) / det - dx2da
                 de2b = (mb00 * rhb - mb10 * rha) / det - dx2db
@@ -462,8 +463,9 @@ def _build_blf(ctl: FastController, schedule: str, use_network: bool) -> None:
             va = -dk2a * e2a + dx2da - etaa * e1a
             vb = -dk2b * e2b + dx2db - etab * e1b
             # ---- eq. 34: M_bar v + C_bar dq + G_bar + mu tau_f - f_hat
-            taua = (mb00 * va + cb00 * dqa) + (mb01 * vb + cb01 * dqb) + gba + mu1 * tfa
-            taub = (mb10 * va + cb10 * dqa) + (mb11 * vb + c11 * dqb) + gbb + mu2 * tfb
+            # sum() over j starts from 0.0: kept, so that even the sign of a zero is the readable one
+            taua = 0.0 + (mb00 * va + cb00 * dqa) + (mb01 * vb + cb01 * dqb) + gba + mu1 * tfa
+            taub = 0.0 + (mb10 * va + cb10 * dqa) + (mb11 * vb + c11 * dqb) + gbb + mu2 * tfb
             if use_network:
                 # eq. 37's P per joint (rbf.lyapunov_2x2) and z^T P B; first, so that nothing
                 # can raise once the weights start to move
@@ -605,10 +607,10 @@ def _feedforward_fn(drive: Drive):
         else:
             tfa = rf1 * dqa + fc1 * (1.0 if dqa > 0.0 else (-1.0 if dqa < 0.0 else 0.0))
             tfb = rf2 * dqb + fc2 * (1.0 if dqb > 0.0 else (-1.0 if dqb < 0.0 else 0.0))
-        return ((mu1 * (a11 + b2 * c2) + j1) * va + (mu1 * (-h * dqb) + r1) * dqa
+        return (0.0 + ((mu1 * (a11 + b2 * c2) + j1) * va + (mu1 * (-h * dqb) + r1) * dqa)
                 + (mu1 * m12 * vb + mu1 * (-h * dqa - h * dqb) * dqb)
                 + mu1 * (gk1 * c1 + gk2 * c1 + gk3 * c12) + mu1 * tfa,
-                (mu2 * m12 * va + mu2 * (h * dqa) * dqa) + (mb11 * vb + c11 * dqb)
+                0.0 + (mu2 * m12 * va + mu2 * (h * dqa) * dqa) + (mb11 * vb + c11 * dqb)
                 + mu2 * (gk3 * c12) + mu2 * tfb)
     return ff
 
@@ -1192,8 +1194,8 @@ def _external_disturbance_fn(plant):
                 e11 += er2
         if cs:
             h = bc * sin(q2)
-            f1 += mucs1 * (-h * dq2 * dq1 + (-h * dq1 - h * dq2) * dq2)
-            f2 += mucs2 * (h * dq1 * dq1 + 0.0 * dq2)
+            f1 += mucs1 * (0.0 + (-h * dq2) * dq1 + (-h * dq1 - h * dq2) * dq2)  # mat_vec's sum()
+            f2 += mucs2 * (0.0 + h * dq1 * dq1 + 0.0 * dq2)
         if gsc:
             if literal:
                 f1 += mu1 * (gsc * (m00 + m12))
@@ -1211,6 +1213,6 @@ def _external_disturbance_fn(plant):
             v = meas(t)
             f1 += mu1 * v[0]
             f2 += mu2 * v[1]
-        return [-f1 - (e00 * ddq1 + e01 * ddq2), -f2 - (e10 * ddq1 + e11 * ddq2)]
+        return [-f1 - (0.0 + e00 * ddq1 + e01 * ddq2), -f2 - (0.0 + e10 * ddq1 + e11 * ddq2)]
 
     return ext

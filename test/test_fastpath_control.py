@@ -1,9 +1,9 @@
 """The fused 2-DOF fast paths (fastpath_control.py) against the readable path.
 
 The fast path is written to perform the readable path's floating-point
-operations in the same order, so the checks here ask for equal values, not
-merely close ones: every closed loop below is compared series by series with
-``==`` after first checking the documented contract (1e-12 relative and
+operations in the same order, so the checks here ask for equal bits, not
+merely close values: every closed loop below is compared series by series
+bit for bit after first checking the documented contract (1e-12 relative and
 absolute).  A failure of the exact check with the contract still holding means
 an operation was reordered in one of the two paths; mirror the change.
 """
@@ -12,6 +12,7 @@ import copy
 import math
 import os
 import random
+import struct
 import types
 
 import numpy as np
@@ -43,8 +44,10 @@ def scenario(name, sim=None, controller=None):
 
 
 def same(a, b):
-    """Equal floats, with nan equal to nan."""
-    return a == b or (a != a and b != b)
+    """Bitwise-equal floats (so 0.0 and -0.0 differ), with any nan equal to any nan."""
+    if a != a or b != b:
+        return a != a and b != b
+    return struct.pack("<d", a) == struct.pack("<d", b)
 
 
 def same_list(a, b):
@@ -105,6 +108,7 @@ def assert_same_recordings(rec, where):
         np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12, err_msg=f"{where}: {key} (contract)")
         assert np.array_equal(a, b), (where, key, "equal within 1e-12 but not exactly: an operation was reordered",
                                       float(np.max(np.abs(a - b))))
+        assert np.array_equal(a.view(np.uint64), b.view(np.uint64)), (where, key, "a zero differs in sign")
 
 
 @pytest.mark.parametrize("config", CONFIGS)
@@ -342,7 +346,7 @@ def test_fused_rk4_equals_rk4_over_the_fused_dynamics(config, sim):
         dt = rng.choice([1e-4, 1e-3, 5e-5])
         x1, k1 = rk4_step(f, t, x, u, dt)
         x2, k2 = fast(t, x, u, dt)
-        assert x1 == x2 and k1 == k2
+        assert same_list(x1, x2) and same_list(k1, k2)
         x3, k3 = rk4_step(plant.dynamics, t, x, u, dt)   # the readable Plant.dynamics: close, not equal
         np.testing.assert_allclose(x2, x3, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(k2, k3, rtol=1e-12, atol=1e-9)
@@ -362,7 +366,7 @@ def test_fast_plant_advance_equals_plant_runner(config, sim):
         runner.x, runner.k = list(x), k
         tau_s, f_ext = runner.advance(u)
         x2, tau_s2, f_ext2 = advance(k * runner.dt, x, u, runner.dt)
-        assert x2 == runner.x and tau_s2 == tau_s and f_ext2 == f_ext
+        assert same_list(x2, runner.x) and same_list(tau_s2, tau_s) and same_list(f_ext2, f_ext)
 
 
 def test_fused_rk4_not_for_a_chain():
@@ -376,7 +380,7 @@ def test_fast_sampler_equals_the_readable_samplers(config):
     sample = make_fast_sampler(sc.reference, sc.bounds)
     rng = random.Random(3)
     for t in [k * 1e-4 for k in range(2000)] + [rng.uniform(-1e3, 1e3) for _ in range(500)]:
-        assert sample(t) == (sc.reference.sample(t), sc.bounds.sample(t))
+        assert_same_samples(sample(t), (sc.reference.sample(t), sc.bounds.sample(t)))
 
 
 def test_fast_sampler_several_components():
@@ -385,7 +389,7 @@ def test_fast_sampler_several_components():
     sample = make_fast_sampler(sc.reference, sc.bounds)
     for k in range(3000):
         t = k * 3.7e-3
-        assert sample(t) == (sc.reference.sample(t), sc.bounds.sample(t))
+        assert_same_samples(sample(t), (sc.reference.sample(t), sc.bounds.sample(t)))
 
 
 def state_attributes(controller):
@@ -426,3 +430,12 @@ def test_adaptive_state_can_be_carried_to_a_rebuilt_controller(name):
     if attrs:
         retuned._e2_prev = None
         assert retuned._e2_prev is None and retuned._x2d_prev is not None
+
+
+def assert_same_samples(a, b):
+    (ra, ba), (rb, bb) = a, b
+    assert type(ra) is RefSample and type(ba) is BoundsSample
+    for f in ("x_d", "dx_d", "ddx_d"):
+        assert same_list(getattr(ra, f), getattr(rb, f)), f
+    for f in ("y_min", "dy_min", "y_max", "dy_max"):
+        assert same_list(getattr(ba, f), getattr(bb, f)), f
