@@ -1,0 +1,246 @@
+"""``blfanbg bringup CONFIG.yaml``: both nodes as processes, one run, a metrics table.
+
+What a launch file would do, without ``launch``: start ``blfanbg_controller``
+and ``blfanbg_sim`` as two processes with ``--ros-args --params-file CONFIG``
+(plus ``blfanbg_ros.recorder_node`` first with ``--record DIR``), wait until
+the simulator has run ``--duration`` seconds of sim time and exited, stop the
+others (SIGINT; SIGTERM after a grace period; SIGKILL last; the recorder
+last of all), then print the metrics table of the run.
+
+The metrics come from per-step series the two nodes write at exit
+(``output.series``, see :mod:`blfanbg_ros.run_series`): exactly the values
+they exchanged and computed.  In lockstep mode the table is identical to
+``blfanbg simulate CONFIG --duration D``.
+
+On a terminal the nodes' log lines (including the simulator's progress line
+every simulated second) stream to stderr; otherwise they go to log files that
+are printed only when something fails.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Dict, List, Optional
+
+from .metrics import format_table, run_metrics
+from .run_series import SeriesError, load_series, merge_series
+from .schema import ParameterError
+from .simulation import load_scenario
+
+GRACE_S = 5.0        # s, after SIGINT before SIGTERM
+TERM_GRACE_S = 2.0   # s, after SIGTERM before SIGKILL
+RECORDER_READY_S = 15.0  # s, how long to wait for the recorder's subscriptions
+
+
+class BringupError(RuntimeError):
+    """A node failed to start or ended badly; the message says which and why."""
+
+
+def add_arguments(p) -> None:
+    p.add_argument("config", help="ROS 2 params file (config/*.yaml)")
+    p.add_argument("--duration", type=float, default=10.0,
+                   help="simulated seconds (default 10); 0 runs until Ctrl-C")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep (deterministic, as fast as the nodes go; default) or realtime (wall-clock paced)")
+    p.add_argument("--controller", help="override controller.type for this run")
+    p.add_argument("--record", metavar="DIR", help="also record the run's topics into DIR (blfanbg_ros.recorder_node)")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+
+
+def _ros_double(value: float) -> str:
+    return repr(float(value))  # '0.2', '1.0': rcl reads it as a double
+
+
+def _set_parent_death_signal() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the child gets SIGTERM if bringup dies without stopping it (no orphans)."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - not Linux: best effort only
+        pass
+
+
+class NodeProcess:
+    """One child process, its console log, and an orderly stop."""
+
+    def __init__(self, label: str, argv: List[str], log_path: Optional[str], env: Dict[str, str]) -> None:
+        self.label = label
+        self.argv = argv
+        self.log_path = log_path
+        out = open(log_path, "w", encoding="utf-8") if log_path else None
+        self._log = out
+        self.proc = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL,
+                                     stdout=out if out else None, stderr=subprocess.STDOUT if out else None,
+                                     start_new_session=True, preexec_fn=_set_parent_death_signal)
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    @property
+    def returncode(self) -> Optional[int]:
+        return self.proc.poll()
+
+    def stop(self) -> Optional[int]:
+        """SIGINT, then SIGTERM after GRACE_S, then SIGKILL; return the exit status."""
+        for sig, grace in ((signal.SIGINT, GRACE_S), (signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, None)):
+            if self.proc.poll() is not None:
+                break
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                continue
+        rc = self.proc.wait()
+        if self._log:
+            self._log.close()
+            self._log = None
+        return rc
+
+    def log_tail(self, lines: int = 20) -> str:
+        if not self.log_path or not os.path.exists(self.log_path):
+            return ""
+        with open(self.log_path, "r", encoding="utf-8", errors="replace") as stream:
+            return "".join(stream.readlines()[-lines:])
+
+
+def _wait_for_recorder(recorder: NodeProcess, topics_to_record) -> None:
+    """Block until the recorder subscribes to every recorded topic (graph check), or give up."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C stays ours
+    try:
+        node = rclpy.create_node("blfanbg_bringup_probe", context=context, start_parameter_services=False,
+                                 enable_rosout=False)
+        deadline = time.monotonic() + RECORDER_READY_S
+        while time.monotonic() < deadline and recorder.running():
+            if all(node.count_subscribers(t) > 0 for t in topics_to_record):
+                break
+            time.sleep(0.05)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    if not recorder.running():
+        raise BringupError(f"recorder exited with status {recorder.returncode} before the run started")
+
+
+def run(args) -> int:
+    overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
+    scenario = load_scenario(args.config, overrides)  # validates both blocks before anything starts
+    if args.duration < 0 or (0 < args.duration < scenario.dt):
+        raise ParameterError(f"--duration: {args.duration} s, rule: 0 (until Ctrl-C) or >= dt = {scenario.dt} s")
+    config = os.path.abspath(args.config)
+    show = sys.stderr.isatty()
+    workdir = tempfile.mkdtemp(prefix="blfanbg_bringup_")
+    sim_series = os.path.join(workdir, "sim.npz")
+    controller_series = os.path.join(workdir, "controller.npz")
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+
+    def log_file(name: str) -> Optional[str]:
+        return None if show else os.path.join(workdir, f"{name}.log")
+
+    def python(module: str, *ros_args: str) -> List[str]:
+        return [sys.executable, "-m", module, "--ros-args", *ros_args]
+
+    record = None
+    if args.record:
+        if importlib.util.find_spec("blfanbg_ros.recorder_node") is None:
+            print("blfanbg bringup: warning: --record ignored: blfanbg_ros.recorder_node is not installed",
+                  file=sys.stderr)
+        else:
+            record = os.path.abspath(args.record)
+
+    sim_args = ["--params-file", config, "-p", f"timing.mode:={args.mode}",
+                "-p", f"timing.duration:={_ros_double(args.duration)}", "-p", f"output.series:={sim_series}"]
+    if record:
+        sim_args += ["-p", "timing.start_subscribers:=2"]
+    controller_args = ["--params-file", config, "-p", f"output.series:={controller_series}"]
+    if args.controller:
+        controller_args += ["-p", f"controller.type:={args.controller}"]
+
+    processes: Dict[str, NodeProcess] = {}
+    interrupted = False
+    failure: Optional[str] = None
+    try:
+        if record:
+            from .topics import RECORDED
+            processes["recorder"] = NodeProcess(
+                "recorder", python("blfanbg_ros.recorder_node", "-p", f"output:={record}", "-p", f"scenario:={scenario.name}",
+                       "-p", f"params_file:={config}"), log_file("recorder"), env)
+            _wait_for_recorder(processes["recorder"], RECORDED)
+        processes["controller"] = NodeProcess("controller", python("blfanbg_ros.controller_node", *controller_args),
+                                              log_file("controller"), env)
+        processes["sim"] = NodeProcess("sim", python("blfanbg_ros.sim_node", *sim_args), log_file("sim"), env)
+        while processes["sim"].running():
+            if not processes["controller"].running():
+                failure = f"blfanbg_controller exited with status {processes['controller'].returncode} during the run"
+                break
+            if "recorder" in processes and not processes["recorder"].running():
+                failure = f"the recorder exited with status {processes['recorder'].returncode} during the run"
+                break
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        interrupted = True
+    except BringupError as exc:
+        failure = str(exc)
+    finally:
+        # the simulator first (it stops the loop), then the controller, the recorder last
+        codes = {}
+        for name in ("sim", "controller", "recorder"):
+            if name in processes:
+                try:
+                    codes[name] = processes[name].stop()
+                except KeyboardInterrupt:  # a second Ctrl-C: stop the rest harder
+                    processes[name].proc.kill()
+                    codes[name] = processes[name].proc.wait()
+    sim_rc = codes.get("sim")
+    if failure is None and not interrupted and sim_rc not in (0, None):
+        failure = f"blfanbg_sim exited with status {sim_rc}"
+    for name, rc in codes.items():
+        if failure is None and not interrupted and rc not in (0, -signal.SIGINT):
+            failure = f"{name} exited with status {rc}"
+    if failure:
+        print(f"blfanbg bringup: error: {failure}", file=sys.stderr)
+        for name, proc in processes.items():
+            tail = proc.log_tail()
+            if tail:
+                print(f"--- {name} log (last lines) ---\n{tail}", file=sys.stderr, end="")
+        print(f"(node logs kept in {workdir})", file=sys.stderr)
+        return 1
+    try:
+        result = merge_series(load_series(sim_series), load_series(controller_series), scenario.name)
+    except SeriesError as exc:
+        print(f"blfanbg bringup: error: {exc}", file=sys.stderr)
+        print(f"(node logs kept in {workdir})", file=sys.stderr)
+        return 1
+    c = scenario.controller
+    metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
+    print(format_table(metrics))
+    meta = result.extra["sim_meta"]
+    line = f"{args.mode}: {meta['steps']} steps"
+    if args.mode == "realtime":
+        line += f", {meta['missed_command_steps']} ran without a fresh command"
+    print(line)
+    if record:
+        print(f"recorded to {record}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as stream:
+            json.dump(metrics.as_dict(), stream, indent=2)
+    shutil.rmtree(workdir, ignore_errors=True)
+    return 130 if interrupted else 0

@@ -1,0 +1,414 @@
+"""``blfanbg_sim``: the PMSM-driven arm as a ROS 2 node (wraps simulation.PlantRunner).
+
+Publishes, for every step k (t_k = k * dt):
+
+* ``/joint_states`` (sensor_msgs/JointState): stamp t_k, q, dq and, as effort,
+  the torque tau_s applied over the period that ended at t_k (zeros for k = 0);
+* ``/blfanbg_sim/disturbance`` (JointState): stamp t_k, effort = f_ext at t_k;
+* ``/clock`` (rosgraph_msgs/Clock): t_k, every ``timing.clock_period`` of sim time;
+* ``/diagnostics`` once a wall second: mode, step, rate, missed/rejected commands.
+
+Subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, one
+torque per entry of ``joints``, in that order: the ros2_control forward command
+controller's convention).  Messages with a non-finite value are dropped with a
+throttled warning; a size mismatch is rejected with an error log; neither is
+ever applied.
+
+``timing.mode``:
+
+* ``lockstep`` (default): state k is published, and the plant integrates
+  [t_k, t_k+1] only once the command for it has arrived, so a run is
+  deterministic and equals ``blfanbg simulate``.  The first state waits until
+  the controller's subscription and publisher are matched.
+* ``realtime``: a wall timer (``timing.realtime_period``) advances the plant by
+  as many steps as sim time is behind wall time (times
+  ``timing.real_time_factor``); with dt = 1e-4 s and a 1 ms timer that is a
+  batch of 10 steps per tick, because a Python timer cannot fire at 10 kHz.
+  The last torque is held between commands; steps that ran without a command
+  arriving since the previous step are counted and reported.
+
+``timing.duration`` > 0 stops stepping after round(duration / dt) steps; the
+node then publishes the final state, logs a summary and exits with status 0.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Dict, List, Optional
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from . import topics
+from .plant import plant_from_params
+from .ros_params import NodeParam, ParameterGuard, declare_schema_parameters
+from .ros_runtime import (LATEST, PUBLISHED, StampedJointState, make_executor, spin, stamp_of_step)
+from .run_series import SIM_COLUMNS, SeriesBuffer
+from .schema import ParameterError
+from .simulation import PlantRunner
+
+NODE_NAME = "blfanbg_sim"
+
+# Node-only parameters: how the node runs, not what it simulates.
+SIM_NODE_PARAMS = (
+    NodeParam("timing.mode", "string", "lockstep",
+              "lockstep: integrate one period only after the command for the latest state arrived (deterministic); "
+              "realtime: step on a wall timer, hold the last torque between commands.",
+              rules=(("one_of<>", (["lockstep", "realtime"],)),)),
+    NodeParam("timing.duration", "double", 0.0,
+              "Simulated time after which the node stops stepping, publishes the final state and exits; 0 runs until "
+              "shut down.", unit="s", rules=(("gt_eq<>", (0.0,)),)),
+    NodeParam("timing.command_timeout", "double", 2.0,
+              "Wall time without a command after which a warning is logged (repeated at this period); lockstep "
+              "keeps waiting, realtime keeps holding the last torque.", unit="s", read_only=False,
+              rules=(("gt<>", (0.0,)),)),
+    NodeParam("timing.realtime_period", "double", 0.001,
+              "realtime: wall period of the stepping timer; each tick runs the steps that bring sim time up to wall "
+              "time (batches of realtime_period * real_time_factor / dt steps).", unit="s",
+              rules=(("gt<>", (0.0,)),)),
+    NodeParam("timing.real_time_factor", "double", 1.0,
+              "realtime: sim seconds per wall second.", unit="1", rules=(("gt<>", (0.0,)),)),
+    NodeParam("timing.max_batch", "integer", 1000,
+              "realtime: most steps one timer tick may run, so commands are still read when the plant cannot keep "
+              "up (sim time then falls behind wall time, which the summary reports).",
+              rules=(("gt_eq<>", (1,)),)),
+    NodeParam("timing.start_subscribers", "integer", 1,
+              "The first state is published once /joint_states has this many matched subscriptions and "
+              "/effort_controller/commands a matched publisher (bringup --record uses 2: controller and recorder).",
+              rules=(("gt_eq<>", (1,)),)),
+    NodeParam("timing.clock_period", "double", 0.001,
+              "Sim-time period of /clock messages; 0 publishes every step.", unit="s",
+              rules=(("gt_eq<>", (0.0,)),)),
+    NodeParam("timing.progress_period", "double", 1.0,
+              "Sim-time period of the progress log line; 0 logs none.", unit="s", rules=(("gt_eq<>", (0.0,)),)),
+    NodeParam("output.series", "string", "",
+              "If set, a .npz file written at exit with q, dq, tau_s and f_ext for every step (blfanbg bringup "
+              "computes its metrics from it)."),
+    NodeParam("executor", "string", "events",
+              "events (rclpy.experimental.EventsExecutor) or single_threaded.",
+              rules=(("one_of<>", (["events", "single_threaded"],)),)),
+)
+
+
+class SimNode(Node):
+    """The simulator: one PlantRunner, stepped in lockstep with the controller or on a wall timer."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        try:
+            self.params, self.options = declare_schema_parameters(self, "sim", SIM_NODE_PARAMS)
+        except ParameterError:
+            self.destroy_node()
+            raise
+        self.guard = ParameterGuard("sim", self.params, SIM_NODE_PARAMS)
+        self.exit_code = 0
+        self.executor_kind = self.options["executor"]
+        self.runner = PlantRunner(self.params)
+        self.joints: List[str] = list(self.params["joints"])
+        self.n = len(self.joints)
+        self.dt = self.params["dt"]  # s
+        self.lockstep = self.options["timing.mode"] == "lockstep"
+        duration = self.options["timing.duration"]  # s
+        self.total_steps: Optional[int] = int(round(duration / self.dt)) if duration > 0.0 else None
+        if self.total_steps == 0:
+            self.destroy_node()
+            raise ParameterError(f"timing.duration: {duration} s is shorter than one period dt = {self.dt} s, "
+                                 "rule: 0 or >= dt")
+        clock_period = self.options["timing.clock_period"]
+        self.clock_every = max(1, int(round(clock_period / self.dt))) if clock_period > 0.0 else 1
+        progress = self.options["timing.progress_period"]
+        self.progress_every = max(1, int(round(progress / self.dt))) if progress > 0.0 else 0
+        self.command_timeout = self.options["timing.command_timeout"]  # s (wall)
+
+        # outputs
+        self.state_out = StampedJointState(self.create_publisher(JointState, topics.JOINT_STATES, PUBLISHED),
+                                           self.joints)
+        self.disturbance_out = StampedJointState(self.create_publisher(JointState, topics.DISTURBANCE, PUBLISHED),
+                                                 self.joints)
+        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, PUBLISHED)
+        self.clock_msg = ClockMsg()
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, PUBLISHED)
+        self.series = SeriesBuffer(SIM_COLUMNS, self.n) if self.options["output.series"] else None
+
+        # run state
+        self.tau_s: List[float] = [0.0] * self.n        # N*m, applied over the last period
+        self.held: List[float] = [0.0] * self.n         # N*m, latest accepted command
+        self.fresh = False                              # a command arrived since the last step
+        self.started = False
+        self.finished = False
+        self.missed_steps = 0                           # realtime: steps run on a held torque
+        self.rejected_commands = 0
+        self.dropped_commands = 0
+        self.unexpected_commands = 0                    # lockstep: a command with no state waiting for it
+        self.max_lag = 0.0                              # realtime: s, wall time ahead of sim time
+        self.wall_start = 0.0
+        self.last_command_wall = time.monotonic()
+        self.last_timeout_warning = 0.0
+        self.warned_publishers = False
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self.command_sub = self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, LATEST)
+        self.add_on_set_parameters_callback(self.guard.check)
+        self.add_post_set_parameters_callback(self.on_parameters_set)
+        self.start_timer = self.create_timer(0.02, self.try_start, clock=self.wall)
+        self.watchdog = self.create_timer(min(self.command_timeout, 0.5), self.check_command_timeout,
+                                          clock=self.wall)
+        self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=self.wall)
+        self.step_timer = None
+        self.start_subscribers = self.options["timing.start_subscribers"]
+        self.get_logger().info(
+            f"{self.options['timing.mode']} mode, {self.n} joints {self.joints}, dt = {self.dt:g} s, "
+            + (f"{self.total_steps} steps ({duration:g} s)" if self.total_steps else "no duration limit")
+            + f"; waiting for {topics.COMMANDS} publisher and {self.start_subscribers} {topics.JOINT_STATES} "
+              "subscriber(s)")
+
+    # ------------------------------------------------------------------ start
+
+    def try_start(self) -> None:
+        """Publish state 0 once the controller is matched both ways."""
+        if self.started:
+            return
+        if (self.state_out.publisher.get_subscription_count() < self.start_subscribers
+                or self.command_sub.get_publisher_count() < 1):
+            return
+        self.started = True
+        self.start_timer.cancel()
+        self.get_logger().info("controller matched; starting at t = 0")
+        self.wall_start = time.monotonic()
+        self.last_command_wall = self.wall_start
+        if self.lockstep:
+            self.publish_state()
+        else:
+            self.publish_state()
+            self.step_timer = self.create_timer(self.options["timing.realtime_period"], self.on_realtime_tick,
+                                                clock=self.wall)
+
+    # ------------------------------------------------------------------ commands
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        data = msg.data
+        if len(data) != self.n:
+            self.rejected_commands += 1
+            self.get_logger().error(
+                f"{topics.COMMANDS}: rejected a command with {len(data)} values; expected {self.n}, one per joint "
+                f"in the order {self.joints}", throttle_duration_sec=1.0)
+            return
+        tau = data.tolist()
+        if not all(map(math.isfinite, tau)):
+            self.dropped_commands += 1
+            self.get_logger().warning(f"{topics.COMMANDS}: dropped a command with a non-finite value {tau}",
+                                      throttle_duration_sec=1.0)
+            return
+        self.last_command_wall = time.monotonic()
+        if not self.lockstep:
+            self.held = tau
+            self.fresh = True
+            return
+        if not self.started or self.finished:
+            self.unexpected_commands += 1
+            return
+        self.advance(tau)
+        if self.total_steps is not None and self.runner.k >= self.total_steps:
+            self.finish()
+
+    # ------------------------------------------------------------------ stepping
+
+    def advance(self, tau: List[float]) -> None:
+        """Integrate one period with tau, then publish the new state first and the rest after it."""
+        runner = self.runner
+        k = runner.k
+        series = self.series
+        if series is not None:
+            series.k.append(k)
+            cols = series.columns
+            cols["q"].extend(runner.x[:self.n])
+            cols["dq"].extend(runner.x[self.n:])
+        tau_s, f_ext = runner.advance(tau)
+        self.tau_s = tau_s
+        self.publish_state()
+        sec, nanosec = stamp_of_step(k, self.dt)
+        self.disturbance_out.publish(sec, nanosec, effort=f_ext)
+        if series is not None:
+            cols["tau_s"].extend(tau_s)
+            cols["f_ext"].extend(f_ext)
+        if self.progress_every and runner.k % self.progress_every == 0:
+            self.log_progress()
+
+    def publish_state(self) -> None:
+        runner = self.runner
+        k = runner.k
+        sec, nanosec = stamp_of_step(k, self.dt)
+        if k % self.clock_every == 0:
+            stamp = self.clock_msg.clock
+            stamp.sec = sec
+            stamp.nanosec = nanosec
+            self.clock_pub.publish(self.clock_msg)
+        x = runner.x
+        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+
+    def on_realtime_tick(self) -> None:
+        """Run the steps that bring sim time up to (scaled) wall time, holding the last torque."""
+        if self.finished:
+            return
+        elapsed = (time.monotonic() - self.wall_start) * self.options["timing.real_time_factor"]  # sim s due
+        target = int(elapsed / self.dt)
+        if self.total_steps is not None:
+            target = min(target, self.total_steps)
+        todo = min(target - self.runner.k, self.options["timing.max_batch"])
+        for _ in range(todo):
+            if self.fresh:
+                self.fresh = False
+            else:
+                self.missed_steps += 1
+            self.advance(self.held)
+        self.max_lag = max(self.max_lag, elapsed - self.runner.t)
+        if self.total_steps is not None and self.runner.k >= self.total_steps:
+            self.finish()
+
+    # ------------------------------------------------------------------ watchdog, diagnostics
+
+    def check_command_timeout(self) -> None:
+        if not self.started or self.finished:
+            return
+        publishers = self.command_sub.get_publisher_count()
+        if self.lockstep and publishers > 1 and not self.warned_publishers:
+            self.warned_publishers = True
+            self.get_logger().warning(f"{publishers} publishers on {topics.COMMANDS}: lockstep advances one step per "
+                                      "command, so every extra command source makes the run wrong")
+        now = time.monotonic()
+        silent = now - self.last_command_wall
+        if silent >= self.command_timeout and now - self.last_timeout_warning >= self.command_timeout:
+            self.last_timeout_warning = now
+            what = (f"waiting for the command for t = {self.runner.t:.6g} s" if self.lockstep
+                    else "holding the last torque")
+            self.get_logger().warning(f"no command on {topics.COMMANDS} for {silent:.1f} s; {what}")
+
+    def status(self) -> Dict[str, str]:
+        wall = (time.monotonic() - self.wall_start) if self.started else 0.0
+        steps = self.runner.k
+        return {
+            "mode": self.options["timing.mode"],
+            "step": str(steps),
+            "sim_time_s": f"{self.runner.t:.6f}",
+            "wall_time_s": f"{wall:.3f}",
+            "steps_per_second": f"{steps / wall:.1f}" if wall > 0 else "0",
+            "missed_command_steps": str(self.missed_steps),
+            "rejected_commands": str(self.rejected_commands),
+            "dropped_non_finite_commands": str(self.dropped_commands),
+            "max_lag_s": f"{self.max_lag:.4f}",
+        }
+
+    def publish_diagnostics(self) -> None:
+        values = self.status()
+        level = DiagnosticStatus.OK
+        message = "running" if self.started else "waiting for the controller"
+        if self.missed_steps or self.rejected_commands or self.dropped_commands:
+            level = DiagnosticStatus.WARN
+            message = (f"{self.missed_steps} steps without a fresh command, {self.rejected_commands} rejected and "
+                       f"{self.dropped_commands} dropped commands")
+        status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: timing", message=message, hardware_id=NODE_NAME,
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        array_msg = DiagnosticArray(status=[status])
+        array_msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array_msg)
+
+    def log_progress(self) -> None:
+        s = self.status()
+        extra = "" if self.lockstep else f", {s['missed_command_steps']} steps without a fresh command"
+        self.get_logger().info(f"t = {self.runner.t:.3f} s, {s['steps_per_second']} steps/s{extra}")
+
+    def summary(self) -> str:
+        s = self.status()
+        text = (f"{s['step']} steps, t = {self.runner.t:.6g} s in {s['wall_time_s']} s wall "
+                f"({s['steps_per_second']} steps/s), {s['mode']}")
+        if not self.lockstep:
+            steps = max(1, self.runner.k)
+            text += (f"; {self.missed_steps} of {self.runner.k} steps ran without a fresh command "
+                     f"({100.0 * self.missed_steps / steps:.1f} %), sim time lagged wall time by up to "
+                     f"{self.max_lag:.4f} s")
+        if self.rejected_commands or self.dropped_commands:
+            text += f"; {self.rejected_commands} rejected, {self.dropped_commands} non-finite commands dropped"
+        return text
+
+    # ------------------------------------------------------------------ parameters
+
+    def on_parameters_set(self, parameters) -> None:
+        """Post-set: rebuild the plant (state x and k are kept) from the accepted values."""
+        changes, extras = self.guard.accepted(parameters)
+        self.params = dict(self.guard.values)
+        if "timing.command_timeout" in extras:
+            self.command_timeout = extras["timing.command_timeout"]
+            self.options["timing.command_timeout"] = self.command_timeout
+        if changes:
+            self.runner.plant = plant_from_params(self.params)
+            self.get_logger().info(f"parameters applied at t = {self.runner.t:.6g} s: "
+                                   + ", ".join(f"{k} = {v}" for k, v in changes.items()))
+
+    # ------------------------------------------------------------------ end
+
+    def finish(self) -> None:
+        """Duration reached: stop stepping, flush, and ask the process to exit."""
+        if self.finished:
+            return
+        self.finished = True
+        if self.step_timer is not None:
+            self.step_timer.cancel()
+        self.publish_diagnostics()
+        self.get_logger().info("finished: " + self.summary())
+        for publisher in (self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub):
+            publisher.wait_for_all_acked(Duration(seconds=1.0))
+        self.save_series()
+        rclpy.try_shutdown(context=self.context)
+
+    def save_series(self) -> None:
+        path = self.options["output.series"]
+        if not path or self.series is None:
+            return
+        series = self.series
+        drive = self.runner.plant.drive
+        series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt, "mode": self.options["timing.mode"],
+                           "tau_min": list(drive.tau_min), "tau_max": list(drive.tau_max),
+                           "missed_command_steps": self.missed_steps, "steps": self.runner.k})
+        self.series = None
+
+    def close(self) -> Optional[str]:
+        """Called once before destroy_node, however the run ended; returns the line to log."""
+        self.save_series()
+        if self.finished:
+            return None  # finish() logged the summary
+        return ("stopped: " + self.summary()) if self.started else "stopped before the controller was matched"
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        executor = make_executor(node.executor_kind)
+        spin(node, executor)
+    except ParameterError as exc:
+        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            summary = node.close()
+            node.destroy_node()  # first, so the summary is not sent to a /rosout of a dead context
+            if summary:
+                rclpy.logging.get_logger(NODE_NAME).info(summary)
+        rclpy.try_shutdown()
+    return node.exit_code if node is not None else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
