@@ -38,13 +38,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from . import topics
 from .controllers import Controller
 from .ros_params import NodeParam, ParameterGuard, declare_schema_parameters, parameter_overrides
-from .ros_runtime import LATEST, PUBLISHED, StampedJointState, make_executor, spin, step_of_stamp
+from .ros_runtime import LATEST, PUBLISHED, StampedJointState, StopSignal, make_executor, spin, step_of_stamp
 from .run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from .schema import ParameterError
 from .simulation import ControllerRunner
@@ -71,9 +72,11 @@ class JointStateRejected(ValueError):
 def reset_attributes(controller: Controller) -> Tuple[str, ...]:
     """Names of the attributes ``controller.reset()`` assigns: its adaptive state.
 
-    Runs the class's ``reset`` against a copy of the instance's attributes that
-    records assignments, so nothing of the controller itself changes.
+    Runs the class's ``reset`` against a stand-in holding a copy of the
+    instance's attributes, whose methods are the class's bound to the stand-in
+    and whose assignments are recorded, so nothing of the controller changes.
     """
+    cls = type(controller)
     assigned: List[str] = []
 
     class Recorder(SimpleNamespace):
@@ -81,9 +84,15 @@ def reset_attributes(controller: Controller) -> Tuple[str, ...]:
             assigned.append(name)
             super().__setattr__(name, value)
 
+        def __getattr__(self, name):  # not in the copied instance dict: a class attribute
+            attr = getattr(cls, name)
+            if isinstance(attr, property):
+                return attr.fget(self)
+            return attr.__get__(self, cls) if hasattr(attr, "__get__") else attr
+
     probe = Recorder(**vars(controller))
     assigned.clear()
-    type(controller).reset(probe)
+    cls.reset(probe)
     return tuple(dict.fromkeys(assigned))
 
 
@@ -96,12 +105,17 @@ def carry_state(old: Controller, new: Controller) -> bool:
     return True
 
 
-def retuned_runner(old: ControllerRunner, params: Dict) -> ControllerRunner:
+def retuned_runner(old: ControllerRunner, params: Dict) -> Tuple[ControllerRunner, bool]:
     """A ControllerRunner built from ``params`` (gains, reference, bounds, limits) that continues
-    ``old``'s controller state: the network weights and the previous e2, x2d and torque."""
+    ``old``'s controller state (network weights, previous e2, x2d and torque); returns it and
+    whether the state was carried over (False: the new controller starts from its initial state)."""
     new = ControllerRunner(params)
-    carry_state(old.controller, new.controller)
-    return new
+    try:
+        carried = carry_state(old.controller, new.controller)
+    except Exception:  # noqa: BLE001 - a controller whose reset() the stand-in cannot run
+        new = ControllerRunner(params)
+        carried = False
+    return new, carried
 
 
 class ControllerNode(Node):
@@ -118,6 +132,7 @@ class ControllerNode(Node):
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.guard = ParameterGuard("controller", self.params, CONTROLLER_NODE_PARAMS)
         self.exit_code = 0
+        self.done = False  # the controller runs until it is stopped
         self.executor_kind = self.options["executor"]
         self.runner = ControllerRunner(self.params)
         self.joints: List[str] = list(self.params["joints"])
@@ -313,9 +328,10 @@ class ControllerNode(Node):
         if not changes:
             return
         self.params = dict(self.guard.values)
-        self.runner = retuned_runner(self.runner, self.params)
+        self.runner, carried = retuned_runner(self.runner, self.params)
         self.get_logger().info(f"parameters applied after step {self.last_k}: "
-                               + ", ".join(f"{k} = {v}" for k, v in changes.items()))
+                               + ", ".join(f"{k} = {v}" for k, v in changes.items())
+                               + ("" if carried else "; the controller's adaptive state was reset"))
 
     # ------------------------------------------------------------------ end
 
@@ -333,12 +349,13 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignal().install()
     node = None
     try:
         node = ControllerNode()
         executor = make_executor(node.executor_kind)
-        spin(node, executor)
+        spin(node, executor, stop)
     except ParameterError as exc:
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         return 2
@@ -347,9 +364,9 @@ def main(args=None) -> int:
     finally:
         if node is not None:
             summary = node.close()
-            node.destroy_node()  # first, so the summary is not sent to a /rosout of a dead context
             if summary:
-                rclpy.logging.get_logger(NODE_NAME).info(summary)
+                node.get_logger().info(summary)
+            node.destroy_node()
         rclpy.try_shutdown()
     return node.exit_code if node is not None else 0
 

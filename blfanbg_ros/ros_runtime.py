@@ -9,9 +9,9 @@ float t_k (dt is far above 1 ns).
 from __future__ import annotations
 
 import math
+import signal
 from typing import Iterable, Sequence, Tuple
 
-import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -43,21 +43,41 @@ def make_executor(kind: str):
     return SingleThreadedExecutor()
 
 
-def spin(node, executor) -> None:
-    """Spin ``node`` until the context shuts down (SIGINT, SIGTERM or the node's own request).
+class StopSignal:
+    """SIGINT / SIGTERM as a flag the spin loop checks, instead of a shut-down context.
 
-    The EventsExecutor of rclpy 7.1 does not return from ``spin()`` or an
-    untimed ``spin_once()`` on shutdown (and runs no timers there), so it is
-    driven with a timed ``spin_once``; any other executor gets ``rclpy.spin``.
-    Raises ``ExternalShutdownException`` or ``KeyboardInterrupt`` like rclpy does.
+    With rclpy's own handlers a signal shuts the context down at once, so the
+    node's last log line and its last messages would meet a dead context.  Here
+    the first signal only sets :attr:`requested`; the loop ends after the
+    callback in progress, and the node closes, logs and is destroyed while the
+    context is still valid.  A second signal raises KeyboardInterrupt.
     """
-    if type(executor).__name__ != "EventsExecutor":
-        rclpy.spin(node, executor)
-        return
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def install(self) -> "StopSignal":
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+
+def spin(node, executor, stop: StopSignal) -> None:
+    """Run ``node``'s callbacks until a signal arrives, the node sets ``done`` or the context ends.
+
+    A timed ``spin_once`` loop for every executor: the EventsExecutor of rclpy
+    7.1 neither returns from ``spin()`` nor runs timers in an untimed
+    ``spin_once()``, and the loop must see :class:`StopSignal` within 0.1 s.
+    """
     executor.add_node(node)
+    context = node.context
     try:
-        context = node.context
-        while context.ok():
+        while not stop.requested and not node.done and context.ok():
             executor.spin_once(timeout_sec=0.1)
     finally:
         try:

@@ -44,6 +44,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -51,7 +52,7 @@ from std_msgs.msg import Float64MultiArray
 from . import topics
 from .plant import plant_from_params
 from .ros_params import NodeParam, ParameterGuard, declare_schema_parameters
-from .ros_runtime import (LATEST, PUBLISHED, StampedJointState, make_executor, spin, stamp_of_step)
+from .ros_runtime import LATEST, PUBLISHED, StampedJointState, StopSignal, make_executor, spin, stamp_of_step
 from .run_series import SIM_COLUMNS, SeriesBuffer
 from .schema import ParameterError
 from .simulation import PlantRunner
@@ -111,6 +112,7 @@ class SimNode(Node):
             raise
         self.guard = ParameterGuard("sim", self.params, SIM_NODE_PARAMS)
         self.exit_code = 0
+        self.done = False
         self.executor_kind = self.options["executor"]
         self.runner = PlantRunner(self.params)
         self.joints: List[str] = list(self.params["joints"])
@@ -356,7 +358,7 @@ class SimNode(Node):
     # ------------------------------------------------------------------ end
 
     def finish(self) -> None:
-        """Duration reached: stop stepping, flush, and ask the process to exit."""
+        """Duration reached: stop stepping, flush, write the series and end the spin loop."""
         if self.finished:
             return
         self.finished = True
@@ -367,7 +369,7 @@ class SimNode(Node):
         for publisher in (self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub):
             publisher.wait_for_all_acked(Duration(seconds=1.0))
         self.save_series()
-        rclpy.try_shutdown(context=self.context)
+        self.done = True  # the spin loop ends after this callback
 
     def save_series(self) -> None:
         path = self.options["output.series"]
@@ -389,12 +391,13 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignal().install()
     node = None
     try:
         node = SimNode()
         executor = make_executor(node.executor_kind)
-        spin(node, executor)
+        spin(node, executor, stop)
     except ParameterError as exc:
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         return 2
@@ -403,9 +406,9 @@ def main(args=None) -> int:
     finally:
         if node is not None:
             summary = node.close()
-            node.destroy_node()  # first, so the summary is not sent to a /rosout of a dead context
             if summary:
-                rclpy.logging.get_logger(NODE_NAME).info(summary)
+                node.get_logger().info(summary)
+            node.destroy_node()
         rclpy.try_shutdown()
     return node.exit_code if node is not None else 0
 

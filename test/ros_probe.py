@@ -1,0 +1,124 @@
+"""An rclpy node inside the test process, on the ros_env fixture's domain.
+
+Tests use it to talk to the node processes they start: parameter services,
+publishing stand-in messages, and collecting what the nodes publish.  It
+has its own rclpy Context (no signal handlers, so pytest keeps Ctrl-C) and is
+shut down by the context manager.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Dict, List
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.signals import SignalHandlerOptions
+
+
+class Probe:
+    def __init__(self, name: str = "test_probe") -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> "Probe":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ spinning
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float, procs=()) -> bool:
+        """Spin until ``condition()`` or ``timeout`` s; fail early if a watched process died."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            for proc in procs:
+                if proc.poll() is not None:
+                    out, err = proc.communicate()
+                    raise AssertionError(f"process exited with {proc.returncode} while waiting:\n{err[-3000:]}")
+            self.executor.spin_once(timeout_sec=0.02)
+        return condition()
+
+    def wait(self, future, timeout: float = 10.0):
+        if not self.spin_until(future.done, timeout):
+            raise AssertionError("no answer from the service")
+        return future.result()
+
+    # ------------------------------------------------------------------ parameters
+
+    def parameter_client(self, node_name: str, procs=(), timeout: float = 20.0) -> AsyncParameterClient:
+        client = AsyncParameterClient(self.node, node_name)
+        if not self.spin_until(client.services_are_ready, timeout, procs):
+            raise AssertionError(f"parameter services of {node_name} did not appear")
+        return client
+
+    def get_parameters(self, client: AsyncParameterClient, names: List[str]) -> Dict[str, object]:
+        response = self.wait(client.get_parameters(names))
+        return {name: parameter_value_to_python(v) for name, v in zip(names, response.values)}
+
+    def set_parameters(self, client: AsyncParameterClient, values: Dict[str, object]):
+        params = [Parameter(name, value=value) for name, value in values.items()]
+        return self.wait(client.set_parameters_atomically(params)).result
+
+    def describe(self, client: AsyncParameterClient, names: List[str]):
+        return self.wait(client.describe_parameters(names)).descriptors
+
+    # ------------------------------------------------------------------ topics
+
+    def collect(self, msg_type, topic: str, qos=10) -> List:
+        received: List = []
+        self.node.create_subscription(msg_type, topic, received.append, qos)
+        return received
+
+    def wait_matched(self, endpoint, timeout: float = 20.0, procs=()) -> None:
+        count = getattr(endpoint, "get_subscription_count", None) or endpoint.get_publisher_count
+        if not self.spin_until(lambda: count() > 0, timeout, procs):
+            raise AssertionError(f"{endpoint.topic_name}: never matched")
+
+
+def wait_exit(proc, timeout: float = 60.0):
+    """Wait for a node process to exit by itself; return (returncode, stdout, stderr)."""
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def stop(proc, timeout: float = 10.0):
+    """SIGINT a node process (its own group) and wait; return (returncode, stdout, stderr)."""
+    import os
+    import signal
+
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def ros_args(config: str, **params) -> List[str]:
+    """``--ros-args --params-file CONFIG -p name:=value ...`` (doubles written as doubles)."""
+    args = ["--ros-args", "--params-file", config]
+    for name, value in params.items():
+        name = name.replace("__", ".")
+        if isinstance(value, float):
+            text = repr(value)
+        elif isinstance(value, bool):
+            text = "true" if value else "false"
+        else:
+            text = str(value)
+        args += ["-p", f"{name}:={text}"]
+    return args
+
+

@@ -1,0 +1,47 @@
+"""blfanbg bringup runs every shipped config end to end and stops its nodes cleanly."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import pytest
+
+from conftest import CONFIG
+from ros_probe import wait_exit
+
+CONFIGS = sorted(os.path.basename(p) for p in glob.glob(os.path.join(CONFIG, "*.yaml")))
+
+
+def test_every_config_is_covered():
+    assert {"step.yaml", "periodic.yaml", "step_table5.yaml", "periodic_table5.yaml", "planar3_step.yaml"} <= set(CONFIGS)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_bringup_completes(ros_env, name):
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, name), "--duration", "0.05")
+    rc, out, err = wait_exit(proc, timeout=120)
+    assert rc == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith(os.path.splitext(name)[0] + " / ")
+    assert lines[1].split()[0] == "joint"
+    assert "lockstep: 500 steps" in out
+    assert err == ""  # quiet when stderr is not a terminal
+
+
+def test_bringup_rejects_a_bad_config_before_starting(ros_env, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    text = open(os.path.join(CONFIG, "step.yaml"), encoding="utf-8").read()
+    bad.write_text(text.replace("beta: [0.5, 0.5]", "beta: [1.5, 0.5]"), encoding="utf-8")
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", str(bad), "--duration", "0.05")
+    rc, out, err = wait_exit(proc, timeout=60)
+    assert rc == 2
+    assert "gains.surface1.beta" in err and "(0, 1)" in err
+
+
+def test_bringup_rejects_an_unknown_controller(ros_env):
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
+                          "--controller", "no_such_controller")
+    rc, out, err = wait_exit(proc, timeout=60)
+    assert rc == 2
+    assert "controller.type" in err

@@ -1,0 +1,69 @@
+"""Lockstep over real DDS equals the offline closed loop (simulation.simulate)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import config
+from ros_probe import ros_args, stop, wait_exit
+
+from blfanbg_ros.metrics import run_metrics
+from blfanbg_ros.run_series import load_series, merge_series
+from blfanbg_ros.simulation import load_scenario, simulate
+
+DURATION = 0.2  # s of sim time: 2000 steps at dt = 1e-4 s
+
+
+def run_lockstep(ros_env, tmp_path, name, duration, **extra):
+    cfg = config(name)
+    sim_file, ctrl_file = str(tmp_path / "sim.npz"), str(tmp_path / "ctrl.npz")
+    controller = ros_env.python("blfanbg_ros.controller_node", *ros_args(cfg, output__series=ctrl_file, **extra))
+    sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(cfg, timing__duration=duration, output__series=sim_file))
+    rc, _, err = wait_exit(sim, timeout=120)
+    assert rc == 0, err
+    assert "finished: " in err
+    rc, _, cerr = stop(controller)
+    assert rc == 0, cerr
+    return load_series(sim_file), load_series(ctrl_file), err
+
+
+def test_lockstep_trajectory_equals_simulate(ros_env, tmp_path):
+    sim, ctrl, log = run_lockstep(ros_env, tmp_path, "step.yaml", DURATION)
+    scenario = load_scenario(config("step.yaml"))
+    offline = simulate(scenario, duration=DURATION)
+    steps = len(offline.t)
+    assert list(sim["k"]) == list(range(steps))
+    np.testing.assert_allclose(sim["q"], offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sim["dq"], offline.dq, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sim["tau_s"], offline.tau_sat, rtol=0, atol=1e-9)
+    # the controller saw the same states: one more row for the final state, the rest equal
+    assert list(ctrl["k"][:steps]) == list(range(steps))
+    result = merge_series(sim, ctrl, scenario.name)
+    for name in ("q_d", "y_min", "y_max", "tau", "dk1", "dk2", "zeta", "f_hat", "f_true"):
+        np.testing.assert_allclose(getattr(result, name), getattr(offline, name), rtol=0, atol=1e-9, err_msg=name)
+    assert result.extra["exact_join"]
+
+
+def test_bringup_metrics_equal_simulate(ros_env, tmp_path):
+    out_json = tmp_path / "metrics.json"
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", config("step.yaml"), "--duration", "0.1",
+                          "--json", str(out_json))
+    rc, out, err = wait_exit(proc, timeout=120)
+    assert rc == 0, err
+    scenario = load_scenario(config("step.yaml"))
+    c = scenario.controller
+    offline = run_metrics(simulate(scenario, duration=0.1), c["metrics.steady_start"], c["metrics.jitter_window"])
+    assert json.loads(out_json.read_text()) == json.loads(json.dumps(offline.as_dict()))
+    assert "lockstep: 1000 steps" in out
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "smc"])
+def test_lockstep_baselines_equal_simulate(ros_env, tmp_path, controller):
+    sim, ctrl, _ = run_lockstep(ros_env, tmp_path, "step.yaml", 0.05, controller__type=controller)
+    scenario = load_scenario(config("step.yaml"), {"controller": {"controller.type": controller}})
+    offline = simulate(scenario, duration=0.05)
+    np.testing.assert_allclose(sim["q"], offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sim["dq"], offline.dq, rtol=0, atol=1e-9)

@@ -1,0 +1,149 @@
+"""Parameters of both nodes: params file in, services out, runtime validation, start-up errors."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from rcl_interfaces.msg import ParameterType
+
+from conftest import config
+from ros_probe import Probe, ros_args, stop, wait_exit
+
+from blfanbg_ros import schema
+from blfanbg_ros.controller_node import CONTROLLER_NODE_PARAMS
+from blfanbg_ros.sim_node import SIM_NODE_PARAMS
+
+
+@pytest.fixture
+def probe(ros_env):
+    with Probe() as p:
+        yield p
+
+
+def start(ros_env, module, cfg, **params):
+    return ros_env.python(module, *ros_args(cfg, **params))
+
+
+def close(a, b):
+    if isinstance(a, list):
+        return len(a) == len(b) and all(close(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+@pytest.mark.parametrize("cfg", ["step_table5.yaml", "planar3_step.yaml"])
+def test_params_file_reads_back(ros_env, probe, cfg):
+    blocks = schema.load_params_file(config(cfg))
+    procs = [start(ros_env, "blfanbg_ros.controller_node", config(cfg)),
+             start(ros_env, "blfanbg_ros.sim_node", config(cfg))]
+    for block, node_name, proc in (("controller", "blfanbg_controller", procs[0]), ("sim", "blfanbg_sim", procs[1])):
+        client = probe.parameter_client(node_name, procs=[proc])
+        expected = blocks[block]
+        got = probe.get_parameters(client, list(expected))
+        for name, value in expected.items():
+            assert close(got[name], value), (node_name, name, got[name], value)
+    client = probe.parameter_client("blfanbg_controller")
+    assert probe.get_parameters(client, ["use_sim_time"]) == {"use_sim_time": True}
+    for proc in procs:
+        rc, _, err = stop(proc)
+        assert rc == 0, err
+
+
+def test_descriptors_carry_schema(ros_env, probe):
+    proc = start(ros_env, "blfanbg_ros.controller_node", config("step.yaml"))
+    client = probe.parameter_client("blfanbg_controller", procs=[proc])
+    names = ["joints", "dt", "gains.surface1.beta", "blf.a", "metrics.jitter_window", "output.series"]
+    d = dict(zip(names, probe.describe(client, names)))
+    assert d["joints"].read_only and d["joints"].type == ParameterType.PARAMETER_STRING_ARRAY
+    assert d["dt"].read_only and "[s]" in d["dt"].description
+    assert d["dt"].floating_point_range[0].from_value == 0.0 and d["dt"].floating_point_range[0].to_value == 0.1
+    assert "> 0.0" in d["dt"].additional_constraints and "<= 0.1" in d["dt"].additional_constraints
+    assert not d["gains.surface1.beta"].read_only
+    assert "each element in (0.0, 1.0)" in d["gains.surface1.beta"].additional_constraints
+    assert d["blf.a"].floating_point_range[0].from_value == 0.0
+    assert math.isinf(d["blf.a"].floating_point_range[0].to_value)
+    assert d["output.series"].read_only
+    stop(proc)
+
+
+def test_runtime_changes_are_validated(ros_env, probe):
+    proc = start(ros_env, "blfanbg_ros.controller_node", config("step.yaml"))
+    client = probe.parameter_client("blfanbg_controller", procs=[proc])
+
+    result = probe.set_parameters(client, {"gains.surface1.beta": [1.5, 0.5]})
+    assert not result.successful
+    assert "gains.surface1.beta" in result.reason and "(0, 1)" in result.reason
+
+    result = probe.set_parameters(client, {"gains.surface1.delta": [1000.0, 2000.0]})  # xi is 1800
+    assert not result.successful
+    assert "delta > xi" in result.reason
+
+    result = probe.set_parameters(client, {"gains.surface1.delta": [1700.0, 1700.0]})
+    assert not result.successful and "delta > xi" in result.reason
+    result = probe.set_parameters(client, {"gains.surface1.delta": [1700.0, 1700.0],
+                                           "gains.surface1.xi": [1500.0, 1500.0]})  # atomically consistent
+    assert result.successful, result.reason
+
+    result = probe.set_parameters(client, {"gains.surface1.alpha": [900.0, 800.0]})
+    assert result.successful, result.reason
+    got = probe.get_parameters(client, ["gains.surface1.alpha", "gains.surface1.delta"])
+    assert got == {"gains.surface1.alpha": [900.0, 800.0], "gains.surface1.delta": [1700.0, 1700.0]}
+
+    result = probe.set_parameters(client, {"gains.surface1.alpha": [900.0]})
+    assert not result.successful and "one per joint" in result.reason
+
+    result = probe.set_parameters(client, {"joints": ["a", "b"]})
+    assert not result.successful and "read-only" in result.reason
+
+    result = probe.set_parameters(client, {"blf.a": 1})
+    assert not result.successful  # an integer for a double: rclpy's type check
+
+    rc, _, err = stop(proc)
+    assert rc == 0
+    assert "parameters applied" in err and "gains.surface1.alpha = [900.0, 800.0]" in err
+
+
+def test_sim_runtime_change(ros_env, probe):
+    proc = start(ros_env, "blfanbg_ros.sim_node", config("step.yaml"))
+    client = probe.parameter_client("blfanbg_sim", procs=[proc])
+    assert probe.set_parameters(client, {"torque.max": [15.0, 15.0]}).successful
+    bad = probe.set_parameters(client, {"torque.max": [-30.0, 15.0]})
+    assert not bad.successful and "torque.min < torque.max" in bad.reason
+    assert not probe.set_parameters(client, {"timing.mode": "realtime"}).successful  # read-only
+    assert probe.set_parameters(client, {"timing.command_timeout": 5.0}).successful
+    assert not probe.set_parameters(client, {"timing.command_timeout": -1.0}).successful
+    stop(proc)
+
+
+def bad_config(tmp_path, old, new):
+    text = open(config("step.yaml"), encoding="utf-8").read()
+    assert old in text
+    path = tmp_path / "bad.yaml"
+    path.write_text(text.replace(old, new, 1), encoding="utf-8")
+    return str(path)
+
+
+@pytest.mark.parametrize("module,old,new,expected", [
+    ("blfanbg_ros.controller_node", "beta: [0.5, 0.5]", "beta: [1.5, 0.5]", "gains.surface1.beta: element 0 is 1.5"),
+    ("blfanbg_ros.controller_node", "xi: [1800.0, 1800.0]", "xi: [2500.0, 1800.0]", "delta > xi"),
+    ("blfanbg_ros.sim_node", "dt: 0.0001", "dt: 1", "dt: expected double, got integer 1"),
+    ("blfanbg_ros.sim_node", "gravity: 9.81", "gravity: 9.81\n      gravityy: 9.81", "arm.gravityy: unknown parameter"),
+])
+def test_bad_params_file_exits_naming_the_parameter(ros_env, tmp_path, module, old, new, expected):
+    proc = ros_env.python(module, *ros_args(bad_config(tmp_path, old, new)))
+    rc, _, err = wait_exit(proc, timeout=60)
+    assert rc == 2, err
+    assert expected in err
+    assert len([line for line in err.splitlines() if "error" in line]) == 1, err
+
+
+def test_bad_node_only_value_exits(ros_env):
+    proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml"), timing__mode="fast"))
+    rc, _, err = wait_exit(proc, timeout=60)
+    assert rc == 2
+    assert "timing.mode" in err and "lockstep" in err
+
+
+def test_node_only_parameters_are_documented():
+    for p in SIM_NODE_PARAMS + CONTROLLER_NODE_PARAMS:
+        assert p.description and p.name not in schema.load_schema()
