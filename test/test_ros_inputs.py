@@ -1,0 +1,113 @@
+"""What the nodes do with bad input: joint names remapped or rejected, non-finite values and
+wrong sizes dropped, never applied or passed on; and gains retuned without losing the weights."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from conftest import config
+from ros_probe import Probe, ros_args, stop
+
+from blfanbg_ros import schema, topics
+from blfanbg_ros.controller_node import carry_state, reset_attributes, retuned_runner
+from blfanbg_ros.ros_runtime import stamp_of_step
+from blfanbg_ros.simulation import ControllerRunner, PlantRunner
+
+DT = 1e-4
+
+
+def state(k, names, q, dq):
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(k, DT)
+    m.name, m.position, m.velocity = list(names), list(q), list(dq)
+    return m
+
+
+def test_controller_remaps_names_and_drops_bad_states(ros_env):
+    blocks = schema.load_params_file(config("step.yaml"))
+    offline = ControllerRunner(blocks["controller"])
+    with Probe() as probe:
+        commands = probe.collect(Float64MultiArray, topics.COMMANDS)
+        pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
+        proc = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml")))
+        probe.wait_matched(pub, procs=[proc])
+        probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
+
+        def send(msg, expect):
+            before = len(commands)
+            pub.publish(msg)
+            if expect:
+                assert probe.spin_until(lambda: len(commands) > before, 10, [proc]), "no command"
+            else:
+                probe.spin_until(lambda: len(commands) > before, 0.4, [proc])
+                assert len(commands) == before, "a bad state produced a command"
+
+        q, dq = [0.1, 0.2], [0.3, -0.4]
+        send(state(0, ["joint2", "joint1"], q[::-1], dq[::-1]), True)  # reversed order, remapped by name
+        assert list(commands[-1].data) == offline.compute(0.0, q, dq)[2].tau_sat
+        send(state(1, ["joint1"], [0.1], [0.3]), False)                        # a joint missing
+        send(state(1, ["joint1", "joint2"], [0.1], [0.3, 0.4]), False)         # wrong length
+        send(state(1, ["joint1", "joint2"], [math.nan, 0.2], [0.3, 0.4]), False)  # non-finite
+        send(state(1, ["joint1", "joint2", "extra"], [0.1, 0.2, 9.0], [0.3, 0.4, 9.0]), True)  # extra joint ignored
+        assert list(commands[-1].data) == offline.compute(DT, [0.1, 0.2], [0.3, 0.4])[2].tau_sat
+        assert all(math.isfinite(v) for c in commands for v in c.data)
+        rc, _, err = stop(proc)
+    assert rc == 0, err
+    assert "3 states dropped" in err
+    assert "dropped a state" in err
+
+
+def test_sim_rejects_bad_commands(ros_env):
+    blocks = schema.load_params_file(config("step.yaml"))
+    offline = PlantRunner(blocks["sim"])
+    with Probe() as probe:
+        states = probe.collect(JointState, topics.JOINT_STATES)
+        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
+        proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
+        probe.wait_matched(pub, procs=[proc])
+        assert probe.spin_until(lambda: len(states) == 1, 20, [proc]), "state 0 never came"
+        assert list(states[0].effort) == [0.0, 0.0] and list(states[0].position) == offline.q
+
+        for bad in ([math.nan, 1.0], [math.inf, 0.0], [1.0, 2.0, 3.0], [1.0]):
+            pub.publish(Float64MultiArray(data=bad))
+            probe.spin_until(lambda: len(states) > 1, 0.3, [proc])
+            assert len(states) == 1, f"{bad} was applied"
+        pub.publish(Float64MultiArray(data=[1.0, -1.0]))
+        assert probe.spin_until(lambda: len(states) == 2, 10, [proc])
+        offline.advance([1.0, -1.0])
+        s1 = states[1]
+        assert (s1.header.stamp.sec, s1.header.stamp.nanosec) == stamp_of_step(1, DT)
+        assert list(s1.position) == offline.q and list(s1.velocity) == offline.dq
+        assert list(s1.effort) == [1.0, -1.0]
+        rc, _, err = stop(proc)
+    assert rc == 0, err
+    assert "2 rejected, 2 non-finite commands dropped" in err
+    assert "rejected a command with 3 values" in err
+
+
+@pytest.mark.parametrize("name", ["blf_anbg", "blf_gss", "backstepping", "smc"])
+def test_retune_keeps_the_adaptive_state(name):
+    params = schema.load_params_file(config("step.yaml"))["controller"]
+    params = dict(params, **{"controller.type": name})
+    runner = ControllerRunner(params)
+    for k in range(50):
+        runner.compute(k * DT, [0.01 * k, 0.0], [0.1, 0.0])
+    before = {a: getattr(runner.controller, a) for a in reset_attributes(runner.controller)}
+    retuned, carried = retuned_runner(runner, dict(params, **{"gains.surface1.alpha": [900.0, 900.0]}))
+    assert carried
+    assert retuned.params["gains.surface1.alpha"] == [900.0, 900.0]
+    for attr, value in before.items():
+        assert getattr(retuned.controller, attr) == value, attr
+    if name == "blf_anbg":
+        assert "weights" in before and any(w != 0.0 for row in before["weights"] for w in row)
+
+
+def test_carry_state_refuses_another_controller():
+    params = schema.load_params_file(config("step.yaml"))["controller"]
+    a = ControllerRunner(params).controller
+    b = ControllerRunner(dict(params, **{"controller.type": "smc"})).controller
+    assert not carry_state(a, b)
