@@ -1,0 +1,80 @@
+"""The package builds with colcon (ament_python) and its installed executables run.
+
+What a Jazzy user does: ``colcon build``, ``source install/setup.bash``,
+``ros2 run blfanbg_ros sim_node --ros-args --params-file ...``.  ``ros2 run``
+executes ``install/blfanbg_ros/lib/blfanbg_ros/<name>``, so the test runs those
+files directly (this machine has no ros2 CLI).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+from ros_probe import stop, wait_exit
+
+COLCON = os.path.join(os.path.dirname(sys.executable), "colcon")
+PACKAGE_FILES = ("blfanbg_ros", "config", "resource", "package.xml", "setup.py", "setup.cfg", "README.md")
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    if not os.path.exists(COLCON):
+        pytest.skip("colcon is not installed next to this Python")
+    ws = tmp_path_factory.mktemp("colcon_ws")
+    src = ws / "src" / "blfanbg_ros"
+    src.mkdir(parents=True)
+    for name in PACKAGE_FILES:
+        path = os.path.join(ROOT, name)
+        if os.path.isdir(path):
+            shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        elif os.path.exists(path):
+            shutil.copy2(path, src / name)
+    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""))
+    proc = subprocess.run([COLCON, "build", "--base-paths", "src", "--build-base", "build", "--install-base",
+                           "install", "--event-handlers", "console_cohesion+"],
+                          cwd=ws, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    return ws
+
+
+def test_install_layout(workspace):
+    install = workspace / "install"
+    prefix = install / "blfanbg_ros"
+    for rel in ("lib/blfanbg_ros/sim_node", "lib/blfanbg_ros/controller_node", "share/blfanbg_ros/package.xml",
+                "share/blfanbg_ros/config/step.yaml", "share/ament_index/resource_index/packages/blfanbg_ros",
+                f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages/blfanbg_ros/"
+                "params_schema.yaml"):
+        assert (prefix / rel).exists(), rel
+    for name in ("sim_node", "controller_node"):
+        assert os.access(prefix / "lib" / "blfanbg_ros" / name, os.X_OK)
+    assert (install / "setup.bash").exists()
+
+
+def sourced(workspace, command):
+    """``bash -c 'source install/setup.bash && exec COMMAND'`` in the workspace."""
+    return ["bash", "-c", f"source {workspace / 'install' / 'setup.bash'} && exec {command}"]
+
+
+def test_installed_nodes_run_a_lockstep_loop(workspace, ros_env):
+    lib = workspace / "install" / "blfanbg_ros" / "lib" / "blfanbg_ros"
+    cfg = workspace / "install" / "blfanbg_ros" / "share" / "blfanbg_ros" / "config" / "step.yaml"
+    which = subprocess.run(sourced(workspace, f"{sys.executable} -c 'import blfanbg_ros; print(blfanbg_ros.__file__)'"),
+                           capture_output=True, text=True, env=dict(ros_env), timeout=60, cwd=workspace)
+    assert str(workspace / "install") in which.stdout, which.stdout + which.stderr
+    # cwd = the workspace, so the source tree is not on sys.path: the installed package runs
+    controller = ros_env.spawn(sourced(workspace, f"{lib / 'controller_node'} --ros-args --params-file {cfg}"),
+                               cwd=workspace)
+    sim = ros_env.spawn(sourced(workspace, f"{lib / 'sim_node'} --ros-args --params-file {cfg} "
+                                           "-p timing.duration:=0.05"), cwd=workspace)
+    rc, _, err = wait_exit(sim, timeout=120)
+    assert rc == 0, err
+    assert "finished: 500 steps" in err
+    rc, _, err = stop(controller)
+    assert rc == 0, err
+    assert "stopped: 501 commands" in err
