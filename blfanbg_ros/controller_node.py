@@ -157,6 +157,8 @@ class ControllerNode(Node):
         self.command_matched = False
         self.pending_command: Optional[List[float]] = None
         self.wall_start: Optional[float] = None
+        self.cpu_start = 0.0
+        self.last_compute_wall = 0.0
 
         self.state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST)
         self.add_on_set_parameters_callback(self.guard.check)
@@ -228,8 +230,10 @@ class ControllerNode(Node):
                                     "not published", throttle_duration_sec=1.0)
             return
         self.publish_command(tau_sat)
+        self.last_compute_wall = time.monotonic()
         if self.wall_start is None:
             self.wall_start = time.monotonic()
+            self.cpu_start = time.process_time()
         self.computed += 1
         d = out.diag
         if d.breached:
@@ -293,7 +297,9 @@ class ControllerNode(Node):
             self.command_pub.publish(self.command_msg)
 
     def status(self) -> Dict[str, str]:
-        wall = time.monotonic() - self.wall_start if self.wall_start is not None else 0.0
+        # s, first to last command (not the idle time after the run)
+        wall = self.last_compute_wall - self.wall_start if self.wall_start is not None else 0.0
+        cpu = time.process_time() - self.cpu_start if self.wall_start is not None else 0.0  # s, all threads, to now
         return {
             "controller": self.runner.controller.name,
             "computed": str(self.computed),
@@ -302,6 +308,7 @@ class ControllerNode(Node):
             "dropped_states": str(self.dropped_states),
             "non_finite_outputs": str(self.non_finite_outputs),
             "barrier_breached_steps": str(self.breached_steps),
+            "cpu_us_per_command": f"{1e6 * cpu / self.computed:.1f}" if self.computed else "0",
         }
 
     def publish_diagnostics(self) -> None:
@@ -343,7 +350,8 @@ class ControllerNode(Node):
             self.series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt,
                                     "controller": self.runner.controller.name, "computed": self.computed})
             self.series = None
-        return (f"stopped: {s['computed']} commands ({s['steps_per_second']} /s), {s['dropped_states']} states "
+        return (f"stopped: {s['computed']} commands ({s['steps_per_second']} /s, {s['cpu_us_per_command']} us CPU "
+                f"each), {s['dropped_states']} states "
                 f"dropped, {s['non_finite_outputs']} non-finite torques withheld, barrier breached at "
                 f"{s['barrier_breached_steps']} steps")
 

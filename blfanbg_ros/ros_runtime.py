@@ -24,6 +24,8 @@ EXECUTORS = ("events", "single_threaded")
 # command would stall lockstep.
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
+LATEST_RELIABLE = LATEST  # the name blfanbg_ros.bench imports
+
 # Publishers keep a deep history, so a slower reliable reader (a recorder, an echo)
 # is repaired from it instead of losing samples the writer already replaced.
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
@@ -102,15 +104,23 @@ def all_finite(values: Iterable[float]) -> bool:
 
 
 class StampedJointState:
-    """One pre-allocated JointState per topic; only the stamp and arrays change per message."""
+    """One pre-allocated JointState per topic; only the stamp and arrays change per message.
+
+    :meth:`publish` skips the conversion and the write while no subscription is
+    matched (a node's diagnostics often have no listener; checking costs about
+    1 us, converting and writing about 5 us).
+    """
 
     def __init__(self, publisher, joints: Sequence[str]) -> None:
         self.publisher = publisher
+        self.matched = publisher.get_subscription_count
         self.msg = JointState()
         self.msg.name = list(joints)
 
     def publish(self, sec: int, nanosec: int, position: Sequence[float] = (), velocity: Sequence[float] = (),
                 effort: Sequence[float] = ()) -> None:
+        if not self.matched():
+            return
         msg = self.msg
         stamp = msg.header.stamp
         stamp.sec = sec

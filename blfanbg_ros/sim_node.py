@@ -153,6 +153,7 @@ class SimNode(Node):
         self.unexpected_commands = 0                    # lockstep: a command with no state waiting for it
         self.max_lag = 0.0                              # realtime: s, wall time ahead of sim time
         self.wall_start = 0.0
+        self.cpu_start = 0.0
         self.last_command_wall = time.monotonic()
         self.last_timeout_warning = 0.0
         self.warned_publishers = False
@@ -186,6 +187,7 @@ class SimNode(Node):
         self.start_timer.cancel()
         self.get_logger().info("controller matched; starting at t = 0")
         self.wall_start = time.monotonic()
+        self.cpu_start = time.process_time()
         self.last_command_wall = self.wall_start
         if self.lockstep:
             self.publish_state()
@@ -249,7 +251,7 @@ class SimNode(Node):
         runner = self.runner
         k = runner.k
         sec, nanosec = stamp_of_step(k, self.dt)
-        if k % self.clock_every == 0:
+        if k % self.clock_every == 0 and self.clock_pub.get_subscription_count():
             stamp = self.clock_msg.clock
             stamp.sec = sec
             stamp.nanosec = nanosec
@@ -296,6 +298,7 @@ class SimNode(Node):
 
     def status(self) -> Dict[str, str]:
         wall = (time.monotonic() - self.wall_start) if self.started else 0.0
+        cpu = (time.process_time() - self.cpu_start) if self.started else 0.0  # s, all threads
         steps = self.runner.k
         return {
             "mode": self.options["timing.mode"],
@@ -307,6 +310,7 @@ class SimNode(Node):
             "rejected_commands": str(self.rejected_commands),
             "dropped_non_finite_commands": str(self.dropped_commands),
             "max_lag_s": f"{self.max_lag:.4f}",
+            "cpu_us_per_step": f"{1e6 * cpu / steps:.1f}" if steps else "0",
         }
 
     def publish_diagnostics(self) -> None:
@@ -331,7 +335,7 @@ class SimNode(Node):
     def summary(self) -> str:
         s = self.status()
         text = (f"{s['step']} steps, t = {self.runner.t:.6g} s in {s['wall_time_s']} s wall "
-                f"({s['steps_per_second']} steps/s), {s['mode']}")
+                f"({s['steps_per_second']} steps/s), {s['cpu_us_per_step']} us CPU per step, {s['mode']}")
         if not self.lockstep:
             steps = max(1, self.runner.k)
             text += (f"; {self.missed_steps} of {self.runner.k} steps ran without a fresh command "
