@@ -212,6 +212,14 @@ def _loop_round(make_step, steps):
     return make
 
 
+def _simulate_round(sc, name, steps):
+    from .simulation import simulate
+
+    def make():
+        return (lambda: simulate(sc, name, duration=steps * sc.dt)), steps
+    return make
+
+
 def readable_loop(sc, name):
     """ClosedLoop.step's arithmetic on the readable path only: readable controller and samplers, Plant.dynamics."""
     from .controllers import make_controller
@@ -327,6 +335,7 @@ def offline_rows(quick: bool, progress) -> List[Row]:
         timer.add(("loop", label, "shipped"), _loop_round(shipped_loop(sc, "blf_anbg"), steps))
         if fast_loop(sc, "blf_anbg") is not None:
             timer.add(("loop", label, "fast"), _loop_round(lambda sc=sc: fast_loop(sc, "blf_anbg"), steps))
+        timer.add(("simulate", label, "shipped"), _simulate_round(sc, "blf_anbg", steps))
 
     res = timer.run(progress)
     rows: List[Row] = []
@@ -352,12 +361,12 @@ def offline_rows(quick: bool, progress) -> List[Row]:
                     row("controller", f"{name} n={n_joints}", key, path, n_joints,
                         "config/step.yaml" if n_joints == 2 else "planar_chain, schema defaults")
     for section, what in (("rk4", "plant RK4 step"), ("period", "plant period (saturate, RK4, f_ext)"),
-                          ("loop", "closed loop blf_anbg")):
+                          ("loop", "closed loop blf_anbg"), ("simulate", "simulate() blf_anbg, recording")):
         for label in ("step", "periodic_table5", "planar_chain6"):
             for path in ("readable", "shipped", "fast"):
                 key = (section, label, path)
                 if key in res:
-                    row("loop" if section == "loop" else "plant", f"{what} {label}", key, path,
+                    row("loop" if section in ("loop", "simulate") else "plant", f"{what} {label}", key, path,
                         6 if label == "planar_chain6" else 2)
     meta["rounds"] = rounds
     return rows
@@ -473,10 +482,24 @@ class Children:
 
 
 def _communicate(p: subprocess.Popen, timeout: float):
+    """(stdout, stderr, timed_out); on a timeout the child's group gets SIGINT and its output is still read."""
     try:
-        return p.communicate(timeout=timeout)
+        out, err = p.communicate(timeout=timeout)
+        return out, err, False
     except subprocess.TimeoutExpired:
-        return None, None
+        try:
+            os.killpg(p.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+        try:
+            out, err = p.communicate(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            out, err = p.communicate()
+        return out, err, True
 
 
 def _last_json(text: Optional[str]) -> Optional[Dict]:
@@ -505,7 +528,6 @@ def ros_rows(quick: bool, progress, executors: Sequence[str]) -> List[Row]:
     log_dir = tempfile.mkdtemp(prefix="blfanbg_bench_ros_")
     env = ros_env(log_dir)
     before = shm_files()
-    py = sys.executable
     params = os.path.join(CONFIG, "step.yaml")
     try:
         for ex in executors:
@@ -535,51 +557,76 @@ def ros_rows(quick: bool, progress, executors: Sequence[str]) -> List[Row]:
     return rows
 
 
+def _retrying(measure, attempts: int = 2):
+    """Run ``measure() -> (value, note, extra)`` up to ``attempts`` times; say so when a retry was needed."""
+    notes = []
+    for attempt in range(attempts):
+        value, note, extra = measure()
+        if value is not None:
+            if notes:
+                note = (note + "; " if note else "") + f"attempt {attempt + 1}: earlier: " + " | ".join(notes)
+            return value, note, extra
+        notes.append(note)
+    return None, "not available: " + " | ".join(notes), {}
+
+
 def _pingpong(env, executor: str, count: int, two_processes: bool):
-    py = sys.executable
-    kids = Children(env)
-    try:
-        if two_processes:
-            pong = kids.start([py, "-m", "blfanbg_ros.bench", "pong", "--executor", executor, "--count", str(count)])
-            ping = kids.start([py, "-m", "blfanbg_ros.bench", "ping", "--executor", executor, "--count", str(count)])
-            out, err = _communicate(ping, 60.0)
-        else:
-            ping = kids.start([py, "-m", "blfanbg_ros.bench", "pingpong", "--executor", executor,
-                               "--count", str(count)])
-            out, err = _communicate(ping, 60.0)
-        result = _last_json(out)
-        if not result or "rate" not in result:
-            return None, "not available: " + _tail(err or out or "no output (timeout)")
-        return round(result["rate"], 1), ""
-    finally:
-        kids.stop()
+    def measure():
+        py = sys.executable
+        kids = Children(env)
+        try:
+            timeout = 30.0 + count / 200.0
+            if two_processes:
+                kids.start([py, "-m", "blfanbg_ros.bench", "pong", "--executor", executor])
+                ping = kids.start([py, "-m", "blfanbg_ros.bench", "ping", "--executor", executor, "--count", str(count)])
+            else:
+                ping = kids.start([py, "-m", "blfanbg_ros.bench", "pingpong", "--executor", executor,
+                                   "--count", str(count)])
+            out, err, timed_out = _communicate(ping, timeout)
+            result = _last_json(out)
+            if not result or "rate" not in result:
+                why = f"timed out after {timeout:.0f} s" if timed_out else "failed"
+                return None, f"{why}: " + _tail((result or {}).get("error", "") or err or out or "no output"), {}
+            note = f"{result['resent']} message(s) re-sent after a 0.5 s stall" if result.get("resent") else ""
+            return round(result["rate"], 1), note, {"resent": result.get("resent", 0)}
+        finally:
+            kids.stop()
+    value, note, extra = _retrying(measure)
+    return value, note
 
 
 def _lockstep(env, executor: str, duration: float, two_processes: bool, params: str):
-    py = sys.executable
-    kids = Children(env)
-    try:
-        if two_processes:
-            ctl = kids.start([py, "-m", "blfanbg_ros.controller_node", "--ros-args", "--params-file", params,
-                              "-p", f"executor:={executor}"])
-            sim = kids.start([py, "-m", "blfanbg_ros.sim_node", "--ros-args", "--params-file", params,
-                              "-p", f"executor:={executor}", "-p", f"timing.duration:={duration}",
-                              "-p", "timing.progress_period:=0.0"])
-            out, err = _communicate(sim, 120.0)
-            text = (out or "") + (err or "")
-            m = re.search(r"finished: (\d+) steps, .*? in ([0-9.]+) s wall \(([0-9.]+) steps/s\)", text)
-            if not m:
-                return None, "not available: " + _tail(text or "no output (timeout)"), {}
-            return float(m.group(3)), "", {"steps": int(m.group(1)), "wall_s": float(m.group(2))}
-        p = kids.start([py, "-m", "blfanbg_ros.bench", "lockstep", "--executor", executor, "--duration",
-                        str(duration), "--params", params])
-        out, err = _communicate(p, 120.0)
-        result = _last_json(out)
-        if not result or not result.get("rate"):
-            return None, "not available: " + _tail(err or out or "no output (timeout)"), {}
-        return round(result["rate"], 1), "", {"steps": result.get("steps"), "wall_s": result.get("wall_s")}
-    finally:
-        kids.stop()
+    timeout = 30.0 + (duration / 1e-4) * 2e-3  # start-up plus 2 ms per step (0.3-1 ms is what runs take)
+
+    def measure():
+        py = sys.executable
+        kids = Children(env)
+        try:
+            if two_processes:
+                kids.start([py, "-m", "blfanbg_ros.controller_node", "--ros-args", "--params-file", params,
+                            "-p", f"executor:={executor}"])
+                sim = kids.start([py, "-m", "blfanbg_ros.sim_node", "--ros-args", "--params-file", params,
+                                  "-p", f"executor:={executor}", "-p", f"timing.duration:={duration}",
+                                  "-p", "timing.progress_period:=0.0"])
+                out, err, timed_out = _communicate(sim, timeout)
+                text = (out or "") + (err or "")
+                m = re.search(r"finished: (\d+) steps, .*? in ([0-9.]+) s wall \(([0-9.]+) steps/s\)", text)
+                if not m:
+                    why = f"timed out after {timeout:.0f} s" if timed_out else "failed"
+                    return None, f"{why}: " + _tail(text or "no output"), {}
+                return float(m.group(3)), "", {"steps": int(m.group(1)), "wall_s": float(m.group(2))}
+            p = kids.start([py, "-m", "blfanbg_ros.bench", "lockstep", "--executor", executor, "--duration",
+                            str(duration), "--params", params, "--timeout", str(timeout - 10.0)])
+            out, err, timed_out = _communicate(p, timeout)
+            result = _last_json(out)
+            if not result or not result.get("rate") or not result.get("finished"):
+                why = f"timed out after {timeout:.0f} s" if timed_out or (result and not result.get("finished")) \
+                    else "failed"
+                return None, f"{why}: " + _tail(json.dumps(result) if result else (err or out or "no output")), {}
+            return round(result["rate"], 1), "", {"steps": result.get("steps"), "wall_s": result.get("wall_s")}
+        finally:
+            kids.stop()
+    return _retrying(measure)
 
 
 def _tail(text: str, n: int = 160) -> str:
@@ -617,7 +664,13 @@ WARMUP = 100
 
 
 def _ping_node(count: int):
-    """Publishes a JointState, waits for the Float64MultiArray reply, repeats; times the round trips."""
+    """Publishes a JointState, waits for the Float64MultiArray reply, repeats; times the round trips.
+
+    The reply carries the message's index, so a reply to a re-sent message is counted once.  With
+    reliable, volatile QoS a message published before the other side's reader has matched this
+    writer is lost, and a ping-pong (like lockstep) would then wait forever: after a 0.5 s stall the
+    current message is sent again and the re-send is counted and reported.
+    """
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -625,18 +678,21 @@ def _ping_node(count: int):
     pub = node.create_publisher(JointState, STATE_TOPIC, _qos())
     msg = JointState()
     msg.name = ["joint1", "joint2"]
-    state = {"k": 0, "t0": None, "t1": None, "started": False}
+    state = {"k": 0, "t0": None, "t1": None, "started": False, "sent_at": 0.0, "resent": 0}
 
     def send():
         k = state["k"]
         msg.header.stamp.sec = k // 10000
         msg.header.stamp.nanosec = (k % 10000) * 100000
-        msg.position = [1e-4 * k, 0.0]
+        msg.position = [float(k), 0.0]
         msg.velocity = [0.0, 0.0]
         msg.effort = [0.0, 0.0]
+        state["sent_at"] = time.monotonic()
         pub.publish(msg)
 
     def on_reply(reply):
+        if int(reply.data[0]) != state["k"]:
+            return  # the answer to an earlier copy
         state["k"] += 1
         k = state["k"]
         if k == WARMUP:
@@ -648,30 +704,32 @@ def _ping_node(count: int):
 
     sub = node.create_subscription(Float64MultiArray, COMMAND_TOPIC, on_reply, _qos())
 
-    def try_start():
-        if not state["started"] and pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1:
-            state["started"] = True
-            time.sleep(0.2)  # let the other side's matching settle
+    def idle():
+        if not state["started"]:
+            if pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1:
+                state["started"] = True
+                time.sleep(0.2)  # let the other side's matching settle
+                send()
+        elif state["t1"] is None and time.monotonic() - state["sent_at"] > 0.5:
+            state["resent"] += 1
             send()
-    return node, state, try_start
+    return node, state, idle
 
 
-def _pong_node(count: int):
+def _pong_node():
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     node = Node("blfanbg_bench_pong")
     pub = node.create_publisher(Float64MultiArray, COMMAND_TOPIC, _qos())
     reply = Float64MultiArray()
-    state = {"n": 0}
 
     def on_state(msg):
         reply.data = [msg.position[0], msg.position[1]]
         pub.publish(reply)
-        state["n"] += 1
 
     node.create_subscription(JointState, STATE_TOPIC, on_state, _qos())
-    return node, state
+    return node
 
 
 def _spin_until(executor, done: Callable[[], bool], timeout: float, idle: Callable[[], None] = lambda: None) -> None:
@@ -688,6 +746,7 @@ def child_main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--count", type=int, default=2000)
     ap.add_argument("--duration", type=float, default=0.2)
     ap.add_argument("--params", default=os.path.join(CONFIG, "step.yaml"))
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds before giving up")
     a = ap.parse_args(argv)
     import rclpy
     if a.role == "lockstep":
@@ -697,22 +756,22 @@ def child_main(argv: Optional[List[str]] = None) -> int:
     nodes = []
     try:
         if a.role in ("ping", "pingpong"):
-            ping, pstate, try_start = _ping_node(a.count)
+            ping, pstate, idle = _ping_node(a.count)
             nodes.append(ping)
             executor.add_node(ping)
         if a.role in ("pong", "pingpong"):
-            pong, qstate = _pong_node(a.count)
+            pong = _pong_node()
             nodes.append(pong)
             executor.add_node(pong)
         if a.role == "pong":
-            _spin_until(executor, lambda: qstate["n"] >= WARMUP + a.count, 60.0)
-            _spin_until(executor, lambda: False, 0.3)  # let the last reply go out
+            _spin_until(executor, lambda: False, a.timeout)  # until the parent's SIGINT
             return 0
-        _spin_until(executor, lambda: pstate["t1"] is not None, 60.0, try_start)
+        _spin_until(executor, lambda: pstate["t1"] is not None, a.timeout, idle)
         if pstate["t1"] is None:
-            print(json.dumps({"error": f"timeout after {pstate['k']} round trips"}))
+            print(json.dumps({"error": f"timeout after {pstate['k']} round trips, {pstate['resent']} re-sent"}))
             return 1
-        print(json.dumps({"rate": a.count / (pstate["t1"] - pstate["t0"]), "count": a.count}))
+        print(json.dumps({"rate": a.count / (pstate["t1"] - pstate["t0"]), "count": a.count,
+                          "resent": pstate["resent"]}))
         return 0
     except KeyboardInterrupt:
         return 130

@@ -1161,7 +1161,7 @@ def fast_plant_advance(plant):
 
 def _external_disturbance_fn(plant):
     """Plant.external_disturbance for the two-link arm: (t, q1, q2, dq1, dq2, ddq1, ddq2) -> f_ext."""
-    arm, dr, d = plant.drive.arm, plant.drive, plant.dist
+    dr, d = plant.drive, plant.dist
     mc = _model_constants(dr)
     a11, b2, a22, bc = mc["a11"], mc["b2"], mc["a22"], mc["b"]
     gk1, gk2, gk3 = mc["k1"], mc["k2"], mc["k3"]
