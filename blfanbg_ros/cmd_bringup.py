@@ -138,7 +138,14 @@ def _wait_for_recorder(recorder: NodeProcess, topics_to_record) -> None:
         raise BringupError(f"recorder exited with status {recorder.returncode} before the run started")
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def run(args) -> int:
+    # SIGINT (even if the shell started us with it ignored) and SIGTERM both stop the run in order
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
     overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
     scenario = load_scenario(args.config, overrides)  # validates both blocks before anything starts
     if args.duration < 0 or (0 < args.duration < scenario.dt):

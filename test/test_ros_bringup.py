@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 
 import pytest
 
@@ -57,3 +58,16 @@ def test_docs_list_every_topic_and_node_parameter():
         assert f"| `{topic}` | `{msg_type}` |" in text, topic
     for p in SIM_NODE_PARAMS + CONTROLLER_NODE_PARAMS:
         assert f"`{p.name}`" in text, p.name
+
+
+def test_bringup_interrupted_prints_the_run_so_far(ros_env):
+    import signal
+    import time
+
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0")
+    time.sleep(4.0)
+    os.killpg(proc.pid, signal.SIGINT)  # bringup's own group: it stops the nodes itself, in order
+    rc, out, err = wait_exit(proc, timeout=60)
+    assert rc == 130, err
+    assert out.splitlines()[1].split()[0] == "joint"
+    assert re.search(r"lockstep: \d+ steps", out)
