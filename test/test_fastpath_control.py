@@ -63,40 +63,64 @@ def assert_same_output(o1: ControlOutput, o2: ControlOutput, where=""):
     assert o1.diag.fault == o2.diag.fault, (where, "fault", o1.diag.fault, o2.diag.fault)
 
 
+class ReadablePlant:
+    """PlantRunner.advance on the shipped readable-controller path: saturate, rk4_step over
+    fastpath.two_link_dynamics, Plant.external_disturbance; independent of how simulation.py is wired."""
+
+    def __init__(self, sc):
+        self.plant, self.dt = sc.plant, sc.dt
+        self.f = two_link_dynamics(sc.plant)
+        self.x = list(sc.sim["initial.position"]) + list(sc.sim["initial.velocity"])
+        self.k = 0
+
+    def advance(self, tau_cmd):
+        t, x = self.k * self.dt, self.x
+        tau_s = self.plant.drive.saturate(tau_cmd)
+        self.x, k1 = rk4_step(self.f, t, x, tau_s, self.dt)
+        self.k += 1
+        return tau_s, self.plant.external_disturbance(t, x[:2], x[2:], k1[2:])
+
+
 def run_pair(sc, name, steps=STEPS, fast_plant=False):
-    """Readable controller on one PlantRunner, fast one on another; return both recordings."""
+    """The readable controller, samplers and plant against the fast controller on simulation's runners.
+
+    ``fast_plant`` replaces the runners' sampler and plant period by fastpath_control's, whatever
+    simulation.py wires in.  Returns both recordings and both controllers.
+    """
+    read = make_controller(sc.controller, name)
     fast = make_fast_controller(sc.controller, name)
     assert isinstance(fast, FastController)
-    c_read = ControllerRunner(sc.controller, name)
+    plant_r = ReadablePlant(sc)
     c_fast = ControllerRunner(sc.controller, name, controller=fast)
-    p_read = PlantRunner(sc.sim, sc.plant)
     p_fast = PlantRunner(sc.sim, sc.plant)
     sample = make_fast_sampler(c_fast.reference, c_fast.bounds) if fast_plant else None
-    rk4 = fast_rk4_two_link(sc.plant) if fast_plant else None
-    rec = {"read": {k: [] for k in ("x", "tau_sat", "f_hat", "dk1", "dk2", "tau", "e2", "zeta")},
-           "fast": {k: [] for k in ("x", "tau_sat", "f_hat", "dk1", "dk2", "tau", "e2", "zeta")}}
+    advance = fast_plant_advance(sc.plant) if fast_plant else None
+    keys = ("x", "tau_sat", "tau_s", "f_ext", "f_hat", "dk1", "dk2", "tau", "e2", "zeta")
+    rec = {"read": {k: [] for k in keys}, "fast": {k: [] for k in keys}}
     for _ in range(steps):
-        _, _, o1 = c_read.compute(p_read.t, p_read.q, p_read.dq)
+        t = plant_r.k * plant_r.dt
+        o1 = read.step(t, plant_r.x[:2], plant_r.x[2:], sc.reference.sample(t), sc.bounds.sample(t))
         if fast_plant:
             ref, bnd = sample(p_fast.t)
             o2 = fast.step(p_fast.t, p_fast.q, p_fast.dq, ref, bnd)
         else:
             _, _, o2 = c_fast.compute(p_fast.t, p_fast.q, p_fast.dq)
         assert o1.diag.fault == o2.diag.fault
-        p_read.advance(o1.tau_sat)
+        ts1, fe1 = plant_r.advance(o1.tau_sat)
         if fast_plant:
-            tau_s = p_fast.plant.drive.saturate(o2.tau_sat)
-            p_fast.x, _ = rk4(p_fast.t, p_fast.x, tau_s, p_fast.dt)
+            p_fast.x, ts2, fe2 = advance(p_fast.t, p_fast.x, o2.tau_sat, p_fast.dt)
             p_fast.k += 1
         else:
-            p_fast.advance(o2.tau_sat)
-        for key, pr, o in (("read", p_read, o1), ("fast", p_fast, o2)):
+            ts2, fe2 = p_fast.advance(o2.tau_sat)
+        for key, pr, o, ts, fe in (("read", plant_r, o1, ts1, fe1), ("fast", p_fast, o2, ts2, fe2)):
             r = rec[key]
             r["x"].append(list(pr.x))
             r["tau_sat"].append(o.tau_sat)
+            r["tau_s"].append(ts)
+            r["f_ext"].append(fe)
             for f in ("f_hat", "dk1", "dk2", "tau", "e2", "zeta"):
                 r[f].append(getattr(o.diag, f))
-    return rec, c_read.controller, fast
+    return rec, read, fast
 
 
 def assert_same_recordings(rec, where):
