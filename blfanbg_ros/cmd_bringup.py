@@ -175,9 +175,10 @@ def run(args) -> int:
 
     sim_args = ["--params-file", config, "-p", f"timing.mode:={args.mode}",
                 "-p", f"timing.duration:={_ros_double(args.duration)}", "-p", f"output.series:={sim_series}"]
-    if record:
-        sim_args += ["-p", "timing.start_subscribers:=2"]
     controller_args = ["--params-file", config, "-p", f"output.series:={controller_series}"]
+    if record:  # every recorded topic must reach the recorder from the first message on
+        sim_args += ["-p", "timing.listeners:=1"]
+        controller_args += ["-p", "timing.listeners:=1"]
     if args.controller:
         controller_args += ["-p", f"controller.type:={args.controller}"]
 

@@ -59,6 +59,10 @@ CONTROLLER_NODE_PARAMS = (
     NodeParam("output.diagnostic_topics", "bool", True,
               "Publish the stamped JointState diagnostics (reference, bounds, error, gains, network estimate, "
               "torque) for every state; false publishes only the command.", read_only=False),
+    NodeParam("timing.listeners", "integer", 0,
+              "Subscribers besides the simulator (a recorder) that must be matched on the command and every "
+              "diagnostic topic before the first command is sent (blfanbg bringup --record: 1).",
+              rules=(("gt_eq<>", (0,)),)),
     NodeParam("executor", "string", "events",
               "events (rclpy.experimental.EventsExecutor) or single_threaded.",
               rules=(("one_of<>", (["events", "single_threaded"],)),)),
@@ -278,18 +282,26 @@ class ControllerNode(Node):
         """
         self.command_msg.data = tau_sat
         if not self.command_matched:
-            if self.command_pub.get_subscription_count() == 0:
+            if not self.outputs_matched():
                 self.pending_command = list(tau_sat)
                 return
             self.command_matched = True
             self.flush_timer.cancel()
         self.command_pub.publish(self.command_msg)
 
+    def outputs_matched(self) -> bool:
+        """The simulator (plus ``timing.listeners``) on the command topic, the listeners on the others."""
+        listeners = self.options["timing.listeners"]
+        if self.command_pub.get_subscription_count() < 1 + listeners:
+            return False
+        return not listeners or all(o.publisher.get_subscription_count() >= listeners
+                                    for o in self.outputs.values())
+
     def flush_pending_command(self) -> None:
         if self.command_matched:
             self.flush_timer.cancel()
             return
-        if self.pending_command is not None and self.command_pub.get_subscription_count() > 0:
+        if self.pending_command is not None and self.outputs_matched():
             self.command_matched = True
             self.flush_timer.cancel()
             self.command_msg.data = self.pending_command

@@ -82,10 +82,10 @@ SIM_NODE_PARAMS = (
               "realtime: most steps one timer tick may run, so commands are still read when the plant cannot keep "
               "up (sim time then falls behind wall time, which the summary reports).",
               rules=(("gt_eq<>", (1,)),)),
-    NodeParam("timing.start_subscribers", "integer", 1,
-              "The first state is published once /joint_states has this many matched subscriptions and "
-              "/effort_controller/commands a matched publisher (bringup --record uses 2: controller and recorder).",
-              rules=(("gt_eq<>", (1,)),)),
+    NodeParam("timing.listeners", "integer", 0,
+              "Subscribers besides the controller (a recorder) that must be matched on /joint_states, "
+              "/blfanbg_sim/disturbance and /clock before state 0 is published (blfanbg bringup --record: 1).",
+              rules=(("gt_eq<>", (0,)),)),
     NodeParam("timing.clock_period", "double", 0.001,
               "Sim-time period of /clock messages; 0 publishes every step.", unit="s",
               rules=(("gt_eq<>", (0.0,)),)),
@@ -167,21 +167,24 @@ class SimNode(Node):
                                           clock=self.wall)
         self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=self.wall)
         self.step_timer = None
-        self.start_subscribers = self.options["timing.start_subscribers"]
+        self.listeners = self.options["timing.listeners"]
         self.get_logger().info(
             f"{self.options['timing.mode']} mode, {self.n} joints {self.joints}, dt = {self.dt:g} s, "
             + (f"{self.total_steps} steps ({duration:g} s)" if self.total_steps else "no duration limit")
-            + f"; waiting for {topics.COMMANDS} publisher and {self.start_subscribers} {topics.JOINT_STATES} "
-              "subscriber(s)")
+            + f"; waiting for the controller on {topics.JOINT_STATES} and {topics.COMMANDS}"
+            + (f" and {self.listeners} listener(s) on every published topic" if self.listeners else ""))
 
     # ------------------------------------------------------------------ start
 
     def try_start(self) -> None:
-        """Publish state 0 once the controller is matched both ways."""
+        """Publish state 0 once the controller is matched both ways (and the listeners, if any)."""
         if self.started:
             return
-        if (self.state_out.publisher.get_subscription_count() < self.start_subscribers
+        if (self.state_out.publisher.get_subscription_count() < 1 + self.listeners
                 or self.command_sub.get_publisher_count() < 1):
+            return
+        if self.listeners and (self.disturbance_out.publisher.get_subscription_count() < self.listeners
+                               or self.clock_pub.get_subscription_count() < self.listeners):
             return
         self.started = True
         self.start_timer.cancel()

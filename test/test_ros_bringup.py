@@ -71,3 +71,23 @@ def test_bringup_interrupted_prints_the_run_so_far(ros_env):
     assert rc == 130, err
     assert out.splitlines()[1].split()[0] == "joint"
     assert re.search(r"lockstep: \d+ steps", out)
+
+
+def test_bringup_record(ros_env, tmp_path):
+    import importlib.util
+
+    if importlib.util.find_spec("blfanbg_ros.recorder_node") is None:
+        pytest.skip("blfanbg_ros.recorder_node is not in this tree")
+    import yaml
+
+    bag = tmp_path / "bag"
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
+                          "--record", str(bag))
+    rc, out, err = wait_exit(proc, timeout=120)
+    assert rc == 0, err
+    assert f"recorded to {bag}" in out
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert counts["/joint_states"] == 501        # states 0..500, the last one the final state
+    assert counts["/effort_controller/commands"] == 501
+    assert counts["/blfanbg_sim/disturbance"] == 500
