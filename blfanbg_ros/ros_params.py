@@ -218,11 +218,14 @@ def declare_schema_parameters(node, block: str, node_params: Sequence[NodeParam]
     """Validate the overrides, then declare every parameter; return (schema values, node-only values).
 
     Raises :class:`ParameterError` with the schema's one-line message for any
-    unknown name, wrong type or broken rule (nothing is declared then).
+    unknown name, wrong type or broken rule (nothing is declared then).  A
+    node-only parameter that the schema defines as well is declared from the
+    schema (so moving one into params_schema.yaml needs no change here), and its
+    value is in both returned dicts.
     """
     overrides = parameter_overrides(node)
     known = schema.params_for(block)
-    own = {p.name: p for p in node_params}
+    own = {p.name: p for p in node_params if p.name not in known}
     full_name = schema.NODE_NAMES[block]
     scenario_values: Dict[str, Any] = {}
     for name, value in overrides.items():
@@ -235,11 +238,12 @@ def declare_schema_parameters(node, block: str, node_params: Sequence[NodeParam]
                 where = f" (it belongs to the {'/'.join(schema.NODE_NAMES[n] for n in nodes)} block)"
             raise ParameterError(f"{name}: unknown parameter for {full_name}{where}")
     values = schema.validate_params(block, scenario_values)
-    extras = {p.name: validate_node_value(p, overrides.get(p.name, p.default)) for p in node_params}
+    extras = {p.name: validate_node_value(p, overrides.get(p.name, p.default)) for p in own.values()}
     for name, p in known.items():
         node.declare_parameter(name, values[name], schema_descriptor(p), ignore_override=True)
-    for p in node_params:
+    for p in own.values():
         node.declare_parameter(p.name, extras[p.name], node_descriptor(p), ignore_override=True)
+    extras.update({p.name: values[p.name] for p in node_params if p.name in known})
     return values, extras
 
 
@@ -250,26 +254,30 @@ class ParameterGuard:
 
     ``values`` is the node's current canonical schema set; :meth:`check` is the
     body of the on-set callback and :meth:`accepted` turns the (already
-    accepted) list into canonical values for the post-set callback.
+    accepted) list into canonical values for the post-set callback, split into
+    scenario changes and node-only (how the node runs) changes.
     """
 
     def __init__(self, block: str, values: Dict[str, Any], node_params: Sequence[NodeParam]) -> None:
         self.block = block
         self.values = dict(values)
-        self.node_params = {p.name: p for p in node_params}
         self.known = schema.params_for(block)
+        self.node_param_names = {p.name for p in node_params}
+        self.node_params = {p.name: p for p in node_params if p.name not in self.known}
 
     def _canonical(self, changes: Mapping[str, Any]) -> Tuple[Dict[str, Any], Dict[str, Any]]:
         n_joints = len(self.values["joints"])
-        scenario, extras = {}, {}
+        validated = {}
         for name, value in changes.items():
             if name in self.known:
-                scenario[name] = schema.validate_value(name, to_python(value), n_joints)
+                validated[name] = schema.validate_value(name, to_python(value), n_joints)
             elif name in self.node_params:
-                extras[name] = validate_node_value(self.node_params[name], value)
+                validated[name] = validate_node_value(self.node_params[name], value)
         merged = dict(self.values)
-        merged.update(scenario)
+        merged.update({k: v for k, v in validated.items() if k in self.known})
         schema.check_cross_rules(merged)
+        scenario = {k: v for k, v in validated.items() if k not in self.node_param_names}
+        extras = {k: v for k, v in validated.items() if k in self.node_param_names}
         return scenario, extras
 
     def check(self, parameters) -> SetParametersResult:
@@ -283,5 +291,5 @@ class ParameterGuard:
     def accepted(self, parameters) -> Tuple[Dict[str, Any], Dict[str, Any]]:
         """Post-set: commit the accepted values; return (scenario changes, node-only changes)."""
         scenario, extras = self._canonical({p.name: p.value for p in parameters})
-        self.values.update(scenario)
+        self.values.update({k: v for k, v in {**scenario, **extras}.items() if k in self.known})
         return scenario, extras
