@@ -19,8 +19,16 @@ def test_every_config_is_covered():
 
 
 @pytest.mark.parametrize("name", CONFIGS)
-def test_bringup_completes(ros_env, name):
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, name), "--duration", "0.05")
+def test_bringup_completes(ros_env, tmp_path, name):
+    """Every shipped config runs in lockstep, and its metrics equal blfanbg simulate's."""
+    import json
+
+    from blfanbg_ros.metrics import run_metrics
+    from blfanbg_ros.simulation import load_scenario, simulate
+
+    out_json = tmp_path / "m.json"
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, name), "--duration", "0.05",
+                          "--json", str(out_json))
     rc, out, err = wait_exit(proc, timeout=120)
     assert rc == 0, err
     lines = out.splitlines()
@@ -28,6 +36,10 @@ def test_bringup_completes(ros_env, name):
     assert lines[1].split()[0] == "joint"
     assert "lockstep: 500 steps" in out
     assert err == ""  # quiet when stderr is not a terminal
+    scenario = load_scenario(os.path.join(CONFIG, name))
+    c = scenario.controller
+    offline = run_metrics(simulate(scenario, duration=0.05), c["metrics.steady_start"], c["metrics.jitter_window"])
+    assert json.loads(out_json.read_text()) == json.loads(json.dumps(offline.as_dict()))
 
 
 def test_bringup_rejects_a_bad_config_before_starting(ros_env, tmp_path):
