@@ -111,3 +111,32 @@ def test_carry_state_refuses_another_controller():
     a = ControllerRunner(params).controller
     b = ControllerRunner(dict(params, **{"controller.type": "smc"})).controller
     assert not carry_state(a, b)
+
+
+def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
+    with Probe() as probe:
+        states = probe.collect(JointState, topics.JOINT_STATES)
+        commands = probe.collect(Float64MultiArray, topics.COMMANDS)
+        cmd_pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
+        sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
+        probe.wait_matched(cmd_pub, procs=[sim])
+        assert probe.spin_until(lambda: len(states) == 1, 20, [sim])
+        client = probe.parameter_client("blfanbg_sim", procs=[sim])
+        assert probe.set_parameters(client, {"torque.max": [1.0, 2.0]}).successful
+        cmd_pub.publish(Float64MultiArray(data=[5.0, 5.0]))
+        assert probe.spin_until(lambda: len(states) == 2, 10, [sim])
+        assert list(states[1].effort) == [1.0, 2.0]  # saturated by the new limit (eq. 9)
+        stop(sim)
+
+        state_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
+        ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml")))
+        probe.wait_matched(state_pub, procs=[ctl])
+        probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [ctl])
+        client = probe.parameter_client("blfanbg_controller", procs=[ctl])
+        assert probe.set_parameters(client, {"torque.max": [1.0, 2.0]}).successful
+        before = len(commands)
+        state_pub.publish(state(0, ["joint1", "joint2"], [0.0, 0.0], [0.0, 0.0]))
+        assert probe.spin_until(lambda: len(commands) > before, 10, [ctl])
+        assert list(commands[-1].data) == [1.0, 2.0]  # the step demands +20 N*m; the new limit clips it
+        rc, _, err = stop(ctl)
+    assert rc == 0, err
