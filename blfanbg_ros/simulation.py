@@ -18,6 +18,7 @@ import numpy as np
 
 from .controllers import Controller, make_controller
 from .fastpath import dynamics_function
+from .fastpath_control import fast_plant_advance, make_fast_controller, make_fast_sampler
 from .integrator import rk4_step
 from .plant import Plant, lumped_disturbance, plant_from_params
 from .references import Bounds, SumOfSinusoids, bounds_from_params, reference_from_params
@@ -82,12 +83,24 @@ class PlantRunner:
     """The simulator's side: holds x = [q; dq] and integrates one period per command."""
 
     def __init__(self, sim_params: Dict, plant: Optional[Plant] = None, fast: bool = True) -> None:
-        self.plant = plant or plant_from_params(sim_params)
-        self.f = dynamics_function(self.plant, fast)  # fused 2-DOF path or the readable Plant.dynamics
+        self.fast = fast
+        self.plant = plant or plant_from_params(sim_params)  # the setter builds f and the fused period
         self.n = self.plant.n
         self.dt = sim_params["dt"]  # s
         self.k = 0
         self.x = list(sim_params["initial.position"]) + list(sim_params["initial.velocity"])
+
+    @property
+    def plant(self) -> Plant:
+        return self._plant
+
+    @plant.setter
+    def plant(self, plant: Plant) -> None:
+        """Replacing the plant (e.g. a runtime parameter change) rebuilds its dynamics too."""
+        self._plant = plant
+        self.f = dynamics_function(plant, self.fast)  # fused 2-DOF right-hand side or Plant.dynamics
+        # fused saturation + RK4 + f_ext for the 2-DOF arm (fastpath_control); None: readable path
+        self._advance = fast_plant_advance(plant) if self.fast else None
 
     @property
     def t(self) -> float:
@@ -103,6 +116,10 @@ class PlantRunner:
 
     def advance(self, tau_cmd: Sequence[float]):
         """Apply sat(tau_cmd) (eq. 9) over [t, t + dt] with RK4; return (tau_s, f_ext at t)."""
+        if self._advance is not None:
+            self.x, tau_s, f_ext = self._advance(self.t, self.x, tau_cmd, self.dt)
+            self.k += 1
+            return tau_s, f_ext
         n, t = self.n, self.t
         tau_s = self.plant.drive.saturate(tau_cmd)
         x_next, k1 = rk4_step(self.f, t, self.x, tau_s, self.dt)
@@ -116,16 +133,22 @@ class ControllerRunner:
     """The controller's side: reference, bounds and control law at one instant."""
 
     def __init__(self, controller_params: Dict, controller_name: Optional[str] = None,
-                 controller: Optional[Controller] = None) -> None:
+                 controller: Optional[Controller] = None, fast: bool = True) -> None:
         self.params = controller_params
+        if controller is None and fast:
+            controller = make_fast_controller(controller_params, controller_name)  # None: not applicable
         self.controller = controller or make_controller(controller_params, controller_name)
         self.reference = reference_from_params(controller_params)
         self.bounds = bounds_from_params(controller_params)
+        self._sample = make_fast_sampler(self.reference, self.bounds) if fast else None
 
     def compute(self, t: float, q: Sequence[float], dq: Sequence[float]):
         """Return (ref, bounds, ControlOutput) for the state measured at t."""
-        ref = self.reference.sample(t)
-        bnd = self.bounds.sample(t)
+        if self._sample is not None:
+            ref, bnd = self._sample(t)
+        else:
+            ref = self.reference.sample(t)
+            bnd = self.bounds.sample(t)
         return ref, bnd, self.controller.step(t, q, dq, ref, bnd)
 
 
@@ -195,37 +218,42 @@ def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration
     steps = int(round(duration / scenario.dt))
     if steps <= 0:
         raise ParameterError(f"duration: {duration} s is shorter than one period dt = {scenario.dt} s, rule: duration >= dt")
+    # flat per-series lists, extended per step and reshaped once: much cheaper than lists of lists
     rec = {k: [] for k in SERIES}
     t_list = []
+    (q_l, dq_l, qd_l, dqd_l, ymin_l, ymax_l, tau_l, taus_l, dk1_l, dk2_l, zeta_l, fhat_l, ftrue_l, e2_l, ddqd_l,
+     dymin_l, dymax_l) = (rec[k] for k in SERIES)
     show = progress and sys.stderr.isatty()
     chunk = max(1, steps // 50)
+    step = loop.step
     for k in range(steps):
-        t, q, dq, ref, bnd, out, tau_s, f_true = loop.step()
+        t, q, dq, ref, bnd, out, tau_s, f_true = step()
         d = out.diag
         t_list.append(t)
-        rec["q"].append(q)
-        rec["dq"].append(dq)
-        rec["q_d"].append(ref.x_d)
-        rec["dq_d"].append(ref.dx_d)
-        rec["y_min"].append(bnd.y_min)
-        rec["y_max"].append(bnd.y_max)
-        rec["tau"].append(d.tau)
-        rec["tau_sat"].append(tau_s)
-        rec["dk1"].append(d.dk1)
-        rec["dk2"].append(d.dk2)
-        rec["zeta"].append(d.zeta)
-        rec["f_hat"].append(d.f_hat)
-        rec["f_true"].append(f_true)
-        rec["e2"].append(d.e2)
-        rec["ddq_d"].append(ref.ddx_d)
-        rec["dy_min"].append(bnd.dy_min)
-        rec["dy_max"].append(bnd.dy_max)
+        q_l.extend(q)
+        dq_l.extend(dq)
+        qd_l.extend(ref.x_d)
+        dqd_l.extend(ref.dx_d)
+        ymin_l.extend(bnd.y_min)
+        ymax_l.extend(bnd.y_max)
+        tau_l.extend(d.tau)
+        taus_l.extend(tau_s)
+        dk1_l.extend(d.dk1)
+        dk2_l.extend(d.dk2)
+        zeta_l.extend(d.zeta)
+        fhat_l.extend(d.f_hat)
+        ftrue_l.extend(f_true)
+        e2_l.extend(d.e2)
+        ddqd_l.extend(ref.ddx_d)
+        dymin_l.extend(bnd.dy_min)
+        dymax_l.extend(bnd.dy_max)
         if show and k % chunk == 0:
             sys.stderr.write(f"\r{scenario.name}/{loop.controller.name}: {100 * k // steps:3d}%")
             sys.stderr.flush()
     if show:
         sys.stderr.write("\r" + " " * 60 + "\r")
-    arrays = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
+    n = loop.plant.n
+    arrays = {k: np.asarray(v, dtype=float).reshape(steps, n) for k, v in rec.items()}
     drive = scenario.plant.drive
     return SimResult(scenario=scenario.name, controller=loop.controller.name, joints=scenario.joints,
                      dt=scenario.dt, t=np.asarray(t_list), tau_min=np.asarray(drive.tau_min),
