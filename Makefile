@@ -5,6 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 SCENARIO ?= config/step.yaml
+DURATION ?= 2.0
 
 .PHONY: run test paper docs clean
 
@@ -14,8 +15,9 @@ $(VENV): requirements.txt requirements-dev.txt setup.py
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .
 	touch $(VENV)
 
+# The sim and controller nodes over real DDS (lockstep), then the metrics table of the run.
 run: $(VENV)
-	$(BIN)/blfanbg simulate $(SCENARIO) --duration 5.0
+	$(BIN)/blfanbg bringup $(SCENARIO) --duration $(DURATION)
 
 test: $(VENV)
 	$(BIN)/python -m pytest -q test
