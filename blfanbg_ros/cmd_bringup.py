@@ -175,6 +175,8 @@ def run(args) -> int:
 
     sim_args = ["--params-file", config, "-p", f"timing.mode:={args.mode}",
                 "-p", f"timing.duration:={_ros_double(args.duration)}", "-p", f"output.series:={sim_series}"]
+    if show and args.duration > 0:  # about ten progress lines per run on a terminal
+        sim_args += ["-p", f"timing.progress_period:={_ros_double(max(scenario.dt, args.duration / 10.0))}"]
     controller_args = ["--params-file", config, "-p", f"output.series:={controller_series}"]
     if record:  # every recorded topic must reach the recorder from the first message on
         sim_args += ["-p", "timing.listeners:=1"]
