@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import time
 
 from conftest import config
 from ros_probe import ros_args, stop, wait_exit
