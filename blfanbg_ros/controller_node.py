@@ -221,9 +221,11 @@ class ControllerNode(Node):
                 self.publish_command(self.command_msg.data.tolist())  # the same state again: same command
                 return
             self.get_logger().warning(f"{topics.JOINT_STATES}: time went back from step {self.last_k} to {k}; "
-                                      "resetting the controller's state (is a second simulator running?)",
-                                      throttle_duration_sec=1.0)
+                                      "a new run: resetting the controller's state (or is a second simulator "
+                                      "running?)", throttle_duration_sec=1.0)
             self.runner.controller.reset()
+            self.command_matched = False  # a new simulator: hold the first command until it is matched
+            self.flush_timer.reset()
         self.last_k = k
         t = k * self.dt  # s, exactly the simulator's t_k
         ref, bnd, out = self.runner.compute(t, q, dq)

@@ -67,3 +67,23 @@ def test_lockstep_baselines_equal_simulate(ros_env, tmp_path, controller):
     offline = simulate(scenario, duration=0.05)
     np.testing.assert_allclose(sim["q"], offline.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(sim["dq"], offline.dq, rtol=0, atol=1e-9)
+
+
+def test_a_second_run_against_the_same_controller_is_identical(ros_env, tmp_path):
+    """The controller resets its adaptive state when time starts again at 0 (a new simulator)."""
+    cfg = config("step.yaml")
+    controller = ros_env.python("blfanbg_ros.controller_node", *ros_args(cfg))
+    runs = []
+    for i in range(2):
+        path = str(tmp_path / f"sim{i}.npz")
+        sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(cfg, timing__duration=0.05, output__series=path))
+        rc, _, err = wait_exit(sim, timeout=120)
+        assert rc == 0, err
+        runs.append(load_series(path))
+    rc, _, err = stop(controller)
+    assert rc == 0, err
+    assert "time went back from step 500 to 0" in err
+    offline = simulate(load_scenario(cfg), duration=0.05)
+    for run in runs:
+        np.testing.assert_allclose(run["q"], offline.q, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(run["dq"], offline.dq, rtol=0, atol=1e-9)
