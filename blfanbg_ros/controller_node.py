@@ -12,9 +12,18 @@ The control time is the simulator's t_k = k * dt exactly: k is recovered as
 round(t_stamp / dt).  Joint states are matched by joint *name* (any order is
 remapped); a message that lacks a joint, has position/velocity arrays of the
 wrong length or a non-finite value is dropped with a throttled warning, and a
-non-finite torque is never published.  A repeated stamp gets the same command
-again without stepping the controller; a stamp earlier than the last one
-(simulator restarted) resets the controller's state.
+non-finite torque is never published.  A repeated stamp, or one earlier than
+the last within a run, is dropped (``stale_stamp``); a stamp of step 0 after
+a later one (a new simulator) resets the controller's state.  Every kind of
+rejected (or remapped) state is counted on /diagnostics
+(``blfanbg_controller: input``).
+
+Safety guards (docs/safety.md): the state watchdog (``state_timeout``,
+``state_timeout_action``) publishes zero (or the last) torque while no valid
+state arrives; a breached barrier and a first state outside
+[y_min(0), y_max(0)] are logged and reported on /diagnostics
+(``blfanbg_controller: barrier``); ``~/reset_network`` (std_srvs/Trigger)
+sets the network weights back to ``network.initial_weight``.
 
 ``use_sim_time`` defaults to true here (the simulator publishes /clock); it
 only affects the node's own clock (diagnostic stamps), never the control time.
@@ -40,7 +49,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
 
 from . import topics
 from .controllers import Controller
@@ -66,11 +76,27 @@ CONTROLLER_NODE_PARAMS = (
     NodeParam("executor", "string", "events",
               "events (rclpy.experimental.EventsExecutor) or single_threaded.",
               rules=(("one_of<>", (["events", "single_threaded"],)),)),
+    NodeParam("state_timeout", "double", 0.5,
+              "Wall time without a valid /joint_states (after the first one) after which the state watchdog "
+              "publishes the fallback torque of state_timeout_action on /effort_controller/commands, repeated every "
+              "state_timeout / 2, until a valid state arrives; 0 disables the watchdog.", unit="s", read_only=False,
+              rules=(("gt_eq<>", (0.0,)),)),
+    NodeParam("state_timeout_action", "string", "zero",
+              "What the state watchdog publishes: zero (0 N*m, clipped into [torque.min, torque.max]) or hold (the "
+              "last torque sent).", read_only=False, rules=(("one_of<>", (["zero", "hold"],)),)),
 )
+
+# /diagnostics "blfanbg_controller: input" counters, one per kind of rejected (or remapped) state.
+INPUT_FAULTS = ("non_finite", "size_mismatch", "unknown_joint", "missing_joint", "duplicate_joint", "reordered",
+                "stale_stamp")
 
 
 class JointStateRejected(ValueError):
-    """A /joint_states message the controller cannot use; the message says why."""
+    """A /joint_states message the controller cannot use; the message says why, ``kind`` counts it."""
+
+    def __init__(self, kind: str, text: str) -> None:
+        super().__init__(text)
+        self.kind = kind
 
 
 def reset_attributes(controller: Controller) -> Tuple[str, ...]:
@@ -163,6 +189,18 @@ class ControllerNode(Node):
         self.wall_start: Optional[float] = None
         self.cpu_start = 0.0
         self.last_compute_wall = 0.0
+        self.input_faults: Dict[str, int] = dict.fromkeys(INPUT_FAULTS, 0)
+        self.state_timeout = self.options["state_timeout"]  # s (wall), 0 = off
+        self.last_state_wall: Optional[float] = None  # monotonic s of the last valid state
+        self.timed_out = False
+        self.timeouts = 0               # outages the watchdog acted on
+        self.fallback_commands = 0      # commands the watchdog published
+        self.awaiting_new_run = False   # the command subscriber left during an outage: stay quiet
+        self.fallback_msg = Float64MultiArray()  # labelled, so a lockstep simulator does not step on it
+        self.fallback_msg.layout.dim = [MultiArrayDimension(label="watchdog", size=self.n, stride=self.n)]
+        self.outside_start: Optional[str] = None  # the first state was outside [y_min(0), y_max(0)]
+        self.checked_start = False
+        self.network_resets = 0
 
         self.state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST)
         self.add_on_set_parameters_callback(self.guard.check)
@@ -170,6 +208,8 @@ class ControllerNode(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=wall)
         self.flush_timer = self.create_timer(0.01, self.flush_pending_command, clock=wall)
+        self.watchdog_timer = self.create_timer(self.watchdog_period(), self.check_state_timeout, clock=wall)
+        self.reset_service = self.create_service(Trigger, "~/reset_network", self.on_reset_network)
         self.get_logger().info(
             f"{self.runner.controller.name} for {self.n} joints {self.joints}, dt = {self.dt:g} s; "
             f"waiting for {topics.JOINT_STATES}")
@@ -184,9 +224,9 @@ class ControllerNode(Node):
             where = {name: i for i, name in enumerate(key)}
             missing = [j for j in self.joints if j not in where]
             if missing:
-                raise JointStateRejected(f"names {list(key)} lack joint(s) {missing}")
+                raise JointStateRejected("missing_joint", f"names {list(key)} lack joint(s) {missing}")
             if len(where) != len(key):
-                raise JointStateRejected(f"names {list(key)} repeat a joint")
+                raise JointStateRejected("duplicate_joint", f"names {list(key)} repeat a joint")
             order = tuple(where[j] for j in self.joints)
             if len(self.index_cache) < 16:
                 self.index_cache[key] = order
@@ -195,8 +235,8 @@ class ControllerNode(Node):
     def measured_state(self, msg: JointState) -> Tuple[List[float], List[float]]:
         names, position, velocity = msg.name, msg.position, msg.velocity
         if len(position) != len(names) or len(velocity) != len(names):
-            raise JointStateRejected(f"{len(names)} names but {len(position)} positions and {len(velocity)} "
-                                     "velocities")
+            raise JointStateRejected("size_mismatch", f"{len(names)} names but {len(position)} positions and "
+                                     f"{len(velocity)} velocities")
         if names == self.joints:
             q, dq = list(position), list(velocity)
         else:
@@ -204,31 +244,57 @@ class ControllerNode(Node):
             q = [position[i] for i in order]
             dq = [velocity[i] for i in order]
         if not (all(map(math.isfinite, q)) and all(map(math.isfinite, dq))):
-            raise JointStateRejected(f"non-finite value in q = {q} or dq = {dq}")
+            raise JointStateRejected("non_finite", f"non-finite value in q = {q} or dq = {dq}")
+        if names != self.joints:
+            # usable: our joints found by name; count what was remapped or ignored
+            if len(names) > self.n:
+                self.input_faults["unknown_joint"] += 1
+                self.get_logger().warning(f"{topics.JOINT_STATES}: ignoring joint(s) "
+                                          f"{[j for j in names if j not in self.joints]} (not in {self.joints})",
+                                          throttle_duration_sec=1.0)
+            if [j for j in names if j in self.joints] != self.joints:
+                self.input_faults["reordered"] += 1
+                self.get_logger().warning(f"{topics.JOINT_STATES}: joints {list(names)} remapped by name to "
+                                          f"{self.joints}", throttle_duration_sec=5.0)
         return q, dq
+
+    def reject(self, kind: str, text: str) -> None:
+        self.dropped_states += 1
+        self.input_faults[kind] += 1
+        self.get_logger().warning(f"{topics.JOINT_STATES}: dropped a state ({kind}): {text}",
+                                  throttle_duration_sec=1.0)
 
     def on_state(self, msg: JointState) -> None:
         try:
             q, dq = self.measured_state(msg)
         except JointStateRejected as exc:
-            self.dropped_states += 1
-            self.get_logger().warning(f"{topics.JOINT_STATES}: dropped a state: {exc}", throttle_duration_sec=1.0)
+            self.reject(exc.kind, str(exc))
             return
         stamp = msg.header.stamp
         k = step_of_stamp(stamp.sec, stamp.nanosec, self.dt)
         if self.last_k is not None and k <= self.last_k:
-            if k == self.last_k:
-                self.publish_command(self.command_msg.data.tolist())  # the same state again: same command
+            if k == self.last_k or k > 0:
+                # a repeated stamp, or time going back within a run: not a new state, never a command
+                # (in lockstep a second command for one state would step the simulator twice)
+                self.reject("stale_stamp", f"stamp of step {k} after step {self.last_k}")
                 return
             self.get_logger().warning(f"{topics.JOINT_STATES}: time went back from step {self.last_k} to {k}; "
                                       "a new run: resetting the controller's state (or is a second simulator "
                                       "running?)", throttle_duration_sec=1.0)
             self.runner.controller.reset()
+            self.checked_start = False
             self.command_matched = False  # a new simulator: hold the first command until it is matched
             self.flush_timer.reset()
         self.last_k = k
+        self.last_state_wall = time.monotonic()
+        self.awaiting_new_run = False
+        if self.timed_out:
+            self.resume_after_outage()
         t = k * self.dt  # s, exactly the simulator's t_k
         ref, bnd, out = self.runner.compute(t, q, dq)
+        if not self.checked_start:
+            self.checked_start = True
+            self.check_start(q, bnd)
         tau_sat = out.tau_sat
         if not all(map(math.isfinite, tau_sat)):
             self.non_finite_outputs += 1
@@ -244,6 +310,8 @@ class ControllerNode(Node):
         d = out.diag
         if d.breached:
             self.breached_steps += 1
+            self.get_logger().warning(f"barrier breached at t = {t:.6g} s (some |zeta| >= 1, zeta = {d.zeta}); "
+                                      f"{self.breached_steps} steps so far", throttle_duration_sec=1.0)
         if self.diagnostic_topics:
             sec, nanosec = stamp.sec, stamp.nanosec
             o = self.outputs
@@ -325,6 +393,41 @@ class ControllerNode(Node):
             "cpu_us_per_command": f"{1e6 * cpu / self.computed:.1f}" if self.computed else "0",
         }
 
+    def weights_norm(self) -> float:
+        weights = getattr(self.runner.controller, "weights", None)
+        return math.sqrt(sum(w * w for row in weights for w in row)) if weights else 0.0
+
+    def safety_statuses(self) -> List[DiagnosticStatus]:
+        """The input, watchdog and barrier statuses (one DiagnosticStatus each)."""
+        def status(what, level, message, values):
+            return DiagnosticStatus(level=level, name=f"{NODE_NAME}: {what}", message=message, hardware_id=NODE_NAME,
+                                    values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        faults = self.input_faults
+        bad = sum(faults[k] for k in INPUT_FAULTS if k not in ("reordered", "unknown_joint"))
+        inp = status("input", DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
+                     f"{bad} states dropped" if bad else "ok", faults)
+        if self.timed_out:
+            silent = time.monotonic() - (self.last_state_wall or 0.0)
+            wd = status("watchdog", DiagnosticStatus.ERROR,
+                        f"no valid {topics.JOINT_STATES} for {silent:.2f} s; publishing "
+                        f"{self.options['state_timeout_action']} torque", {})
+        else:
+            wd = status("watchdog", DiagnosticStatus.OK, "ok" if self.state_timeout > 0 else "disabled", {})
+        wd.values = [KeyValue(key=k, value=str(v)) for k, v in {
+            "state_timeout": self.state_timeout, "action": self.options["state_timeout_action"],
+            "timed_out": str(self.timed_out).lower(), "timeouts": self.timeouts,
+            "fallback_commands": self.fallback_commands, "network_resets": self.network_resets,
+            "weights_norm": repr(self.weights_norm())}.items()]
+        if self.outside_start:
+            level, message = DiagnosticStatus.ERROR, self.outside_start
+        elif self.breached_steps:
+            level, message = DiagnosticStatus.WARN, f"barrier breached (|zeta| >= 1) at {self.breached_steps} steps"
+        else:
+            level, message = DiagnosticStatus.OK, "ok"
+        bar = status("barrier", level, message, {"breached_steps": self.breached_steps,
+                                                 "start_outside_bounds": str(bool(self.outside_start)).lower()})
+        return [inp, wd, bar]
+
     def publish_diagnostics(self) -> None:
         level, message = DiagnosticStatus.OK, "running" if self.computed else "waiting for joint states"
         if self.breached_steps:
@@ -332,17 +435,101 @@ class ControllerNode(Node):
         if self.dropped_states or self.non_finite_outputs:
             level = DiagnosticStatus.WARN
             message = f"{self.dropped_states} states dropped, {self.non_finite_outputs} non-finite torques withheld"
+        if self.timed_out or self.outside_start:
+            level = DiagnosticStatus.ERROR
+            message = self.outside_start or f"no valid {topics.JOINT_STATES}: state watchdog active"
         status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: control", message=message, hardware_id=NODE_NAME,
                                   values=[KeyValue(key=k, value=v) for k, v in self.status().items()])
-        msg = DiagnosticArray(status=[status])
+        msg = DiagnosticArray(status=[status] + self.safety_statuses())
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(msg)
+
+    # ------------------------------------------------------------------ safety
+
+    def check_start(self, q: Sequence[float], bnd) -> None:
+        """The first state must lie strictly inside [y_min(0), y_max(0)] (the BLF is undefined outside)."""
+        for i, qi in enumerate(q):
+            lo, hi = bnd.y_min[i], bnd.y_max[i]
+            if not lo < qi < hi:
+                self.outside_start = (f"the first state is outside the bounds: {self.joints[i]} q = {qi:.6g} rad, "
+                                      f"bounds ({lo:.6g}, {hi:.6g}) rad; the barrier is undefined there, the torque "
+                                      "stays saturated")
+                self.get_logger().error(self.outside_start)
+                self.publish_diagnostics()
+                return
+
+    def watchdog_period(self) -> float:
+        return self.state_timeout / 2.0 if self.state_timeout > 0.0 else 0.5
+
+    def fallback_torque(self) -> List[float]:
+        if self.options["state_timeout_action"] == "hold" and len(self.command_msg.data) == self.n:
+            return [float(v) for v in self.command_msg.data]
+        drive = self.runner.controller.drive
+        return [min(max(0.0, lo), hi) for lo, hi in zip(drive.tau_min, drive.tau_max)]
+
+    def check_state_timeout(self) -> None:
+        """Wall timer: no valid state for state_timeout s after the first one -> the fallback torque."""
+        if self.state_timeout <= 0.0 or self.last_state_wall is None or self.awaiting_new_run:
+            return
+        silent = time.monotonic() - self.last_state_wall
+        if silent < self.state_timeout:
+            return
+        if self.command_pub.get_subscription_count() == 0:
+            # the simulator left (a run ended): stay quiet, so a new simulator's first state gets the first command
+            self.awaiting_new_run = True
+            if self.timed_out:
+                self.get_logger().info("the command subscriber left; state watchdog idle until the next state")
+            return
+        if not self.timed_out:
+            self.timed_out = True
+            self.timeouts += 1
+            self.get_logger().warning(
+                f"no valid {topics.JOINT_STATES} for {silent:.2f} s (state_timeout = {self.state_timeout:g} s); "
+                f"publishing {self.options['state_timeout_action']} torque {self.fallback_torque()} on "
+                f"{topics.COMMANDS} every {self.watchdog_period():g} s")
+            self.publish_diagnostics()
+        self.fallback_msg.data = self.fallback_torque()
+        self.command_pub.publish(self.fallback_msg)
+        self.fallback_commands += 1
+
+    def resume_after_outage(self) -> None:
+        """States are back: forget the difference quotients' previous values (their period is gone); the network
+        weights are kept as they were."""
+        self.timed_out = False
+        ctl = self.runner.controller
+        for attr in ("_e2_prev", "_x2d_prev"):
+            if hasattr(ctl, attr):
+                setattr(ctl, attr, None)
+        self.get_logger().info(f"{topics.JOINT_STATES} back at step {self.last_k}; control resumed")
+
+    def on_reset_network(self, request, response):
+        reset = getattr(self.runner.controller, "reset_network", None)
+        if reset is None:
+            response.success = False
+            response.message = f"{self.runner.controller.name} has no network"
+            return response
+        before = self.weights_norm()
+        reset()
+        self.network_resets += 1
+        response.success = True
+        response.message = (f"network weights reset to network.initial_weight (norm {before:.6g} -> "
+                            f"{self.weights_norm():.6g})")
+        self.get_logger().info(response.message)
+        return response
 
     # ------------------------------------------------------------------ parameters
 
     def on_parameters_set(self, parameters) -> None:
         """Post-set: rebuild the controller from the accepted values, keeping its adaptive state."""
         changes, extras = self.guard.accepted(parameters)
+        if "state_timeout" in extras:
+            self.state_timeout = extras["state_timeout"]
+            self.options["state_timeout"] = self.state_timeout
+            self.watchdog_timer.cancel()
+            self.watchdog_timer = self.create_timer(self.watchdog_period(), self.check_state_timeout,
+                                                    clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if "state_timeout_action" in extras:
+            self.options["state_timeout_action"] = extras["state_timeout_action"]
         if "output.diagnostic_topics" in extras:
             self.diagnostic_topics = extras["output.diagnostic_topics"]
             self.options["output.diagnostic_topics"] = self.diagnostic_topics

@@ -25,7 +25,12 @@ ever applied.
   ``timing.real_time_factor``); with dt = 1e-4 s and a 1 ms timer that is a
   batch of 10 steps per tick, because a Python timer cannot fire at 10 kHz.
   The last torque is held between commands; steps that ran without a command
-  arriving since the previous step are counted and reported.
+  arriving since the previous step are counted and reported.  With no command
+  for ``timing.command_timeout`` s the plant keeps stepping with zero torque.
+
+Commands labelled ``watchdog`` (``layout.dim[0].label``: the controller's
+state-watchdog fallback) are applied in realtime mode and ignored in lockstep
+mode, where only the answer to the pending state advances the plant.
 
 ``timing.duration`` > 0 stops stepping after round(duration / dt) steps; the
 node then publishes the final state, logs a summary and exits with status 0.
@@ -69,9 +74,11 @@ SIM_NODE_PARAMS = (
               "Simulated time after which the node stops stepping, publishes the final state and exits; 0 runs until "
               "shut down.", unit="s", rules=(("gt_eq<>", (0.0,)),)),
     NodeParam("timing.command_timeout", "double", 2.0,
-              "Wall time without a command after which a warning is logged (repeated at this period); lockstep "
-              "keeps waiting, realtime keeps holding the last torque.", unit="s", read_only=False,
-              rules=(("gt<>", (0.0,)),)),
+              "Command watchdog: wall time without a command after which a warning is logged (repeated at this "
+              "period); realtime then applies zero torque (clipped into [torque.min, torque.max]) until a command "
+              "arrives, lockstep keeps waiting for the command of the pending state (nothing is integrated); 0 "
+              "disables the watchdog (realtime holds the last torque).", unit="s", read_only=False,
+              rules=(("gt_eq<>", (0.0,)),)),
     NodeParam("timing.realtime_period", "double", 0.001,
               "realtime: wall period of the stepping timer; each tick runs the steps that bring sim time up to wall "
               "time (batches of realtime_period * real_time_factor / dt steps).", unit="s",
@@ -129,7 +136,11 @@ class SimNode(Node):
         self.clock_every = max(1, int(round(clock_period / self.dt))) if clock_period > 0.0 else 1
         progress = self.options["timing.progress_period"]
         self.progress_every = max(1, int(round(progress / self.dt))) if progress > 0.0 else 0
-        self.command_timeout = self.options["timing.command_timeout"]  # s (wall)
+        self.command_timeout = self.options["timing.command_timeout"]  # s (wall), 0 = off
+        self.zero_torque = [0.0] * len(self.params["joints"])
+        self.command_timed_out = False  # realtime: applying zero torque for want of commands
+        self.command_timeouts = 0
+        self.watchdog_commands = 0      # lockstep: controller watchdog fallbacks ignored
 
         # outputs
         self.state_out = StampedJointState(self.create_publisher(JointState, topics.JOINT_STATES, PUBLISHED),
@@ -163,7 +174,8 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self.start_timer = self.create_timer(0.02, self.try_start, clock=self.wall)
-        self.watchdog = self.create_timer(min(self.command_timeout, 0.5), self.check_command_timeout,
+        self.watchdog = self.create_timer(min(self.command_timeout, 0.5) if self.command_timeout > 0 else 0.5,
+                                          self.check_command_timeout,
                                           clock=self.wall)
         self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=self.wall)
         self.step_timer = None
@@ -215,10 +227,17 @@ class SimNode(Node):
             self.get_logger().warning(f"{topics.COMMANDS}: dropped a command with a non-finite value {tau}",
                                       throttle_duration_sec=1.0)
             return
+        watchdog = bool(msg.layout.dim) and msg.layout.dim[0].label == "watchdog"
+        if watchdog and self.lockstep:
+            self.watchdog_commands += 1  # not the answer to the pending state
+            return
         self.last_command_wall = time.monotonic()
         if not self.lockstep:
             self.held = tau
             self.fresh = True
+            if self.command_timed_out:
+                self.command_timed_out = False
+                self.get_logger().info(f"{topics.COMMANDS}: commands are back at t = {self.runner.t:.6g} s")
             return
         if not self.started or self.finished:
             self.unexpected_commands += 1
@@ -271,6 +290,13 @@ class SimNode(Node):
         if self.total_steps is not None:
             target = min(target, self.total_steps)
         todo = min(target - self.runner.k, self.options["timing.max_batch"])
+        if (self.command_timeout > 0.0 and not self.command_timed_out
+                and time.monotonic() - self.last_command_wall >= self.command_timeout):
+            self.command_timed_out = True
+            self.command_timeouts += 1
+            self.held = self.zero_torque
+            self.get_logger().warning(f"no command on {topics.COMMANDS} for {self.command_timeout:g} s "
+                                      f"(timing.command_timeout); applying zero torque from t = {self.runner.t:.6g} s")
         for _ in range(todo):
             if self.fresh:
                 self.fresh = False
@@ -293,10 +319,11 @@ class SimNode(Node):
                                       "command, so every extra command source makes the run wrong")
         now = time.monotonic()
         silent = now - self.last_command_wall
-        if silent >= self.command_timeout and now - self.last_timeout_warning >= self.command_timeout:
+        if (self.command_timeout > 0.0 and silent >= self.command_timeout
+                and now - self.last_timeout_warning >= self.command_timeout):
             self.last_timeout_warning = now
             what = (f"waiting for the command for t = {self.runner.t:.6g} s" if self.lockstep
-                    else "holding the last torque")
+                    else "applying zero torque")
             self.get_logger().warning(f"no command on {topics.COMMANDS} for {silent:.1f} s; {what}")
 
     def status(self) -> Dict[str, str]:
@@ -313,6 +340,10 @@ class SimNode(Node):
             "rejected_commands": str(self.rejected_commands),
             "dropped_non_finite_commands": str(self.dropped_commands),
             "max_lag_s": f"{self.max_lag:.4f}",
+            "command_timeout": str(self.command_timeout),
+            "command_timed_out": str(self.command_timed_out).lower(),
+            "command_timeouts": str(self.command_timeouts),
+            "watchdog_commands_ignored": str(self.watchdog_commands),
             "cpu_us_per_step": f"{1e6 * cpu / steps:.1f}" if steps else "0",
         }
 
@@ -324,6 +355,8 @@ class SimNode(Node):
             level = DiagnosticStatus.WARN
             message = (f"{self.missed_steps} steps without a fresh command, {self.rejected_commands} rejected and "
                        f"{self.dropped_commands} dropped commands")
+        if self.command_timed_out:
+            level, message = DiagnosticStatus.ERROR, "command watchdog: no command, applying zero torque"
         status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: timing", message=message, hardware_id=NODE_NAME,
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         array_msg = DiagnosticArray(status=[status])
@@ -357,6 +390,9 @@ class SimNode(Node):
         if "timing.command_timeout" in extras:
             self.command_timeout = extras["timing.command_timeout"]
             self.options["timing.command_timeout"] = self.command_timeout
+            self.watchdog.cancel()
+            self.watchdog = self.create_timer(min(self.command_timeout, 0.5) if self.command_timeout > 0 else 0.5,
+                                              self.check_command_timeout, clock=self.wall)
         if changes:
             self.runner.plant = plant_from_params(self.params)
             self.get_logger().info(f"parameters applied at t = {self.runner.t:.6g} s: "

@@ -33,7 +33,7 @@ def test_controller_remaps_names_and_drops_bad_states(ros_env):
     with Probe() as probe:
         commands = probe.collect(Float64MultiArray, topics.COMMANDS)
         pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
-        proc = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml")))
+        proc = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
         probe.wait_matched(pub, procs=[proc])
         probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
 
@@ -129,7 +129,7 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
         stop(sim)
 
         state_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
-        ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml")))
+        ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
         probe.wait_matched(state_pub, procs=[ctl])
         probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [ctl])
         client = probe.parameter_client("blfanbg_controller", procs=[ctl])
