@@ -10,6 +10,12 @@ from ros_probe import Probe, wait_exit
 from blfanbg_ros.cmd_echo import message_to_yaml
 
 
+def without_dds_noise(out: str) -> str:
+    """Fast DDS writes its own transport errors to stdout (e.g. a shared-memory port file another
+    process holds); they are not part of the echo."""
+    return "".join(line for line in out.splitlines(keepends=True) if "RTPS_" not in line)
+
+
 def expected_yaml():
     return (
         "header:\n  stamp:\n    sec: 3\n    nanosec: 500\n  frame_id: base\n"
@@ -50,6 +56,7 @@ def test_echo_once_prints_a_joint_state(ros_env):
         probe.spin_until(lambda: proc.poll() is not None, timeout=30)
         rc, out, err = wait_exit(proc, timeout=5)
     assert rc == 0, err
+    out = without_dds_noise(out)
     assert out == expected_yaml() + "---\n"
     doc = yaml.safe_load(out.split("---")[0])
     assert list(doc) == ["header", "name", "position", "velocity", "effort"]
@@ -66,7 +73,7 @@ def test_echo_count_with_explicit_type(ros_env):
         rc, out, err = wait_exit(proc, timeout=5)
     assert rc == 0, err
     one = "layout:\n  dim: []\n  data_offset: 0\ndata:\n- 1.5\n- -2.0\n---\n"
-    assert out == one * 2
+    assert without_dds_noise(out) == one * 2
 
 
 def test_echo_unknown_topic_fails(ros_env):

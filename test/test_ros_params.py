@@ -32,21 +32,20 @@ def close(a, b):
 
 
 @pytest.mark.parametrize("cfg", ["step_table5.yaml", "planar3_step.yaml"])
-def test_params_file_reads_back(ros_env, probe, cfg):
-    blocks = schema.load_params_file(config(cfg))
-    procs = [start(ros_env, "blfanbg_ros.controller_node", config(cfg)),
-             start(ros_env, "blfanbg_ros.sim_node", config(cfg))]
-    for block, node_name, proc in (("controller", "blfanbg_controller", procs[0]), ("sim", "blfanbg_sim", procs[1])):
-        client = probe.parameter_client(node_name, procs=[proc])
-        expected = blocks[block]
-        got = probe.get_parameters(client, list(expected))
-        for name, value in expected.items():
-            assert close(got[name], value), (node_name, name, got[name], value)
-    client = probe.parameter_client("blfanbg_controller")
-    assert probe.get_parameters(client, ["use_sim_time"]) == {"use_sim_time": True}
-    for proc in procs:
-        rc, _, err = stop(proc)
-        assert rc == 0, err
+@pytest.mark.parametrize("block,module,node_name", [("controller", "blfanbg_ros.controller_node", "blfanbg_controller"),
+                                                    ("sim", "blfanbg_ros.sim_node", "blfanbg_sim")])
+def test_params_file_reads_back(ros_env, probe, cfg, block, module, node_name):
+    # one node at a time: alone it waits for its partner, idle, and answers at once
+    expected = schema.load_params_file(config(cfg))[block]
+    proc = start(ros_env, module, config(cfg))
+    client = probe.parameter_client(node_name, procs=[proc])
+    got = probe.get_parameters(client, list(expected))
+    for name, value in expected.items():
+        assert close(got[name], value), (node_name, name, got[name], value)
+    if block == "controller":
+        assert probe.get_parameters(client, ["use_sim_time"]) == {"use_sim_time": True}
+    rc, _, err = stop(proc)
+    assert rc == 0, err
 
 
 def test_descriptors_carry_schema(ros_env, probe):
