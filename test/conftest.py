@@ -10,6 +10,7 @@ in /dev/shm are checked and removed.
 
 from __future__ import annotations
 
+import fcntl
 import glob
 import itertools
 import os
@@ -23,6 +24,26 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config")
 _domain_ids = itertools.count(1 + (os.getpid() % 40) * 5)
+_LOCK_DIR = os.path.join("/tmp", "blfanbg_ros_domains")
+
+
+def _claim_domain_id():
+    """A ROS_DOMAIN_ID in 1..200 that no other test on this machine holds (flock'd file per id).
+
+    Two test runs at once (a developer's and CI's, or parallel helpers) would otherwise share a
+    domain and see each other's messages.
+    """
+    os.makedirs(_LOCK_DIR, exist_ok=True)
+    for _ in range(200):
+        candidate = next(_domain_ids) % 200 + 1
+        handle = open(os.path.join(_LOCK_DIR, f"{candidate}.lock"), "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return candidate, handle
+    raise RuntimeError("no free ROS_DOMAIN_ID in 1..200")
 
 
 def shm_files():
@@ -35,7 +56,7 @@ class RosEnv(dict):
 
     def __init__(self, tmp_path):
         super().__init__(os.environ)
-        self.domain_id = next(_domain_ids) % 200 + 1
+        self.domain_id, self._domain_lock = _claim_domain_id()
         self.log_dir = str(tmp_path / "ros_log")
         os.makedirs(self.log_dir, exist_ok=True)
         self.update({
@@ -90,6 +111,7 @@ def ros_env(tmp_path, monkeypatch):
         monkeypatch.setenv(key, env[key])
     yield env
     env.stop_all()
+    env._domain_lock.close()  # releases the flock
     # A process killed with SIGKILL cannot remove its Fast DDS segments; remove what this test left.
     for path in shm_files() - before:
         try:
