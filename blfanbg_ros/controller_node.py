@@ -190,6 +190,7 @@ class ControllerNode(Node):
         self.cpu_start = 0.0
         self.last_compute_wall = 0.0
         self.input_faults: Dict[str, int] = dict.fromkeys(INPUT_FAULTS, 0)
+        self.last_fault_warning: Dict[str, float] = {}
         self.state_timeout = self.options["state_timeout"]  # s (wall), 0 = off
         self.last_state_wall: Optional[float] = None  # monotonic s of the last valid state
         self.timed_out = False
@@ -261,8 +262,11 @@ class ControllerNode(Node):
     def reject(self, kind: str, text: str) -> None:
         self.dropped_states += 1
         self.input_faults[kind] += 1
-        self.get_logger().warning(f"{topics.JOINT_STATES}: dropped a state ({kind}): {text}",
-                                  throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if now - self.last_fault_warning.get(kind, -math.inf) >= 1.0:  # throttled per kind, 1 s
+            self.last_fault_warning[kind] = now
+            self.get_logger().warning(f"{topics.JOINT_STATES}: dropped a state ({kind}): {text} "
+                                      f"({self.input_faults[kind]} so far)")
 
     def on_state(self, msg: JointState) -> None:
         try:

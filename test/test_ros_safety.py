@@ -1,0 +1,286 @@
+"""The nodes' safety guards over real DDS (docs/safety.md): bad joint states counted and dropped,
+the controller's state watchdog, the simulator's command watchdog, barrier and start reports,
+the network reset service, and parameter validation of the issue's examples."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
+
+from conftest import config
+from ros_probe import Probe, ros_args, stop, wait_exit
+
+from blfanbg_ros import schema, topics
+from blfanbg_ros.ros_runtime import stamp_of_step
+from blfanbg_ros.simulation import ControllerRunner
+
+DT = 1e-4
+J = ["joint1", "joint2"]
+CONTROLLER = "blfanbg_ros.controller_node"
+SIM = "blfanbg_ros.sim_node"
+
+
+def state(k, names, q, dq):
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(k, DT)
+    m.name, m.position, m.velocity = list(names), list(q), list(dq)
+    return m
+
+
+def latest_status(diagnostics, name):
+    for array in reversed(diagnostics):
+        for s in array.status:
+            if s.name == name:
+                return s
+    return None
+
+
+def values(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def is_watchdog(cmd):
+    return bool(cmd.layout.dim) and cmd.layout.dim[0].label == "watchdog"
+
+
+def controller_block():
+    return schema.load_params_file(config("step.yaml"))["controller"]
+
+
+def saturated(cmd, block):
+    return all(math.isfinite(v) and lo <= v <= hi
+               for v, lo, hi in zip(cmd.data, block["torque.min"], block["torque.max"]))
+
+
+class Harness:
+    """A controller process fed by the probe's /joint_states publisher."""
+
+    def __init__(self, ros_env, probe, **params):
+        self.probe = probe
+        self.commands = probe.collect(Float64MultiArray, topics.COMMANDS)
+        self.diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS)
+        self.pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
+        self.proc = ros_env.python(CONTROLLER, *ros_args(config("step.yaml"), **params))
+        probe.wait_matched(self.pub, procs=[self.proc])
+        probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [self.proc])
+        # its 1 Hz diagnostics reached us: discovery is complete both ways
+        assert probe.spin_until(lambda: len(self.diagnostics) > 0, 20, [self.proc]), "no diagnostics"
+
+    def send(self, msg, expect=True, wait=0.15):
+        before = len(self.commands)
+        self.pub.publish(msg)
+        if expect:
+            assert self.probe.spin_until(lambda: len(self.commands) > before, 10, [self.proc]), "no command"
+            return self.commands[-1]
+        self.probe.spin_until(lambda: False, wait, [self.proc])
+        assert len(self.commands) == before, "a bad state produced a command"
+        return None
+
+    def wait_status(self, name, condition, timeout=5.0):
+        def ok():
+            s = latest_status(self.diagnostics, name)
+            return s is not None and condition(s)
+        assert self.probe.spin_until(ok, timeout, [self.proc]), latest_status(self.diagnostics, name)
+        return latest_status(self.diagnostics, name)
+
+
+def test_bad_joint_states_are_counted_per_kind(ros_env):
+    block = controller_block()
+    offline = ControllerRunner(block)
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=0.0)
+        q0, dq0 = [0.1, 0.2], [0.3, -0.4]
+        c0 = h.send(state(0, J, q0, dq0))
+        assert list(c0.data) == offline.compute(0.0, q0, dq0)[2].tau_sat
+        q1, dq1 = [0.11, 0.21], [0.2, -0.3]
+        c1 = h.send(state(1, J[::-1], q1[::-1], dq1[::-1]))                       # reordered: remapped
+        assert list(c1.data) == offline.compute(DT, q1, dq1)[2].tau_sat
+        h.send(state(2, J + ["gripper"], [0.12, 0.22, 9.0], [0.1, -0.2, 9.0]))    # unknown joint: ignored
+        offline.compute(2 * DT, [0.12, 0.22], [0.1, -0.2])
+        h.send(state(2, J, [0.12, 0.22], [0.1, -0.2]), expect=False)             # duplicated stamp
+        h.send(state(1, J, [0.12, 0.22], [0.1, -0.2]), expect=False)             # backwards stamp
+        h.send(state(3, J, [math.nan, 0.2], [0.0, 0.0]), expect=False)           # non-finite
+        h.send(state(3, J, [0.1, 0.2], [math.inf, 0.0]), expect=False)
+        h.send(state(3, J, [0.1], [0.0, 0.0]), expect=False)                     # wrong array length
+        h.send(state(3, ["joint1"], [0.1], [0.0]), expect=False)                 # missing joint
+        h.send(state(3, J + ["joint1"], [0.1, 0.2, 0.1], [0.0, 0.0, 0.0]), expect=False)  # repeated joint
+        c3 = h.send(state(3, J, [0.13, 0.23], [0.1, -0.2]))                       # still controlling
+        assert list(c3.data) == offline.compute(3 * DT, [0.13, 0.23], [0.1, -0.2])[2].tau_sat
+        assert all(saturated(c, block) for c in h.commands)
+        expected = {"non_finite": "2", "size_mismatch": "1", "unknown_joint": "1", "missing_joint": "1",
+                    "duplicate_joint": "1", "reordered": "1", "stale_stamp": "2"}
+        s = h.wait_status("blfanbg_controller: input",
+                          lambda s: {k: values(s).get(k) for k in expected} == expected)
+        assert s.level == DiagnosticStatus.WARN
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "dropped a state (non_finite)" in err and "dropped a state (stale_stamp)" in err
+
+
+def test_start_outside_the_bounds_and_breach_are_reported(ros_env):
+    block = controller_block()
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=0.0)
+        c = h.send(state(0, J, [2.0, 0.0], [0.0, 0.0]))  # y_max(0) = 1.5 for joint1
+        assert saturated(c, block)
+        s = h.wait_status("blfanbg_controller: barrier",
+                          lambda s: s.level == DiagnosticStatus.ERROR and values(s)["breached_steps"] != "0")
+        assert values(s)["start_outside_bounds"] == "true"
+        assert "joint1" in s.message
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "the first state is outside the bounds: joint1 q = 2 rad, bounds (-0.213397, 1.5) rad" in err
+    assert "barrier breached" in err
+
+
+def test_state_watchdog_holds_and_resumes_without_touching_the_weights(ros_env):
+    block = controller_block()
+    offline = ControllerRunner(block)
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=0.3, state_timeout_action="hold")
+        for k in range(20):
+            q, dq = [0.001 * k, 0.0], [0.1, 0.0]
+            last = h.send(state(k, J, q, dq))
+            offline.compute(k * DT, q, dq)
+        start = time.monotonic()
+        assert probe.spin_until(lambda: any(is_watchdog(c) for c in h.commands), 2.0, [h.proc])
+        assert time.monotonic() - start < 2 * 0.3
+        fallback = [c for c in h.commands if is_watchdog(c)]
+        assert all(list(c.data) == list(last.data) for c in fallback)  # hold: the last torque
+        s = h.wait_status("blfanbg_controller: watchdog", lambda s: values(s)["timed_out"] == "true")
+        assert s.level == DiagnosticStatus.ERROR
+        weights = offline.controller.weights
+        assert float(values(s)["weights_norm"]) == math.sqrt(sum(w * w for row in weights for w in row)) > 0
+        # states are back: control resumes from the same weights
+        offline.controller._e2_prev = offline.controller._x2d_prev = None
+        c = h.send(state(20, J, [0.02, 0.0], [0.1, 0.0]))
+        assert not is_watchdog(c)
+        assert list(c.data) == offline.compute(20 * DT, [0.02, 0.0], [0.1, 0.0])[2].tau_sat
+        # (0.3 s after this last state the watchdog acts again: a second outage)
+        h.wait_status("blfanbg_controller: watchdog", lambda s: values(s)["timeouts"] == "2")
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "no valid /joint_states for" in err and "control resumed" in err
+
+
+def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
+    block = controller_block()
+    with Probe() as probe:
+        commands = probe.collect(Float64MultiArray, topics.COMMANDS)
+        states = probe.collect(JointState, topics.JOINT_STATES)
+        ctl = ros_env.python(CONTROLLER, *ros_args(config("step.yaml"), state_timeout=0.3))
+        sim = ros_env.python(SIM, *ros_args(config("step.yaml")))
+        assert probe.spin_until(lambda: len(states) > 200, 30, [ctl, sim]), "the loop did not run"
+        os.killpg(sim.pid, signal.SIGKILL)
+        sim.wait()
+        killed = time.monotonic()
+        assert probe.spin_until(lambda: any(is_watchdog(c) for c in commands), 2.0, [ctl])
+        assert time.monotonic() - killed < 2 * 0.3
+        fallback = [c for c in commands if is_watchdog(c)]
+        assert all(list(c.data) == [0.0, 0.0] for c in fallback)  # zero torque
+        assert all(saturated(c, block) for c in commands)
+        rc, _, err = stop(ctl)
+    assert rc == 0, err
+    assert "publishing zero torque [0.0, 0.0]" in err
+
+
+def test_sim_command_watchdog_applies_zero_torque_in_realtime(ros_env):
+    with Probe() as probe:
+        states = probe.collect(JointState, topics.JOINT_STATES)
+        ctl = ros_env.python(CONTROLLER, *ros_args(config("step.yaml")))
+        sim = ros_env.python(SIM, *ros_args(config("step.yaml"), timing__mode="realtime",
+                                            timing__command_timeout=0.3))
+        assert probe.spin_until(lambda: len(states) > 100 and any(e != 0.0 for e in states[-1].effort), 30,
+                                [ctl, sim]), "the loop did not run"
+        os.killpg(ctl.pid, signal.SIGKILL)
+        ctl.wait()
+        killed = time.monotonic()
+        assert probe.spin_until(lambda: list(states[-1].effort) == [0.0, 0.0], 3.0, [sim])
+        assert time.monotonic() - killed < 0.3 + 3.0  # the probe reads 10 kHz of states with some backlog
+        n = len(states)
+        assert probe.spin_until(lambda: len(states) > n + 100, 5.0, [sim])  # it keeps stepping
+        assert list(states[-1].effort) == [0.0, 0.0]
+        rc, _, err = stop(sim)
+    assert rc == 0, err
+    assert "applying zero torque" in err
+
+
+def test_lockstep_sim_waits_without_commands_and_ignores_watchdog_ones(ros_env):
+    with Probe() as probe:
+        states = probe.collect(JointState, topics.JOINT_STATES)
+        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
+        sim = ros_env.python(SIM, *ros_args(config("step.yaml"), timing__command_timeout=0.3))
+        probe.wait_matched(pub, procs=[sim])
+        assert probe.spin_until(lambda: len(states) == 1, 20, [sim])
+        fallback = Float64MultiArray(data=[0.0, 0.0])
+        fallback.layout.dim = [MultiArrayDimension(label="watchdog", size=2, stride=2)]
+        pub.publish(fallback)
+        probe.spin_until(lambda: False, 0.8, [sim])
+        assert len(states) == 1  # lockstep waits: nothing is integrated without the answer to state 0
+        pub.publish(Float64MultiArray(data=[1.0, -1.0]))
+        assert probe.spin_until(lambda: len(states) == 2, 10, [sim])
+        rc, _, err = stop(sim)
+    assert rc == 0, err
+    assert "waiting for the command for t = 0 s" in err
+
+
+def test_reset_network_service(ros_env):
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=0.0)
+        for k in range(20):
+            h.send(state(k, J, [0.001 * k, 0.0], [0.1, 0.0]))
+        s = h.wait_status("blfanbg_controller: watchdog", lambda s: float(values(s)["weights_norm"]) > 0)
+        client = probe.node.create_client(Trigger, "/blfanbg_controller/reset_network")
+        assert probe.spin_until(client.service_is_ready, 20, [h.proc])
+        response = probe.wait(client.call_async(Trigger.Request()))
+        assert response.success, response.message
+        assert response.message.endswith("-> 0)")  # network.initial_weight is 0 in step.yaml
+        s = h.wait_status("blfanbg_controller: watchdog", lambda s: values(s)["network_resets"] == "1")
+        assert float(values(s)["weights_norm"]) == 0.0
+        assert saturated(h.send(state(20, J, [0.02, 0.0], [0.1, 0.0])), controller_block())
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "network weights reset" in err
+
+
+@pytest.mark.parametrize("values,rule", [
+    ({"gains.surface1.beta": [0.5, 1.0]}, "(0, 1)"),
+    ({"gains.surface2.zeta": [0.0, 0.05]}, "(0, 1)"),
+    ({"gains.surface1.delta": [1800.0, 1800.0]}, "delta > xi"),
+    ({"network.psi": 0.0}, "network.psi"),
+    ({"network.q_diag": [60.0, 0.0, 60.0, 60.0]}, "network.q_diag"),
+    ({"bounds.lower.offset": [1.4, -0.3]}, "y_min"),
+    ({"torque.min": [20.0, -20.0]}, "torque.min < torque.max"),
+])
+def test_runtime_validation_of_the_issue_examples(ros_env, values, rule):
+    with Probe() as probe:
+        proc = ros_env.python(CONTROLLER, *ros_args(config("step.yaml")))
+        client = probe.parameter_client("blfanbg_controller", procs=[proc])
+        result = probe.set_parameters(client, values)
+        assert not result.successful and rule in result.reason, result.reason
+        assert next(iter(values)).split(".")[0] in result.reason, result.reason
+        stop(proc)
+
+
+@pytest.mark.parametrize("old,new,expected", [
+    ("psi: 10.0", "psi: -1.0", "network.psi"),
+    ("min: [-20.0, -20.0]", "min: [30.0, -20.0]", "torque.min < torque.max"),
+])
+def test_bad_params_file_exits_naming_parameter_and_rule(ros_env, tmp_path, old, new, expected):
+    text = open(config("step.yaml"), encoding="utf-8").read()
+    head, sep, tail = text.partition("blfanbg_controller:")
+    assert old in tail
+    path = tmp_path / "bad.yaml"
+    path.write_text(head + sep + tail.replace(old, new, 1), encoding="utf-8")
+    proc = ros_env.python(CONTROLLER, "--ros-args", "--params-file", str(path))
+    rc, _, err = wait_exit(proc, timeout=60)
+    assert rc == 2, err
+    assert expected in err and "rule" in err, err
