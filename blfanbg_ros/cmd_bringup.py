@@ -178,6 +178,10 @@ def run(args) -> int:
     if show and args.duration > 0:  # about ten progress lines per run on a terminal
         sim_args += ["-p", f"timing.progress_period:={_ros_double(max(scenario.dt, args.duration / 10.0))}"]
     controller_args = ["--params-file", config, "-p", f"output.series:={controller_series}"]
+    if args.mode == "lockstep":
+        # the simulator ignores the state watchdog's fallback commands in lockstep; after the run they would
+        # only reach a recorder (the simulator leaves before the controller is stopped)
+        controller_args += ["-p", "state_timeout:=0.0"]
     if record:  # every recorded topic must reach the recorder from the first message on
         sim_args += ["-p", "timing.listeners:=1"]
         controller_args += ["-p", "timing.listeners:=1"]
