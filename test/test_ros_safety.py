@@ -174,11 +174,10 @@ def test_state_watchdog_holds_and_resumes_without_touching_the_weights(ros_env):
 def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
     block = controller_block()
     with Probe() as probe:
-        commands = probe.collect(Float64MultiArray, topics.COMMANDS)
-        states = probe.collect(JointState, topics.JOINT_STATES)
+        commands = probe.collect(Float64MultiArray, topics.COMMANDS)  # not /joint_states: the sim's only reader
         ctl = ros_env.python(CONTROLLER, *ros_args(config("step.yaml"), state_timeout=0.3))
         sim = ros_env.python(SIM, *ros_args(config("step.yaml")))
-        assert probe.spin_until(lambda: len(states) > 200, 30, [ctl, sim]), "the loop did not run"
+        assert probe.spin_until(lambda: len(commands) > 200, 30, [ctl, sim]), "the loop did not run"
         os.killpg(sim.pid, signal.SIGKILL)
         sim.wait()
         killed = time.monotonic()
