@@ -250,7 +250,7 @@ def test_reset_network_service(ros_env):
     assert "network weights reset" in err
 
 
-@pytest.mark.parametrize("values,rule", [
+ISSUE_EXAMPLES = [
     ({"gains.surface1.beta": [0.5, 1.0]}, "(0, 1)"),
     ({"gains.surface2.zeta": [0.0, 0.05]}, "(0, 1)"),
     ({"gains.surface1.delta": [1800.0, 1800.0]}, "delta > xi"),
@@ -258,15 +258,19 @@ def test_reset_network_service(ros_env):
     ({"network.q_diag": [60.0, 0.0, 60.0, 60.0]}, "network.q_diag"),
     ({"bounds.lower.offset": [1.4, -0.3]}, "y_min"),
     ({"torque.min": [20.0, -20.0]}, "torque.min < torque.max"),
-])
-def test_runtime_validation_of_the_issue_examples(ros_env, values, rule):
+]
+
+
+def test_runtime_validation_of_the_issue_examples(ros_env):
     with Probe() as probe:
         proc = ros_env.python(CONTROLLER, *ros_args(config("step.yaml")))
         client = probe.parameter_client("blfanbg_controller", procs=[proc])
-        result = probe.set_parameters(client, values)
-        assert not result.successful and rule in result.reason, result.reason
-        assert next(iter(values)).split(".")[0] in result.reason, result.reason
-        stop(proc)
+        for values, rule in ISSUE_EXAMPLES:
+            result = probe.set_parameters(client, values)
+            assert not result.successful and rule in result.reason, (values, result.reason)
+            assert next(iter(values)).split(".")[0] in result.reason, result.reason
+        rc, _, err = stop(proc)
+    assert rc == 0, err
 
 
 @pytest.mark.parametrize("old,new,expected", [
