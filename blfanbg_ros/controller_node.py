@@ -25,6 +25,13 @@ state arrives; a breached barrier and a first state outside
 (``blfanbg_controller: barrier``); ``~/reset_network`` (std_srvs/Trigger)
 sets the network weights back to ``network.initial_weight``.
 
+Start-up handshake: the command publisher is created only once the
+/joint_states subscription has matched a publisher, and a lockstep simulator
+publishes state 0 only once it sees that publisher, so state 0 cannot reach us
+before our subscription is matched (it would be lost: the subscription is
+volatile).  The first command is held until the command publisher has matched
+the simulator's subscription.
+
 ``use_sim_time`` defaults to true here (the simulator publishes /clock); it
 only affects the node's own clock (diagnostic stamps), never the control time.
 
@@ -170,7 +177,10 @@ class ControllerNode(Node):
         self.dt = self.params["dt"]  # s
         self.diagnostic_topics = self.options["output.diagnostic_topics"]
 
-        self.command_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, PUBLISHED)
+        # created by advertise_commands once our /joint_states subscription has matched the simulator's
+        # publisher: a lockstep simulator starts when it sees this publisher, and a state it sent before our
+        # (volatile) subscription had matched it would be lost for good
+        self.command_pub = None
         self.command_msg = Float64MultiArray()
         self.outputs = {name: StampedJointState(self.create_publisher(JointState, name, PUBLISHED), self.joints)
                         for name in (topics.REFERENCE, topics.BOUNDS_LOWER, topics.BOUNDS_UPPER, topics.ERROR,
@@ -209,6 +219,7 @@ class ControllerNode(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=wall)
         self.flush_timer = self.create_timer(0.01, self.flush_pending_command, clock=wall)
+        self.advertise_timer = self.create_timer(0.01, self.advertise_commands, clock=wall)
         self.watchdog_timer = self.create_timer(self.watchdog_period(), self.check_state_timeout, clock=wall)
         self.reset_service = self.create_service(Trigger, "~/reset_network", self.on_reset_network)
         self.get_logger().info(
@@ -347,6 +358,13 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ output
 
+    def advertise_commands(self) -> None:
+        """Create the command publisher once /joint_states has a matched publisher (the start handshake)."""
+        if self.command_pub is None and self.state_sub.get_publisher_count() > 0:
+            self.command_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, PUBLISHED)
+        if self.command_pub is not None:
+            self.advertise_timer.cancel()
+
     def publish_command(self, tau_sat: List[float]) -> None:
         """Publish the command, or keep it until the simulator's subscription is matched.
 
@@ -355,6 +373,8 @@ class ControllerNode(Node):
         :meth:`flush_pending_command` as soon as the match appears.
         """
         self.command_msg.data = tau_sat
+        if self.command_pub is None:  # a state came in before the advertise timer ran: we are matched
+            self.advertise_commands()
         if not self.command_matched:
             if not self.outputs_matched():
                 self.pending_command = list(tau_sat)
@@ -366,7 +386,7 @@ class ControllerNode(Node):
     def outputs_matched(self) -> bool:
         """The simulator (plus ``timing.listeners``) on the command topic, the listeners on the others."""
         listeners = self.options["timing.listeners"]
-        if self.command_pub.get_subscription_count() < 1 + listeners:
+        if self.command_pub is None or self.command_pub.get_subscription_count() < 1 + listeners:
             return False
         return not listeners or all(o.publisher.get_subscription_count() >= listeners
                                     for o in self.outputs.values())
@@ -478,7 +498,7 @@ class ControllerNode(Node):
         silent = time.monotonic() - self.last_state_wall
         if silent < self.state_timeout:
             return
-        if self.command_pub.get_subscription_count() == 0:
+        if self.command_pub is None or self.command_pub.get_subscription_count() == 0:
             # the simulator left (a run ended): stay quiet, so a new simulator's first state gets the first command
             self.awaiting_new_run = True
             if self.timed_out:

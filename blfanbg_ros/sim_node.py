@@ -63,6 +63,7 @@ from .schema import ParameterError
 from .simulation import PlantRunner
 
 NODE_NAME = "blfanbg_sim"
+LISTENER_SETTLE_S = 0.5  # s (wall), with timing.listeners > 0: discovery time before state 0
 
 # Node-only parameters: how the node runs, not what it simulates.
 SIM_NODE_PARAMS = (
@@ -168,6 +169,7 @@ class SimNode(Node):
         self.last_command_wall = time.monotonic()
         self.last_timeout_warning = 0.0
         self.warned_publishers = False
+        self.listeners_ready_since: Optional[float] = None
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         self.command_sub = self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, LATEST)
@@ -198,6 +200,15 @@ class SimNode(Node):
         if self.listeners and (self.disturbance_out.publisher.get_subscription_count() < self.listeners
                                or self.clock_pub.get_subscription_count() < self.listeners):
             return
+        if self.listeners:
+            # Our publishers see the listeners' subscriptions before those have matched every publisher of
+            # the run (ours and the controller's), and a volatile subscription drops what comes before its
+            # match: give discovery a moment, so a recorder gets the run from its first message.
+            now = time.monotonic()
+            if self.listeners_ready_since is None:
+                self.listeners_ready_since = now
+            if now - self.listeners_ready_since < LISTENER_SETTLE_S:
+                return
         self.started = True
         self.start_timer.cancel()
         self.get_logger().info("controller matched; starting at t = 0")

@@ -58,6 +58,20 @@ class Probe:
             raise AssertionError("no answer from the service")
         return future.result()
 
+    def call(self, make_request: Callable, timeout: float = 20.0, retry_every: float = 2.0):
+        """Call a service, sending the request again while it goes unanswered.
+
+        A request sent right after the service shows up can be lost (the
+        server's request reader has not matched our writer yet, and it is
+        volatile); every request here is idempotent, so it is simply repeated.
+        """
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            future = make_request()
+            if self.spin_until(future.done, min(retry_every, max(0.0, deadline - time.monotonic()))):
+                return future.result()
+        raise AssertionError("no answer from the service")
+
     # ------------------------------------------------------------------ parameters
 
     def parameter_client(self, node_name: str, procs=(), timeout: float = 20.0) -> AsyncParameterClient:
@@ -67,15 +81,15 @@ class Probe:
         return client
 
     def get_parameters(self, client: AsyncParameterClient, names: List[str]) -> Dict[str, object]:
-        response = self.wait(client.get_parameters(names))
+        response = self.call(lambda: client.get_parameters(names))
         return {name: parameter_value_to_python(v) for name, v in zip(names, response.values)}
 
     def set_parameters(self, client: AsyncParameterClient, values: Dict[str, object]):
         params = [Parameter(name, value=value) for name, value in values.items()]
-        return self.wait(client.set_parameters_atomically(params)).result
+        return self.call(lambda: client.set_parameters_atomically(params)).result
 
     def describe(self, client: AsyncParameterClient, names: List[str]):
-        return self.wait(client.describe_parameters(names)).descriptors
+        return self.call(lambda: client.describe_parameters(names)).descriptors
 
     # ------------------------------------------------------------------ topics
 

@@ -53,8 +53,8 @@ def test_echo_once_prints_a_joint_state(ros_env):
         msg = sample()
         probe.node.create_timer(0.05, lambda: pub.publish(msg))
         proc = ros_env.python("blfanbg_ros.cli", "echo", "/joint_states", "--once")
-        probe.spin_until(lambda: proc.poll() is not None, timeout=30)
-        rc, out, err = wait_exit(proc, timeout=5)
+        probe.spin_until(lambda: proc.poll() is not None, timeout=60)
+        rc, out, err = wait_exit(proc, timeout=10)
     assert rc == 0, err
     out = without_dds_noise(out)
     assert out == expected_yaml() + "---\n"
@@ -69,8 +69,8 @@ def test_echo_count_with_explicit_type(ros_env):
         probe.node.create_timer(0.05, lambda: pub.publish(Float64MultiArray(data=[1.5, -2.0])))
         proc = ros_env.python("blfanbg_ros.cli", "echo", "/effort_controller/commands", "--count", "2",
                               "--type", "std_msgs/msg/Float64MultiArray")
-        probe.spin_until(lambda: proc.poll() is not None, timeout=30)
-        rc, out, err = wait_exit(proc, timeout=5)
+        probe.spin_until(lambda: proc.poll() is not None, timeout=60)
+        rc, out, err = wait_exit(proc, timeout=10)
     assert rc == 0, err
     one = "layout:\n  dim: []\n  data_offset: 0\ndata:\n- 1.5\n- -2.0\n---\n"
     assert without_dds_noise(out) == one * 2

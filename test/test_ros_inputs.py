@@ -27,6 +27,16 @@ def state(k, names, q, dq):
     return m
 
 
+def advertise_commands_when_matched(probe, procs):
+    """Play the controller's start handshake: create the command publisher only once our /joint_states
+    subscription has matched the simulator (it starts when it sees this publisher)."""
+    subscription = next(s for s in probe.node.subscriptions if s.topic_name == topics.JOINT_STATES)
+    assert probe.spin_until(lambda: subscription.get_publisher_count() > 0, 20, procs), "no simulator"
+    pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
+    probe.wait_matched(pub, procs=procs)
+    return pub
+
+
 def test_controller_remaps_names_and_drops_bad_states(ros_env):
     blocks = schema.load_params_file(config("step.yaml"))
     offline = ControllerRunner(blocks["controller"])
@@ -37,9 +47,14 @@ def test_controller_remaps_names_and_drops_bad_states(ros_env):
         probe.wait_matched(pub, procs=[proc])
         probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
 
-        def send(msg, expect):
+        def send(msg, expect, repeat=False):
             before = len(commands)
             pub.publish(msg)
+            if repeat:  # the first state may reach the controller before its subscription matched us: resend
+                for _ in range(40):
+                    if probe.spin_until(lambda: len(commands) > before, 0.25, [proc]):
+                        break
+                    pub.publish(msg)  # the same stamp: the controller answers it once
             if expect:
                 assert probe.spin_until(lambda: len(commands) > before, 10, [proc]), "no command"
             else:
@@ -47,7 +62,7 @@ def test_controller_remaps_names_and_drops_bad_states(ros_env):
                 assert len(commands) == before, "a bad state produced a command"
 
         q, dq = [0.1, 0.2], [0.3, -0.4]
-        send(state(0, ["joint2", "joint1"], q[::-1], dq[::-1]), True)  # reversed order, remapped by name
+        send(state(0, ["joint2", "joint1"], q[::-1], dq[::-1]), True, repeat=True)  # reversed, remapped by name
         assert list(commands[-1].data) == offline.compute(0.0, q, dq)[2].tau_sat
         send(state(1, ["joint1"], [0.1], [0.3]), False)                        # a joint missing
         send(state(1, ["joint1", "joint2"], [0.1], [0.3, 0.4]), False)         # wrong length
@@ -66,9 +81,8 @@ def test_sim_rejects_bad_commands(ros_env):
     offline = PlantRunner(blocks["sim"])
     with Probe() as probe:
         states = probe.collect(JointState, topics.JOINT_STATES)
-        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
         proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
-        probe.wait_matched(pub, procs=[proc])
+        pub = advertise_commands_when_matched(probe, [proc])
         assert probe.spin_until(lambda: len(states) == 1, 20, [proc]), "state 0 never came"
         assert list(states[0].effort) == [0.0, 0.0] and list(states[0].position) == offline.q
 
@@ -117,9 +131,8 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
     with Probe() as probe:
         states = probe.collect(JointState, topics.JOINT_STATES)
         commands = probe.collect(Float64MultiArray, topics.COMMANDS)
-        cmd_pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
         sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
-        probe.wait_matched(cmd_pub, procs=[sim])
+        cmd_pub = advertise_commands_when_matched(probe, [sim])
         assert probe.spin_until(lambda: len(states) == 1, 20, [sim])
         client = probe.parameter_client("blfanbg_sim", procs=[sim])
         assert probe.set_parameters(client, {"torque.max": [1.0, 2.0]}).successful
@@ -135,8 +148,11 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
         client = probe.parameter_client("blfanbg_controller", procs=[ctl])
         assert probe.set_parameters(client, {"torque.max": [1.0, 2.0]}).successful
         before = len(commands)
-        state_pub.publish(state(0, ["joint1", "joint2"], [0.0, 0.0], [0.0, 0.0]))
-        assert probe.spin_until(lambda: len(commands) > before, 10, [ctl])
+        for _ in range(40):  # resent until answered (see test_controller_remaps_names_and_drops_bad_states)
+            state_pub.publish(state(0, ["joint1", "joint2"], [0.0, 0.0], [0.0, 0.0]))
+            if probe.spin_until(lambda: len(commands) > before, 0.25, [ctl]):
+                break
+        assert len(commands) > before
         assert list(commands[-1].data) == [1.0, 2.0]  # the step demands +20 N*m; the new limit clips it
         rc, _, err = stop(ctl)
     assert rc == 0, err
