@@ -98,24 +98,9 @@ def scenario_2dof(name: str = "step"):
 
 
 def scenario_chain(n: int = 6):
-    """An n-joint planar_chain from the schema defaults (as test_closed_loop's six-link test builds it)."""
-    from . import schema
-    from .simulation import load_scenario
-    over = {"joints": [f"j{i}" for i in range(n)], "arm.model": "planar_chain"}
-    for node in ("sim", "controller"):
-        for k, p in schema.params_for(node).items():
-            if p.type == "double_array" and ("size_of_joints<>", ()) in p.validation:
-                over[k] = [p.default[0]] * n
-    over["network.q_diag"] = [60.0] * (2 * n)
-    over["reference.amplitude"] = [0.0] * n
-    over["reference.frequency"] = [0.0] * n
-    over["reference.phase"] = [0.0] * n
-    over["reference.offset"] = [0.2] * n
-    sim = {k: v for k, v in over.items() if k in schema.params_for("sim")}
-    ctl = {k: v for k, v in over.items() if k in schema.params_for("controller")}
-    sc = load_scenario(os.path.join(CONFIG, "step.yaml"), {"sim": sim, "controller": ctl})
-    sc.name = f"planar_chain{n}"
-    return sc
+    """An n-joint planar_chain from the schema defaults (simulation.planar_chain_scenario)."""
+    from .simulation import planar_chain_scenario
+    return planar_chain_scenario(n, os.path.join(CONFIG, "step.yaml"))
 
 
 def record_inputs(sc, name: str, steps: int):

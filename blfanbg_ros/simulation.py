@@ -63,6 +63,26 @@ def load_scenario(path: str, overrides: Optional[Dict[str, Dict]] = None) -> Sce
     return scenario_from_params(name, blocks["sim"], blocks["controller"])
 
 
+def planar_chain_scenario(n: int, base_config: str, offset: float = 0.2) -> Scenario:
+    """An n-joint ``planar_chain`` scenario: ``base_config`` with every per-joint array set to its
+    schema default's first element, Q = 60 I, and a step of ``offset`` rad on every joint."""
+    from . import schema
+    over = {"joints": [f"j{i}" for i in range(n)], "arm.model": "planar_chain"}
+    for node in ("sim", "controller"):
+        for k, p in schema.params_for(node).items():
+            if p.type == "double_array" and ("size_of_joints<>", ()) in p.validation:
+                over[k] = [p.default[0]] * n
+    over["network.q_diag"] = [60.0] * (2 * n)
+    over["reference.amplitude"] = [0.0] * n
+    over["reference.frequency"] = [0.0] * n
+    over["reference.phase"] = [0.0] * n
+    over["reference.offset"] = [offset] * n
+    blocks = {node: {k: v for k, v in over.items() if k in schema.params_for(node)} for node in ("sim", "controller")}
+    sc = load_scenario(base_config, blocks)
+    sc.name = f"planar_chain{n}"
+    return sc
+
+
 def check_initial_state(sc: Scenario) -> None:
     """A start outside the output constraints is rejected: the BLF (eq. 28) is undefined there."""
     b = sc.bounds.sample(0.0)

@@ -8,7 +8,7 @@ import pytest
 
 from blfanbg_ros.controllers import CONTROLLERS
 from blfanbg_ros.metrics import run_metrics
-from blfanbg_ros.simulation import load_scenario, simulate
+from blfanbg_ros.simulation import load_scenario, planar_chain_scenario, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER = ["step", "periodic", "step_table5", "periodic_table5"]
@@ -79,20 +79,7 @@ def test_three_link_chain_runs_every_controller(controller):
 
 def test_six_link_chain_runs_blf_anbg():
     n = 6
-    from blfanbg_ros import schema
-    over = {"joints": [f"j{i}" for i in range(n)], "arm.model": "planar_chain"}
-    for node in ("sim", "controller"):
-        for k, p in schema.params_for(node).items():
-            if p.type == "double_array" and ("size_of_joints<>", ()) in p.validation:
-                over[k] = [p.default[0]] * n
-    over["network.q_diag"] = [60.0] * (2 * n)
-    over["reference.amplitude"] = [0.0] * n
-    over["reference.frequency"] = [0.0] * n
-    over["reference.phase"] = [0.0] * n
-    over["reference.offset"] = [0.2] * n
-    sim = {k: v for k, v in over.items() if k in schema.params_for("sim")}
-    ctl = {k: v for k, v in over.items() if k in schema.params_for("controller")}
-    sc = load_scenario(os.path.join(ROOT, "config", "step.yaml"), {"sim": sim, "controller": ctl})
+    sc = planar_chain_scenario(n, os.path.join(ROOT, "config", "step.yaml"))
     r = simulate(sc, "blf_anbg", duration=0.05)
     assert r.q.shape[1] == n and np.all(np.isfinite(r.q))
 
