@@ -51,10 +51,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
@@ -62,7 +60,7 @@ from std_srvs.srv import Trigger
 from . import topics
 from .controllers import Controller
 from .ros_params import NodeParam, ParameterGuard, declare_schema_parameters, parameter_overrides
-from .ros_runtime import LATEST, PUBLISHED, StampedJointState, StopSignal, make_executor, spin, step_of_stamp
+from .ros_runtime import LATEST, PUBLISHED, StampedJointState, run_node, step_of_stamp
 from .run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from .schema import ParameterError
 from .simulation import ControllerRunner
@@ -582,26 +580,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopSignal().install()
-    node = None
-    try:
-        node = ControllerNode()
-        executor = make_executor(node.executor_kind)
-        spin(node, executor, stop)
-    except ParameterError as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            summary = node.close()
-            if summary:
-                node.get_logger().info(summary)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return node.exit_code if node is not None else 0
+    return run_node(ControllerNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":

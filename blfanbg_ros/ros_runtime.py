@@ -88,6 +88,43 @@ def spin(node, executor, stop: StopSignal) -> None:
             pass
 
 
+def run_node(node_class, node_name: str, args=None) -> int:
+    """The nodes' main(): the ros2/examples (jazzy) shape, plus a signal flag and a clean close.
+
+    ``rclpy.init``; build the node (a :class:`~blfanbg_ros.schema.ParameterError` at start-up ends
+    with its one-line message and exit 2); spin until SIGINT/SIGTERM; then ``node.close()`` (logged),
+    ``destroy_node`` and ``rclpy.try_shutdown()``.  Returns the node's exit code.
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    from .schema import ParameterError
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignal().install()
+    node = None
+    try:
+        node = node_class()
+        executor = make_executor(node.executor_kind)
+        spin(node, executor, stop)
+    except ParameterError as exc:
+        print(f"{node_name}: error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            summary = node.close()
+            if summary:
+                node.get_logger().info(summary)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return node.exit_code if node is not None else 0
+
+
 def stamp_of_step(k: int, dt: float) -> Tuple[int, int]:
     """(sec, nanosec) of t_k = k * dt, rounded to the nanosecond."""
     ns = int(round(k * dt * 1e9))

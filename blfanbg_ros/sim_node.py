@@ -47,9 +47,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -57,7 +55,7 @@ from std_msgs.msg import Float64MultiArray
 from . import topics
 from .plant import plant_from_params
 from .ros_params import NodeParam, ParameterGuard, declare_schema_parameters
-from .ros_runtime import LATEST, PUBLISHED, StampedJointState, StopSignal, make_executor, spin, stamp_of_step
+from .ros_runtime import LATEST, PUBLISHED, StampedJointState, run_node, stamp_of_step
 from .run_series import SIM_COLUMNS, SeriesBuffer
 from .schema import ParameterError
 from .simulation import PlantRunner
@@ -445,26 +443,7 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopSignal().install()
-    node = None
-    try:
-        node = SimNode()
-        executor = make_executor(node.executor_kind)
-        spin(node, executor, stop)
-    except ParameterError as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            summary = node.close()
-            if summary:
-                node.get_logger().info(summary)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return node.exit_code if node is not None else 0
+    return run_node(SimNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":
