@@ -29,10 +29,8 @@ def main():
                          "file's parameters (for the recorder's manifest)")
     a = ap.parse_args()
     rclpy.init()
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
     node = rclpy.create_node("bagtool_pub")
+    fakes, ex, spinner = [], None, None
     if a.fake_nodes:
         import threading
 
@@ -46,7 +44,27 @@ def main():
             for k, v in blocks[key].items():
                 n.declare_parameter(k, v)
             ex.add_node(n)
-        threading.Thread(target=ex.spin, daemon=True).start()
+            fakes.append(n)
+        # Not a daemon: a thread still inside rcl when the interpreter exits aborts the process
+        # ("terminate called without an active exception", exit -6); it is stopped and joined below.
+        spinner = threading.Thread(target=ex.spin)
+        spinner.start()
+    try:
+        return publish(a, node)
+    finally:
+        if ex is not None:
+            ex.shutdown()
+            spinner.join(timeout=10)
+        for n in fakes:
+            n.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def publish(a, node):
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
     pubs = []
     for t in a.topics:
         if t == "/clock":
@@ -90,8 +108,6 @@ def main():
     elapsed = time.perf_counter() - t0
     print(f"PUBLISHED {total} in {elapsed:.3f} s", flush=True)
     time.sleep(a.linger)
-    node.destroy_node()
-    rclpy.try_shutdown()
     return 0
 
 

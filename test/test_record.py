@@ -52,7 +52,8 @@ def publish(ros_env, topics, count, rate, dt=1e-3, linger=1.0, extra=()):
     pub = ros_env.spawn([sys.executable, PUB, "--topics", *topics, "--count", str(count), "--rate", str(rate),
                          "--dt", str(dt), "--depth", "5000", "--linger", str(linger), *extra])
     line = wait_line(pub, "PUBLISHED", timeout=60)
-    assert pub.wait(timeout=30) == 0
+    rc = pub.wait(timeout=30)
+    assert rc == 0, f"publisher exited {rc}: {pub.stderr.read()[-2000:]}"
     return int(line.split()[1]), float(line.split()[3])
 
 
