@@ -496,13 +496,22 @@ def _jsonable(v):
 
 
 def build_manifest(sim_params: Optional[Dict], controller_params: Optional[Dict], controller: str = "",
-                   scenario: str = "", source: str = "") -> Dict[str, str]:
-    """The ``blfanbg_manifest`` metadata record (string values, as MCAP metadata requires)."""
+                   scenario: str = "", source: str = "",
+                   options: Optional[Dict[str, Dict]] = None) -> Dict[str, str]:
+    """The ``blfanbg_manifest`` metadata record (string values, as MCAP metadata requires).
+
+    ``sim_params`` / ``controller_params`` are the scenario (schema scope
+    ``scenario``), which ``params_sha256`` covers; ``options`` maps a node name to
+    its node-scope values (timing mode, timeouts), recorded as
+    ``options.<node>`` beside them but not hashed, so a ROS run and a
+    ``blfanbg simulate`` run of one scenario share a hash.
+    """
     sim = _jsonable(dict(sim_params or {}))
     ctrl = _jsonable(dict(controller_params or {}))
     if not controller:
         controller = str(ctrl.get("controller.type", ""))
-    return {
+    extra = {f"options.{node}": canonical_json(_jsonable(dict(values))) for node, values in (options or {}).items()}
+    return {**extra, 
         "package": "blfanbg_ros",
         "version": __version__,
         "source": source,

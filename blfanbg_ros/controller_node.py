@@ -59,7 +59,7 @@ from std_srvs.srv import Trigger
 
 from . import topics
 from .controllers import Controller
-from .ros_params import NodeParam, ParameterGuard, declare_schema_parameters, parameter_overrides
+from .ros_params import ParameterGuard, declare_schema_parameters, parameter_overrides
 from .ros_runtime import LATEST, PUBLISHED, StampedJointState, run_node, step_of_stamp
 from .run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from .schema import ParameterError
@@ -67,29 +67,6 @@ from .simulation import ControllerRunner
 
 NODE_NAME = "blfanbg_controller"
 
-CONTROLLER_NODE_PARAMS = (
-    NodeParam("output.series", "string", "",
-              "If set, a .npz file written at exit with what the controller computed for every state (blfanbg "
-              "bringup computes its metrics from it)."),
-    NodeParam("output.diagnostic_topics", "bool", True,
-              "Publish the stamped JointState diagnostics (reference, bounds, error, gains, network estimate, "
-              "torque) for every state; false publishes only the command.", read_only=False),
-    NodeParam("timing.listeners", "integer", 0,
-              "Subscribers besides the simulator (a recorder) that must be matched on the command and every "
-              "diagnostic topic before the first command is sent (blfanbg bringup --record: 1).",
-              rules=(("gt_eq<>", (0,)),)),
-    NodeParam("executor", "string", "events",
-              "events (rclpy.experimental.EventsExecutor) or single_threaded.",
-              rules=(("one_of<>", (["events", "single_threaded"],)),)),
-    NodeParam("state_timeout", "double", 0.5,
-              "Wall time without a valid /joint_states (after the first one) after which the state watchdog "
-              "publishes the fallback torque of state_timeout_action on /effort_controller/commands, repeated every "
-              "state_timeout / 2, until a valid state arrives; 0 disables the watchdog.", unit="s", read_only=False,
-              rules=(("gt_eq<>", (0.0,)),)),
-    NodeParam("state_timeout_action", "string", "zero",
-              "What the state watchdog publishes: zero (0 N*m, clipped into [torque.min, torque.max]) or hold (the "
-              "last torque sent).", read_only=False, rules=(("one_of<>", (["zero", "hold"],)),)),
-)
 
 # /diagnostics "blfanbg_controller: input" counters, one per kind of rejected (or remapped) state.
 INPUT_FAULTS = ("non_finite", "size_mismatch", "unknown_joint", "missing_joint", "duplicate_joint", "reordered",
@@ -159,13 +136,13 @@ class ControllerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         try:
-            self.params, self.options = declare_schema_parameters(self, "controller", CONTROLLER_NODE_PARAMS)
+            self.params, self.options = declare_schema_parameters(self, "controller")
         except ParameterError:
             self.destroy_node()
             raise
         if "use_sim_time" not in parameter_overrides(self):
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        self.guard = ParameterGuard("controller", self.params, CONTROLLER_NODE_PARAMS)
+        self.guard = ParameterGuard("controller", self.params)
         self.exit_code = 0
         self.done = False  # the controller runs until it is stopped
         self.executor_kind = self.options["executor"]

@@ -729,3 +729,148 @@ metrics.jitter_window:
   nodes: [controller]
   validation:
     gt<>: [0.0]
+
+# ---------------------------------------------------------------------------
+# Node scope: how a ROS node runs (timing, outputs, watchdogs), not what it
+# simulates.  A params file may carry them in either block; `blfanbg simulate`
+# and the other offline tools validate them and ignore them, and the params
+# hash of a run (its manifest) does not cover them.
+
+timing.mode:
+  type: string
+  default_value: "lockstep"
+  description: "lockstep: integrate one period only after the command for the latest state arrived (deterministic, equals blfanbg simulate); realtime: step on a wall timer, hold the last torque between commands."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    one_of<>: [["lockstep", "realtime"]]
+
+timing.duration:
+  type: double
+  default_value: 0.0
+  unit: s
+  description: "Simulated time after which the simulator stops stepping, publishes the final state and exits; 0 runs until shut down."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    gt_eq<>: [0.0]
+
+timing.command_timeout:
+  type: double
+  default_value: 2.0
+  unit: s
+  description: "Command watchdog: wall time without a command after which a warning is logged (repeated at this period); realtime then applies zero torque (clipped into [torque.min, torque.max]) until a command arrives, lockstep keeps waiting for the command of the pending state (nothing is integrated); 0 disables the watchdog (realtime holds the last torque)."
+  nodes: [sim]
+  scope: node
+  validation:
+    gt_eq<>: [0.0]
+
+timing.realtime_period:
+  type: double
+  default_value: 0.001
+  unit: s
+  description: "realtime: wall period of the stepping timer; each tick runs the steps that bring sim time up to wall time (batches of realtime_period * real_time_factor / dt steps)."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    gt<>: [0.0]
+
+timing.real_time_factor:
+  type: double
+  default_value: 1.0
+  unit: "1"
+  description: "realtime: sim seconds per wall second."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    gt<>: [0.0]
+
+timing.max_batch:
+  type: integer
+  default_value: 1000
+  description: "realtime: most steps one timer tick may run, so commands are still read when the plant cannot keep up (sim time then falls behind wall time, which the summary reports)."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    gt_eq<>: [1]
+
+timing.listeners:
+  type: integer
+  default_value: 0
+  description: "Subscribers besides the other node (a recorder) that must be matched before the run starts: on /joint_states, /blfanbg_sim/disturbance and /clock before the simulator publishes state 0, on the command and every diagnostic topic before the controller sends its first command (blfanbg bringup --record: 1)."
+  nodes: [sim, controller]
+  scope: node
+  read_only: true
+  validation:
+    gt_eq<>: [0]
+
+timing.clock_period:
+  type: double
+  default_value: 0.001
+  unit: s
+  description: "Sim-time period of /clock messages; 0 publishes every step."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    gt_eq<>: [0.0]
+
+timing.progress_period:
+  type: double
+  default_value: 1.0
+  unit: s
+  description: "Sim-time period of the simulator's progress log line; 0 logs none."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    gt_eq<>: [0.0]
+
+output.series:
+  type: string
+  default_value: ""
+  description: "If set, a .npz file written at exit with every step's values: the simulator's q, dq, tau_s and f_ext, the controller's reference, bounds, torques, gains and network estimate (blfanbg bringup computes its metrics from them)."
+  nodes: [sim, controller]
+  scope: node
+  read_only: true
+
+output.diagnostic_topics:
+  type: bool
+  default_value: true
+  description: "Publish the stamped JointState diagnostics (reference, bounds, error, gains, network estimate, torque) for every state; false publishes only the command."
+  nodes: [controller]
+  scope: node
+
+executor:
+  type: string
+  default_value: "events"
+  description: "events (rclpy.experimental.EventsExecutor) or single_threaded."
+  nodes: [sim, controller]
+  scope: node
+  read_only: true
+  validation:
+    one_of<>: [["events", "single_threaded"]]
+
+state_timeout:
+  type: double
+  default_value: 0.5
+  unit: s
+  description: "Wall time without a valid /joint_states (after the first one) after which the state watchdog publishes the fallback torque of state_timeout_action on /effort_controller/commands, repeated every state_timeout / 2, until a valid state arrives; 0 disables the watchdog."
+  nodes: [controller]
+  scope: node
+  validation:
+    gt_eq<>: [0.0]
+
+state_timeout_action:
+  type: string
+  default_value: "zero"
+  description: "What the state watchdog publishes: zero (0 N*m, clipped into [torque.min, torque.max]) or hold (the last torque sent)."
+  nodes: [controller]
+  scope: node
+  validation:
+    one_of<>: [["zero", "hold"]]

@@ -190,7 +190,7 @@ class RecorderNode(Node):
                     self._pending[node] = ("list", client.list_parameters([], 0))
             elif state[0] == "list" and state[1].done():
                 res = state[1].result()
-                # the node's own parameters (the schema's), not rclpy's use_sim_time & co.
+                # the node's own parameters (the schema's, both scopes), not rclpy's use_sim_time & co.
                 from .schema import params_for
                 known = set(params_for("sim" if node == "blfanbg_sim" else "controller"))
                 pnames = [n for n in res.result.names if n in known] if res else []
@@ -203,9 +203,16 @@ class RecorderNode(Node):
                         values[n] = parameter_value_to_python(v)
                 self._param_results[node] = values
         if all(n in self._param_results for n in PARAM_NODES):
-            sim, ctrl = self._param_results["blfanbg_sim"], self._param_results["blfanbg_controller"]
+            from .schema import params_for
+            split = {}
+            for node, values in self._param_results.items():
+                defs = params_for("sim" if node == "blfanbg_sim" else "controller")
+                split[node] = ({k: v for k, v in values.items() if defs[k].scope == "scenario"},
+                               {k: v for k, v in values.items() if defs[k].scope == "node"})
+            sim, ctrl = split["blfanbg_sim"][0], split["blfanbg_controller"][0]
             self._manifest = B.build_manifest(sim, ctrl, scenario=self.scenario,
-                                              source="blfanbg_recorder (node parameters)")
+                                              source="blfanbg_recorder (node parameters)",
+                                              options={node: parts[1] for node, parts in split.items()})
             self.writer.call(lambda w, m: w.add_metadata(B.MANIFEST_NAME, m), self._manifest)
             custom = {"blfanbg.controller": self._manifest["controller"],
                       "blfanbg.params_sha256": self._manifest["params_sha256"]}

@@ -42,9 +42,13 @@ class ParamDef:
     unit: str = ""
     read_only: bool = False
     validation: Tuple[Tuple[str, Tuple[Any, ...]], ...] = field(default_factory=tuple)
+    # scenario: what is simulated or controlled (the offline tools use it, the params hash covers it);
+    # node: how a ROS node runs (timing, outputs, watchdogs); the offline tools validate it and ignore it
+    scope: str = "scenario"
 
 
 _TYPES = ("double", "double_array", "string", "string_array", "integer", "bool")
+SCOPES = ("scenario", "node")
 
 
 @lru_cache(maxsize=1)
@@ -56,6 +60,9 @@ def load_schema() -> Dict[str, ParamDef]:
     for name, entry in raw.items():
         if entry["type"] not in _TYPES:
             raise AssertionError(f"schema: {name} has unknown type {entry['type']}")
+        scope = entry.get("scope", "scenario")
+        if scope not in SCOPES:
+            raise AssertionError(f"schema: {name} has unknown scope {scope}")
         rules = tuple((rule, tuple(args or ())) for rule, args in (entry.get("validation") or {}).items())
         schema[name] = ParamDef(
             name=name,
@@ -66,17 +73,20 @@ def load_schema() -> Dict[str, ParamDef]:
             unit=str(entry.get("unit", "")),
             read_only=bool(entry.get("read_only", False)),
             validation=rules,
+            scope=scope,
         )
     return schema
 
 
-def params_for(node: str) -> Dict[str, ParamDef]:
-    """The parameters one node block carries (``node`` is ``sim`` or ``controller``)."""
-    return {name: p for name, p in load_schema().items() if node in p.nodes}
+def params_for(node: str, scope: Optional[str] = None) -> Dict[str, ParamDef]:
+    """The parameters one node block carries (``node`` is ``sim`` or ``controller``), of one
+    ``scope`` (``scenario`` or ``node``) or of both (None)."""
+    return {name: p for name, p in load_schema().items()
+            if node in p.nodes and (scope is None or p.scope == scope)}
 
 
-def defaults(node: str) -> Dict[str, Any]:
-    return {name: _copy(p.default) for name, p in params_for(node).items()}
+def defaults(node: str, scope: Optional[str] = "scenario") -> Dict[str, Any]:
+    return {name: _copy(p.default) for name, p in params_for(node, scope).items()}
 
 
 def _copy(value: Any) -> Any:
@@ -306,21 +316,40 @@ def check_cross_rules(values: Mapping[str, Any]) -> None:
             raise ParameterError(f"{name}: {detail}, rule: {explanation}")
 
 
-def validate_params(node: str, values: Mapping[str, Any]) -> Dict[str, Any]:
-    """Validate a full node parameter set (defaults filled in); return it canonical."""
+def unknown_parameter(name: str, node: str) -> ParameterError:
+    """The error for a name that ``node``'s block does not carry (says which block does)."""
+    hint = ""
+    if name in load_schema():
+        hint = f" (it belongs to the {'/'.join(NODE_NAMES[n] for n in load_schema()[name].nodes)} block)"
+    return ParameterError(f"{name}: unknown parameter for {NODE_NAMES[node]}{hint}")
+
+
+def validate_block(node: str, values: Mapping[str, Any]) -> Tuple[Dict[str, Any], Dict[str, Any]]:
+    """Validate one node block, both scopes (defaults filled in); return (scenario, node options),
+    each canonical.  Raises :class:`ParameterError` naming the parameter and the rule."""
     known = params_for(node)
     for name in values:
         if name not in known:
-            hint = "" if name not in load_schema() else f" (it belongs to the {'/'.join(NODE_NAMES[n] for n in load_schema()[name].nodes)} block)"
-            raise ParameterError(f"{name}: unknown parameter for {NODE_NAMES[node]}{hint}")
-    merged = defaults(node)
+            raise unknown_parameter(name, node)
+    merged = defaults(node, None)
     merged.update(values)
-    if "joints" in values or True:
-        merged["joints"] = validate_value("joints", merged["joints"], None)
+    merged["joints"] = validate_value("joints", merged["joints"], None)
     n = len(merged["joints"])
     out = {name: validate_value(name, merged[name], n) for name in known}
     check_cross_rules(out)
-    return out
+    scenario = {name: v for name, v in out.items() if known[name].scope == "scenario"}
+    options = {name: v for name, v in out.items() if known[name].scope == "node"}
+    return scenario, options
+
+
+def validate_params(node: str, values: Mapping[str, Any]) -> Dict[str, Any]:
+    """Validate a node block (defaults filled in); return its scenario parameters, canonical.
+
+    Node-scope values (``timing.*``, ``output.*``, ...) are checked too, so a file
+    that passes here also starts the ROS nodes, but they are not returned: they
+    change how a node runs, not the run.
+    """
+    return validate_block(node, values)[0]
 
 
 # --------------------------------------------------------------------------- params files
@@ -398,15 +427,23 @@ def render_docs() -> str:
              "Generated from `blfanbg_ros/params_schema.yaml` by `blfanbg docs`; do not edit by hand.", "",
              "Per-joint arrays have one element per entry of `joints`. Doubles must be written with a decimal point",
              "(`1.0`, not `1`), as rclpy requires.", ""]
+    headings = {"scenario": "Scenario", "node": "How the node runs (node scope)"}
     for node, full in NODE_NAMES.items():
-        lines += [f"## `{full}`", "", "| name | type | default | unit | rules | read-only | description |",
-                  "|---|---|---|---|---|---|---|"]
-        for p in params_for(node).values():
-            rules = ", ".join(f"`{r}{list(a) if a else ''}`" for r, a in p.validation) or "-"
-            default = yaml.safe_dump(p.default, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
-            lines.append(f"| `{p.name}` | {p.type} | `{default}` | {p.unit or '-'} | {rules} | "
-                         f"{'yes' if p.read_only else 'no'} | {p.description} |")
-        lines.append("")
+        lines += [f"## `{full}`", ""]
+        for scope in SCOPES:
+            lines += [f"### {headings[scope]}", ""]
+            if scope == "node":
+                lines += ["Timing, outputs and watchdogs of the ROS node. `blfanbg simulate` and the other offline",
+                          "tools validate these and ignore them; a run's params hash does not cover them.", ""]
+            lines += ["| name | type | default | unit | rules | read-only | description |",
+                      "|---|---|---|---|---|---|---|"]
+            for p in params_for(node, scope).values():
+                rules = ", ".join(f"`{r}{list(a) if a else ''}`" for r, a in p.validation) or "-"
+                default = yaml.safe_dump(p.default, default_flow_style=True, width=10_000).strip()
+                default = default.removesuffix("...").strip()
+                lines.append(f"| `{p.name}` | {p.type} | `{default}` | {p.unit or '-'} | {rules} | "
+                             f"{'yes' if p.read_only else 'no'} | {p.description} |")
+            lines.append("")
     lines += ["## Cross-field rules", ""]
     lines += [f"- {title}" for title, _ in CROSS_RULES]
     lines += ["- both blocks agree on `joints` and `dt`",

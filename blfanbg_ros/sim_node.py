@@ -54,7 +54,7 @@ from std_msgs.msg import Float64MultiArray
 
 from . import topics
 from .plant import plant_from_params
-from .ros_params import NodeParam, ParameterGuard, declare_schema_parameters
+from .ros_params import ParameterGuard, declare_schema_parameters
 from .ros_runtime import LATEST, PUBLISHED, StampedJointState, run_node, stamp_of_step
 from .run_series import SIM_COLUMNS, SeriesBuffer
 from .schema import ParameterError
@@ -63,48 +63,6 @@ from .simulation import PlantRunner
 NODE_NAME = "blfanbg_sim"
 LISTENER_SETTLE_S = 0.5  # s (wall), with timing.listeners > 0: discovery time before state 0
 
-# Node-only parameters: how the node runs, not what it simulates.
-SIM_NODE_PARAMS = (
-    NodeParam("timing.mode", "string", "lockstep",
-              "lockstep: integrate one period only after the command for the latest state arrived (deterministic); "
-              "realtime: step on a wall timer, hold the last torque between commands.",
-              rules=(("one_of<>", (["lockstep", "realtime"],)),)),
-    NodeParam("timing.duration", "double", 0.0,
-              "Simulated time after which the node stops stepping, publishes the final state and exits; 0 runs until "
-              "shut down.", unit="s", rules=(("gt_eq<>", (0.0,)),)),
-    NodeParam("timing.command_timeout", "double", 2.0,
-              "Command watchdog: wall time without a command after which a warning is logged (repeated at this "
-              "period); realtime then applies zero torque (clipped into [torque.min, torque.max]) until a command "
-              "arrives, lockstep keeps waiting for the command of the pending state (nothing is integrated); 0 "
-              "disables the watchdog (realtime holds the last torque).", unit="s", read_only=False,
-              rules=(("gt_eq<>", (0.0,)),)),
-    NodeParam("timing.realtime_period", "double", 0.001,
-              "realtime: wall period of the stepping timer; each tick runs the steps that bring sim time up to wall "
-              "time (batches of realtime_period * real_time_factor / dt steps).", unit="s",
-              rules=(("gt<>", (0.0,)),)),
-    NodeParam("timing.real_time_factor", "double", 1.0,
-              "realtime: sim seconds per wall second.", unit="1", rules=(("gt<>", (0.0,)),)),
-    NodeParam("timing.max_batch", "integer", 1000,
-              "realtime: most steps one timer tick may run, so commands are still read when the plant cannot keep "
-              "up (sim time then falls behind wall time, which the summary reports).",
-              rules=(("gt_eq<>", (1,)),)),
-    NodeParam("timing.listeners", "integer", 0,
-              "Subscribers besides the controller (a recorder) that must be matched on /joint_states, "
-              "/blfanbg_sim/disturbance and /clock before state 0 is published (blfanbg bringup --record: 1).",
-              rules=(("gt_eq<>", (0,)),)),
-    NodeParam("timing.clock_period", "double", 0.001,
-              "Sim-time period of /clock messages; 0 publishes every step.", unit="s",
-              rules=(("gt_eq<>", (0.0,)),)),
-    NodeParam("timing.progress_period", "double", 1.0,
-              "Sim-time period of the progress log line; 0 logs none.", unit="s", rules=(("gt_eq<>", (0.0,)),)),
-    NodeParam("output.series", "string", "",
-              "If set, a .npz file written at exit with q, dq, tau_s and f_ext for every step (blfanbg bringup "
-              "computes its metrics from it)."),
-    NodeParam("executor", "string", "events",
-              "events (rclpy.experimental.EventsExecutor) or single_threaded.",
-              rules=(("one_of<>", (["events", "single_threaded"],)),)),
-)
-
 
 class SimNode(Node):
     """The simulator: one PlantRunner, stepped in lockstep with the controller or on a wall timer."""
@@ -112,11 +70,11 @@ class SimNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         try:
-            self.params, self.options = declare_schema_parameters(self, "sim", SIM_NODE_PARAMS)
+            self.params, self.options = declare_schema_parameters(self, "sim")
         except ParameterError:
             self.destroy_node()
             raise
-        self.guard = ParameterGuard("sim", self.params, SIM_NODE_PARAMS)
+        self.guard = ParameterGuard("sim", self.params)
         self.exit_code = 0
         self.done = False
         self.executor_kind = self.options["executor"]

@@ -87,13 +87,15 @@ blfanbg_controller:
         xi: [250.0, 250.0]
         zeta: [0.05, 0.05]
         sigma: [10.0, 10.0]
-    blf: {a: 1.0}
+    blf: {a: 1.0, barrier_floor: 0.000001}
     network:
       psi: 10.0
       q_diag: [60.0, 60.0, 60.0, 60.0]
       centers: [-1.0, -0.5, 0.0, 0.5, 1.0]
       widths: [2.0, 2.0, 2.0, 2.0, 2.0]
       initial_weight: 0.0
+      weight_limit: 100.0
+      leakage: 0.0
     backstepping:
       preset: big
       k1: [3000.0, 3000.0]

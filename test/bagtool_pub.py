@@ -36,12 +36,13 @@ def main():
 
         from rclpy.executors import MultiThreadedExecutor
 
-        from blfanbg_ros.schema import load_params_file
-        blocks = load_params_file(a.fake_nodes)
+        from blfanbg_ros.schema import read_params_file, validate_block
+        raw = read_params_file(a.fake_nodes)
         ex = MultiThreadedExecutor()
         for name, key in (("blfanbg_sim", "sim"), ("blfanbg_controller", "controller")):
             n = rclpy.create_node(name)
-            for k, v in blocks[key].items():
+            scenario, options = validate_block(key, raw[key])
+            for k, v in {**scenario, **options}.items():
                 n.declare_parameter(k, v)
             ex.add_node(n)
             fakes.append(n)

@@ -139,6 +139,10 @@ def test_manifest_from_the_nodes_parameters(ros_env, tmp_path):
     assert json.loads(man["params.blfanbg_controller"]) == json.loads(json.dumps(blocks["controller"]))
     assert man["params_sha256"] == B.params_hash(blocks["sim"], blocks["controller"])
     assert man["controller"] == "blf_anbg"
+    # node options are recorded beside the scenario, outside its hash
+    assert json.loads(man["options.blfanbg_sim"])["timing.mode"] == "lockstep"
+    assert json.loads(man["options.blfanbg_controller"])["state_timeout"] == 0.5
+    assert "timing.mode" not in json.loads(man["params.blfanbg_sim"])
     assert B.read_metadata_yaml(out)["custom_data"]["blfanbg.params_sha256"] == man["params_sha256"]
 
 

@@ -61,14 +61,12 @@ def test_bringup_rejects_an_unknown_controller(ros_env):
 
 
 def test_docs_list_every_topic_and_node_parameter():
-    from blfanbg_ros import topics
-    from blfanbg_ros.controller_node import CONTROLLER_NODE_PARAMS
-    from blfanbg_ros.sim_node import SIM_NODE_PARAMS
+    from blfanbg_ros import schema, topics
 
     text = open(os.path.join(os.path.dirname(CONFIG), "docs", "ros.md"), encoding="utf-8").read()
     for topic, msg_type in topics.TYPES.items():
         assert f"| `{topic}` | `{msg_type}` |" in text, topic
-    for p in SIM_NODE_PARAMS + CONTROLLER_NODE_PARAMS:
+    for p in list(schema.params_for("sim", "node").values()) + list(schema.params_for("controller", "node").values()):
         assert f"`{p.name}`" in text, p.name
 
 

@@ -11,8 +11,6 @@ from conftest import config
 from ros_probe import Probe, ros_args, stop, wait_exit
 
 from blfanbg_ros import schema
-from blfanbg_ros.controller_node import CONTROLLER_NODE_PARAMS
-from blfanbg_ros.sim_node import SIM_NODE_PARAMS
 
 
 @pytest.fixture
@@ -143,6 +141,24 @@ def test_bad_node_only_value_exits(ros_env):
     assert "timing.mode" in err and "lockstep" in err
 
 
-def test_node_only_parameters_are_documented():
-    for p in SIM_NODE_PARAMS + CONTROLLER_NODE_PARAMS:
-        assert p.description and p.name not in schema.load_schema()
+def test_node_options_are_in_the_schema_and_its_docs():
+    """timing.*, output.*, executor and the watchdogs come from params_schema.yaml like the rest."""
+    docs = open(config("../docs/parameters.md"), encoding="utf-8").read()
+    for block in ("sim", "controller"):
+        options = schema.params_for(block, "node")
+        assert options, block
+        for p in options.values():
+            assert p.description and f"| `{p.name}` |" in docs, p.name
+    assert {"timing.mode", "timing.command_timeout", "executor"} <= set(schema.params_for("sim", "node"))
+    assert {"state_timeout", "state_timeout_action", "output.diagnostic_topics"} <= set(
+        schema.params_for("controller", "node"))
+
+
+def test_offline_tools_validate_node_options_and_leave_them_out_of_the_scenario(tmp_path):
+    good = bad_config(tmp_path, "dt: 0.0001", "dt: 0.0001\n    timing:\n      mode: realtime")
+    blocks = schema.load_params_file(good)
+    assert "timing.mode" not in blocks["sim"]
+    assert schema.validate_block("sim", schema.read_params_file(good)["sim"])[1]["timing.mode"] == "realtime"
+    wrong = bad_config(tmp_path, "dt: 0.0001", "dt: 0.0001\n    timing:\n      mode: fast")
+    with pytest.raises(schema.ParameterError, match="timing.mode: value is 'fast', rule one_of"):
+        schema.load_params_file(wrong)

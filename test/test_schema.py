@@ -24,6 +24,15 @@ def test_shipped_configs_exist_and_load():
         assert blocks["sim"]["joints"] == blocks["controller"]["joints"]
 
 
+def test_shipped_configs_spell_out_every_scenario_parameter():
+    """A user reads a config to see every choice of a run; a new schema entry must be added to each."""
+    for path in CONFIGS:
+        raw = schema.read_params_file(path)
+        for block in ("sim", "controller"):
+            missing = sorted(set(schema.params_for(block, "scenario")) - set(raw[block]))
+            assert not missing, f"{os.path.basename(path)}: {block} lacks {missing}"
+
+
 def test_paper_values_in_configs():
     s = load_params_file(os.path.join(ROOT, "config", "step_table5.yaml"))
     assert s["sim"]["errors.inertia_scale"] == 0.15 and s["sim"]["errors.coriolis_scale"] == 0.25
