@@ -704,13 +704,16 @@ def _ping_node(count: int):
 def _pong_node():
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     node = Node("blfanbg_bench_pong")
     pub = node.create_publisher(Float64MultiArray, COMMAND_TOPIC, _qos())
     reply = Float64MultiArray()
+    dim = MultiArrayDimension(label="", size=2, stride=2)  # labelled like the controller's commands: same bytes
+    reply.layout.dim = [dim]
 
     def on_state(msg):
         reply.data = [msg.position[0], msg.position[1]]
+        dim.label = f"step:{int(msg.position[0])}"
         pub.publish(reply)
 
     node.create_subscription(JointState, STATE_TOPIC, on_state, _qos())

@@ -14,7 +14,15 @@ remapped); a message that lacks a joint, has position/velocity arrays of the
 wrong length or a non-finite value is dropped with a throttled warning, and a
 non-finite torque is never published.  A repeated stamp, or one earlier than
 the last within a run, is dropped (``stale_stamp``); a stamp of step 0 after
-a later one (a new simulator) resets the controller's state.  Every kind of
+a later one (a new simulator) resets the controller's state.
+
+Lockstep re-send: every command names the state it answers,
+``layout.dim[0].label = "step:<k>"`` (ros2_control's forward command
+controllers read only ``data``).  A state identical to the last one answered
+(same stamp, q and dq: the simulator re-sent it because our answer did not
+arrive) is answered again with the same command, without a new control step,
+and counted as ``repeated_states``; the simulator ignores an answer for a state
+it is no longer waiting for.  Every kind of
 rejected (or remapped) state is counted on /diagnostics
 (``blfanbg_controller: input``).
 
@@ -157,6 +165,11 @@ class ControllerNode(Node):
         # (volatile) subscription had matched it would be lost for good
         self.command_pub = None
         self.command_msg = Float64MultiArray()
+        # the answer's step, "step:<k>": a lockstep simulator steps only on the answer to its pending state
+        self.command_dim = MultiArrayDimension(label="", size=self.n, stride=self.n)
+        self.command_msg.layout.dim = [self.command_dim]
+        self.answered: Optional[Tuple[int, List[float], List[float]]] = None  # (k, q, dq) of the last command sent
+        self.repeated_states = 0        # re-sent states answered again
         self.outputs = {name: StampedJointState(self.create_publisher(JointState, name, PUBLISHED), self.joints)
                         for name in (topics.REFERENCE, topics.BOUNDS_LOWER, topics.BOUNDS_UPPER, topics.ERROR,
                                      topics.GAINS, topics.NETWORK, topics.TORQUE)}
@@ -263,6 +276,9 @@ class ControllerNode(Node):
         stamp = msg.header.stamp
         k = step_of_stamp(stamp.sec, stamp.nanosec, self.dt)
         if self.last_k is not None and k <= self.last_k:
+            if self.answered is not None and self.answered == (k, q, dq):
+                self.answer_again(k)
+                return
             if k == self.last_k or k > 0:
                 # a repeated stamp, or time going back within a run: not a new state, never a command
                 # (in lockstep a second command for one state would step the simulator twice)
@@ -291,7 +307,9 @@ class ControllerNode(Node):
             self.get_logger().error(f"the controller produced a non-finite torque {tau_sat} at t = {t:.6g} s; "
                                     "not published", throttle_duration_sec=1.0)
             return
+        self.command_dim.label = f"step:{k}"
         self.publish_command(tau_sat)
+        self.answered = (k, q, dq)
         self.last_compute_wall = time.monotonic()
         if self.wall_start is None:
             self.wall_start = time.monotonic()
@@ -330,6 +348,19 @@ class ControllerNode(Node):
             c["dk2"].extend(d.dk2)
             c["zeta"].extend(d.zeta)
             c["f_hat"].extend(d.f_hat)
+
+    def answer_again(self, k: int) -> None:
+        """The simulator re-sent the state we answered last: send the same command again (no new step)."""
+        self.repeated_states += 1
+        self.last_state_wall = time.monotonic()
+        self.awaiting_new_run = False
+        if self.timed_out:
+            self.resume_after_outage()
+        self.get_logger().warning(f"{topics.JOINT_STATES}: state of step {k} came again (the simulator did not get "
+                                  f"our command); sending it again ({self.repeated_states} so far)",
+                                  throttle_duration_sec=1.0)
+        if self.command_matched:  # else the first command is still pending and goes out once matched
+            self.command_pub.publish(self.command_msg)
 
     # ------------------------------------------------------------------ output
 
@@ -387,6 +418,7 @@ class ControllerNode(Node):
             "last_step": str(self.last_k if self.last_k is not None else -1),
             "steps_per_second": f"{self.computed / wall:.1f}" if wall > 0 else "0",
             "dropped_states": str(self.dropped_states),
+            "repeated_states": str(self.repeated_states),
             "non_finite_outputs": str(self.non_finite_outputs),
             "barrier_breached_steps": str(self.breached_steps),
             "cpu_us_per_command": f"{1e6 * cpu / self.computed:.1f}" if self.computed else "0",
@@ -404,7 +436,8 @@ class ControllerNode(Node):
         faults = self.input_faults
         bad = sum(faults[k] for k in INPUT_FAULTS if k not in ("reordered", "unknown_joint"))
         inp = status("input", DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
-                     f"{bad} states dropped" if bad else "ok", faults)
+                     f"{bad} states dropped" if bad else "ok",
+                     {**faults, "repeated_states": self.repeated_states})  # re-sent and answered again: no fault
         if self.timed_out:
             silent = time.monotonic() - (self.last_state_wall or 0.0)
             wd = status("watchdog", DiagnosticStatus.ERROR,

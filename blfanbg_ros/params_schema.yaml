@@ -767,6 +767,17 @@ timing.command_timeout:
   validation:
     gt_eq<>: [0.0]
 
+timing.resend_period:
+  type: double
+  default_value: 0.25
+  unit: s
+  description: "lockstep: wall time after which a state whose answer has not arrived is published again (the controller answers a repeated state with its earlier command, so the run stays deterministic); only once the controller's commands carry their step label (step:<k>); 0 never re-sends, and a lost state or command then stalls the run."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    gt_eq<>: [0.0]
+
 timing.realtime_period:
   type: double
   default_value: 0.001

@@ -32,6 +32,16 @@ Commands labelled ``watchdog`` (``layout.dim[0].label``: the controller's
 state-watchdog fallback) are applied in realtime mode and ignored in lockstep
 mode, where only the answer to the pending state advances the plant.
 
+Lockstep re-send: the controller labels each command with the state it
+answers (``step:<k>``).  A labelled answer for another state than the pending
+one is ignored (``stale_commands``).  Once labelled answers have been seen, a
+pending state left unanswered for ``timing.resend_period`` s of wall time is
+published again (``resent_states``): a lost state or command then costs that
+delay, not the run, and the run stays deterministic, because the controller
+answers a repeated state with its earlier command and we step on one answer
+only.  Unlabelled commands (another controller) advance the plant as before and
+get no re-send, which could make such a controller answer twice.
+
 ``timing.duration`` > 0 stops stepping after round(duration / dt) steps; the
 node then publishes the final state, logs a summary and exits with status 0.
 """
@@ -98,6 +108,12 @@ class SimNode(Node):
         self.command_timed_out = False  # realtime: applying zero torque for want of commands
         self.command_timeouts = 0
         self.watchdog_commands = 0      # lockstep: controller watchdog fallbacks ignored
+        self.resend_period = self.options["timing.resend_period"]  # s (wall), 0 = off
+        self.pending_label = "step:0"   # lockstep: the label of the answer to the pending state
+        self.pending_since = 0.0        # monotonic s at which the pending state was (last) published
+        self.labelled_answers = False   # the controller labels its commands: re-sending is safe
+        self.resent_states = 0
+        self.stale_commands = 0         # lockstep: labelled answers to a state no longer pending
 
         # outputs
         self.state_out = StampedJointState(self.create_publisher(JointState, topics.JOINT_STATES, PUBLISHED),
@@ -136,6 +152,8 @@ class SimNode(Node):
                                           self.check_command_timeout,
                                           clock=self.wall)
         self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=self.wall)
+        self.resend_timer = (self.create_timer(self.resend_period / 2.0, self.check_resend, clock=self.wall)
+                             if self.lockstep and self.resend_period > 0.0 else None)
         self.step_timer = None
         self.listeners = self.options["timing.listeners"]
         self.get_logger().info(
@@ -194,10 +212,15 @@ class SimNode(Node):
             self.get_logger().warning(f"{topics.COMMANDS}: dropped a command with a non-finite value {tau}",
                                       throttle_duration_sec=1.0)
             return
-        watchdog = bool(msg.layout.dim) and msg.layout.dim[0].label == "watchdog"
-        if watchdog and self.lockstep:
+        label = msg.layout.dim[0].label if msg.layout.dim else ""
+        if label == "watchdog" and self.lockstep:
             self.watchdog_commands += 1  # not the answer to the pending state
             return
+        if self.lockstep and label.startswith("step:"):
+            self.labelled_answers = True
+            if label != self.pending_label:
+                self.stale_commands += 1  # a second answer to a re-sent state, or one from before it
+                return
         self.last_command_wall = time.monotonic()
         if not self.lockstep:
             self.held = tau
@@ -247,6 +270,26 @@ class SimNode(Node):
             self.clock_pub.publish(self.clock_msg)
         x = runner.x
         self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        if self.lockstep:
+            self.pending_label = f"step:{k}"
+            self.pending_since = time.monotonic()
+
+    def check_resend(self) -> None:
+        """Wall timer (lockstep): publish the pending state again if its answer is overdue."""
+        if not (self.started and self.labelled_answers) or self.finished:
+            return
+        now = time.monotonic()
+        if now - self.pending_since < self.resend_period:
+            return
+        runner = self.runner
+        sec, nanosec = stamp_of_step(runner.k, self.dt)
+        x = runner.x
+        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        self.pending_since = now
+        self.resent_states += 1
+        self.get_logger().warning(f"no answer to the state of step {runner.k} for {self.resend_period:g} s "
+                                  f"(timing.resend_period); published it again ({self.resent_states} so far)",
+                                  throttle_duration_sec=1.0)
 
     def on_realtime_tick(self) -> None:
         """Run the steps that bring sim time up to (scaled) wall time, holding the last torque."""
@@ -311,6 +354,8 @@ class SimNode(Node):
             "command_timed_out": str(self.command_timed_out).lower(),
             "command_timeouts": str(self.command_timeouts),
             "watchdog_commands_ignored": str(self.watchdog_commands),
+            "resent_states": str(self.resent_states),
+            "stale_commands_ignored": str(self.stale_commands),
             "cpu_us_per_step": f"{1e6 * cpu / steps:.1f}" if steps else "0",
         }
 
@@ -346,6 +391,9 @@ class SimNode(Node):
                      f"{self.max_lag:.4f} s")
         if self.rejected_commands or self.dropped_commands:
             text += f"; {self.rejected_commands} rejected, {self.dropped_commands} non-finite commands dropped"
+        if self.resent_states:
+            text += (f"; {self.resent_states} states re-sent for want of an answer, {self.stale_commands} "
+                     "repeated answers ignored")
         return text
 
     # ------------------------------------------------------------------ parameters

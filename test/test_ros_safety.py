@@ -103,9 +103,11 @@ def test_bad_joint_states_are_counted_per_kind(ros_env):
         q1, dq1 = [0.11, 0.21], [0.2, -0.3]
         c1 = h.send(state(1, J[::-1], q1[::-1], dq1[::-1]))                       # reordered: remapped
         assert list(c1.data) == offline.compute(DT, q1, dq1)[2].tau_sat
-        h.send(state(2, J + ["gripper"], [0.12, 0.22, 9.0], [0.1, -0.2, 9.0]))    # unknown joint: ignored
+        c2 = h.send(state(2, J + ["gripper"], [0.12, 0.22, 9.0], [0.1, -0.2, 9.0]))  # unknown joint: ignored
         offline.compute(2 * DT, [0.12, 0.22], [0.1, -0.2])
-        h.send(state(2, J, [0.12, 0.22], [0.1, -0.2]), expect=False)             # duplicated stamp
+        h.send(state(2, J, [0.125, 0.22], [0.1, -0.2]), expect=False)            # duplicated stamp
+        again = h.send(state(2, J, [0.12, 0.22], [0.1, -0.2]))                   # a re-sent state: same answer,
+        assert list(again.data) == list(c2.data) and again.layout.dim[0].label == "step:2"  # no new step
         h.send(state(1, J, [0.12, 0.22], [0.1, -0.2]), expect=False)             # backwards stamp
         h.send(state(3, J, [math.nan, 0.2], [0.0, 0.0]), expect=False)           # non-finite
         h.send(state(3, J, [0.1, 0.2], [math.inf, 0.0]), expect=False)
@@ -116,7 +118,7 @@ def test_bad_joint_states_are_counted_per_kind(ros_env):
         assert list(c3.data) == offline.compute(3 * DT, [0.13, 0.23], [0.1, -0.2])[2].tau_sat
         assert all(saturated(c, block) for c in h.commands)
         expected = {"non_finite": "2", "size_mismatch": "1", "unknown_joint": "1", "missing_joint": "1",
-                    "duplicate_joint": "1", "reordered": "1", "stale_stamp": "2"}
+                    "duplicate_joint": "1", "reordered": "1", "stale_stamp": "2", "repeated_states": "1"}
         s = h.wait_status("blfanbg_controller: input",
                           lambda s: {k: values(s).get(k) for k in expected} == expected)
         assert s.level == DiagnosticStatus.WARN
