@@ -53,7 +53,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from types import SimpleNamespace
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import rclpy
@@ -89,39 +88,11 @@ class JointStateRejected(ValueError):
         self.kind = kind
 
 
-def reset_attributes(controller: Controller) -> Tuple[str, ...]:
-    """Names of the attributes ``controller.reset()`` assigns: its adaptive state.
-
-    Runs the class's ``reset`` against a stand-in holding a copy of the
-    instance's attributes, whose methods are the class's bound to the stand-in
-    and whose assignments are recorded, so nothing of the controller changes.
-    """
-    cls = type(controller)
-    assigned: List[str] = []
-
-    class Recorder(SimpleNamespace):
-        def __setattr__(self, name, value):
-            assigned.append(name)
-            super().__setattr__(name, value)
-
-        def __getattr__(self, name):  # not in the copied instance dict: a class attribute
-            attr = getattr(cls, name)
-            if isinstance(attr, property):
-                return attr.fget(self)
-            return attr.__get__(self, cls) if hasattr(attr, "__get__") else attr
-
-    probe = Recorder(**vars(controller))
-    assigned.clear()
-    cls.reset(probe)
-    return tuple(dict.fromkeys(assigned))
-
-
 def carry_state(old: Controller, new: Controller) -> bool:
     """Copy ``old``'s adaptive state into ``new`` if they are the same kind; return whether it was."""
     if type(new) is not type(old) or new.name != old.name:
         return False
-    for attr in reset_attributes(old):
-        setattr(new, attr, getattr(old, attr))
+    new.load_state(old.state_dict())
     return True
 
 
@@ -132,7 +103,7 @@ def retuned_runner(old: ControllerRunner, params: Dict) -> Tuple[ControllerRunne
     new = ControllerRunner(params)
     try:
         carried = carry_state(old.controller, new.controller)
-    except Exception:  # noqa: BLE001 - a controller whose reset() the stand-in cannot run
+    except ValueError:  # a state the new controller rejects (its shape changed): start it afresh
         new = ControllerRunner(params)
         carried = False
     return new, carried

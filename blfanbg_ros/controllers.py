@@ -21,9 +21,10 @@ Names (``CONTROLLERS``):
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from . import barrier, rbf
 from .gains import scheduled_gain, surface_from_params
@@ -80,8 +81,23 @@ class Controller:
         self.dt = params["dt"]  # s
         self.reset()
 
+    # attributes that make up the adaptive state (what reset() sets back); see state_dict()
+    state_attributes: Tuple[str, ...] = ()
+
     def reset(self) -> None:
         pass
+
+    def state_dict(self) -> Dict[str, Any]:
+        """A copy of the adaptive state (network weights, previous e2 / x2d / torque), by attribute name."""
+        return {name: copy.deepcopy(getattr(self, name)) for name in self.state_attributes}
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        """Continue from ``state_dict()`` of a controller of the same kind (a retuned one keeps its state)."""
+        unknown = set(state) - set(self.state_attributes)
+        if unknown:
+            raise ValueError(f"load_state: {self.name} has no state {sorted(unknown)}")
+        for name, value in state.items():
+            setattr(self, name, copy.deepcopy(value))
 
     def step(self, t: float, q: Sequence[float], dq: Sequence[float], ref: RefSample,
              bounds: BoundsSample) -> ControlOutput:
@@ -161,11 +177,19 @@ class BlfController(Controller):
         self.barrier_floor = params["blf.barrier_floor"]
         super().__init__(params, drive)
 
+    state_attributes = ("weights", "_e2_prev", "_x2d_prev", "_tau_prev")
+
     def reset(self) -> None:
         self.reset_network()
         self._e2_prev: Optional[List[float]] = None
         self._x2d_prev: Optional[List[float]] = None
         self._tau_prev: Optional[List[float]] = None
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        weights = state.get("weights")
+        if weights is not None and (len(weights) != len(self.centers) or any(len(row) != self.n for row in weights)):
+            raise ValueError(f"load_state: weights must be {len(self.centers)} x {self.n} (neurons x joints)")
+        super().load_state(state)
 
     def reset_network(self) -> None:
         """Set w_hat back to network.initial_weight (the nodes expose this as a service)."""

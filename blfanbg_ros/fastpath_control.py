@@ -83,6 +83,10 @@ class FastController(Controller):
     _stateful = False  # the BLF family keeps state (weights, previous e2, x2d and tau_sat)
 
     @property
+    def state_attributes(self):
+        return ("weights", "_e2_prev", "_x2d_prev", "_tau_prev") if self._stateful else ()
+
+    @property
     def weights(self) -> List[List[float]]:
         return self._get_weights()
 
@@ -92,26 +96,14 @@ class FastController(Controller):
             raise AttributeError(f"{self.name} has no network weights")
         self._set_weights(value)
 
-    # The readable BlfController's memories, under its attribute names (lists or None), so code that
-    # carries a controller's adaptive state over to a rebuilt one (controller_node.retuned_controller)
-    # works on this class too.
+    # The readable BlfController's memories, under its attribute names (lists or None), so
+    # state_dict() / load_state() (a retuned controller keeps its state) work on this class too.
     _e2_prev = property(lambda self: self._get_memory("e2"), lambda self, v: self._set_memory("e2", v))
     _x2d_prev = property(lambda self: self._get_memory("x2d"), lambda self, v: self._set_memory("x2d", v))
     _tau_prev = property(lambda self: self._get_memory("tau"), lambda self, v: self._set_memory("tau", v))
 
-    def reset(self) -> None:
-        """Shadowed per instance by the builder's closure.
-
-        This class-level version only *assigns* the state attributes, as
-        BlfController.reset does, so that running it against a recording stand-in
-        (controller_node.reset_attributes) names the state without touching it.
-        """
-        if getattr(self, "_stateful", False):
-            w0 = self.params["network.initial_weight"]
-            self.weights = [[w0] * self.n for _ in self.params["network.centers"]]
-            self._e2_prev = None
-            self._x2d_prev = None
-            self._tau_prev = None
+    def reset(self) -> None:  # replaced per instance by the builder's closure
+        pass
 
     def reset_network(self) -> None:  # replaced per instance for the BLF family
         pass

@@ -13,7 +13,6 @@ import math
 import os
 import random
 import struct
-import types
 
 import numpy as np
 import pytest
@@ -416,35 +415,19 @@ def test_fast_sampler_several_components():
         assert_same_samples(sample(t), (sc.reference.sample(t), sc.bounds.sample(t)))
 
 
-def state_attributes(controller):
-    """Names controller.reset() assigns, found by running the class's reset on a recording stand-in."""
-    assigned = []
-
-    class Recorder(types.SimpleNamespace):
-        def __setattr__(self, name, value):
-            assigned.append(name)
-            super().__setattr__(name, value)
-
-    probe = Recorder(**vars(controller))
-    assigned.clear()
-    type(controller).reset(probe)
-    return tuple(dict.fromkeys(assigned))
-
-
 @pytest.mark.parametrize("name", SUPPORTED)
 def test_adaptive_state_can_be_carried_to_a_rebuilt_controller(name):
     """The readable attribute names (weights, _e2_prev, _x2d_prev, _tau_prev) read and write the fast state."""
     sc = scenario("periodic_table5", None, {"controller.e2_rate": "model", "controller.x2d_rate": "backward_difference"})
     rec, read, fast = run_pair(sc, name, steps=300)
-    attrs = state_attributes(fast)
+    attrs = fast.state_attributes
     assert attrs == (("weights", "_e2_prev", "_x2d_prev", "_tau_prev") if name.startswith("blf") else ())
-    for a in attrs:
-        assert getattr(fast, a) == getattr(read, a), a
+    assert read.state_attributes == attrs
+    assert fast.state_dict() == read.state_dict()
     retuned = make_fast_controller(sc.controller, name)
     readable_retuned = make_controller(sc.controller, name)
-    for a in attrs:
-        setattr(retuned, a, copy.deepcopy(getattr(fast, a)))
-        setattr(readable_retuned, a, copy.deepcopy(getattr(read, a)))
+    retuned.load_state(fast.state_dict())
+    readable_retuned.load_state(read.state_dict())
     ref = RefSample([0.5, 0.5], [0.1, 0.0], [0.0, 0.0])
     bnd = BoundsSample([-1.0, -1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0])
     for k in range(3):

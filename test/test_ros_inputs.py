@@ -10,10 +10,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from conftest import config
-from ros_probe import Probe, ros_args, stop
+from ros_probe import Probe, first_of_step, ros_args, steps, stop
 
 from blfanbg_ros import schema, topics
-from blfanbg_ros.controller_node import carry_state, reset_attributes, retuned_runner
+from blfanbg_ros.controller_node import carry_state, retuned_runner
 from blfanbg_ros.ros_runtime import stamp_of_step
 from blfanbg_ros.simulation import ControllerRunner, PlantRunner
 
@@ -83,17 +83,17 @@ def test_sim_rejects_bad_commands(ros_env):
         states = probe.collect(JointState, topics.JOINT_STATES)
         proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
         pub = advertise_commands_when_matched(probe, [proc])
-        assert probe.spin_until(lambda: len(states) == 1, 20, [proc]), "state 0 never came"
+        assert probe.spin_until(lambda: len(states) >= 1, 20, [proc]), "state 0 never came"
         assert list(states[0].effort) == [0.0, 0.0] and list(states[0].position) == offline.q
 
         for bad in ([math.nan, 1.0], [math.inf, 0.0], [1.0, 2.0, 3.0], [1.0]):
             pub.publish(Float64MultiArray(data=bad))
-            probe.spin_until(lambda: len(states) > 1, 0.3, [proc])
-            assert len(states) == 1, f"{bad} was applied"
+            probe.spin_until(lambda: len(steps(states)) > 1, 0.3, [proc])
+            assert steps(states) == [0], f"{bad} was applied"  # (state 0 may have been re-sent meanwhile)
         pub.publish(Float64MultiArray(data=[1.0, -1.0]))
-        assert probe.spin_until(lambda: len(states) == 2, 10, [proc])
+        assert probe.spin_until(lambda: steps(states) == [0, 1], 10, [proc])
         offline.advance([1.0, -1.0])
-        s1 = states[1]
+        s1 = first_of_step(states, 1)
         assert (s1.header.stamp.sec, s1.header.stamp.nanosec) == stamp_of_step(1, DT)
         assert list(s1.position) == offline.q and list(s1.velocity) == offline.dq
         assert list(s1.effort) == [1.0, -1.0]
@@ -110,14 +110,37 @@ def test_retune_keeps_the_adaptive_state(name):
     runner = ControllerRunner(params)
     for k in range(50):
         runner.compute(k * DT, [0.01 * k, 0.0], [0.1, 0.0])
-    before = {a: getattr(runner.controller, a) for a in reset_attributes(runner.controller)}
+    before = runner.controller.state_dict()
     retuned, carried = retuned_runner(runner, dict(params, **{"gains.surface1.alpha": [900.0, 900.0]}))
     assert carried
     assert retuned.params["gains.surface1.alpha"] == [900.0, 900.0]
-    for attr, value in before.items():
-        assert getattr(retuned.controller, attr) == value, attr
+    assert retuned.controller.state_dict() == before
+    if name.startswith("blf"):
+        assert set(before) == {"weights", "_e2_prev", "_x2d_prev", "_tau_prev"}
+        assert before["_e2_prev"] is not None
     if name == "blf_anbg":
-        assert "weights" in before and any(w != 0.0 for row in before["weights"] for w in row)
+        assert any(w != 0.0 for row in before["weights"] for w in row)
+    # the state is complete: rebuilt with the same parameters, it continues exactly as the old one
+    same, _ = retuned_runner(runner, params)
+    for k in range(50, 60):
+        old_out = runner.compute(k * DT, [0.01 * k, 0.0], [0.1, 0.0])[2]
+        new_out = same.compute(k * DT, [0.01 * k, 0.0], [0.1, 0.0])[2]
+        assert new_out.tau_sat == old_out.tau_sat and new_out.diag.f_hat == old_out.diag.f_hat
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["fast", "readable"])
+def test_state_dict_is_a_copy_and_load_state_checks_it(fast):
+    params = schema.load_params_file(config("step.yaml"))["controller"]
+    runner = ControllerRunner(params, fast=fast)
+    for k in range(20):
+        runner.compute(k * DT, [0.01 * k, 0.0], [0.1, 0.0])
+    state = runner.controller.state_dict()
+    runner.compute(20 * DT, [0.2, 0.0], [0.1, 0.0])
+    assert runner.controller.state_dict() != state  # the snapshot did not move with the controller
+    with pytest.raises(ValueError, match="no state"):
+        runner.controller.load_state({"gains": 1})
+    with pytest.raises(ValueError, match="weights"):
+        runner.controller.load_state({"weights": [[0.0, 0.0]]})
 
 
 def test_carry_state_refuses_another_controller():
@@ -133,12 +156,12 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
         commands = probe.collect(Float64MultiArray, topics.COMMANDS)
         sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
         cmd_pub = advertise_commands_when_matched(probe, [sim])
-        assert probe.spin_until(lambda: len(states) == 1, 20, [sim])
+        assert probe.spin_until(lambda: len(states) >= 1, 20, [sim])
         client = probe.parameter_client("blfanbg_sim", procs=[sim])
         assert probe.set_parameters(client, {"torque.max": [1.0, 2.0]}).successful
         cmd_pub.publish(Float64MultiArray(data=[5.0, 5.0]))
-        assert probe.spin_until(lambda: len(states) == 2, 10, [sim])
-        assert list(states[1].effort) == [1.0, 2.0]  # saturated by the new limit (eq. 9)
+        assert probe.spin_until(lambda: steps(states) == [0, 1], 10, [sim])
+        assert list(first_of_step(states, 1).effort) == [1.0, 2.0]  # saturated by the new limit (eq. 9)
         stop(sim)
 
         state_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
