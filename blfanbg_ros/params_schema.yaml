@@ -771,7 +771,7 @@ timing.resend_period:
   type: double
   default_value: 0.25
   unit: s
-  description: "lockstep: wall time after which a state whose answer has not arrived is published again (the controller answers a repeated state with its earlier command, so the run stays deterministic); only once the controller's commands carry their step label (step:<k>); 0 never re-sends, and a lost state or command then stalls the run."
+  description: "lockstep: wall time after which a state whose answer has not arrived is published again (the controller answers a repeated state with its earlier command, so the run stays deterministic); state 0 always, later states only once the controller's commands carry their step label (step:<k>); 0 never re-sends, and a lost state or command then stalls the run."
   nodes: [sim]
   scope: node
   read_only: true

@@ -34,13 +34,17 @@ mode, where only the answer to the pending state advances the plant.
 
 Lockstep re-send: the controller labels each command with the state it
 answers (``step:<k>``).  A labelled answer for another state than the pending
-one is ignored (``stale_commands``).  Once labelled answers have been seen, a
-pending state left unanswered for ``timing.resend_period`` s of wall time is
-published again (``resent_states``): a lost state or command then costs that
-delay, not the run, and the run stays deterministic, because the controller
-answers a repeated state with its earlier command and we step on one answer
-only.  Unlabelled commands (another controller) advance the plant as before and
-get no re-send, which could make such a controller answer twice.
+one is ignored (``stale_commands``).  A pending state left unanswered for
+``timing.resend_period`` s of wall time is published again
+(``resent_states``): a lost state or command then costs that delay, not the
+run, and the run stays deterministic, because the controller answers a
+repeated state with its earlier command and we step on one answer only.
+State 0 is re-sent in any case: a controller that kept its command publisher
+from an earlier run can still be matching our new /joint_states publisher when
+state 0 goes out, and would never see it.  Later states are re-sent only once
+the answers carry labels: an unlabelled command (another controller) cannot be
+told from a second answer to a repeat, so such a controller gets no re-send
+after state 0, and a warning if it answered after a re-sent state 0.
 
 ``timing.duration`` > 0 stops stepping after round(duration / dt) steps; the
 node then publishes the final state, logs a summary and exits with status 0.
@@ -112,6 +116,7 @@ class SimNode(Node):
         self.pending_label = "step:0"   # lockstep: the label of the answer to the pending state
         self.pending_since = 0.0        # monotonic s at which the pending state was (last) published
         self.labelled_answers = False   # the controller labels its commands: re-sending is safe
+        self.warned_unlabelled = False
         self.resent_states = 0
         self.stale_commands = 0         # lockstep: labelled answers to a state no longer pending
 
@@ -221,6 +226,11 @@ class SimNode(Node):
             if label != self.pending_label:
                 self.stale_commands += 1  # a second answer to a re-sent state, or one from before it
                 return
+        elif self.lockstep and self.resent_states and not self.labelled_answers and not self.warned_unlabelled:
+            self.warned_unlabelled = True
+            self.get_logger().warning(f"{topics.COMMANDS}: unlabelled commands after state 0 was re-sent: if the "
+                                      "controller answered both copies, the plant took one step too many (label "
+                                      "commands 'step:<k>' in layout.dim[0].label, or set timing.resend_period 0)")
         self.last_command_wall = time.monotonic()
         if not self.lockstep:
             self.held = tau
@@ -276,7 +286,7 @@ class SimNode(Node):
 
     def check_resend(self) -> None:
         """Wall timer (lockstep): publish the pending state again if its answer is overdue."""
-        if not (self.started and self.labelled_answers) or self.finished:
+        if not self.started or self.finished or not (self.labelled_answers or self.runner.k == 0):
             return
         now = time.monotonic()
         if now - self.pending_since < self.resend_period:

@@ -104,6 +104,22 @@ class Probe:
             raise AssertionError(f"{endpoint.topic_name}: never matched")
 
 
+def steps(states, dt: float = 1e-4) -> List[int]:
+    """The distinct steps of received JointStates, in arrival order (a lockstep simulator re-sends an
+    unanswered state, so one step can arrive more than once)."""
+    out: List[int] = []
+    for m in states:
+        k = round((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) / (dt * 1e9))
+        if not out or out[-1] != k:
+            out.append(k)
+    return out
+
+
+def first_of_step(states, k: int, dt: float = 1e-4):
+    """The first received JointState of step k."""
+    return next(m for m in states if steps([m], dt) == [k])
+
+
 def wait_exit(proc, timeout: float = 60.0):
     """Wait for a node process to exit by itself; return (returncode, stdout, stderr)."""
     out, err = proc.communicate(timeout=timeout)

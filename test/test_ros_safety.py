@@ -16,7 +16,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 from conftest import config
-from ros_probe import Probe, ros_args, stop, wait_exit
+from ros_probe import Probe, ros_args, steps, stop, wait_exit
 
 from blfanbg_ros import schema, topics
 from blfanbg_ros.ros_runtime import stamp_of_step
@@ -194,18 +194,24 @@ def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
 
 
 def test_sim_command_watchdog_applies_zero_torque_in_realtime(ros_env):
+    # real_time_factor 0.1: 1,000 states per wall second, which the probe reads without a backlog even on a
+    # loaded machine, so arrival times measure the simulator (the timeout is in wall time either way)
     with Probe() as probe:
-        states = probe.collect(JointState, topics.JOINT_STATES)
+        states, arrived = [], []
+        probe.node.create_subscription(JointState, topics.JOINT_STATES,
+                                       lambda m: (states.append(m), arrived.append(time.monotonic())), 1000)
         ctl = ros_env.python(CONTROLLER, *ros_args(config("step.yaml")))
         sim = ros_env.python(SIM, *ros_args(config("step.yaml"), timing__mode="realtime",
-                                            timing__command_timeout=0.3))
+                                            timing__real_time_factor=0.1, timing__command_timeout=0.3))
         assert probe.spin_until(lambda: len(states) > 100 and any(e != 0.0 for e in states[-1].effort), 30,
                                 [ctl, sim]), "the loop did not run"
         os.killpg(ctl.pid, signal.SIGKILL)
         ctl.wait()
         killed = time.monotonic()
-        assert probe.spin_until(lambda: list(states[-1].effort) == [0.0, 0.0], 3.0, [sim])
-        assert time.monotonic() - killed < 0.3 + 3.0  # the probe reads 10 kHz of states with some backlog
+        assert probe.spin_until(lambda: list(states[-1].effort) == [0.0, 0.0], 10.0, [sim])
+        first_zero = next(i for i in range(len(states)) if arrived[i] >= killed and not any(states[i].effort))
+        # command_timeout + one watchdog tick of the stepping timer, plus slack for a loaded machine
+        assert arrived[first_zero] - killed < 0.3 + 1.5
         n = len(states)
         assert probe.spin_until(lambda: len(states) > n + 100, 5.0, [sim])  # it keeps stepping
         assert list(states[-1].effort) == [0.0, 0.0]
@@ -225,12 +231,16 @@ def test_lockstep_sim_waits_without_commands_and_ignores_watchdog_ones(ros_env):
         fallback.layout.dim = [MultiArrayDimension(label="watchdog", size=2, stride=2)]
         pub.publish(fallback)
         probe.spin_until(lambda: False, 0.8, [sim])
-        assert len(states) == 1  # lockstep waits: nothing is integrated without the answer to state 0
-        pub.publish(Float64MultiArray(data=[1.0, -1.0]))
-        assert probe.spin_until(lambda: len(states) == 2, 10, [sim])
+        # lockstep waits: nothing is integrated without the answer to state 0, which is re-sent meanwhile
+        assert len(states) >= 3 and {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states} == {(0, 0)}
+        pub.publish(Float64MultiArray(data=[1.0, -1.0]))  # unlabelled: advances, but later states are not re-sent
+        assert probe.spin_until(lambda: steps(states) == [0, 1], 10, [sim])
+        probe.spin_until(lambda: False, 0.6, [sim])
+        assert steps(states) == [0, 1] and sum(1 for s in states if steps([s]) == [1]) == 1
         rc, _, err = stop(sim)
     assert rc == 0, err
     assert "waiting for the command for t = 0 s" in err
+    assert "unlabelled commands after state 0 was re-sent" in err
 
 
 def test_reset_network_service(ros_env):
