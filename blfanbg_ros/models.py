@@ -112,14 +112,101 @@ class PlanarChain:
         return [[s[i][j] for j in range(n)] for i in range(n)]
 
     def mass_matrix_derivatives(self, q: Sequence[float]) -> List[Matrix]:
+        """dM[k][i][j] = dM_ij / dq_k.
+
+        d cos(phi_a - phi_b)/dq_k = -sin(phi_a - phi_b) ([k<=a] - [k<=b]), so with
+        Q_ab = -l_a l_b sin(phi_a - phi_b) Mtail_max(a,b) and its suffix sums
+        S(i, j) = sum_{a>=i, b>=j} Q_ab (one table for every k):
+        dM_ij/dq_k = S(max(i,k), j) - S(i, max(j,k)).  O(n^2) sines and sums, O(n^3) lookups.
+        """
+        n, l, tail = self.n, self.lengths, self._tail
+        phi = self._angles(q)
+        s = [[0.0] * (n + 1) for _ in range(n + 1)]
+        for a in range(n - 1, -1, -1):
+            for b in range(n - 1, -1, -1):
+                qab = -l[a] * l[b] * math.sin(phi[a] - phi[b]) * tail[max(a, b)]
+                s[a][b] = qab + s[a + 1][b] + s[a][b + 1] - s[a + 1][b + 1]
+        return [[[s[max(i, k)][j] - s[i][max(j, k)] for j in range(n)] for i in range(n)] for k in range(n)]
+
+    def coriolis_matrix(self, q: Sequence[float], dq: Sequence[float]) -> Matrix:  # N*m*s/rad
+        h = self.m2 * self.l1 * self.l2 * math.sin(q[1])
+        return [[-h * dq[1], -h * dq[0] - h * dq[1]],
+                [h * dq[0], 0.0]]
+
+    def gravity(self, q: Sequence[float]) -> Vector:  # N*m
+        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
+        c1 = math.cos(q[0])
+        c12 = math.cos(q[0] + q[1])
+        return [m1 * l1 * g * c1 + m2 * l1 * g * c1 + m2 * l2 * g * c12, m2 * l2 * g * c12]
+
+    def potential_energy(self, q: Sequence[float]) -> float:  # J, zero at the shoulder height
+        y1 = self.l1 * math.sin(q[0])
+        y2 = y1 + self.l2 * math.sin(q[0] + q[1])
+        return self.g * (self.m1 * y1 + self.m2 * y2)
+
+
+class PlanarChain:
+    """n-link planar arm, point mass m_k at the tip of link k, joint angles relative.
+
+    With phi_a = q_1 + ... + q_a the absolute angle of link a and
+    Mtail_k = m_k + ... + m_n the mass carried by joint k:
+
+    * M_ij = sum_{a>=i, b>=j} l_a l_b cos(phi_a - phi_b) Mtail_max(a,b)
+    * C_ij = sum_k Gamma_ijk dq_k, Christoffel symbols of M
+    * G_j  = g sum_{a>=j} l_a cos(phi_a) Mtail_a
+    """
+
+    __slots__ = ("n", "masses", "lengths", "g", "_tail")
+
+    def __init__(self, masses: Sequence[float], lengths: Sequence[float], gravity: float) -> None:
+        if len(masses) != len(lengths) or not masses:
+            raise ValueError("PlanarChain needs one mass per link length")
+        n = len(masses)
+        tail = [0.0] * n
+        acc = 0.0
+        for k in range(n - 1, -1, -1):
+            acc += float(masses[k])
+            tail[k] = acc
+        object.__setattr__(self, "n", n)
+        object.__setattr__(self, "masses", tuple(float(m) for m in masses))  # kg
+        object.__setattr__(self, "lengths", tuple(float(v) for v in lengths))  # m
+        object.__setattr__(self, "g", float(gravity))  # m/s^2
+        object.__setattr__(self, "_tail", tuple(tail))  # kg
+
+    def __setattr__(self, name, value):
+        raise AttributeError("arm models are immutable")
+
+    def _angles(self, q: Sequence[float]) -> Vector:
+        phi, acc = [], 0.0
+        for v in q:
+            acc += v
+            phi.append(acc)
+        return phi
+
+    def mass_matrix(self, q: Sequence[float]) -> Matrix:
+        n, l, tail = self.n, self.lengths, self._tail
+        phi = self._angles(q)
+        # w[a][b] = l_a l_b cos(phi_a - phi_b) Mtail_max(a,b); M_ij sums w over a>=i, b>=j.
+        w = [[l[a] * l[b] * math.cos(phi[a] - phi[b]) * tail[max(a, b)] for b in range(n)] for a in range(n)]
+        # suffix sums in both indices
+        s = [[0.0] * (n + 1) for _ in range(n + 1)]
+        for a in range(n - 1, -1, -1):
+            for b in range(n - 1, -1, -1):
+                s[a][b] = w[a][b] + s[a + 1][b] + s[a][b + 1] - s[a + 1][b + 1]
+        return [[s[i][j] for j in range(n)] for i in range(n)]
+
+    def mass_matrix_derivatives(self, q: Sequence[float]) -> List[Matrix]:
         """dM[k][i][j] = dM_ij / dq_k."""
         n, l, tail = self.n, self.lengths, self._tail
         phi = self._angles(q)
+        # d cos(phi_a - phi_b)/dq_k = -sin(phi_a - phi_b) ([k<=a] - [k<=b]): the sines do not depend on k,
+        # so they are taken once (n^2 instead of n^3 calls); the products keep their order, so the
+        # result is bit for bit the one of the k-inner form
+        p = [[-l[a] * l[b] * math.sin(phi[a] - phi[b]) for b in range(n)] for a in range(n)]
+        t = [[tail[max(a, b)] for b in range(n)] for a in range(n)]
         out = []
         for k in range(n):
-            # d cos(phi_a - phi_b)/dq_k = -sin(phi_a - phi_b) ([k<=a] - [k<=b])
-            w = [[-l[a] * l[b] * math.sin(phi[a] - phi[b]) * ((k <= a) - (k <= b)) * tail[max(a, b)]
-                  for b in range(n)] for a in range(n)]
+            w = [[p[a][b] * ((k <= a) - (k <= b)) * t[a][b] for b in range(n)] for a in range(n)]
             s = [[0.0] * (n + 1) for _ in range(n + 1)]
             for a in range(n - 1, -1, -1):
                 for b in range(n - 1, -1, -1):

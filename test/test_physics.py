@@ -69,6 +69,20 @@ def test_gravity_is_potential_gradient_and_mass_matrix_spd(arm):
     assert np.allclose(m, m.T) and np.all(np.linalg.eigvalsh(m) > 0)
 
 
+@pytest.mark.parametrize("arm", list(arms()), ids=lambda a: f"{type(a).__name__}{a.n}")
+def test_mass_matrix_derivatives_match_finite_differences(arm):
+    if not hasattr(arm, "mass_matrix_derivatives"):
+        pytest.skip("closed-form arm")
+    n, h = arm.n, 1e-6
+    for _ in range(3):
+        q = RNG.uniform(-math.pi, math.pi, n)
+        dm = np.array(arm.mass_matrix_derivatives(q))
+        for k in range(n):
+            e = h * np.eye(n)[k]
+            fd = (np.array(arm.mass_matrix(q + e)) - np.array(arm.mass_matrix(q - e))) / (2 * h)
+            assert np.max(np.abs(dm[k] - fd)) < 1e-7, k
+
+
 def test_planar_chain_equals_eq51():
     a, b = TwoLinkArm([0.5, 0.7], [1.0, 0.6], 9.81), PlanarChain([0.5, 0.7], [1.0, 0.6], 9.81)
     for _ in range(10):
