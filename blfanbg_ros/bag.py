@@ -540,6 +540,7 @@ class _Channel:
     seq: int = 0
     index: List[int] = field(default_factory=list)   # flat (log_time, offset) pairs of the open chunk
     trim: Optional[Callable] = None
+    announced: bool = False  # its Channel record is in the file; the record (and so the QoS) is final
 
 
 def _compressor(kind: str) -> Callable[[bytes], bytes]:
@@ -680,11 +681,16 @@ class BagWriter:
     # -- topics and records
 
     def add_topic(self, topic: str, msgtype: str, offered_qos: Optional[List[Dict]] = None,
-                  type_hash: Optional[str] = None, definition: Optional[str] = None, trim: bool = False) -> int:
+                  type_hash: Optional[str] = None, definition: Optional[str] = None, trim: bool = False,
+                  announce: bool = True) -> int:
         """Register a topic (channel + schema); returns the channel id. Idempotent per topic.
 
         ``trim=True`` cuts each message to its CDR end before writing (for
         bytes from rclpy or DDS, which may carry Fast CDR's over-estimate).
+        ``announce=False`` defers the Channel record to the topic's first
+        message (or the close), so :meth:`set_offered_qos` can still set the QoS
+        a recorder learns by discovery: MCAP requires every record of one
+        channel id to be identical, so the record is written once, final.
         """
         if topic in self._by_topic:
             return self._by_topic[topic].id
@@ -704,11 +710,16 @@ class BagWriter:
                       trim=CdrTrimmer(msgtype) if trim else None)
         self._channels[ch.id] = ch
         self._by_topic[topic] = ch
+        if announce:
+            self._announce(ch)
+        return ch.id
+
+    def _announce(self, ch: _Channel) -> None:
         rb = _rb()
         self._channel_record(ch).write(rb)
         self._guard(self._raw_write, rb.end())
         self._guard(self._f.flush)
-        return ch.id
+        ch.announced = True
 
     @staticmethod
     def _channel_record(ch: _Channel):
@@ -716,9 +727,18 @@ class BagWriter:
         return Channel(id=ch.id, topic=ch.topic, message_encoding="cdr", schema_id=ch.schema_id,
                        metadata={"offered_qos_profiles": _dump_qos_string(ch.qos), "topic_type_hash": ch.type_hash})
 
-    def set_offered_qos(self, topic: str, offered_qos: List[Dict]) -> None:
-        """Update a topic's offered QoS for metadata.yaml and the summary (e.g. after discovery)."""
-        self._by_topic[topic].qos = list(offered_qos)
+    def set_offered_qos(self, topic: str, offered_qos: List[Dict]) -> bool:
+        """Set a topic's offered QoS (after discovery) for its Channel record and metadata.yaml.
+
+        Only before the record is written (``add_topic(..., announce=False)``
+        and no message yet); afterwards the QoS stays as recorded, so the MCAP
+        records and metadata.yaml agree, and False is returned.
+        """
+        ch = self._by_topic[topic]
+        if ch.announced:
+            return False
+        ch.qos = list(offered_qos)
+        return True
 
     def channel_id(self, topic: str) -> int:
         return self._by_topic[topic].id
@@ -741,6 +761,8 @@ class BagWriter:
             self.dropped += 1
             return False
         ch = self._channels[channel]
+        if not ch.announced:
+            self._announce(ch)  # before the chunk that will hold this message
         if ch.trim is not None:
             data = ch.trim(data)
         buf = self._chunk
@@ -844,6 +866,9 @@ class BagWriter:
         if self.closed:
             return self.metadata()
         self._finish_chunk()
+        for ch in self._channels.values():
+            if not ch.announced:  # a topic that got no message: still a channel of the bag
+                self._announce(ch)
         meta = self.metadata()
         self._guard(self._finish_file, meta)
         self.closed = True

@@ -250,6 +250,8 @@ def run(args) -> int:
     line = f"{args.mode}: {meta['steps']} steps"
     if args.mode == "realtime":
         line += f", {meta['missed_command_steps']} ran without a fresh command"
+    elif meta.get("resent_states"):
+        line += f", {meta['resent_states']} states re-sent (an answer was overdue; the run is unchanged)"
     print(line)
     if record:
         print(f"recorded to {record}")

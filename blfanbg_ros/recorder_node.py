@@ -108,7 +108,8 @@ class RecorderNode(Node):
         self._stamped = {}
         channels = {}
         for topic in self.topic_names:
-            channels[topic] = writer.add_topic(topic, T.TYPES[topic], trim=True)
+            # the Channel record waits for the first message, so discovery can still set the offered QoS
+            channels[topic] = writer.add_topic(topic, T.TYPES[topic], trim=True, announce=False)
         self.writer = B.ThreadedBagWriter(writer)
         put = self.writer.put
         receive_mode = self.log_time_mode == "receive"
@@ -144,6 +145,7 @@ class RecorderNode(Node):
         self._param_results: Dict[str, Dict] = {}
         self._pending = {}
         self._discovery = self.create_timer(0.5, self._discover)
+        self._discover()  # publishers already there (a recorder started late) give their QoS before any message
         self.get_logger().info(f"recording {len(self.topic_names)} topics to {self.bag_dir} "
                                f"({compression}, log_time={self.log_time_mode})")
 
@@ -156,12 +158,18 @@ class RecorderNode(Node):
             infos = [i for i in self.get_publishers_info_by_topic(topic) if i.node_name != NODE_NAME]
             if infos:
                 profiles = [B.qos_from_rclpy(i.qos_profile) for i in infos]
-                self.writer.call(lambda w, t, p: w.set_offered_qos(t, p), topic, profiles)
+                self.writer.call(self._set_offered_qos, topic, profiles)
                 self._qos_known.add(topic)
                 if any(p["reliability"] == "best_effort" for p in profiles):
                     self._resubscribe(topic, reliable=False)
         if self._manifest is None:
             self._fetch_params()
+
+    def _set_offered_qos(self, writer, topic: str, profiles) -> None:
+        """On the writer thread, in order with the messages."""
+        if not writer.set_offered_qos(topic, profiles):
+            self.get_logger().info(f"{topic}: the publishers' QoS was found after the topic's first message; the "
+                                   "bag keeps the default profile for it (MCAP channel records are final)")
 
     def _resubscribe(self, topic: str, reliable: bool) -> None:
         """Like rosbag2: a reliable reader would not match a best-effort writer, so read best effort."""

@@ -447,7 +447,8 @@ class SimNode(Node):
         drive = self.runner.plant.drive
         series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt, "mode": self.options["timing.mode"],
                            "tau_min": list(drive.tau_min), "tau_max": list(drive.tau_max),
-                           "missed_command_steps": self.missed_steps, "steps": self.runner.k})
+                           "missed_command_steps": self.missed_steps, "steps": self.runner.k,
+                           "resent_states": self.resent_states})
         self.series = None
 
     def close(self) -> Optional[str]:

@@ -316,3 +316,43 @@ def test_cli_bag_info_and_recover(offline, tmp_path, capsys):
     assert cli.main(["bag", "recover", str(copy), "--no-backup"]) == 0
     assert B.read_metadata_yaml(str(copy))["message_count"] == meta["message_count"]
     assert cli.main(["bag", "info", str(tmp_path / "nothing")]) == 2
+
+
+def _channel_records(path):
+    """Every Channel record in the file (data section and summary), in file order."""
+    from mcap.stream_reader import StreamReader
+    with open(path, "rb") as f:
+        return [r for r in StreamReader(f, validate_crcs=True).records if type(r).__name__ == "Channel"]
+
+
+def test_discovered_qos_goes_into_the_one_channel_record_and_survives_recover(tmp_path):
+    """MCAP: every record of one channel id is identical. A recorder's topic is announced at its first
+    message, so QoS learned by discovery before it lands in the record, metadata.yaml and a recovery."""
+    best_effort = B.qos_profile(reliability="best_effort", durability="transient_local", depth=5)
+    d = str(tmp_path / "q")
+    w = B.BagWriter(d)
+    late = w.add_topic(T.JOINT_STATES, T.TYPES[T.JOINT_STATES], announce=False)
+    silent = w.add_topic(T.CLOCK, T.TYPES[T.CLOCK], announce=False)   # never gets a message
+    assert w.set_offered_qos(T.JOINT_STATES, [best_effort])
+    for i in range(5):
+        t = 1_000_000_000 + i * 1_000_000
+        w.write(late, B.encode_joint_state(t, ["joint1"], [float(i)]), t)
+    assert not w.set_offered_qos(T.JOINT_STATES, [B.qos_profile()])  # too late: the record is final
+    w.close()
+    path = mcap_path(d)
+    records = _channel_records(path)
+    by_id = {}
+    for r in records:
+        by_id.setdefault(r.id, []).append(r)
+    assert set(by_id) == {late, silent}
+    for same in by_id.values():
+        assert len(same) == 2 and same[0] == same[1]  # data section + summary, identical
+    (q,) = yaml.safe_load(by_id[late][0].metadata["offered_qos_profiles"])
+    assert (q["reliability"], q["durability"], q["depth"]) == ("best_effort", "transient_local", 5)
+    meta = B.read_metadata_yaml(d)
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
+           for t in meta["topics_with_message_count"]}
+    assert qos[T.JOINT_STATES]["reliability"] == "best_effort" and qos[T.CLOCK]["reliability"] == "reliable"
+    B.recover(d)
+    again = B.read_metadata_yaml(d)
+    assert again["topics_with_message_count"] == meta["topics_with_message_count"]

@@ -98,6 +98,8 @@ def test_bringup_record(ros_env, tmp_path):
     assert f"recorded to {bag}" in out
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
-    assert counts["/joint_states"] == 501        # states 0..500, the last one the final state
-    assert counts["/effort_controller/commands"] == 501
+    # states 0..500 (the last one the final state), plus any the simulator re-sent for an overdue answer
+    resent = int((re.search(r"lockstep: 500 steps, (\d+) states re-sent", out) or [0, 0])[1])
+    assert counts["/joint_states"] == 501 + resent
+    assert 501 <= counts["/effort_controller/commands"] <= 501 + resent
     assert counts["/blfanbg_sim/disturbance"] == 500

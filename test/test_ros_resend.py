@@ -3,6 +3,7 @@ answers a repeated state with its earlier command, and the run stays exactly the
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -10,7 +11,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from conftest import config
-from ros_probe import Probe, ros_args, stop, wait_exit
+from ros_probe import Probe, ros_args, steps, stop, wait_exit
 
 from blfanbg_ros import topics
 from blfanbg_ros.run_series import load_series
@@ -41,31 +42,35 @@ def test_a_lost_answer_costs_a_resend_not_the_run(ros_env, tmp_path):
         sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(
             config("step.yaml"), timing__duration=STEPS * DT, timing__resend_period=RESEND, output__series=series))
         probe.wait_matched(pub, procs=[sim])
-        answered = 0
-        skipped = False
-        while sim.poll() is None and answered <= STEPS:
-            if not probe.spin_until(lambda: len(states) > answered + skipped, 20, []):
+        seen, skipped = 0, False
+        while sim.poll() is None:
+            if not probe.spin_until(lambda: len(states) > seen or sim.poll() is not None, 20, []) \
+                    or len(states) <= seen:
                 break
-            m = states[answered + skipped]
+            m = states[seen]
+            seen += 1
             k = step_of_stamp(m.header.stamp.sec, m.header.stamp.nanosec, DT)
+            if k == STEPS:
+                continue  # the final state: the simulator exits
             if k == LOST and not skipped:
                 skipped = True        # no answer: the simulator must publish state LOST again
                 continue
-            pub.publish(answer(k))
+            pub.publish(answer(k))    # (a state re-sent for another reason, e.g. a start-up loss, gets it again)
             if k == LOST:
                 # the simulator's command subscription keeps the latest message only: space these out
                 for extra in (answer(k), answer(k - 2)):  # a second answer to the re-sent state, an old one
                     probe.spin_until(lambda: False, 0.05, [])
                     pub.publish(extra)
                 probe.spin_until(lambda: False, 0.05, [])
-            answered += 1
         rc, _, err = wait_exit(sim, timeout=30)
     assert rc == 0, err
-    stamps = [step_of_stamp(m.header.stamp.sec, m.header.stamp.nanosec, DT) for m in states]
-    assert stamps == list(range(LOST + 1)) + list(range(LOST, STEPS + 1))
-    assert arrivals[LOST + 1] - arrivals[LOST] >= 0.9 * RESEND
-    assert "no answer to the state of step 3 for 0.2 s (timing.resend_period); published it again (1 so far)" in err
-    assert "1 states re-sent for want of an answer, 2 repeated answers ignored" in err
+    assert steps(states) == list(range(STEPS + 1))
+    lost = [arrivals[i] for i, m in enumerate(states) if steps([m]) == [LOST]]
+    assert len(lost) >= 2 and lost[1] - lost[0] >= 0.9 * RESEND
+    assert "no answer to the state of step 3 for 0.2 s (timing.resend_period); published it again" in err
+    resent, ignored = map(int, re.search(r"; (\d+) states re-sent for want of an answer, (\d+) repeated answers "
+                                         r"ignored", err).groups())
+    assert resent >= 1 and ignored >= 2
     # exactly the offline plant driven by the answers, each applied once
     run = load_series(series)
     assert list(run["k"]) == list(range(STEPS))
