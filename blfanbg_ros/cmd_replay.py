@@ -17,12 +17,18 @@ def add_arguments(p) -> None:
                    help="wait SEC seconds before playing, so subscribers can match")
     p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                    help="first wait (up to 60 s) until every replayed topic has N subscriptions")
+    p.add_argument("--wait-for-all-acked", type=float, default=2.0, metavar="SEC",
+                   help="at the end, wait up to SEC seconds until reliable subscribers have acknowledged "
+                        "every message (default 2; 0 = exit at once)")
 
 
 def run(args) -> int:
     from . import bag as B
     if args.rate <= 0:
         print(f"blfanbg replay: error: --rate {args.rate} must be > 0", file=sys.stderr)
+        return 2
+    if not args.wait_for_all_acked >= 0:
+        print(f"blfanbg replay: error: --wait-for-all-acked {args.wait_for_all_acked} must be >= 0", file=sys.stderr)
         return 2
     try:
         B.bag_info(args.bag)
@@ -37,7 +43,8 @@ def run(args) -> int:
     node = None
     try:
         node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock, loop=args.loop, topics=args.topics,
-                          delay=args.delay, wait_subscribers=args.wait_for_subscribers)
+                          delay=args.delay, wait_subscribers=args.wait_for_subscribers,
+                          wait_acked=args.wait_for_all_acked)
         n = node.play()
         print(f"published {n} messages", file=sys.stderr)
         return 0

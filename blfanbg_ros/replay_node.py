@@ -12,7 +12,13 @@ Parameters (``replay_node --ros-args -p bag:=DIR ...``): ``bag`` (string),
 ``rate`` (double, 1.0), ``clock`` (double Hz, 0 = off), ``loop`` (bool),
 ``topics`` (string array, empty = all), ``delay`` (double s before playing,
 so subscribers can match first), ``wait_subscribers`` (integer: first wait,
-up to 60 s, until every publisher has this many subscriptions).
+up to 60 s, until every publisher has this many subscriptions),
+``wait_acked`` (double s, 2.0: at the end, wait up to this long until every
+reliable subscriber has acknowledged what was published; 0 = do not wait).
+
+Why ``wait_acked``: a process that exits right after its last publish can
+take unsent samples with it, so a subscriber would miss the bag's tail.
+``ros2 bag play --wait-for-all-acked`` does the same, but is off by default.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import time
 from typing import Dict, List, Optional, Sequence
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -45,7 +52,7 @@ def publisher_qos(offered: List[Dict]) -> QoSProfile:
 class ReplayNode(Node):
     def __init__(self, bag: Optional[str] = None, rate: Optional[float] = None, clock: Optional[float] = None,
                  loop: Optional[bool] = None, topics: Optional[Sequence[str]] = None, delay: Optional[float] = None,
-                 wait_subscribers: Optional[int] = None, **kwargs) -> None:
+                 wait_subscribers: Optional[int] = None, wait_acked: Optional[float] = None, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameter("bag", bag or "")
         self.declare_parameter("rate", 1.0 if rate is None else float(rate))
@@ -56,6 +63,8 @@ class ReplayNode(Node):
         self.delay = float(self.get_parameter("delay").value)
         self.declare_parameter("wait_subscribers", int(wait_subscribers or 0))
         self.wait_subscribers = int(self.get_parameter("wait_subscribers").value)
+        self.declare_parameter("wait_acked", 2.0 if wait_acked is None else float(wait_acked))
+        self.wait_acked = float(self.get_parameter("wait_acked").value)
         self.bag = self.get_parameter("bag").value
         self.rate = float(self.get_parameter("rate").value)
         self.clock_hz = float(self.get_parameter("clock").value)
@@ -65,6 +74,8 @@ class ReplayNode(Node):
             raise B.BagError("bag: no bag directory given")
         if self.rate <= 0:
             raise B.BagError(f"rate: {self.rate} must be > 0")
+        if not self.wait_acked >= 0:
+            raise B.BagError(f"wait_acked: {self.wait_acked} must be >= 0")
         meta = B.bag_info(self.bag)
         self.topics: Dict[str, str] = {}
         self.pubs = {}
@@ -150,7 +161,24 @@ class ReplayNode(Node):
         while True:
             total += self.play_once(should_stop)
             if not self.loop or should_stop() or not rclpy.ok():
-                return total
+                break
+        if self.wait_acked > 0 and rclpy.ok() and not should_stop():
+            self.wait_for_acks(self.wait_acked)
+        return total
+
+    def wait_for_acks(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s in all until every reliable publisher's samples are acknowledged."""
+        deadline = time.monotonic() + timeout
+        pubs = list(self.pubs.items()) + ([(T.CLOCK, self.clock_pub)] if self.clock_pub else [])
+        late = []
+        for name, pub in pubs:
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                late.append(name)
+        if late:
+            self.get_logger().warn(f"replay: {', '.join(late)}: not every subscriber acknowledged the last "
+                                   f"messages within {timeout:g} s")
+        return not late
 
 
 def main(args=None) -> None:

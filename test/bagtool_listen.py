@@ -36,8 +36,8 @@ def main():
         return cb
 
     for t in a.topics:
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT if t == T.CLOCK
-                         else ReliabilityPolicy.RELIABLE)
+        # Reliable on every topic, /clock too: the tests count exact messages, and best effort may drop.
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         node.create_subscription(message_class(T.TYPES[t]), t, make_cb(t), qos)
     print("READY", flush=True)
     end = time.monotonic() + a.timeout

@@ -190,6 +190,25 @@ def test_replay_scales_timing_by_rate_and_publishes_clock(ros_env, tmp_path):
     assert 1_000_000_000 <= values[0] and values[-1] <= 1_000_000_000 + 39 * 20_000_000 + 50_000_000
 
 
+def test_replay_waits_until_subscribers_have_the_tail(ros_env, tmp_path):
+    """A burst of large messages: without the final wait_for_all_acked the replay process exits with
+    samples unacknowledged and the subscriber misses the tail (seen: 29-327 of 800 arrived)."""
+    d = str(tmp_path / "burst")
+    w = B.BagWriter(d)
+    ch = w.add_topic(T.JOINT_STATES, T.TYPES[T.JOINT_STATES])
+    names = [f"j{i}" for i in range(2000)]
+    for i in range(800):
+        t = 1_000_000_000 + i * 1_000_000
+        w.write(ch, B.encode_joint_state(t, names, [float(i)] * 2000), t)
+    w.close()
+    listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, "--count", "800", "--timeout", "30"])
+    wait_line(listen, "READY")
+    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "1000", "--wait-for-subscribers", "1")
+    got = json.loads(wait_line(listen, "{", timeout=60))
+    assert rep.wait(timeout=30) == 0, rep.stderr.read()
+    assert [v for _, v in got[T.JOINT_STATES]] == [1_000_000_000 + i * 1_000_000 for i in range(800)]
+
+
 def test_replay_without_clock_republishes_the_bags_clock(ros_env, tmp_path):
     d = str(tmp_path / "small")
     small_bag(d, n=10)
