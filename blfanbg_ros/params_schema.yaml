@@ -849,6 +849,8 @@ output.series:
   nodes: [sim, controller]
   scope: node
   read_only: true
+  validation:
+    file_in_writable_dir_or_empty<>: []
 
 output.diagnostic_topics:
   type: bool

@@ -9,6 +9,7 @@ float t_k (dt is far above 1 ns).
 from __future__ import annotations
 
 import math
+import re
 import signal
 from typing import Iterable, Sequence, Tuple
 
@@ -101,28 +102,66 @@ def run_node(node_class, node_name: str, args=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from .schema import ParameterError
+    from .schema import ConfigFileError, ParameterError
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        check_params_files(sys.argv if args is None else args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except (ConfigFileError, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
+        print(f"{node_name}: error: {rcl_error_line(exc)}", file=sys.stderr)
+        return 2
     stop = StopSignal().install()
     node = None
+    exit_code = 0
     try:
         node = node_class()
         executor = make_executor(node.executor_kind)
         spin(node, executor, stop)
     except ParameterError as exc:
         print(f"{node_name}: error: {exc}", file=sys.stderr)
-        return 2
+        exit_code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
-            summary = node.close()
-            if summary:
-                node.get_logger().info(summary)
+            try:
+                summary = node.close()
+                if summary:
+                    node.get_logger().info(summary)
+            except Exception as exc:  # noqa: BLE001 - a failed close must not skip destroy and shutdown
+                node.get_logger().error(f"closing failed: {exc}")
+                exit_code = exit_code or 1
             node.destroy_node()
         rclpy.try_shutdown()
+    if exit_code:
+        return exit_code
     return node.exit_code if node is not None else 0
+
+
+def check_params_files(argv: Sequence[str]) -> None:
+    """Each ``--params-file PATH`` after ``--ros-args`` exists, is well-formed YAML and has one type per array.
+
+    rcl parses these inside ``rclpy.init`` and fails with a traceback-shaped
+    RCLError; checking first gives the same one-line message the offline CLI
+    gives (schema.read_yaml_file).  What the file holds is validated later,
+    per node, against the schema.
+    """
+    from .schema import check_uniform_arrays, read_yaml_file
+    argv = list(argv)
+    in_ros_args = False
+    for i, arg in enumerate(argv):
+        if arg == "--ros-args":
+            in_ros_args = True
+        elif arg == "--":
+            in_ros_args = False
+        elif in_ros_args and arg == "--params-file" and i + 1 < len(argv):
+            check_uniform_arrays(argv[i + 1], read_yaml_file(argv[i + 1]))
+
+
+def rcl_error_line(exc: BaseException) -> str:
+    """The first line of an exception's text, without rcl's ``, at /path/file.c:NN`` trail."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return re.sub(r"(, at [^,]+\.c:\d+)+$", "", text)
 
 
 def stamp_of_step(k: int, dt: float) -> Tuple[int, int]:

@@ -200,6 +200,14 @@ def _check_rule(p: ParamDef, rule: str, args: Tuple[Any, ...], value: Any, n_joi
             fail(f"has {size} elements", f"must have two per joint ({2 * n_joints})")
         if rule == "size_multiple_of_joints<>" and (size == 0 or size % n_joints):
             fail(f"has {size} elements", f"must be a non-zero multiple of the joint count ({n_joints})")
+    elif rule == "file_in_writable_dir_or_empty<>":
+        # Checked at start-up so a run's values are not lost to an unwritable path at exit.
+        if value:
+            parent = os.path.dirname(os.path.abspath(value))
+            if not os.path.isdir(parent):
+                fail(f"directory {parent} does not exist", "must be empty or a file in an existing, writable directory")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                fail(f"directory {parent} is not writable", "must be empty or a file in an existing, writable directory")
     elif rule.startswith("element_"):
         checks = {
             "element_gt<>": (lambda v: v > args[0], lambda: f"must be > {args[0]}"),
@@ -362,6 +370,47 @@ def _flatten(prefix: str, tree: Any, out: Dict[str, Any]) -> None:
         out[prefix] = tree
 
 
+def read_yaml_file(path: str) -> Any:
+    """The parsed YAML document; a missing file or malformed YAML is a one-line ConfigFileError."""
+    if not os.path.exists(path):
+        raise ConfigFileError(f"{path}: no such file")
+    try:
+        with open(path, "r", encoding="utf-8") as stream:
+            return yaml.safe_load(stream)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigFileError(f"{path}: malformed YAML{where}: {problem}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigFileError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+
+
+def check_uniform_arrays(path: str, doc: Any) -> None:
+    """rcl's rule for params files: an array holds one type, so ``[20.0, 20]`` is refused.
+
+    rcl says only "Sequence should be of same type ... at line_num N"; this names the parameter.
+    """
+    if not isinstance(doc, dict):
+        return
+    for key, body in doc.items():
+        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
+            continue
+        flat: Dict[str, Any] = {}
+        _flatten("", body["ros__parameters"], flat)
+        for name, value in flat.items():
+            if not isinstance(value, list):
+                continue
+            kinds = {"bool" if isinstance(v, bool) else "integer" if isinstance(v, int) else
+                     "double" if isinstance(v, float) else "string" if isinstance(v, str) else type(v).__name__
+                     for v in value}
+            if len(kinds) > 1:
+                hint = " (write every double with a decimal point, 20.0 not 20)" if kinds == {"integer", "double"} \
+                    else ""
+                raise ConfigFileError(f"{path}: {str(key).strip('/')}: {name}: {value!r} mixes "
+                                      f"{' and '.join(sorted(kinds))}, rule: an array holds one type{hint}")
+
+
 def read_params_file(path: str) -> Dict[str, Dict[str, Any]]:
     """Read a ROS 2 params file; return the raw flat parameters per node block.
 
@@ -369,18 +418,8 @@ def read_params_file(path: str) -> Dict[str, Dict[str, Any]]:
     ``/**:`` wildcard, each holding ``ros__parameters:``.  Wildcard values come
     first and node-specific ones override them.
     """
-    if not os.path.exists(path):
-        raise ConfigFileError(f"{path}: no such file")
-    try:
-        with open(path, "r", encoding="utf-8") as stream:
-            doc = yaml.safe_load(stream)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigFileError(f"{path}: malformed YAML{where}: {problem}") from None
-    except OSError as exc:
-        raise ConfigFileError(f"{path}: cannot read: {exc.strerror}") from None
+    doc = read_yaml_file(path)
+    check_uniform_arrays(path, doc)
     if not isinstance(doc, dict):
         raise ConfigFileError(f"{path}: not a ROS 2 params file (expected a mapping of node names)")
     blocks: Dict[str, Dict[str, Any]] = {"sim": {}, "controller": {}}
@@ -390,6 +429,9 @@ def read_params_file(path: str) -> Dict[str, Dict[str, Any]]:
         node_name = str(key).strip("/")
         if not isinstance(body, dict) or "ros__parameters" not in body:
             raise ConfigFileError(f"{path}: block {key!r} has no ros__parameters")
+        if not isinstance(body["ros__parameters"], (dict, type(None))):
+            raise ConfigFileError(f"{path}: block {key!r}: ros__parameters is {body['ros__parameters']!r}, "
+                                  f"rule: a mapping of parameter names to values")
         flat: Dict[str, Any] = {}
         _flatten("", body["ros__parameters"] or {}, flat)
         targets = [n for n, full in NODE_NAMES.items() if node_name in ("**", full)]

@@ -134,6 +134,27 @@ def test_bad_params_file_exits_naming_the_parameter(ros_env, tmp_path, module, o
     assert len([line for line in err.splitlines() if "error" in line]) == 1, err
 
 
+@pytest.mark.parametrize("module", ["blfanbg_ros.controller_node", "blfanbg_ros.sim_node"])
+@pytest.mark.parametrize("text,expected", [
+    (None, "no such file"),
+    ("blfanbg_sim:\n  ros__parameters:\n    dt: [1.0, 2\n", "malformed YAML at line 4, column 1"),
+    ("blfanbg_sim:\n  ros__parameters:\n    torque:\n      max: [20.0, 20]\n",
+     "torque.max: [20.0, 20] mixes double and integer, rule: an array holds one type"),
+    ("blfanbg_sim:\n  ros__parameters: 5\n", "Cannot have a value before ros__parameters"),  # rcl's own words
+])
+def test_unreadable_params_file_is_one_line_not_a_traceback(ros_env, tmp_path, module, text, expected):
+    """rcl parses --params-file inside rclpy.init; its failure is reported like any other start-up error."""
+    path = tmp_path / "file.yaml"
+    if text is not None:
+        path.write_text(text, encoding="utf-8")
+    proc = ros_env.python(module, "--ros-args", "--params-file", str(path))
+    rc, _, err = wait_exit(proc, timeout=60)
+    assert rc == 2, err
+    assert "Traceback" not in err, err
+    lines = [line for line in err.splitlines() if ": error: " in line]
+    assert len(lines) == 1 and expected in lines[0] and str(path) in lines[0], err
+
+
 def test_bad_node_only_value_exits(ros_env):
     proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml"), timing__mode="fast"))
     rc, _, err = wait_exit(proc, timeout=60)

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from blfanbg_ros import schema
-from blfanbg_ros.schema import ConfigFileError, ParameterError, load_params_file, validate_params
+from blfanbg_ros.schema import ConfigFileError, ParameterError, load_params_file, validate_block, validate_params
 from blfanbg_ros.simulation import load_scenario
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -60,10 +60,12 @@ def test_paper_values_in_configs():
     ("sim", "drive.reading", "sideways", "drive.reading: value is 'sideways', rule one_of<>"),
     ("sim", "friction.viscous", [float("nan"), 1.0], "friction.viscous: element 0 is nan, rule finite"),
     ("controller", "gains.surface1.zeta", "0.5", "gains.surface1.zeta: expected double_array, got string '0.5'"),
+    ("sim", "output.series", "/nonexistent_blfanbg_dir/run.npz",
+     "output.series: directory /nonexistent_blfanbg_dir does not exist, rule file_in_writable_dir_or_empty<>"),
 ])
 def test_bad_values_name_parameter_and_rule(node, name, value, needle):
     with pytest.raises(ParameterError) as exc:
-        validate_params(node, {name: value})
+        validate_block(node, {name: value})
     assert needle in str(exc.value)
     assert isinstance(exc.value, ValueError)
 
@@ -103,6 +105,10 @@ def test_bad_files_give_one_line_errors(tmp_path):
         load_params_file(write(tmp_path, "blfanbg_sim:\n  dt: 0.1\n"))
     with pytest.raises(ConfigFileError, match="unknown node block 'other'"):
         load_params_file(write(tmp_path, "other:\n  ros__parameters: {}\n"))
+    with pytest.raises(ConfigFileError, match="ros__parameters is 5, rule: a mapping of parameter names"):
+        load_params_file(write(tmp_path, "blfanbg_sim:\n  ros__parameters: 5\n"))
+    with pytest.raises(ConfigFileError, match=r"blfanbg_controller: pd.kp: \[5.0, 5\] mixes double and integer"):
+        load_params_file(write(tmp_path, "blfanbg_controller:\n  ros__parameters:\n    pd:\n      kp: [5.0, 5]\n"))
 
 
 def test_wildcard_block_and_node_block_override(tmp_path):
