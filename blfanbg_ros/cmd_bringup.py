@@ -205,9 +205,7 @@ def run(args) -> int:
             if not processes["controller"].running():
                 failure = f"blfanbg_controller exited with status {processes['controller'].returncode} during the run"
                 break
-            if "recorder" in processes and not processes["recorder"].running():
-                failure = f"the recorder exited with status {processes['recorder'].returncode} during the run"
-                break
+            # a recorder that dies does not stop the run: recording must never stall control
             time.sleep(0.05)
     except KeyboardInterrupt:
         interrupted = True
@@ -227,8 +225,11 @@ def run(args) -> int:
     if failure is None and not interrupted and sim_rc not in (0, None):
         failure = f"blfanbg_sim exited with status {sim_rc}"
     for name, rc in codes.items():
-        if failure is None and not interrupted and rc not in (0, -signal.SIGINT):
+        if name != "recorder" and failure is None and not interrupted and rc not in (0, -signal.SIGINT):
             failure = f"{name} exited with status {rc}"
+    record_failure = None
+    if codes.get("recorder") not in (None, 0, -signal.SIGINT):
+        record_failure = f"recording to {record} failed: the recorder exited with status {codes['recorder']}"
     if failure:
         print(f"blfanbg bringup: error: {failure}", file=sys.stderr)
         for name, proc in processes.items():
@@ -253,10 +254,17 @@ def run(args) -> int:
     elif meta.get("resent_states"):
         line += f", {meta['resent_states']} states re-sent (an answer was overdue; the run is unchanged)"
     print(line)
-    if record:
-        print(f"recorded to {record}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as stream:
             json.dump(metrics.as_dict(), stream, indent=2)
+    if record_failure:  # the run itself completed (the table above); its bag did not
+        print(f"blfanbg bringup: error: {record_failure}", file=sys.stderr)
+        tail = processes["recorder"].log_tail()
+        if tail:
+            print(f"--- recorder log (last lines) ---\n{tail}", file=sys.stderr, end="")
+        print(f"(node logs kept in {workdir})", file=sys.stderr)
+        return 1
+    if record:
+        print(f"recorded to {record}")
     shutil.rmtree(workdir, ignore_errors=True)
     return 130 if interrupted else 0

@@ -155,6 +155,7 @@ class ControllerNode(Node):
         self.breached_steps = 0
         self.command_matched = False
         self.pending_command: Optional[List[float]] = None
+        self.pending_outputs = None  # the held first command's diagnostics (publish_outputs arguments)
         self.wall_start: Optional[float] = None
         self.cpu_start = 0.0
         self.last_compute_wall = 0.0
@@ -292,15 +293,10 @@ class ControllerNode(Node):
             self.get_logger().warning(f"barrier breached at t = {t:.6g} s (some |zeta| >= 1, zeta = {d.zeta}); "
                                       f"{self.breached_steps} steps so far", throttle_duration_sec=1.0)
         if self.diagnostic_topics:
-            sec, nanosec = stamp.sec, stamp.nanosec
-            o = self.outputs
-            o[topics.TORQUE].publish(sec, nanosec, position=d.tau, effort=tau_sat)
-            o[topics.REFERENCE].publish(sec, nanosec, ref.x_d, ref.dx_d, ref.ddx_d)
-            o[topics.ERROR].publish(sec, nanosec, d.e1, d.de1, d.e2)
-            o[topics.GAINS].publish(sec, nanosec, d.dk1, d.dk2, d.zeta)
-            o[topics.NETWORK].publish(sec, nanosec, effort=d.f_hat)
-            o[topics.BOUNDS_LOWER].publish(sec, nanosec, bnd.y_min, bnd.dy_min)
-            o[topics.BOUNDS_UPPER].publish(sec, nanosec, bnd.y_max, bnd.dy_max)
+            if self.command_matched:
+                self.publish_outputs(stamp.sec, stamp.nanosec, d, ref, bnd, tau_sat)
+            else:  # the first command is held until every output is matched: hold its diagnostics too
+                self.pending_outputs = (stamp.sec, stamp.nanosec, d, ref, bnd, tau_sat)
         series = self.series
         if series is not None:
             series.k.append(k)
@@ -368,6 +364,17 @@ class ControllerNode(Node):
         return not listeners or all(o.publisher.get_subscription_count() >= listeners
                                     for o in self.outputs.values())
 
+    def publish_outputs(self, sec: int, nanosec: int, d, ref, bnd, tau_sat: List[float]) -> None:
+        """The step's diagnostics on the controller's stamped JointState topics (docs/ros.md)."""
+        o = self.outputs
+        o[topics.TORQUE].publish(sec, nanosec, position=d.tau, effort=tau_sat)
+        o[topics.REFERENCE].publish(sec, nanosec, ref.x_d, ref.dx_d, ref.ddx_d)
+        o[topics.ERROR].publish(sec, nanosec, d.e1, d.de1, d.e2)
+        o[topics.GAINS].publish(sec, nanosec, d.dk1, d.dk2, d.zeta)
+        o[topics.NETWORK].publish(sec, nanosec, effort=d.f_hat)
+        o[topics.BOUNDS_LOWER].publish(sec, nanosec, bnd.y_min, bnd.dy_min)
+        o[topics.BOUNDS_UPPER].publish(sec, nanosec, bnd.y_max, bnd.dy_max)
+
     def flush_pending_command(self) -> None:
         if self.command_matched:
             self.flush_timer.cancel()
@@ -375,6 +382,9 @@ class ControllerNode(Node):
         if self.pending_command is not None and self.outputs_matched():
             self.command_matched = True
             self.flush_timer.cancel()
+            if self.pending_outputs is not None:
+                self.publish_outputs(*self.pending_outputs)
+                self.pending_outputs = None
             self.command_msg.data = self.pending_command
             self.pending_command = None
             self.command_pub.publish(self.command_msg)

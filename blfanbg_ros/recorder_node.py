@@ -269,8 +269,18 @@ class RecorderNode(Node):
         return meta
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+def main(args=None) -> int:
+    """Exit status: 0, 2 for a start-up error (one line), 1 if the bag could not be written in full."""
+    import sys
+
+    from .ros_runtime import check_params_files, rcl_error_line
+    from .schema import ConfigFileError, ParameterError
+    try:
+        check_params_files(sys.argv if args is None else args)
+        rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except (ConfigFileError, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
+        print(f"{NODE_NAME}: error: {rcl_error_line(exc)}", file=sys.stderr)
+        return 2
     stop = threading.Event()
 
     def on_signal(signum, frame):
@@ -279,12 +289,13 @@ def main(args=None) -> None:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node = None
+    exit_code = 0
     try:
         try:
             node = RecorderNode()
-        except B.BagError as exc:
+        except (B.BagError, ParameterError, ConfigFileError) as exc:
             rclpy.logging.get_logger(NODE_NAME).error(str(exc))
-            raise SystemExit(2)
+            return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         # Spin in slices so a signal (which only sets `stop`) is seen within 0.1 s.  Each wake-up
@@ -297,10 +308,17 @@ def main(args=None) -> None:
         pass
     finally:
         if node is not None:
-            node.finish()
+            try:
+                node.finish()
+                if node.writer.writer.error:
+                    exit_code = 1
+            except Exception as exc:  # noqa: BLE001 - report, and still destroy the node and shut down
+                node.get_logger().error(f"closing the bag failed: {exc}")
+                exit_code = 1
             node.destroy_node()
         rclpy.try_shutdown()
+    return exit_code
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -156,6 +156,16 @@ def test_unwritable_output_is_a_clear_error(ros_env, tmp_path):
     assert "Traceback" not in err
 
 
+def test_bad_params_file_is_a_clear_error(ros_env, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("blfanbg_sim:\n  ros__parameters:\n    dt: -1.0\n", encoding="utf-8")
+    rec = start_recorder(ros_env, str(tmp_path / "bag"), FIVE, extra=[f"params_file:={bad}"])
+    out, err = rec.communicate(timeout=30)
+    assert rec.returncode == 2, err
+    assert "dt: value is -1.0, rule gt<>" in err and str(bad) in err
+    assert "Traceback" not in err
+
+
 def small_bag(path, n=40, spacing_ns=20_000_000):
     w = B.BagWriter(path)
     ch = w.add_topic(T.JOINT_STATES, T.TYPES[T.JOINT_STATES])
@@ -219,3 +229,45 @@ def test_replay_without_clock_republishes_the_bags_clock(ros_env, tmp_path):
     got = json.loads(wait_line(listen, "{", timeout=30))
     assert rep.wait(timeout=30) == 0
     assert [v for _, v in got[T.CLOCK]] == [1_000_000_000 + i * 20_000_000 for i in range(10)]
+
+
+def test_replay_loop_starts_again_at_the_end(ros_env, tmp_path):
+    d = str(tmp_path / "small")
+    small_bag(d, n=5)
+    listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, "--count", "15", "--timeout", "30"])
+    wait_line(listen, "READY")
+    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--loop", "--topics", T.JOINT_STATES,
+                         "--wait-for-subscribers", "1")
+    got = json.loads(wait_line(listen, "{", timeout=40))
+    rc, _, err = stop(rep, signal.SIGINT)
+    assert rc in (0, 130), err
+    once = [1_000_000_000 + i * 20_000_000 for i in range(5)]
+    assert [v for _, v in got[T.JOINT_STATES]][:15] == once * 3
+
+
+def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
+    """Issue 4: a controller driven from a replayed /joint_states (and /clock) answers every state with
+    the torque of the original run, step for step: the controller is deterministic in its input."""
+    from std_msgs.msg import Float64MultiArray
+
+    from blfanbg_ros import cli
+    from conftest import config
+    from ros_probe import Probe, ros_args
+
+    d = str(tmp_path / "offline")
+    assert cli.main(["simulate", config("step.yaml"), "--duration", "0.02", "--bag", d]) == 0
+    recorded = B.read_bag(d, [T.JOINT_STATES, T.COMMANDS])
+    states = recorded[T.JOINT_STATES]
+    original = [list(m.data) for _, m in recorded[T.COMMANDS]]
+    assert len(original) == 200 and len(states) >= 200
+    with Probe() as probe:
+        commands = probe.collect(Float64MultiArray, T.COMMANDS, qos=1000)
+        ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
+        # --wait-for-subscribers: replay starts once the controller subscribes to /joint_states and /clock
+        rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "0.01", "--topics", T.JOINT_STATES, T.CLOCK,  # 100 Hz
+                             "--wait-for-subscribers", "1")
+        assert probe.spin_until(lambda: len(commands) >= 200, 60, [ctl]), f"{len(commands)} commands"
+        assert rep.wait(timeout=30) == 0, rep.stderr.read()
+        stop(ctl, signal.SIGINT)
+    got = {c.layout.dim[0].label: list(c.data) for c in commands}
+    assert [got.get(f"step:{k}") for k in range(200)] == original

@@ -9,6 +9,7 @@ import re
 import pytest
 
 from conftest import CONFIG
+from blfanbg_ros.topics import RECORDED
 from ros_probe import wait_exit
 
 CONFIGS = sorted(os.path.basename(p) for p in glob.glob(os.path.join(CONFIG, "*.yaml")))
@@ -91,15 +92,61 @@ def test_bringup_record(ros_env, tmp_path):
     import yaml
 
     bag = tmp_path / "bag"
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
                           "--record", str(bag))
-    rc, out, err = wait_exit(proc, timeout=120)
+    rc, out, err = wait_exit(proc, timeout=180)
     assert rc == 0, err
     assert f"recorded to {bag}" in out
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
-    # states 0..500 (the last one the final state), plus any the simulator re-sent for an overdue answer
-    resent = int((re.search(r"lockstep: 500 steps, (\d+) states re-sent", out) or [0, 0])[1])
-    assert counts["/joint_states"] == 501 + resent
-    assert 501 <= counts["/effort_controller/commands"] <= 501 + resent
-    assert counts["/blfanbg_sim/disturbance"] == 500
+    # 5000 lockstep steps, ~11 messages each at full lockstep speed: the recorder must drop none.
+    # states 0..5000 (the last one the final state), plus any the simulator re-sent for an overdue answer
+    resent = int((re.search(r"lockstep: 5000 steps, (\d+) states re-sent", out) or [0, 0])[1])
+    assert counts["/joint_states"] == 5001 + resent
+    assert 5001 <= counts["/effort_controller/commands"] <= 5001 + resent  # a repeated state is answered again
+    assert counts["/blfanbg_sim/disturbance"] == 5000
+    assert counts["/clock"] == 501                                          # every 10th step, 0..5000
+    for topic in ("/blfanbg_controller/reference", "/blfanbg_controller/bounds/lower",
+                  "/blfanbg_controller/bounds/upper", "/blfanbg_controller/error", "/blfanbg_controller/gains",
+                  "/blfanbg_controller/network_estimate", "/blfanbg_controller/torque"):
+        assert counts[topic] == 5001, topic                               # one per control step: nothing dropped
+    assert sorted(counts) == sorted(RECORDED)
+    # issue 4: the report of a lockstep ROS bag equals `blfanbg simulate` of the same config
+    import json
+
+    from blfanbg_ros import cli
+    assert cli.main(["report", str(bag), "--out", str(tmp_path / "report")]) == 0
+    assert cli.main(["simulate", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
+                     "--json", str(tmp_path / "offline.json")]) == 0
+    from_bag = json.loads((tmp_path / "report" / "metrics.json").read_text())
+    assert from_bag == json.loads((tmp_path / "offline.json").read_text())
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 256 KiB tmpfs: a bag fills it within a fraction of a second (needs mount rights, else skipped)."""
+    import subprocess
+
+    where = tmp_path / "tiny"
+    where.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(where)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def test_full_disk_fails_the_recording_not_the_run(ros_env, tiny_disk):
+    """The disk fills mid-run: the recorder says so and exits 1, the run goes on to its end, bringup exits 1."""
+    bag = tiny_disk / "bag"
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
+                          "--record", str(bag))
+    rc, out, err = wait_exit(proc, timeout=180)
+    assert rc == 1, err
+    assert re.search(r"lockstep: 5000 steps", out), out       # the control loop ran to the end
+    assert "joint1" in out and "joint2" in out                 # and its metrics table was printed
+    assert f"recording to {bag} failed: the recorder exited with status 1" in err, err
+    assert "No space left on device" in err or "disk full" in err, err
+    assert "recorded to" not in out
