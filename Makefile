@@ -10,6 +10,9 @@ DURATION ?= 2.0
 .PHONY: run test paper docs clean
 
 $(VENV): requirements.txt requirements-dev.txt setup.py
+	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if (3, 11) <= v <= (3, 13) else \
+		"blfanbg_ros needs Python 3.11-3.13 (the pinned numpy, matplotlib and hypothesis); $(PYTHON) is %d.%d: " \
+		"run make PYTHON=python3.11 (or 3.12, 3.13)" % v)'
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .

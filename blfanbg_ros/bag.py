@@ -64,8 +64,8 @@ COMPRESSIONS = ("zstd", "lz4", "none")
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 
 
-class BagError(RuntimeError):
-    """A bag cannot be opened, read or written; the message says why."""
+class BagError(ValueError):
+    """A bag cannot be opened, read or written; the message says why (a ValueError, like ParameterError)."""
 
 
 # --------------------------------------------------------------------------- QoS

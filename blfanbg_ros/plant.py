@@ -214,7 +214,14 @@ class Plant:
         return list(dq) + self.acceleration(t, q, dq, u)
 
     def energy(self, q: Sequence[float], dq: Sequence[float]) -> float:
-        """Total mechanical energy in motor units: 1/2 dq' M_bar dq + mu U(q) (equal mu per joint)."""
+        """Total mechanical energy in motor units: 1/2 dq' M_bar dq + mu U(q).
+
+        Defined for one gear ratio on every joint only: with unequal mu_i the
+        drive's gravity mu_i G_i(q) is not the gradient of any potential.
+        """
+        mu = self.drive.gear_ratio
+        if any(m != mu[0] for m in mu):
+            raise ValueError(f"drive.gear_ratio: {list(mu)}, rule: energy() needs one gear ratio on every joint")
         m_bar, _, _ = self.drive.matrices(q, dq)
         n = self.n
         kinetic = 0.5 * sum(dq[i] * m_bar[i][j] * dq[j] for i in range(n) for j in range(n))

@@ -234,6 +234,8 @@ SERIES = ("q", "dq", "q_d", "dq_d", "y_min", "y_max", "tau", "tau_sat", "dk1", "
 def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration: float = 10.0,
              progress: bool = False) -> SimResult:
     """Run the closed loop for ``duration`` seconds (steps = round(duration / dt))."""
+    if not math.isfinite(duration):
+        raise ParameterError(f"duration: {duration} s, rule: must be finite")
     loop = ClosedLoop(scenario, controller_name=controller_name)
     steps = int(round(duration / scenario.dt))
     if steps <= 0:

@@ -42,8 +42,8 @@ def test_quick_bench_json_has_every_figure(quick_report):
     assert ("closed loop blf_anbg step", "fast") in names and ("closed loop blf_anbg step", "readable") in names
     assert ("plant RK4 step step", "fast") in names
     for r in rows:
-        if r["value"] is None:
-            assert r["note"].startswith(("not available", "failed")), r
+        if r["value"] is None:  # only a library that is not installed excuses a missing figure, never a failure
+            assert r["note"].startswith("not available"), r
             continue
         assert r["value"] > 0
         if r["ceiling"] is not None and r["ratio"] is not None:

@@ -38,7 +38,8 @@ def test_bad_input_is_one_line_not_a_traceback(tmp_path):
     bad.write_text("blfanbg_controller:\n  ros__parameters:\n    gains:\n      surface1:\n        beta: [1.5, 0.5]\n")
     for args, needle in ((["simulate", str(bad)], "gains.surface1.beta: element 0 is 1.5"),
                          (["simulate", "nope.yaml"], "nope.yaml: no such file"),
-                         (["simulate", "config/step.yaml", "--controller", "pid"], "controller.type: value is 'pid'")):
+                         (["simulate", "config/step.yaml", "--controller", "pid"], "controller.type: value is 'pid'"),
+                         (["simulate", "config/step.yaml", "--duration", "nan"], "duration: nan s, rule: must be finite")):
         p = run(*args)
         assert p.returncode == 2
         assert "Traceback" not in p.stderr

@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from conftest import config
+
 from blfanbg_ros.fastpath import dynamics_function
 from blfanbg_ros.integrator import rk4_step
 from blfanbg_ros.models import PlanarChain, TwoLinkArm, mat_vec, solve
@@ -28,6 +30,14 @@ def free_plant(arm):
     drive = Drive(arm, (1.0,) * n, (0.0,) * n, (0.0,) * n, "joint_side_damping", (0.0,) * n, (0.0,) * n, 0.0,
                   (-1.0,) * n, (1.0,) * n)
     return Plant(drive, Disturbances())
+
+
+def test_energy_refuses_unequal_gear_ratios():
+    arm = PlanarChain([0.5, 0.4, 0.3], [1.0, 0.8, 0.5], 9.81)
+    drive = Drive(arm, (1.0, 0.5, 1.0), (0.0,) * 3, (0.0,) * 3, "joint_side_damping", (0.0,) * 3, (0.0,) * 3, 0.0,
+                  (-1.0,) * 3, (1.0,) * 3)
+    with pytest.raises(ValueError, match=r"drive.gear_ratio: \[1.0, 0.5, 1.0\], rule: energy\(\) needs one"):
+        Plant(drive, Disturbances()).energy([0.0] * 3, [0.0] * 3)
 
 
 @pytest.mark.parametrize("arm", list(arms()), ids=lambda a: f"{type(a).__name__}{a.n}")
@@ -140,7 +150,7 @@ def test_friction_eq2_sign_smoothing():
 
 def test_eq11_identity_with_table5_and_saturation():
     """M_bar ddq + C_bar dq + G_bar = tau - mu tau_f + f for the command tau (our sign of tau_n)."""
-    sc = load_scenario("config/step_table5.yaml")
+    sc = load_scenario(config("step_table5.yaml"))
     plant = sc.plant
     q, dq, t = [0.4, -0.3], [1.2, -0.7], 1.3
     tau = [35.0, -4.0]  # joint 1 is beyond +20
@@ -168,19 +178,19 @@ def test_table5_gravity_readings_differ():
 
 def test_literal_reading_cannot_move_the_arm():
     """eq. 8 as printed: R_m/mu = 600 N*m*s/rad; +-20 N*m moves the arm at most 20/600 rad/s."""
-    sc = load_scenario("config/step.yaml", {"sim": {"drive.reading": "literal"},
+    sc = load_scenario(config("step.yaml"), {"sim": {"drive.reading": "literal"},
                                              "controller": {"drive.reading": "literal"}})
     r = simulate(sc, "blf_anbg", duration=1.0)
     assert np.max(np.abs(r.dq)) <= 20.0 / 600.0 + 1e-9
     assert np.max(r.q) < 0.05  # the unit step is nowhere near reached
-    ok = simulate(load_scenario("config/step.yaml"), "blf_anbg", duration=1.0)
+    ok = simulate(load_scenario(config("step.yaml")), "blf_anbg", duration=1.0)
     assert np.max(ok.q) > 0.9  # the default reading reaches it
 
 
-@pytest.mark.parametrize("cfg", ["config/step.yaml", "config/step_table5.yaml", "config/periodic_table5.yaml"])
+@pytest.mark.parametrize("cfg", ["step.yaml", "step_table5.yaml", "periodic_table5.yaml"])
 def test_fast_path_matches_readable_path(cfg):
     for reading in ("gravity", "literal_inertia"):
-        sc = load_scenario(cfg, {"sim": {"errors.gravity_reading": reading, "friction.sign_smoothing": 0.01}})
+        sc = load_scenario(config(cfg), {"sim": {"errors.gravity_reading": reading, "friction.sign_smoothing": 0.01}})
         fast, slow = dynamics_function(sc.plant, True), dynamics_function(sc.plant, False)
         assert fast is not slow
         for _ in range(50):
