@@ -167,6 +167,10 @@ class ControllerNode(Node):
         self.timeouts = 0               # outages the watchdog acted on
         self.fallback_commands = 0      # commands the watchdog published
         self.awaiting_new_run = False   # the command subscriber left during an outage: stay quiet
+        self.simulator_left = False     # a poll saw no /joint_states publisher or no command subscriber
+        self.stale_since: Optional[float] = None  # monotonic s of the first of the current run of stale stamps
+        self.new_runs = 0               # time went back to step 0 from a simulator that was new
+        self.rebases = 0                # time lines followed after stamp_rebase_timeout
         self.fallback_msg = Float64MultiArray()  # labelled, so a lockstep simulator does not step on it
         self.fallback_msg.layout.dim = [MultiArrayDimension(label="watchdog", size=self.n, stride=self.n)]
         self.outside_start: Optional[str] = None  # the first state was outside [y_min(0), y_max(0)]
@@ -181,6 +185,7 @@ class ControllerNode(Node):
         self.flush_timer = self.create_timer(0.01, self.flush_pending_command, clock=wall)
         self.advertise_timer = self.create_timer(0.01, self.advertise_commands, clock=wall)
         self.watchdog_timer = self.create_timer(self.watchdog_period(), self.check_state_timeout, clock=wall)
+        self.simulator_timer = self.create_timer(0.1, self.watch_simulator, clock=wall)
         self.reset_service = self.create_service(Trigger, "~/reset_network", self.on_reset_network)
         self.get_logger().info(
             f"{self.runner.controller.name} for {self.n} joints {self.joints}, dt = {self.dt:g} s; "
@@ -251,18 +256,27 @@ class ControllerNode(Node):
             if self.answered is not None and self.answered == (k, q, dq):
                 self.answer_again(k)
                 return
-            if k == self.last_k or k > 0:
+            if k == 0 and self.simulator_left:
+                self.new_runs += 1
+                self.start_new_run(f"time went back from step {self.last_k} to 0 after the simulator left; "
+                                   "a new run")
+            elif self.stale_for_too_long():
+                self.rebases += 1
+                lasted = time.monotonic() - self.stale_since
+                if k == 0:
+                    self.start_new_run(f"every state for {lasted:.2f} s came from step 0 on, older than step "
+                                       f"{self.last_k} (stamp_rebase_timeout); a new run")
+                else:
+                    self.get_logger().error(f"{topics.JOINT_STATES}: every state for {lasted:.2f} s was older than "
+                                            f"step {self.last_k} (a stray future stamp?); following the states' "
+                                            f"time line from step {k}, the controller's state kept")
+            else:
                 # a repeated stamp, or time going back within a run: not a new state, never a command
                 # (in lockstep a second command for one state would step the simulator twice)
                 self.reject("stale_stamp", f"stamp of step {k} after step {self.last_k}")
                 return
-            self.get_logger().warning(f"{topics.JOINT_STATES}: time went back from step {self.last_k} to {k}; "
-                                      "a new run: resetting the controller's state (or is a second simulator "
-                                      "running?)", throttle_duration_sec=1.0)
-            self.runner.controller.reset()
-            self.checked_start = False
-            self.command_matched = False  # a new simulator: hold the first command until it is matched
-            self.flush_timer.reset()
+        self.stale_since = None
+        self.simulator_left = False
         self.last_k = k
         self.last_state_wall = time.monotonic()
         self.awaiting_new_run = False
@@ -315,6 +329,33 @@ class ControllerNode(Node):
             c["dk2"].extend(d.dk2)
             c["zeta"].extend(d.zeta)
             c["f_hat"].extend(d.f_hat)
+
+    def start_new_run(self, why: str) -> None:
+        """Time starts again at step 0: reset the controller's state (network weights included)."""
+        self.get_logger().warning(f"{topics.JOINT_STATES}: {why}: resetting the controller's state",
+                                  throttle_duration_sec=1.0)
+        self.runner.controller.reset()
+        self.checked_start = False
+        self.command_matched = False  # a new simulator: hold the first command until it is matched
+        self.flush_timer.reset()
+
+    def stale_for_too_long(self) -> bool:
+        """True once stale stamps alone have arrived for stamp_rebase_timeout s (0: never)."""
+        now = time.monotonic()
+        if self.stale_since is None:
+            self.stale_since = now
+        timeout = self.options["stamp_rebase_timeout"]
+        return timeout > 0 and now - self.stale_since >= timeout
+
+    def watch_simulator(self) -> None:
+        """Wall timer: note when no simulator is there (no state publisher, or no command subscriber).
+
+        Only after that is a state of step 0 a new run at once; from a simulator
+        still there, it is a stray stamp and is dropped.
+        """
+        if self.state_sub.get_publisher_count() == 0 or (
+                self.command_pub is not None and self.command_pub.get_subscription_count() == 0):
+            self.simulator_left = True
 
     def answer_again(self, k: int) -> None:
         """The simulator re-sent the state we answered last: send the same command again (no new step)."""
@@ -400,6 +441,8 @@ class ControllerNode(Node):
             "steps_per_second": f"{self.computed / wall:.1f}" if wall > 0 else "0",
             "dropped_states": str(self.dropped_states),
             "repeated_states": str(self.repeated_states),
+            "new_runs": str(self.new_runs),
+            "stamp_rebases": str(self.rebases),
             "non_finite_outputs": str(self.non_finite_outputs),
             "barrier_breached_steps": str(self.breached_steps),
             "cpu_us_per_command": f"{1e6 * cpu / self.computed:.1f}" if self.computed else "0",
@@ -541,8 +584,9 @@ class ControllerNode(Node):
             self.watchdog_timer.cancel()
             self.watchdog_timer = self.create_timer(self.watchdog_period(), self.check_state_timeout,
                                                     clock=Clock(clock_type=ClockType.STEADY_TIME))
-        if "state_timeout_action" in extras:
-            self.options["state_timeout_action"] = extras["state_timeout_action"]
+        for name in ("state_timeout_action", "stamp_rebase_timeout"):  # read from options where used
+            if name in extras:
+                self.options[name] = extras[name]
         if "output.diagnostic_topics" in extras:
             self.diagnostic_topics = extras["output.diagnostic_topics"]
             self.options["output.diagnostic_topics"] = self.diagnostic_topics
