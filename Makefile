@@ -7,14 +7,14 @@ BIN := $(VENV)/bin
 SCENARIO ?= config/step.yaml
 DURATION ?= 2.0
 
-.PHONY: run test paper docs clean
+.PHONY: run test paper docs clean constraints
 
-$(VENV): requirements.txt requirements-dev.txt setup.py
+$(VENV): requirements.txt requirements-dev.txt constraints.txt setup.py
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if (3, 11) <= v <= (3, 13) else \
 		"blfanbg_ros needs Python 3.11-3.13 (the pinned numpy, matplotlib and hypothesis); $(PYTHON) is %d.%d: " \
 		"run make PYTHON=python3.11 (or 3.12, 3.13)" % v)'
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt -c constraints.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .
 	touch $(VENV)
 
@@ -33,3 +33,10 @@ docs: $(VENV)
 
 clean:
 	rm -rf $(VENV) build install log paper_out .pytest_cache
+
+# Re-pin every transitive dependency after changing requirements*.txt (from a fresh venv).
+constraints:
+	rm -rf .venv-pin && $(PYTHON) -m venv .venv-pin
+	.venv-pin/bin/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
+	{ head -2 constraints.txt; .venv-pin/bin/pip freeze --exclude-editable; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt && rm -rf .venv-pin
