@@ -1,7 +1,8 @@
 """Per-joint performance metrics of a run (numpy only).
 
 Definitions (also in the README).  e = q - q_d; the steady window is
-t >= ``metrics.steady_start``.
+t >= ``metrics.steady_start``; a run that ends before it uses its second half
+instead (then the "steady" figures describe the transient).
 
 * **rise time** (s): from the first instant |e| <= 0.9 |e(0)| to the first
   instant |e| <= 0.1 |e(0)|; for a unit step from rest this is the usual

@@ -5,7 +5,10 @@ ROS tests run real DDS across processes, confined to this machine:
 test and ``ROS_LOG_DIR`` in the test's temp dir.  ``ros_env`` yields that
 environment; processes started with ``ros_env.spawn`` are stopped (SIGINT,
 then SIGKILL) after the test, and Fast DDS shared-memory files the test left
-in /dev/shm are checked and removed.
+in /dev/shm are removed.  That clean-up is a safety net for tests that kill
+with SIGKILL on purpose; test_ros_bringup's
+``test_bringup_leaves_no_process_and_no_shm_file_behind`` checks without it
+that a normal run leaves neither processes nor files.
 """
 
 from __future__ import annotations

@@ -58,6 +58,17 @@ class Fake:
         self.duration = 3.0
 
 
+def test_a_run_shorter_than_steady_start_uses_its_second_half():
+    m = run_metrics(Fake(), steady_start=10.0, jitter_window=0.05)  # the run is 3 s long
+    # second half: t >= 1.5, where e = 0 until t = 2 and 0.002 after
+    assert m.joints[0].error_band_rad == pytest.approx(0.002)
+    early = Fake()
+    early.q = early.q - 0.01 * ((early.t >= 1.0) & (early.t < 1.5))[:, None]  # before the second half: unseen
+    assert run_metrics(early, steady_start=10.0, jitter_window=0.05).joints[0].error_band_rad == pytest.approx(0.002)
+    early.q[160, 0] -= 0.05  # t = 1.6, inside it
+    assert run_metrics(early, steady_start=10.0, jitter_window=0.05).joints[0].error_band_rad == pytest.approx(0.05)
+
+
 def test_run_metrics_on_known_signal():
     m = run_metrics(Fake(), steady_start=2.0, jitter_window=0.05)
     j = m.joints[0]

@@ -150,3 +150,35 @@ def test_full_disk_fails_the_recording_not_the_run(ros_env, tiny_disk):
     assert f"recording to {bag} failed: the recorder exited with status 1" in err, err
     assert "No space left on device" in err or "disk full" in err, err
     assert "recorded to" not in out
+
+
+def _processes_in_domain(domain_id):
+    """pids of live processes started with this ROS_DOMAIN_ID (from /proc/PID/environ), except us."""
+    needle = f"\0ROS_DOMAIN_ID={domain_id}\0".encode()
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{entry}/environ", "rb") as f:
+                if needle in b"\0" + f.read():
+                    pids.append(int(entry))
+        except OSError:
+            continue
+    return pids
+
+
+def test_bringup_leaves_no_process_and_no_shm_file_behind(ros_env, tmp_path):
+    """Checked here without the fixture's clean-up: the nodes exit on their own and remove their Fast DDS
+    segments (the fixture's SIGKILL and unlink are only a safety net for tests that kill on purpose)."""
+    from blfanbg_ros import bench
+    from conftest import shm_files
+
+    before = shm_files()
+    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
+                          "--record", str(tmp_path / "bag"))
+    rc, out, err = wait_exit(proc, timeout=120)
+    assert rc == 0, err
+    assert _processes_in_domain(ros_env.domain_id) == []
+    left = (shm_files() - before) - bench._referenced_shm()  # files of other live processes are theirs
+    assert left == set(), left
