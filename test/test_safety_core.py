@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from blfanbg_ros import barrier
 from blfanbg_ros.controllers import CONTROLLERS, make_controller
 from blfanbg_ros.references import BoundsSample, RefSample
-from blfanbg_ros.schema import validate_params
+from blfanbg_ros.schema import load_params_file, validate_params
 from blfanbg_ros.simulation import load_scenario, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -21,20 +21,26 @@ anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 
 
-def pair(elem):
-    return st.lists(elem, min_size=2, max_size=2)
+PARAMS_BY_N = {2: PARAMS,
+               3: load_params_file(os.path.join(ROOT, "config", "planar3_step.yaml"))["controller"]}
 
 
+@pytest.mark.parametrize("n", sorted(PARAMS_BY_N))
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(t=anything, q=pair(anything), dq=pair(anything), xd=pair(finite), lo=pair(finite))
-def test_any_state_gives_finite_saturated_torque(name, t, q, dq, xd, lo):
-    ctl = make_controller(PARAMS, name)
-    ref = RefSample(xd, [0.0, 0.0], [0.0, 0.0])
-    bnd = BoundsSample(lo, [0.0, 0.0], [v + 1.0 for v in lo], [0.0, 0.0])
+@given(data=st.data())
+def test_any_state_gives_finite_saturated_torque(name, n, data):
+    """n = 2 (the paper's arm, fast path) and n = 3 (a planar chain, readable path)."""
+    def joints(elem):
+        return data.draw(st.lists(elem, min_size=n, max_size=n))
+    t, q, dq, xd, lo = data.draw(anything), joints(anything), joints(anything), joints(finite), joints(finite)
+    ctl = make_controller(PARAMS_BY_N[n], name)
+    ref = RefSample(xd, [0.0] * n, [0.0] * n)
+    bnd = BoundsSample(lo, [0.0] * n, [v + 1.0 for v in lo], [0.0] * n)
     weights_before = [list(r) for r in getattr(ctl, "weights", [])]
     for _ in range(3):
         out = ctl.step(t, q, dq, ref, bnd)
+        assert len(out.tau_sat) == n
         assert all(math.isfinite(v) for v in out.tau_sat)
         assert all(-20.0 <= v <= 20.0 for v in out.tau_sat)
         assert all(math.isfinite(v) for v in out.diag.f_hat)
