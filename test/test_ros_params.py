@@ -46,6 +46,36 @@ def test_params_file_reads_back(ros_env, probe, cfg, block, module, node_name):
     assert rc == 0, err
 
 
+NODE_OPTIONS = {
+    "sim": {"timing": {"command_timeout": 3.5, "resend_period": 0.5, "realtime_period": 0.002,
+                       "real_time_factor": 0.5, "max_batch": 7, "clock_period": 0.002, "progress_period": 2.0},
+            "executor": "single_threaded"},
+    "controller": {"state_timeout": 0.75, "stamp_rebase_timeout": 2.5, "state_timeout_action": "hold",
+                   "output": {"diagnostic_topics": False}, "executor": "single_threaded"},
+}
+
+
+@pytest.mark.parametrize("block,module,node_name", [("controller", "blfanbg_ros.controller_node", "blfanbg_controller"),
+                                                    ("sim", "blfanbg_ros.sim_node", "blfanbg_sim")])
+def test_node_options_from_a_params_file_read_back(ros_env, probe, tmp_path, block, module, node_name):
+    """The node-scope values (timing, watchdogs, executor, outputs), not the defaults, set in a params file."""
+    import yaml
+
+    doc = yaml.safe_load(open(config("step.yaml"), encoding="utf-8"))
+    doc[node_name]["ros__parameters"].update(NODE_OPTIONS[block])
+    path = tmp_path / "options.yaml"
+    path.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    _, expected = schema.validate_block(block, schema.read_params_file(str(path))[block])
+    assert all(expected[k] != v for k, v in schema.defaults(block, scope="node").items()
+               if k not in ("timing.mode", "timing.duration", "timing.listeners", "output.series"))
+    proc = start(ros_env, module, str(path))
+    client = probe.parameter_client(node_name, procs=[proc])
+    got = probe.get_parameters(client, list(expected))
+    assert got == expected
+    rc, _, err = stop(proc)
+    assert rc == 0, err
+
+
 def test_descriptors_carry_schema(ros_env, probe):
     proc = start(ros_env, "blfanbg_ros.controller_node", config("step.yaml"))
     client = probe.parameter_client("blfanbg_controller", procs=[proc])
