@@ -67,7 +67,7 @@ from std_srvs.srv import Trigger
 from . import topics
 from .controllers import Controller
 from .ros_params import ParameterGuard, declare_schema_parameters, parameter_overrides
-from .ros_runtime import LATEST, PUBLISHED, StampedJointState, run_node, step_of_stamp
+from .ros_runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, step_of_stamp
 from .run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from .schema import ParameterError
 from .simulation import ControllerRunner
@@ -160,7 +160,7 @@ class ControllerNode(Node):
         self.cpu_start = 0.0
         self.last_compute_wall = 0.0
         self.input_faults: Dict[str, int] = dict.fromkeys(INPUT_FAULTS, 0)
-        self.last_fault_warning: Dict[str, float] = {}
+        self.log_throttle = LogThrottle()  # warnings on per-step paths: at most one per key and period
         self.state_timeout = self.options["state_timeout"]  # s (wall), 0 = off
         self.last_state_wall: Optional[float] = None  # monotonic s of the last valid state
         self.timed_out = False
@@ -226,21 +226,20 @@ class ControllerNode(Node):
             # usable: our joints found by name; count what was remapped or ignored
             if len(names) > self.n:
                 self.input_faults["unknown_joint"] += 1
-                self.get_logger().warning(f"{topics.JOINT_STATES}: ignoring joint(s) "
-                                          f"{[j for j in names if j not in self.joints]} (not in {self.joints})",
-                                          throttle_duration_sec=1.0)
+                if self.log_throttle.due("unknown_joint", 1.0):
+                    self.get_logger().warning(f"{topics.JOINT_STATES}: ignoring joint(s) "
+                                              f"{[j for j in names if j not in self.joints]} (not in {self.joints})")
             if [j for j in names if j in self.joints] != self.joints:
                 self.input_faults["reordered"] += 1
-                self.get_logger().warning(f"{topics.JOINT_STATES}: joints {list(names)} remapped by name to "
-                                          f"{self.joints}", throttle_duration_sec=5.0)
+                if self.log_throttle.due("reordered", 5.0):
+                    self.get_logger().warning(f"{topics.JOINT_STATES}: joints {list(names)} remapped by name to "
+                                              f"{self.joints}")
         return q, dq
 
     def reject(self, kind: str, text: str) -> None:
         self.dropped_states += 1
         self.input_faults[kind] += 1
-        now = time.monotonic()
-        if now - self.last_fault_warning.get(kind, -math.inf) >= 1.0:  # throttled per kind, 1 s
-            self.last_fault_warning[kind] = now
+        if self.log_throttle.due(kind, 1.0):  # per kind
             self.get_logger().warning(f"{topics.JOINT_STATES}: dropped a state ({kind}): {text} "
                                       f"({self.input_faults[kind]} so far)")
 
@@ -290,8 +289,9 @@ class ControllerNode(Node):
         tau_sat = out.tau_sat
         if not all(map(math.isfinite, tau_sat)):
             self.non_finite_outputs += 1
-            self.get_logger().error(f"the controller produced a non-finite torque {tau_sat} at t = {t:.6g} s; "
-                                    "not published", throttle_duration_sec=1.0)
+            if self.log_throttle.due("non_finite_output", 1.0):
+                self.get_logger().error(f"the controller produced a non-finite torque {tau_sat} at t = {t:.6g} s; "
+                                        "not published")
             return
         self.command_dim.label = f"step:{k}"
         self.publish_command(tau_sat)
@@ -304,8 +304,9 @@ class ControllerNode(Node):
         d = out.diag
         if d.breached:
             self.breached_steps += 1
-            self.get_logger().warning(f"barrier breached at t = {t:.6g} s (some |zeta| >= 1, zeta = {d.zeta}); "
-                                      f"{self.breached_steps} steps so far", throttle_duration_sec=1.0)
+            if self.log_throttle.due("breach", 1.0):
+                self.get_logger().warning(f"barrier breached at t = {t:.6g} s (some |zeta| >= 1, zeta = {d.zeta}); "
+                                          f"{self.breached_steps} steps so far")
         if self.diagnostic_topics:
             if self.command_matched:
                 self.publish_outputs(stamp.sec, stamp.nanosec, d, ref, bnd, tau_sat)
@@ -332,8 +333,8 @@ class ControllerNode(Node):
 
     def start_new_run(self, why: str) -> None:
         """Time starts again at step 0: reset the controller's state (network weights included)."""
-        self.get_logger().warning(f"{topics.JOINT_STATES}: {why}: resetting the controller's state",
-                                  throttle_duration_sec=1.0)
+        if self.log_throttle.due("new_run", 1.0):
+            self.get_logger().warning(f"{topics.JOINT_STATES}: {why}: resetting the controller's state")
         self.runner.controller.reset()
         self.checked_start = False
         self.command_matched = False  # a new simulator: hold the first command until it is matched
@@ -364,9 +365,9 @@ class ControllerNode(Node):
         self.awaiting_new_run = False
         if self.timed_out:
             self.resume_after_outage()
-        self.get_logger().warning(f"{topics.JOINT_STATES}: state of step {k} came again (the simulator did not get "
-                                  f"our command); sending it again ({self.repeated_states} so far)",
-                                  throttle_duration_sec=1.0)
+        if self.log_throttle.due("repeated_state", 1.0):
+            self.get_logger().warning(f"{topics.JOINT_STATES}: state of step {k} came again (the simulator did not "
+                                      f"get our command); sending it again ({self.repeated_states} so far)")
         if self.command_matched:  # else the first command is still pending and goes out once matched
             self.command_pub.publish(self.command_msg)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 import signal
+import time
 from typing import Iterable, Sequence, Tuple
 
 from rclpy.executors import SingleThreadedExecutor
@@ -162,6 +163,30 @@ def rcl_error_line(exc: BaseException) -> str:
     """The first line of an exception's text, without rcl's ``, at /path/file.c:NN`` trail."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
     return re.sub(r"(, at [^,]+\.c:\d+)+$", "", text)
+
+
+class LogThrottle:
+    """A per-key time check to make before logging on a per-step path.
+
+    rclpy's ``throttle_duration_sec`` is applied only after the logger has
+    inspected the caller's frame: a suppressed warning still costs about
+    0.7 ms here (measured), seven control periods.  Checked first, the same
+    throttling costs well under a microsecond::
+
+        if self.log_throttle.due("breach", 1.0):
+            self.get_logger().warning(...)
+    """
+
+    def __init__(self) -> None:
+        self._last = {}
+
+    def due(self, key: str, period: float) -> bool:
+        """True (and restart the period) if ``key`` was last let through ``period`` s ago or never."""
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= period:
+            self._last[key] = now
+            return True
+        return False
 
 
 def stamp_of_step(k: int, dt: float) -> Tuple[int, int]:

@@ -69,7 +69,7 @@ from std_msgs.msg import Float64MultiArray
 from . import topics
 from .plant import plant_from_params
 from .ros_params import ParameterGuard, declare_schema_parameters
-from .ros_runtime import LATEST, PUBLISHED, StampedJointState, run_node, stamp_of_step
+from .ros_runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, stamp_of_step
 from .run_series import SIM_COLUMNS, SeriesBuffer
 from .schema import ParameterError
 from .simulation import PlantRunner
@@ -139,6 +139,7 @@ class SimNode(Node):
         self.missed_steps = 0                           # realtime: steps run on a held torque
         self.rejected_commands = 0
         self.dropped_commands = 0
+        self.log_throttle = LogThrottle()  # warnings on per-step paths: at most one per key and period
         self.unexpected_commands = 0                    # lockstep: a command with no state waiting for it
         self.max_lag = 0.0                              # realtime: s, wall time ahead of sim time
         self.wall_start = 0.0
@@ -207,15 +208,16 @@ class SimNode(Node):
         data = msg.data
         if len(data) != self.n:
             self.rejected_commands += 1
-            self.get_logger().error(
-                f"{topics.COMMANDS}: rejected a command with {len(data)} values; expected {self.n}, one per joint "
-                f"in the order {self.joints}", throttle_duration_sec=1.0)
+            if self.log_throttle.due("size_mismatch", 1.0):
+                self.get_logger().error(
+                    f"{topics.COMMANDS}: rejected a command with {len(data)} values; expected {self.n}, one per "
+                    f"joint in the order {self.joints}")
             return
         tau = data.tolist()
         if not all(map(math.isfinite, tau)):
             self.dropped_commands += 1
-            self.get_logger().warning(f"{topics.COMMANDS}: dropped a command with a non-finite value {tau}",
-                                      throttle_duration_sec=1.0)
+            if self.log_throttle.due("non_finite", 1.0):
+                self.get_logger().warning(f"{topics.COMMANDS}: dropped a command with a non-finite value {tau}")
             return
         label = msg.layout.dim[0].label if msg.layout.dim else ""
         if label == "watchdog" and self.lockstep:
@@ -297,9 +299,9 @@ class SimNode(Node):
         self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
         self.pending_since = now
         self.resent_states += 1
-        self.get_logger().warning(f"no answer to the state of step {runner.k} for {self.resend_period:g} s "
-                                  f"(timing.resend_period); published it again ({self.resent_states} so far)",
-                                  throttle_duration_sec=1.0)
+        if self.log_throttle.due("resend", 1.0):
+            self.get_logger().warning(f"no answer to the state of step {runner.k} for {self.resend_period:g} s "
+                                      f"(timing.resend_period); published it again ({self.resent_states} so far)")
 
     def on_realtime_tick(self) -> None:
         """Run the steps that bring sim time up to (scaled) wall time, holding the last torque."""

@@ -230,3 +230,26 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
         assert list(commands[-1].data) == [1.0, 2.0]  # the step demands +20 N*m; the new limit clips it
         rc, _, err = stop(ctl)
     assert rc == 0, err
+
+
+def test_log_throttle_lets_one_through_per_period(monkeypatch):
+    from blfanbg_ros import ros_runtime
+    now = [100.0]
+    monkeypatch.setattr(ros_runtime.time, "monotonic", lambda: now[0])
+    throttle = ros_runtime.LogThrottle()
+    assert throttle.due("a", 1.0) and not throttle.due("a", 1.0)
+    assert throttle.due("b", 1.0)              # keys are independent
+    now[0] += 0.999
+    assert not throttle.due("a", 1.0)
+    now[0] += 0.001
+    assert throttle.due("a", 1.0)
+
+
+def test_nodes_do_not_use_rclpys_throttle_on_per_step_paths():
+    """rclpy inspects the caller's frame before it throttles: ~0.7 ms a suppressed call here, which made
+    lockstep ~15 % slower while the barrier was breached (a warning per step).  The nodes use LogThrottle."""
+    import pathlib
+    pkg = pathlib.Path(__file__).resolve().parent.parent / "blfanbg_ros"
+    for name in ("controller_node.py", "sim_node.py", "recorder_node.py", "replay_node.py"):
+        code = (pkg / name).read_text(encoding="utf-8")
+        assert "throttle_duration_sec" not in code, name
