@@ -26,6 +26,8 @@ def test_realtime_run_reports_missed_commands(ros_env, tmp_path):
     assert rc == 0, cerr
     computed = int(re.search(r"stopped: (\d+) commands", cerr).group(1))
     assert 0 < computed < steps
+    # each step with a fresh command used one the controller sent, and some steps had one
+    assert 0 < steps - missed <= computed
 
 
 def test_realtime_paces_sim_time_to_wall_time(ros_env):
