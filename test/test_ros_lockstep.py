@@ -30,9 +30,12 @@ def run_lockstep(ros_env, tmp_path, name, duration, **extra):
     return load_series(sim_file), load_series(ctrl_file), err
 
 
-def test_lockstep_trajectory_equals_simulate(ros_env, tmp_path):
-    sim, ctrl, log = run_lockstep(ros_env, tmp_path, "step.yaml", DURATION)
-    scenario = load_scenario(config("step.yaml"))
+@pytest.mark.parametrize("name", ["step.yaml", "periodic_table5.yaml", "planar3_step.yaml"])
+def test_lockstep_trajectory_equals_simulate(ros_env, tmp_path, name):
+    """The paper's step, the periodic reference with every Table 5 effect (time-varying bounds, loads,
+    model errors, measurement disturbance), and a 3-link chain (the readable, n-joint path)."""
+    sim, ctrl, log = run_lockstep(ros_env, tmp_path, name, DURATION)
+    scenario = load_scenario(config(name))
     offline = simulate(scenario, duration=DURATION)
     steps = len(offline.t)
     assert list(sim["k"]) == list(range(steps))
