@@ -9,10 +9,12 @@ DURATION ?= 2.0
 
 .PHONY: run test paper docs clean constraints
 
+CHECK_PYTHON = @$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if (3, 11) <= v <= (3, 13) else \
+	"blfanbg_ros needs Python 3.11-3.13 (the pinned numpy, matplotlib and hypothesis); $(PYTHON) is %d.%d: " \
+	"run make PYTHON=python3.11 (or 3.12, 3.13)" % v)'
+
 $(VENV): requirements.txt requirements-dev.txt constraints.txt setup.py
-	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if (3, 11) <= v <= (3, 13) else \
-		"blfanbg_ros needs Python 3.11-3.13 (the pinned numpy, matplotlib and hypothesis); $(PYTHON) is %d.%d: " \
-		"run make PYTHON=python3.11 (or 3.12, 3.13)" % v)'
+	$(CHECK_PYTHON)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt -c constraints.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps -e .
@@ -36,7 +38,8 @@ clean:
 
 # Re-pin every transitive dependency after changing requirements*.txt (from a fresh venv).
 constraints:
+	$(CHECK_PYTHON)
 	rm -rf .venv-pin && $(PYTHON) -m venv .venv-pin
-	.venv-pin/bin/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
+	.venv-pin/bin/pip install --quiet --disable-pip-version-check -r requirements-dev.txt || { rm -rf .venv-pin; exit 1; }
 	{ head -2 constraints.txt; .venv-pin/bin/pip freeze --exclude-editable; } > constraints.txt.new
 	mv constraints.txt.new constraints.txt && rm -rf .venv-pin

@@ -205,7 +205,11 @@ def run(args) -> int:
             if not processes["controller"].running():
                 failure = f"blfanbg_controller exited with status {processes['controller'].returncode} during the run"
                 break
-            # a recorder that dies does not stop the run: recording must never stall control
+            if "recorder" in processes and not processes["recorder"].running():
+                # A failing disk does not end the recorder (it drops, reports and exits 1 at the end), so this
+                # is a crash; both nodes may be waiting for it as a listener (timing.listeners), so stop.
+                failure = f"the recorder exited with status {processes['recorder'].returncode} during the run"
+                break
             time.sleep(0.05)
     except KeyboardInterrupt:
         interrupted = True
@@ -228,8 +232,15 @@ def run(args) -> int:
         if name != "recorder" and failure is None and not interrupted and rc not in (0, -signal.SIGINT):
             failure = f"{name} exited with status {rc}"
     record_failure = None
-    if codes.get("recorder") not in (None, 0, -signal.SIGINT):
+    if failure is None and codes.get("recorder") not in (None, 0, -signal.SIGINT):
         record_failure = f"recording to {record} failed: the recorder exited with status {codes['recorder']}"
+
+    def report_record_failure() -> None:
+        print(f"blfanbg bringup: error: {record_failure}", file=sys.stderr)
+        tail = processes["recorder"].log_tail()
+        if tail:
+            print(f"--- recorder log (last lines) ---\n{tail}", file=sys.stderr, end="")
+
     if failure:
         print(f"blfanbg bringup: error: {failure}", file=sys.stderr)
         for name, proc in processes.items():
@@ -242,8 +253,10 @@ def run(args) -> int:
         result = merge_series(load_series(sim_series), load_series(controller_series), scenario.name)
     except SeriesError as exc:
         print(f"blfanbg bringup: error: {exc}", file=sys.stderr)
+        if record_failure:
+            report_record_failure()
         print(f"(node logs kept in {workdir})", file=sys.stderr)
-        return 1
+        return 130 if interrupted else 1
     c = scenario.controller
     metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
     print(format_table(metrics))
@@ -258,12 +271,9 @@ def run(args) -> int:
         with open(args.json, "w", encoding="utf-8") as stream:
             json.dump(metrics.as_dict(), stream, indent=2)
     if record_failure:  # the run itself completed (the table above); its bag did not
-        print(f"blfanbg bringup: error: {record_failure}", file=sys.stderr)
-        tail = processes["recorder"].log_tail()
-        if tail:
-            print(f"--- recorder log (last lines) ---\n{tail}", file=sys.stderr, end="")
+        report_record_failure()
         print(f"(node logs kept in {workdir})", file=sys.stderr)
-        return 1
+        return 130 if interrupted else 1
     if record:
         print(f"recorded to {record}")
     shutil.rmtree(workdir, ignore_errors=True)

@@ -13,8 +13,10 @@ round(t_stamp / dt).  Joint states are matched by joint *name* (any order is
 remapped); a message that lacks a joint, has position/velocity arrays of the
 wrong length or a non-finite value is dropped with a throttled warning, and a
 non-finite torque is never published.  A repeated stamp, or one earlier than
-the last within a run, is dropped (``stale_stamp``); a stamp of step 0 after
-a later one (a new simulator) resets the controller's state.
+the last, is dropped (``stale_stamp``); a stamp of step 0 after a later one
+starts a new run (the controller's state reset) only once the simulator has
+left; an unbroken stream of old stamps for ``stamp_rebase_timeout`` is
+followed again (a new run if it began at step 0).
 
 Lockstep re-send: every command names the state it answers,
 ``layout.dim[0].label = "step:<k>"`` (ros2_control's forward command
@@ -69,7 +71,7 @@ from .controllers import Controller
 from .ros_params import ParameterGuard, declare_schema_parameters, parameter_overrides
 from .ros_runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, step_of_stamp
 from .run_series import CONTROLLER_COLUMNS, SeriesBuffer
-from .schema import ParameterError
+from .schema import ParameterError, check_output_file
 from .simulation import ControllerRunner
 
 NODE_NAME = "blfanbg_controller"
@@ -145,6 +147,7 @@ class ControllerNode(Node):
                         for name in (topics.REFERENCE, topics.BOUNDS_LOWER, topics.BOUNDS_UPPER, topics.ERROR,
                                      topics.GAINS, topics.NETWORK, topics.TORQUE)}
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, PUBLISHED)
+        check_output_file("output.series", self.options["output.series"])  # fail at start, not at exit
         self.series = SeriesBuffer(CONTROLLER_COLUMNS, self.n) if self.options["output.series"] else None
 
         self.index_cache: Dict[Tuple[str, ...], Tuple[int, ...]] = {}
@@ -169,6 +172,8 @@ class ControllerNode(Node):
         self.awaiting_new_run = False   # the command subscriber left during an outage: stay quiet
         self.simulator_left = False     # a poll saw no /joint_states publisher or no command subscriber
         self.stale_since: Optional[float] = None  # monotonic s of the first of the current run of stale stamps
+        self.stale_last = 0.0                     # monotonic s of the latest stale stamp
+        self.stale_first_k = 0                    # the step of the first of them
         self.new_runs = 0               # time went back to step 0 from a simulator that was new
         self.rebases = 0                # time lines followed after stamp_rebase_timeout
         self.fallback_msg = Float64MultiArray()  # labelled, so a lockstep simulator does not step on it
@@ -259,12 +264,12 @@ class ControllerNode(Node):
                 self.new_runs += 1
                 self.start_new_run(f"time went back from step {self.last_k} to 0 after the simulator left; "
                                    "a new run")
-            elif self.stale_for_too_long():
+            elif self.stale_for_too_long(k):
                 self.rebases += 1
                 lasted = time.monotonic() - self.stale_since
-                if k == 0:
-                    self.start_new_run(f"every state for {lasted:.2f} s came from step 0 on, older than step "
-                                       f"{self.last_k} (stamp_rebase_timeout); a new run")
+                if self.stale_first_k == 0:  # the stale states began at step 0: a simulator restarted
+                    self.start_new_run(f"every state for {lasted:.2f} s was older than step {self.last_k}, from "
+                                       f"step 0 on (stamp_rebase_timeout); a new run")
                 else:
                     self.get_logger().error(f"{topics.JOINT_STATES}: every state for {lasted:.2f} s was older than "
                                             f"step {self.last_k} (a stray future stamp?); following the states' "
@@ -340,12 +345,17 @@ class ControllerNode(Node):
         self.command_matched = False  # a new simulator: hold the first command until it is matched
         self.flush_timer.reset()
 
-    def stale_for_too_long(self) -> bool:
-        """True once stale stamps alone have arrived for stamp_rebase_timeout s (0: never)."""
+    def stale_for_too_long(self, k: int) -> bool:
+        """True once an unbroken stream of stale stamps has lasted stamp_rebase_timeout s (0: never).
+
+        Unbroken: no gap between two stale states longer than half the timeout, so
+        two stray messages far apart never add up to a re-base.
+        """
         now = time.monotonic()
-        if self.stale_since is None:
-            self.stale_since = now
         timeout = self.options["stamp_rebase_timeout"]
+        if self.stale_since is None or now - self.stale_last > 0.5 * timeout:
+            self.stale_since, self.stale_first_k = now, k
+        self.stale_last = now
         return timeout > 0 and now - self.stale_since >= timeout
 
     def watch_simulator(self) -> None:
@@ -425,7 +435,8 @@ class ControllerNode(Node):
             self.command_matched = True
             self.flush_timer.cancel()
             if self.pending_outputs is not None:
-                self.publish_outputs(*self.pending_outputs)
+                if self.diagnostic_topics:  # it may have been switched off meanwhile
+                    self.publish_outputs(*self.pending_outputs)
                 self.pending_outputs = None
             self.command_msg.data = self.pending_command
             self.pending_command = None

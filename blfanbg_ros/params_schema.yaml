@@ -849,8 +849,6 @@ output.series:
   nodes: [sim, controller]
   scope: node
   read_only: true
-  validation:
-    file_in_writable_dir_or_empty<>: []
 
 output.diagnostic_topics:
   type: bool

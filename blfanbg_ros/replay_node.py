@@ -163,18 +163,25 @@ class ReplayNode(Node):
             if not self.loop or should_stop() or not rclpy.ok():
                 break
         if self.wait_acked > 0 and rclpy.ok() and not should_stop():
-            self.wait_for_acks(self.wait_acked)
+            self.wait_for_acks(self.wait_acked, should_stop)
         return total
 
-    def wait_for_acks(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` s in all until every reliable publisher's samples are acknowledged."""
+    def wait_for_acks(self, timeout: float, should_stop=lambda: False) -> bool:
+        """Wait up to ``timeout`` s in all until every reliable publisher's samples are acknowledged.
+
+        In 0.1 s slices, so a signal (``should_stop``, Ctrl-C) ends the wait at once.
+        """
         deadline = time.monotonic() + timeout
         pubs = list(self.pubs.items()) + ([(T.CLOCK, self.clock_pub)] if self.clock_pub else [])
         late = []
         for name, pub in pubs:
-            left = max(0.0, deadline - time.monotonic())
-            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                late.append(name)
+            while True:
+                left = deadline - time.monotonic()
+                if pub.wait_for_all_acked(Duration(nanoseconds=int(max(0.0, min(0.1, left)) * 1e9))):
+                    break
+                if left <= 0.1 or should_stop() or not rclpy.ok():
+                    late.append(name)
+                    break
         if late:
             self.get_logger().warn(f"replay: {', '.join(late)}: not every subscriber acknowledged the last "
                                    f"messages within {timeout:g} s")

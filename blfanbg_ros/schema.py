@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -200,14 +201,6 @@ def _check_rule(p: ParamDef, rule: str, args: Tuple[Any, ...], value: Any, n_joi
             fail(f"has {size} elements", f"must have two per joint ({2 * n_joints})")
         if rule == "size_multiple_of_joints<>" and (size == 0 or size % n_joints):
             fail(f"has {size} elements", f"must be a non-zero multiple of the joint count ({n_joints})")
-    elif rule == "file_in_writable_dir_or_empty<>":
-        # Checked at start-up so a run's values are not lost to an unwritable path at exit.
-        if value:
-            parent = os.path.dirname(os.path.abspath(value))
-            if not os.path.isdir(parent):
-                fail(f"directory {parent} does not exist", "must be empty or a file in an existing, writable directory")
-            if not os.access(parent, os.W_OK | os.X_OK):
-                fail(f"directory {parent} is not writable", "must be empty or a file in an existing, writable directory")
     elif rule.startswith("element_"):
         checks = {
             "element_gt<>": (lambda v: v > args[0], lambda: f"must be > {args[0]}"),
@@ -370,13 +363,28 @@ def _flatten(prefix: str, tree: Any, out: Dict[str, Any]) -> None:
         out[prefix] = tree
 
 
+class _RclLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading numbers as rcl's params-file parser does.
+
+    PyYAML follows YAML 1.1, where ``1e3`` (no dot) is a string; rcl reads it
+    with strtod, as a double.  One extra implicit float resolver makes the
+    offline tools see the same types the nodes get.
+    """
+
+
+_RclLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
 def read_yaml_file(path: str) -> Any:
     """The parsed YAML document; a missing file or malformed YAML is a one-line ConfigFileError."""
     if not os.path.exists(path):
         raise ConfigFileError(f"{path}: no such file")
     try:
         with open(path, "r", encoding="utf-8") as stream:
-            return yaml.safe_load(stream)
+            return yaml.load(stream, Loader=_RclLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -386,10 +394,32 @@ def read_yaml_file(path: str) -> Any:
         raise ConfigFileError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
 
 
+def check_output_file(name: str, path: str) -> None:
+    """A node's output file (``output.series``) must be creatable: checked at start-up, not found out at exit.
+
+    Only the nodes call this; the offline tools validate node options without writing them.
+    A probe file is created and removed, so a read-only filesystem is caught even as root.
+    """
+    if not path:
+        return
+    parent = os.path.dirname(os.path.abspath(path))
+    rule = "must be empty or a file in an existing, writable directory"
+    if not os.path.isdir(parent):
+        raise ParameterError(f"{name}: directory {parent} does not exist, rule: {rule}")
+    try:
+        import tempfile
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=".blfanbg_write_test_"):
+            pass
+    except OSError as exc:
+        raise ParameterError(f"{name}: directory {parent} is not writable ({exc.strerror}), rule: {rule}") from None
+
+
 def check_uniform_arrays(path: str, doc: Any) -> None:
     """rcl's rule for params files: an array holds one type, so ``[20.0, 20]`` is refused.
 
     rcl says only "Sequence should be of same type ... at line_num N"; this names the parameter.
+    Only the integer/double mix is reported here (the common slip); any other mix is left to rcl,
+    whose typing of strings and booleans differs in details from YAML's.
     """
     if not isinstance(doc, dict):
         return
@@ -404,11 +434,10 @@ def check_uniform_arrays(path: str, doc: Any) -> None:
             kinds = {"bool" if isinstance(v, bool) else "integer" if isinstance(v, int) else
                      "double" if isinstance(v, float) else "string" if isinstance(v, str) else type(v).__name__
                      for v in value}
-            if len(kinds) > 1:
-                hint = " (write every double with a decimal point, 20.0 not 20)" if kinds == {"integer", "double"} \
-                    else ""
-                raise ConfigFileError(f"{path}: {str(key).strip('/')}: {name}: {value!r} mixes "
-                                      f"{' and '.join(sorted(kinds))}, rule: an array holds one type{hint}")
+            if kinds == {"integer", "double"}:
+                raise ConfigFileError(f"{path}: {str(key).strip('/')}: {name}: {value!r} mixes double and "
+                                      "integer, rule: an array holds one type (write every double with a decimal "
+                                      "point, 20.0 not 20)")
 
 
 def read_params_file(path: str) -> Dict[str, Dict[str, Any]]:

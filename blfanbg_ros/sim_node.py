@@ -71,7 +71,7 @@ from .plant import plant_from_params
 from .ros_params import ParameterGuard, declare_schema_parameters
 from .ros_runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, stamp_of_step
 from .run_series import SIM_COLUMNS, SeriesBuffer
-from .schema import ParameterError
+from .schema import ParameterError, check_output_file
 from .simulation import PlantRunner
 
 NODE_NAME = "blfanbg_sim"
@@ -128,6 +128,7 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, PUBLISHED)
         self.clock_msg = ClockMsg()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, PUBLISHED)
+        check_output_file("output.series", self.options["output.series"])  # fail at start, not at exit
         self.series = SeriesBuffer(SIM_COLUMNS, self.n) if self.options["output.series"] else None
 
         # run state

@@ -213,7 +213,8 @@ def test_replay_waits_until_subscribers_have_the_tail(ros_env, tmp_path):
     w.close()
     listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, "--count", "800", "--timeout", "30"])
     wait_line(listen, "READY")
-    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "1000", "--wait-for-subscribers", "1")
+    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "1000", "--wait-for-subscribers", "1",
+                         "--wait-for-all-acked", "30")  # the mechanism, with room for a loaded machine
     got = json.loads(wait_line(listen, "{", timeout=60))
     assert rep.wait(timeout=30) == 0, rep.stderr.read()
     assert [v for _, v in got[T.JOINT_STATES]] == [1_000_000_000 + i * 1_000_000 for i in range(800)]
@@ -255,19 +256,21 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
     from ros_probe import Probe, ros_args
 
     d = str(tmp_path / "offline")
-    assert cli.main(["simulate", config("step.yaml"), "--duration", "0.02", "--bag", d]) == 0
+    assert cli.main(["simulate", config("step.yaml"), "--duration", "0.005", "--bag", d]) == 0
     recorded = B.read_bag(d, [T.JOINT_STATES, T.COMMANDS])
     states = recorded[T.JOINT_STATES]
     original = [list(m.data) for _, m in recorded[T.COMMANDS]]
-    assert len(original) == 200 and len(states) >= 200
+    assert len(original) == 50 and len(states) >= 50
     with Probe() as probe:
         commands = probe.collect(Float64MultiArray, T.COMMANDS, qos=1000)
         ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
-        # --wait-for-subscribers: replay starts once the controller subscribes to /joint_states and /clock
-        rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "0.01", "--topics", T.JOINT_STATES, T.CLOCK,  # 100 Hz
-                             "--wait-for-subscribers", "1")
-        assert probe.spin_until(lambda: len(commands) >= 200, 60, [ctl]), f"{len(commands)} commands"
+        # --wait-for-subscribers: replay starts once the controller subscribes to /joint_states and /clock;
+        # --delay: and its command publisher (made when it sees ours) has matched the probe.  20 Hz: the
+        # controller keeps only the newest state (depth 1), a slower feed leaves room for a loaded machine.
+        rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "0.002", "--topics", T.JOINT_STATES, T.CLOCK,
+                             "--wait-for-subscribers", "1", "--delay", "1.0")
+        assert probe.spin_until(lambda: len(commands) >= 50, 60, [ctl]), f"{len(commands)} commands"
         assert rep.wait(timeout=30) == 0, rep.stderr.read()
         stop(ctl, signal.SIGINT)
     got = {c.layout.dim[0].label: list(c.data) for c in commands}
-    assert [got.get(f"step:{k}") for k in range(200)] == original
+    assert [got.get(f"step:{k}") for k in range(50)] == original

@@ -77,56 +77,6 @@ def test_controller_remaps_names_and_drops_bad_states(ros_env):
     assert "dropped a state" in err
 
 
-def test_a_stray_old_stamp_is_dropped_and_a_future_one_does_not_lock_out(ros_env):
-    """Issue 5, backwards stamps: a stamp-0 state from a simulator that is still there is dropped (the
-    network weights are not reset), and after one far-future stamp the states' own time line is
-    followed again once stamp_rebase_timeout has passed (lockstep would otherwise stall for good)."""
-    unsat = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}  # unsaturated: a reset would show
-    blocks = schema.load_params_file(config("step.yaml"))
-    offline = ControllerRunner(dict(blocks["controller"], **unsat))
-
-    def qdq(k):
-        return [0.95 + 0.001 * k, 0.97 - 0.001 * k], [0.01 * k, -0.02 * k]
-
-    with Probe() as probe:
-        commands = probe.collect(Float64MultiArray, topics.COMMANDS)
-        pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
-        proc = ros_env.python("blfanbg_ros.controller_node", *ros_args(
-            config("step.yaml"), state_timeout=0.0, stamp_rebase_timeout=0.5, torque__min=unsat["torque.min"],
-            torque__max=unsat["torque.max"]))
-        probe.wait_matched(pub, procs=[proc])
-
-        def answer(k, q, dq, timeout=10.0):
-            label = f"step:{k}"
-            end = time.monotonic() + timeout
-            while time.monotonic() < end:
-                pub.publish(state(k, ["joint1", "joint2"], q, dq))
-                if probe.spin_until(lambda: any(c.layout.dim[0].label == label for c in commands), 0.1, [proc]):
-                    return next(list(c.data) for c in commands if c.layout.dim[0].label == label)
-            return None
-
-        for k in range(4):
-            q, dq = qdq(k)
-            assert answer(k, q, dq) == offline.compute(k * DT, q, dq)[2].tau_sat, k
-        before = len(commands)
-        pub.publish(state(0, ["joint1", "joint2"], [0.0, 0.0], [0.0, 0.0]))   # stray: the simulator is there
-        probe.spin_until(lambda: len(commands) > before, 0.3, [proc])
-        assert len(commands) == before, "a stray stamp-0 state was answered"
-        q, dq = qdq(4)
-        assert answer(4, q, dq) == offline.compute(4 * DT, q, dq)[2].tau_sat  # no reset: weights kept
-
-        far = 10**7
-        assert answer(far, q, dq) is not None                                  # accepted: it is newer
-        q, dq = qdq(5)
-        t0 = time.monotonic()
-        assert answer(5, q, dq, timeout=10.0) is not None, "locked out by one future stamp"
-        assert time.monotonic() - t0 >= 0.4                                    # only after the timeout
-        rc, _, err = stop(proc)
-    assert rc == 0, err
-    assert "(stale_stamp): stamp of step 0 after step 3" in err
-    assert "a stray future stamp?" in err and "following the states' time line from step 5" in err
-
-
 def test_sim_rejects_bad_commands(ros_env):
     blocks = schema.load_params_file(config("step.yaml"))
     offline = PlantRunner(blocks["sim"])

@@ -185,6 +185,14 @@ def test_unreadable_params_file_is_one_line_not_a_traceback(ros_env, tmp_path, m
     assert len(lines) == 1 and expected in lines[0] and str(path) in lines[0], err
 
 
+@pytest.mark.parametrize("module", ["blfanbg_ros.controller_node", "blfanbg_ros.sim_node"])
+def test_an_output_file_that_cannot_be_written_is_refused_at_start(ros_env, module):
+    proc = ros_env.python(module, *ros_args(config("step.yaml"), output__series="/nonexistent_blfanbg_dir/x.npz"))
+    rc, _, err = wait_exit(proc, timeout=60)
+    assert rc == 2, err
+    assert "output.series: directory /nonexistent_blfanbg_dir does not exist" in err and "Traceback" not in err
+
+
 def test_bad_node_only_value_exits(ros_env):
     proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml"), timing__mode="fast"))
     rc, _, err = wait_exit(proc, timeout=60)

@@ -127,6 +127,44 @@ def test_bad_joint_states_are_counted_per_kind(ros_env):
     assert "dropped a state (non_finite)" in err and "dropped a state (stale_stamp)" in err
 
 
+def test_a_stray_old_stamp_is_dropped_and_a_future_one_does_not_lock_out(ros_env):
+    """Issue 5, backwards stamps: a stamp-0 state from a simulator that is still there is dropped (the
+    network weights are not reset), and after one far-future stamp the states' own time line is
+    followed again once stamp_rebase_timeout has passed (lockstep would otherwise stall for good)."""
+    unsat = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}  # unsaturated: a reset would show
+    offline = ControllerRunner(dict(controller_block(), **unsat))
+
+    def qdq(k):
+        return [0.95 + 0.001 * k, 0.97 - 0.001 * k], [0.01 * k, -0.02 * k]
+
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=0.0, stamp_rebase_timeout=0.5, torque__min=unsat["torque.min"],
+                    torque__max=unsat["torque.max"])
+        for k in range(4):
+            q, dq = qdq(k)
+            assert list(h.send(state(k, J, q, dq)).data) == offline.compute(k * DT, q, dq)[2].tau_sat, k
+        h.send(state(0, J, [0.0, 0.0], [0.0, 0.0]), expect=False)  # stray: the simulator (we) is still there
+        h.wait_status("blfanbg_controller: input", lambda s: values(s).get("stale_stamp") == "1")
+        assert len(h.commands) == 4                                  # the controller saw it and sent nothing
+        q, dq = qdq(4)
+        assert list(h.send(state(4, J, q, dq)).data) == offline.compute(4 * DT, q, dq)[2].tau_sat  # not reset
+
+        h.send(state(10**7, J, q, dq))                               # accepted: it is newer
+        q, dq = qdq(5)
+        before, t0 = len(h.commands), time.monotonic()
+        while len(h.commands) == before and time.monotonic() - t0 < 10.0:  # the simulator re-sending its state
+            h.pub.publish(state(5, J, q, dq))
+            probe.spin_until(lambda: len(h.commands) > before, 0.1, [h.proc])
+        assert len(h.commands) > before, "locked out by one future stamp"
+        assert h.commands[-1].layout.dim[0].label == "step:5"
+        assert time.monotonic() - t0 >= 0.4                          # only after the timeout
+        h.wait_status("blfanbg_controller: control", lambda s: values(s).get("stamp_rebases") == "1")
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "(stale_stamp): stamp of step 0 after step 3" in err
+    assert "a stray future stamp?" in err and "following the states' time line from step 5" in err
+
+
 def test_start_outside_the_bounds_and_breach_are_reported(ros_env):
     block = controller_block()
     with Probe() as probe:

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from blfanbg_ros import schema
-from blfanbg_ros.schema import ConfigFileError, ParameterError, load_params_file, validate_block, validate_params
+from blfanbg_ros.schema import ConfigFileError, ParameterError, load_params_file, validate_params
 from blfanbg_ros.simulation import load_scenario
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -60,12 +60,10 @@ def test_paper_values_in_configs():
     ("sim", "drive.reading", "sideways", "drive.reading: value is 'sideways', rule one_of<>"),
     ("sim", "friction.viscous", [float("nan"), 1.0], "friction.viscous: element 0 is nan, rule finite"),
     ("controller", "gains.surface1.zeta", "0.5", "gains.surface1.zeta: expected double_array, got string '0.5'"),
-    ("sim", "output.series", "/nonexistent_blfanbg_dir/run.npz",
-     "output.series: directory /nonexistent_blfanbg_dir does not exist, rule file_in_writable_dir_or_empty<>"),
 ])
 def test_bad_values_name_parameter_and_rule(node, name, value, needle):
     with pytest.raises(ParameterError) as exc:
-        validate_block(node, {name: value})
+        validate_params(node, {name: value})
     assert needle in str(exc.value)
     assert isinstance(exc.value, ValueError)
 
@@ -109,6 +107,26 @@ def test_bad_files_give_one_line_errors(tmp_path):
         load_params_file(write(tmp_path, "blfanbg_sim:\n  ros__parameters: 5\n"))
     with pytest.raises(ConfigFileError, match=r"blfanbg_controller: pd.kp: \[5.0, 5\] mixes double and integer"):
         load_params_file(write(tmp_path, "blfanbg_controller:\n  ros__parameters:\n    pd:\n      kp: [5.0, 5]\n"))
+
+
+def test_numbers_are_read_as_rcl_reads_them(tmp_path):
+    """1e3 is a double for rcl (strtod) but a string for YAML 1.1; the offline tools read it as rcl does."""
+    path = write(tmp_path, "blfanbg_sim:\n  ros__parameters:\n    torque:\n      max: [2e1, 20.0]\n"
+                           "      min: [-2.0e1, -20.0]\n")
+    sim = load_params_file(path)["sim"]
+    assert sim["torque.max"] == [20.0, 20.0] and sim["torque.min"] == [-20.0, -20.0]
+    assert all(type(v) is float for v in sim["torque.max"])
+
+
+def test_output_file_must_be_creatable(tmp_path):
+    """Checked by the nodes at start-up only (the offline tools never write it): validate_params accepts it."""
+    assert validate_params("sim", {"output.series": "/nonexistent_blfanbg_dir/run.npz"})  # offline: ignored
+    with pytest.raises(ParameterError, match=r"output.series: directory /nonexistent_blfanbg_dir does not exist, "
+                                             r"rule: must be empty or a file in an existing, writable directory"):
+        schema.check_output_file("output.series", "/nonexistent_blfanbg_dir/run.npz")
+    schema.check_output_file("output.series", str(tmp_path / "run.npz"))  # fine
+    schema.check_output_file("output.series", "")                         # off
+    assert not list(tmp_path.iterdir())                                     # the probe file is gone
 
 
 def test_wildcard_block_and_node_block_override(tmp_path):
