@@ -165,6 +165,39 @@ def test_a_stray_old_stamp_is_dropped_and_a_future_one_does_not_lock_out(ros_env
     assert "a stray future stamp?" in err and "following the states' time line from step 5" in err
 
 
+def test_a_restart_the_poll_missed_is_a_new_run_after_the_rebase_timeout(ros_env):
+    """States that start again at step 0 from a publisher that never left (a restart the 10 Hz poll did not
+    see): after stamp_rebase_timeout of them the controller starts a new run, with a fresh state."""
+    unsat = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
+    block = dict(controller_block(), **unsat)
+    first = ControllerRunner(block)
+
+    def qdq(k):
+        return [0.95 + 0.001 * k, 0.97 - 0.001 * k], [0.01 * k, -0.02 * k]
+
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=0.0, stamp_rebase_timeout=0.5, torque__min=unsat["torque.min"],
+                    torque__max=unsat["torque.max"])
+        for k in range(100, 104):                                   # the first run, at steps 100..103
+            q, dq = qdq(k)
+            assert list(h.send(state(k, J, q, dq)).data) == first.compute(k * DT, q, dq)[2].tau_sat
+        before, t0, k = len(h.commands), time.monotonic(), 0
+        while len(h.commands) == before and time.monotonic() - t0 < 10.0:  # the new run: 0, 1, 2, ...
+            q, dq = qdq(k)
+            h.pub.publish(state(k, J, q, dq))
+            probe.spin_until(lambda: len(h.commands) > before, 0.05, [h.proc])
+            k += 1
+        assert len(h.commands) > before, "the restarted simulator was never followed"
+        answered = h.commands[-1]
+        m = int(answered.layout.dim[0].label.split(":")[1])
+        assert 0 < m < 100 and time.monotonic() - t0 >= 0.4
+        q, dq = qdq(m)
+        assert list(answered.data) == ControllerRunner(block).compute(m * DT, q, dq)[2].tau_sat  # a fresh state
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "from step 0 on (stamp_rebase_timeout); a new run" in err
+
+
 def test_start_outside_the_bounds_and_breach_are_reported(ros_env):
     block = controller_block()
     with Probe() as probe:
