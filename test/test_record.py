@@ -262,13 +262,19 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
     original = [list(m.data) for _, m in recorded[T.COMMANDS]]
     assert len(original) == 50 and len(states) >= 50
     with Probe() as probe:
+        from sensor_msgs.msg import JointState
         commands = probe.collect(Float64MultiArray, T.COMMANDS, qos=1000)
         ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
-        # --wait-for-subscribers: replay starts once the controller subscribes to /joint_states and /clock;
-        # --delay: and its command publisher (made when it sees ours) has matched the probe.  20 Hz: the
-        # controller keeps only the newest state (depth 1), a slower feed leaves room for a loaded machine.
+        # The controller advertises its commands once it sees a /joint_states publisher: show it one (silent)
+        # and wait until our command subscription has matched, so no answer is lost to discovery under load.
+        placeholder = probe.node.create_publisher(JointState, T.JOINT_STATES, 10)
+        subscription = next(s for s in probe.node.subscriptions if s.topic_name == T.COMMANDS)
+        assert probe.spin_until(lambda: subscription.get_publisher_count() > 0, 60, [ctl]), "no command publisher"
+        probe.node.destroy_publisher(placeholder)
+        # --wait-for-subscribers: replay starts once the controller subscribes to /joint_states and /clock.
+        # 20 Hz: the controller keeps only the newest state (depth 1); a slow feed leaves room for a loaded machine.
         rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "0.002", "--topics", T.JOINT_STATES, T.CLOCK,
-                             "--wait-for-subscribers", "1", "--delay", "1.0")
+                             "--wait-for-subscribers", "1", "--delay", "0.5")
         assert probe.spin_until(lambda: len(commands) >= 50, 60, [ctl]), f"{len(commands)} commands"
         assert rep.wait(timeout=30) == 0, rep.stderr.read()
         stop(ctl, signal.SIGINT)
