@@ -631,6 +631,14 @@ def _qos():
                           durability=DurabilityPolicy.VOLATILE)
 
 
+def _shutdown_executor(executor) -> None:
+    try:
+        from .ros_runtime import shutdown_executor
+    except ImportError:
+        return
+    shutdown_executor(executor)
+
+
 def _executor(kind: str):
     try:
         from .ros_runtime import make_executor
@@ -769,6 +777,9 @@ def child_main(argv: Optional[List[str]] = None) -> int:
                 executor.remove_node(n)
             except Exception:  # noqa: BLE001 - best effort at shutdown
                 pass
+        _shutdown_executor(executor)
+        executor = None
+        for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()
 
@@ -814,6 +825,10 @@ def _lockstep_child(a) -> int:
                     node.close()
                 except Exception:  # noqa: BLE001
                     pass
+        _shutdown_executor(executor)
+        executor = None
+        for node in (sim, ctl):
+            if node is not None:
                 node.destroy_node()
         rclpy.try_shutdown()
 

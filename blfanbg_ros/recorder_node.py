@@ -273,7 +273,7 @@ def main(args=None) -> int:
     """Exit status: 0, 2 for a start-up error (one line), 1 if the bag could not be written in full."""
     import sys
 
-    from .ros_runtime import check_params_files, rcl_error_line
+    from .ros_runtime import check_params_files, rcl_error_line, shutdown_executor
     from .schema import ConfigFileError, ParameterError
     try:
         check_params_files(sys.argv if args is None else args)
@@ -288,7 +288,7 @@ def main(args=None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = None
+    node = executor = None
     exit_code = 0
     try:
         try:
@@ -315,6 +315,9 @@ def main(args=None) -> int:
             except Exception as exc:  # noqa: BLE001 - report, and still destroy the node and shut down
                 node.get_logger().error(f"closing the bag failed: {exc}")
                 exit_code = 1
+        shutdown_executor(executor)
+        executor = None
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return exit_code

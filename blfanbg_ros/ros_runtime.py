@@ -47,6 +47,23 @@ def make_executor(kind: str):
     return SingleThreadedExecutor()
 
 
+def shutdown_executor(executor) -> None:
+    """Shut an executor down while the context and its nodes still exist.
+
+    rclpy 7.1's EventsExecutor keeps its entities' event handlers entered until
+    it is torn down; torn down only by garbage collection after
+    ``rclpy.try_shutdown()``, it touched freed handles and segfaulted at exit
+    (seen once in ~470 node runs: ``event_handler.__exit__`` in the crash
+    report).  Call this after ``remove_node`` and before ``destroy_node``.
+    """
+    if executor is None:
+        return
+    try:
+        executor.shutdown(timeout_sec=1.0)
+    except Exception:  # noqa: BLE001 - already shut down, or the context is gone
+        pass
+
+
 class StopSignal:
     """SIGINT / SIGTERM as a flag the spin loop checks, instead of a shut-down context.
 
@@ -112,7 +129,7 @@ def run_node(node_class, node_name: str, args=None) -> int:
         print(f"{node_name}: error: {rcl_error_line(exc)}", file=sys.stderr)
         return 2
     stop = StopSignal().install()
-    node = None
+    node = executor = None
     exit_code = 0
     try:
         node = node_class()
@@ -132,6 +149,9 @@ def run_node(node_class, node_name: str, args=None) -> int:
             except Exception as exc:  # noqa: BLE001 - a failed close must not skip destroy and shutdown
                 node.get_logger().error(f"closing failed: {exc}")
                 exit_code = exit_code or 1
+        shutdown_executor(executor)
+        executor = None  # collected now, while the context is valid
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     if exit_code:
