@@ -881,7 +881,7 @@ stamp_rebase_timeout:
   type: double
   default_value: 1.0
   unit: s
-  description: "Wall time during which every /joint_states is older than the last accepted one (a stray future stamp, or a simulator restart the controller did not see) after which the controller follows the new time line: from step 0 as a new run (its state reset), from a later step keeping its state. A single old stamp is only dropped (stale_stamp); 0 never re-bases."
+  description: "Wall time of an unbroken stream of /joint_states older than the last accepted one (no gap over half this time; a stray future stamp, or a simulator restart the controller did not see) after which the controller follows the states' time line: a stream that began at step 0 as a new run (its state reset), otherwise keeping its state. A single old stamp is only dropped (stale_stamp); 0 never re-bases."
   nodes: [controller]
   scope: node
   validation:

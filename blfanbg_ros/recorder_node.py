@@ -271,15 +271,9 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     """Exit status: 0, 2 for a start-up error (one line), 1 if the bag could not be written in full."""
-    import sys
-
-    from .ros_runtime import check_params_files, rcl_error_line, shutdown_executor
+    from .ros_runtime import init_rclpy, shutdown_executor
     from .schema import ConfigFileError, ParameterError
-    try:
-        check_params_files(sys.argv if args is None else args)
-        rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    except (ConfigFileError, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
-        print(f"{NODE_NAME}: error: {rcl_error_line(exc)}", file=sys.stderr)
+    if not init_rclpy(NODE_NAME, args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
         return 2
     stop = threading.Event()
 

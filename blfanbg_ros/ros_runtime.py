@@ -52,9 +52,11 @@ def shutdown_executor(executor) -> None:
 
     rclpy 7.1's EventsExecutor keeps its entities' event handlers entered until
     it is torn down; torn down only by garbage collection after
-    ``rclpy.try_shutdown()``, it touched freed handles and segfaulted at exit
-    (seen once in ~470 node runs: ``event_handler.__exit__`` in the crash
-    report).  Call this after ``remove_node`` and before ``destroy_node``.
+    ``rclpy.try_shutdown()``, it once segfaulted at exit in
+    ``event_handler.__exit__``.  Call this after ``remove_node`` and before
+    ``destroy_node``.  It does not cure every teardown crash after a SIGKILLed
+    peer (one was seen later inside ``Node.destroy_node``; docs/safety.md,
+    "Known problems").
     """
     if executor is None:
         return
@@ -120,13 +122,9 @@ def run_node(node_class, node_name: str, args=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from .schema import ConfigFileError, ParameterError
+    from .schema import ParameterError
 
-    try:
-        check_params_files(sys.argv if args is None else args)
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except (ConfigFileError, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
-        print(f"{node_name}: error: {rcl_error_line(exc)}", file=sys.stderr)
+    if not init_rclpy(node_name, args, signal_handler_options=SignalHandlerOptions.NO):
         return 2
     stop = StopSignal().install()
     node = executor = None
@@ -157,6 +155,22 @@ def run_node(node_class, node_name: str, args=None) -> int:
     if exit_code:
         return exit_code
     return node.exit_code if node is not None else 0
+
+
+def init_rclpy(node_name: str, args=None, **init_kwargs) -> bool:
+    """``rclpy.init`` after :func:`check_params_files`; False (and one line on stderr) if either refuses."""
+    import sys
+
+    import rclpy
+
+    from .schema import ConfigFileError
+    try:
+        check_params_files(sys.argv if args is None else args)
+        rclpy.init(args=args, **init_kwargs)
+    except (ConfigFileError, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
+        print(f"{node_name}: error: {rcl_error_line(exc)}", file=sys.stderr)
+        return False
+    return True
 
 
 def check_params_files(argv: Sequence[str]) -> None:

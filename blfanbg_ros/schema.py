@@ -431,10 +431,9 @@ def check_uniform_arrays(path: str, doc: Any) -> None:
         for name, value in flat.items():
             if not isinstance(value, list):
                 continue
-            kinds = {"bool" if isinstance(v, bool) else "integer" if isinstance(v, int) else
-                     "double" if isinstance(v, float) else "string" if isinstance(v, str) else type(v).__name__
-                     for v in value}
-            if kinds == {"integer", "double"}:
+            integers = any(isinstance(v, int) and not isinstance(v, bool) for v in value)
+            if integers and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value) \
+                    and any(isinstance(v, float) for v in value):
                 raise ConfigFileError(f"{path}: {str(key).strip('/')}: {name}: {value!r} mixes double and "
                                       "integer, rule: an array holds one type (write every double with a decimal "
                                       "point, 20.0 not 20)")
