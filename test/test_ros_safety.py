@@ -127,15 +127,20 @@ def test_bad_joint_states_are_counted_per_kind(ros_env):
     assert "dropped a state (non_finite)" in err and "dropped a state (stale_stamp)" in err
 
 
+UNSATURATED = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}  # N*m: a controller reset would show
+
+
+def qdq(k):
+    """A state near the step's target for step k (rad, rad/s), different at every step."""
+    return [0.95 + 0.001 * k, 0.97 - 0.001 * k], [0.01 * k, -0.02 * k]
+
+
 def test_a_stray_old_stamp_is_dropped_and_a_future_one_does_not_lock_out(ros_env):
     """Issue 5, backwards stamps: a stamp-0 state from a simulator that is still there is dropped (the
     network weights are not reset), and after one far-future stamp the states' own time line is
     followed again once stamp_rebase_timeout has passed (lockstep would otherwise stall for good)."""
-    unsat = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}  # unsaturated: a reset would show
+    unsat = UNSATURATED
     offline = ControllerRunner(dict(controller_block(), **unsat))
-
-    def qdq(k):
-        return [0.95 + 0.001 * k, 0.97 - 0.001 * k], [0.01 * k, -0.02 * k]
 
     with Probe() as probe:
         h = Harness(ros_env, probe, state_timeout=0.0, stamp_rebase_timeout=0.5, torque__min=unsat["torque.min"],
@@ -168,12 +173,9 @@ def test_a_stray_old_stamp_is_dropped_and_a_future_one_does_not_lock_out(ros_env
 def test_a_restart_the_poll_missed_is_a_new_run_after_the_rebase_timeout(ros_env):
     """States that start again at step 0 from a publisher that never left (a restart the 10 Hz poll did not
     see): after stamp_rebase_timeout of them the controller starts a new run, with a fresh state."""
-    unsat = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
+    unsat = UNSATURATED
     block = dict(controller_block(), **unsat)
     first = ControllerRunner(block)
-
-    def qdq(k):
-        return [0.95 + 0.001 * k, 0.97 - 0.001 * k], [0.01 * k, -0.02 * k]
 
     with Probe() as probe:
         h = Harness(ros_env, probe, state_timeout=0.0, stamp_rebase_timeout=0.5, torque__min=unsat["torque.min"],
