@@ -1,14 +1,14 @@
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = 'blfanbg_ros'
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name],
-    package_data={package_name: ['params_schema.yaml']},
+    packages=find_packages(include=[package_name, package_name + '.*']),
+    package_data={package_name + '.core': ['params_schema.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -23,11 +23,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'blfanbg = blfanbg_ros.cli:main',
-            'sim_node = blfanbg_ros.sim_node:main',
-            'controller_node = blfanbg_ros.controller_node:main',
-            'recorder_node = blfanbg_ros.recorder_node:main',
-            'replay_node = blfanbg_ros.replay_node:main',
+            'blfanbg = blfanbg_ros.cli.main:main',
+            'sim_node = blfanbg_ros.ros.sim_node:main',
+            'controller_node = blfanbg_ros.ros.controller_node:main',
+            'recorder_node = blfanbg_ros.ros.recorder_node:main',
+            'replay_node = blfanbg_ros.ros.replay_node:main',
         ],
     },
 )

@@ -15,8 +15,8 @@ import time
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from blfanbg_ros import topics as T
-from blfanbg_ros.recorder_node import message_class
+from blfanbg_ros.core import topics as T
+from blfanbg_ros.ros.recorder_node import message_class
 
 
 def main():

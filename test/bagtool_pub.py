@@ -36,7 +36,7 @@ def main():
 
         from rclpy.executors import MultiThreadedExecutor
 
-        from blfanbg_ros.schema import read_params_file, validate_block
+        from blfanbg_ros.core.schema import read_params_file, validate_block
         raw = read_params_file(a.fake_nodes)
         ex = MultiThreadedExecutor()
         for name, key in (("blfanbg_sim", "sim"), ("blfanbg_controller", "controller")):

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 import yaml
 
-from blfanbg_ros import __version__, bag as B, topics as T
-from blfanbg_ros.metrics import run_metrics
-from blfanbg_ros.simulation import load_scenario, simulate
+from blfanbg_ros import __version__
+from blfanbg_ros import bag as B
+from blfanbg_ros.core import topics as T
+from blfanbg_ros.core.metrics import run_metrics
+from blfanbg_ros.core.simulation import load_scenario, simulate
 
 from conftest import config
 
@@ -176,7 +178,7 @@ def test_rclpy_and_mcap_ros2_decode_the_same_values(run, offline):
 
 
 def test_result_from_bag_and_report_equal_the_simulation(run, offline, tmp_path):
-    from blfanbg_ros import cli
+    from blfanbg_ros.cli import main as cli
     sc, result = run
     d, _ = offline
     r2 = B.result_from_bag(d)
@@ -305,7 +307,7 @@ def test_recover_a_truncated_bag(run, offline, tmp_path):
 
 
 def test_cli_bag_info_and_recover(offline, tmp_path, capsys):
-    from blfanbg_ros import cli
+    from blfanbg_ros.cli import main as cli
     d, meta = offline
     assert cli.main(["bag", "info", d]) == 0
     out = capsys.readouterr().out

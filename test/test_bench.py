@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from blfanbg_ros import bench
+from blfanbg_ros.bench import bench
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROW_KEYS = {"section", "name", "value", "unit", "ceiling", "ceiling_name", "ratio", "ratio_meaning", "path",
@@ -19,7 +19,7 @@ ROW_KEYS = {"section", "name", "value", "unit", "ceiling", "ceiling_name", "rati
 def quick_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     before = bench.shm_files()
-    p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli", "bench", "--quick", "--json", str(out)],
+    p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli.main", "bench", "--quick", "--json", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "\033[K" not in p.stderr  # no progress line when stderr is not a terminal
@@ -75,7 +75,7 @@ def test_quick_bench_prints_a_table_and_leaves_nothing_behind(quick_report):
         time.sleep(3.0)
         stale = {f for f in stale if os.path.exists(f)} - bench._referenced_shm()
         assert not stale or other_dds_users(), f"stale Fast DDS files left behind: {sorted(stale)}"
-    assert not [cmd for cmd in command_lines() if "blfanbg_ros.bench" in cmd and "-m" in cmd], "bench child left"
+    assert not [cmd for cmd in command_lines() if "blfanbg_ros.bench.bench" in cmd and "-m" in cmd], "bench child left"
 
 
 def other_dds_users():

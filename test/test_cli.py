@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BLFANBG = [sys.executable, "-m", "blfanbg_ros.cli"]
+BLFANBG = [sys.executable, "-m", "blfanbg_ros.cli.main"]
 
 
 def run(*args, **kwargs):

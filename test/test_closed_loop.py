@@ -6,9 +6,9 @@ import os
 import numpy as np
 import pytest
 
-from blfanbg_ros.controllers import CONTROLLERS
-from blfanbg_ros.metrics import run_metrics
-from blfanbg_ros.simulation import load_scenario, planar_chain_scenario, simulate
+from blfanbg_ros.core.controllers import CONTROLLERS
+from blfanbg_ros.core.metrics import run_metrics
+from blfanbg_ros.core.simulation import load_scenario, planar_chain_scenario, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER = ["step", "periodic", "step_table5", "periodic_table5"]

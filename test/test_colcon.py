@@ -49,7 +49,7 @@ def test_install_layout(workspace):
     for rel in ("lib/blfanbg_ros/sim_node", "lib/blfanbg_ros/controller_node", "share/blfanbg_ros/package.xml",
                 "share/blfanbg_ros/config/step.yaml", "share/blfanbg_ros/launch/bringup.launch.py",
                 "share/ament_index/resource_index/packages/blfanbg_ros",
-                f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages/blfanbg_ros/"
+                f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages/blfanbg_ros/core/"
                 "params_schema.yaml"):
         assert (prefix / rel).exists(), rel
     for name in ("sim_node", "controller_node"):

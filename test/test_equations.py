@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from blfanbg_ros import barrier, rbf
-from blfanbg_ros.gains import SurfaceGains, error_gain, rate_gain, smooth_switching_gain, switching
-from blfanbg_ros.controllers import make_controller
-from blfanbg_ros.references import BoundsSample, RefSample
-from blfanbg_ros.schema import validate_params
+from blfanbg_ros.core import barrier
+from blfanbg_ros.core import rbf
+from blfanbg_ros.core.gains import SurfaceGains, error_gain, rate_gain, smooth_switching_gain, switching
+from blfanbg_ros.core.controllers import make_controller
+from blfanbg_ros.core.references import BoundsSample, RefSample
+from blfanbg_ros.core.schema import validate_params
 
 ALPHA, BETA, DELTA, XI, ZETA, SIGMA = 1000.0, 0.5, 2000.0, 1800.0, 0.5, 0.5
 GAINS = SurfaceGains((ALPHA,), (BETA,), (DELTA,), (XI,), (ZETA,), (SIGMA,))

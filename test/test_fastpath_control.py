@@ -19,15 +19,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from blfanbg_ros.controllers import ControlOutput, Diagnostics, make_controller
-from blfanbg_ros.fastpath import two_link_dynamics
-from blfanbg_ros.fastpath_control import (SUPPORTED, FastController, fast_plant_advance, fast_rk4_two_link,
+from blfanbg_ros.core.controllers import ControlOutput, Diagnostics, make_controller
+from blfanbg_ros.core.fastpath import two_link_dynamics
+from blfanbg_ros.core.fastpath_control import (SUPPORTED, FastController, fast_plant_advance, fast_rk4_two_link,
                                           make_fast_controller, make_fast_sampler)
-from blfanbg_ros.integrator import rk4_step
-from blfanbg_ros.plant import plant_from_params
-from blfanbg_ros.references import BoundsSample, RefSample
-from blfanbg_ros.schema import validate_params
-from blfanbg_ros.simulation import ControllerRunner, PlantRunner, load_scenario
+from blfanbg_ros.core.integrator import rk4_step
+from blfanbg_ros.core.plant import plant_from_params
+from blfanbg_ros.core.references import BoundsSample, RefSample
+from blfanbg_ros.core.schema import validate_params
+from blfanbg_ros.core.simulation import ControllerRunner, PlantRunner, load_scenario
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = ["step", "periodic", "step_table5", "periodic_table5"]

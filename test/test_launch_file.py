@@ -13,7 +13,7 @@ import re
 
 from conftest import ROOT
 
-from blfanbg_ros import schema
+from blfanbg_ros.core import schema
 
 LAUNCH = os.path.join(ROOT, "launch", "bringup.launch.py")
 NODE_NAMES = {"sim_node": "blfanbg_sim", "controller_node": "blfanbg_controller", "recorder_node": "blfanbg_recorder"}
@@ -37,19 +37,19 @@ def nodes():
 
 def test_launch_nodes_are_installed_executables_with_their_own_names():
     setup = open(os.path.join(ROOT, "setup.py"), encoding="utf-8").read()
-    scripts = set(re.findall(r"'(\w+) = blfanbg_ros\.\w+:main'", setup))
+    scripts = set(re.findall(r"'(\w+) = blfanbg_ros\.[\w.]+:main'", setup))
     launched = nodes()
     assert {exe for _, exe, _, _ in launched} == {"sim_node", "controller_node", "recorder_node"}
     for package, exe, name, _ in launched:
         assert package == "blfanbg_ros" and exe in scripts, exe
         assert name == NODE_NAMES[exe]
-    from blfanbg_ros.controller_node import NODE_NAME as CONTROLLER
-    from blfanbg_ros.sim_node import NODE_NAME as SIM
+    from blfanbg_ros.ros.controller_node import NODE_NAME as CONTROLLER
+    from blfanbg_ros.ros.sim_node import NODE_NAME as SIM
     assert (NODE_NAMES["sim_node"], NODE_NAMES["controller_node"]) == (SIM, CONTROLLER)
 
 
 def test_launch_parameters_exist_for_their_node():
-    recorder = open(os.path.join(ROOT, "blfanbg_ros", "recorder_node.py"), encoding="utf-8").read()
+    recorder = open(os.path.join(ROOT, "blfanbg_ros", "ros", "recorder_node.py"), encoding="utf-8").read()
     recorder_params = set(re.findall(r'declare_parameter\("(\w+)"', recorder))
     for _, exe, _, params in nodes():
         known = recorder_params if exe == "recorder_node" else set(schema.params_for(BLOCK[exe]))

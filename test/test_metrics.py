@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from blfanbg_ros.metrics import jitter, overshoot, rise_time, run_metrics, settling_time
+from blfanbg_ros.core.metrics import jitter, overshoot, rise_time, run_metrics, settling_time
 
 
 def test_rise_time_of_a_ramp():

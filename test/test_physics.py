@@ -7,13 +7,13 @@ import pytest
 
 from conftest import config
 
-from blfanbg_ros.fastpath import dynamics_function
-from blfanbg_ros.integrator import rk4_step
-from blfanbg_ros.models import PlanarChain, TwoLinkArm, mat_vec, solve
-from blfanbg_ros.plant import Disturbances, Drive, Plant, lumped_disturbance, unexecuted_torque
-from blfanbg_ros.schema import validate_params
-from blfanbg_ros.simulation import load_scenario, scenario_from_params, simulate
-from blfanbg_ros.plant import plant_from_params
+from blfanbg_ros.core.fastpath import dynamics_function
+from blfanbg_ros.core.integrator import rk4_step
+from blfanbg_ros.core.models import PlanarChain, TwoLinkArm, mat_vec, solve
+from blfanbg_ros.core.plant import Disturbances, Drive, Plant, lumped_disturbance, unexecuted_torque
+from blfanbg_ros.core.schema import validate_params
+from blfanbg_ros.core.simulation import load_scenario, scenario_from_params, simulate
+from blfanbg_ros.core.plant import plant_from_params
 
 RNG = np.random.default_rng(1)
 

@@ -1,6 +1,6 @@
 """Recorder and replay over real DDS (separate processes, see conftest.ros_env).
 
-The recorder runs as ``python -m blfanbg_ros.recorder_node``; a helper
+The recorder runs as ``python -m blfanbg_ros.ros.recorder_node``; a helper
 process publishes known counts; signals are real (SIGINT, SIGTERM, SIGKILL).
 """
 
@@ -16,7 +16,8 @@ import time
 import numpy as np
 import pytest
 
-from blfanbg_ros import bag as B, topics as T
+from blfanbg_ros import bag as B
+from blfanbg_ros.core import topics as T
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PUB = os.path.join(HERE, "bagtool_pub.py")
@@ -31,7 +32,7 @@ def start_recorder(ros_env, out, topics=None, extra=()):
         args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in topics) + "]"]
     for kv in extra:
         args += ["-p", kv]
-    return ros_env.python("blfanbg_ros.recorder_node", *args)
+    return ros_env.python("blfanbg_ros.ros.recorder_node", *args)
 
 
 def wait_line(proc, prefix, timeout=20.0):
@@ -111,7 +112,7 @@ def test_sigkill_leaves_a_file_that_recover_makes_valid(ros_env, tmp_path):
     assert not os.path.exists(os.path.join(out, "metadata.yaml"))
     with pytest.raises(B.BagError):
         B.bag_info(out)
-    from blfanbg_ros import cli
+    from blfanbg_ros.cli import main as cli
     assert cli.main(["bag", "recover", out]) == 0
     meta = B.read_metadata_yaml(out)
     from mcap.reader import make_reader
@@ -126,7 +127,7 @@ def test_sigkill_leaves_a_file_that_recover_makes_valid(ros_env, tmp_path):
 
 def test_manifest_from_the_nodes_parameters(ros_env, tmp_path):
     """Without params_file the recorder asks /blfanbg_sim and /blfanbg_controller for their parameters."""
-    from blfanbg_ros.schema import load_params_file
+    from blfanbg_ros.core.schema import load_params_file
     from conftest import config
     out = str(tmp_path / "man")
     rec = start_recorder(ros_env, out, [T.JOINT_STATES])
@@ -183,7 +184,7 @@ def test_replay_scales_timing_by_rate_and_publishes_clock(ros_env, tmp_path):
     listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, T.CLOCK, "--count", "40",
                             "--timeout", "30"])
     wait_line(listen, "READY")
-    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "2", "--clock", "50", "--delay", "0.5",
+    rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--rate", "2", "--clock", "50", "--delay", "0.5",
                          "--wait-for-subscribers", "1")
     got = json.loads(wait_line(listen, "{", timeout=40))
     assert rep.wait(timeout=30) == 0, rep.stderr.read()
@@ -213,7 +214,7 @@ def test_replay_waits_until_subscribers_have_the_tail(ros_env, tmp_path):
     w.close()
     listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, "--count", "800", "--timeout", "30"])
     wait_line(listen, "READY")
-    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "1000", "--wait-for-subscribers", "1",
+    rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--rate", "1000", "--wait-for-subscribers", "1",
                          "--wait-for-all-acked", "30")  # the mechanism, with room for a loaded machine
     got = json.loads(wait_line(listen, "{", timeout=60))
     assert rep.wait(timeout=30) == 0, rep.stderr.read()
@@ -225,7 +226,7 @@ def test_replay_without_clock_republishes_the_bags_clock(ros_env, tmp_path):
     small_bag(d, n=10)
     listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.CLOCK, "--count", "10", "--timeout", "20"])
     wait_line(listen, "READY")
-    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "4", "--delay", "0.5", "--topics", T.CLOCK,
+    rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--rate", "4", "--delay", "0.5", "--topics", T.CLOCK,
                          "--wait-for-subscribers", "1")
     got = json.loads(wait_line(listen, "{", timeout=30))
     assert rep.wait(timeout=30) == 0
@@ -237,7 +238,7 @@ def test_replay_loop_starts_again_at_the_end(ros_env, tmp_path):
     small_bag(d, n=5)
     listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, "--count", "15", "--timeout", "30"])
     wait_line(listen, "READY")
-    rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--loop", "--topics", T.JOINT_STATES,
+    rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--loop", "--topics", T.JOINT_STATES,
                          "--wait-for-subscribers", "1")
     got = json.loads(wait_line(listen, "{", timeout=40))
     rc, _, err = stop(rep, signal.SIGINT)
@@ -251,7 +252,7 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
     the torque of the original run, step for step: the controller is deterministic in its input."""
     from std_msgs.msg import Float64MultiArray
 
-    from blfanbg_ros import cli
+    from blfanbg_ros.cli import main as cli
     from conftest import config
     from ros_probe import Probe, ros_args
 
@@ -264,7 +265,7 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
     with Probe() as probe:
         from sensor_msgs.msg import JointState
         commands = probe.collect(Float64MultiArray, T.COMMANDS, qos=1000)
-        ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
+        ctl = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
         # The controller advertises its commands once it sees a /joint_states publisher: show it one (silent)
         # and wait until our command subscription has matched, so no answer is lost to discovery under load.
         placeholder = probe.node.create_publisher(JointState, T.JOINT_STATES, 10)
@@ -273,7 +274,7 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
         probe.node.destroy_publisher(placeholder)
         # --wait-for-subscribers: replay starts once the controller subscribes to /joint_states and /clock.
         # 20 Hz: the controller keeps only the newest state (depth 1); a slow feed leaves room for a loaded machine.
-        rep = ros_env.python("blfanbg_ros.cli", "replay", d, "--rate", "0.002", "--topics", T.JOINT_STATES, T.CLOCK,
+        rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--rate", "0.002", "--topics", T.JOINT_STATES, T.CLOCK,
                              "--wait-for-subscribers", "1", "--delay", "0.5")
         assert probe.spin_until(lambda: len(commands) >= 50, 60, [ctl]), f"{len(commands)} commands"
         assert rep.wait(timeout=30) == 0, rep.stderr.read()

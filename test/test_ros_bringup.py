@@ -9,7 +9,7 @@ import re
 import pytest
 
 from conftest import CONFIG
-from blfanbg_ros.topics import RECORDED
+from blfanbg_ros.core.topics import RECORDED
 from ros_probe import wait_exit
 
 CONFIGS = sorted(os.path.basename(p) for p in glob.glob(os.path.join(CONFIG, "*.yaml")))
@@ -24,11 +24,11 @@ def test_bringup_completes(ros_env, tmp_path, name):
     """Every shipped config runs in lockstep, and its metrics equal blfanbg simulate's."""
     import json
 
-    from blfanbg_ros.metrics import run_metrics
-    from blfanbg_ros.simulation import load_scenario, simulate
+    from blfanbg_ros.core.metrics import run_metrics
+    from blfanbg_ros.core.simulation import load_scenario, simulate
 
     out_json = tmp_path / "m.json"
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, name), "--duration", "0.05",
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, name), "--duration", "0.05",
                           "--json", str(out_json))
     rc, out, err = wait_exit(proc, timeout=120)
     assert rc == 0, err
@@ -47,14 +47,14 @@ def test_bringup_rejects_a_bad_config_before_starting(ros_env, tmp_path):
     bad = tmp_path / "bad.yaml"
     text = open(os.path.join(CONFIG, "step.yaml"), encoding="utf-8").read()
     bad.write_text(text.replace("beta: [0.5, 0.5]", "beta: [1.5, 0.5]"), encoding="utf-8")
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", str(bad), "--duration", "0.05")
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", str(bad), "--duration", "0.05")
     rc, out, err = wait_exit(proc, timeout=60)
     assert rc == 2
     assert "gains.surface1.beta" in err and "(0, 1)" in err
 
 
 def test_bringup_rejects_an_unknown_controller(ros_env):
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
                           "--controller", "no_such_controller")
     rc, out, err = wait_exit(proc, timeout=60)
     assert rc == 2
@@ -62,7 +62,8 @@ def test_bringup_rejects_an_unknown_controller(ros_env):
 
 
 def test_docs_list_every_topic_and_node_parameter():
-    from blfanbg_ros import schema, topics
+    from blfanbg_ros.core import schema
+    from blfanbg_ros.core import topics
 
     text = open(os.path.join(os.path.dirname(CONFIG), "docs", "ros.md"), encoding="utf-8").read()
     for topic, msg_type in topics.TYPES.items():
@@ -75,7 +76,7 @@ def test_bringup_interrupted_prints_the_run_so_far(ros_env):
     import signal
     import time
 
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0")
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0")
     time.sleep(4.0)
     os.killpg(proc.pid, signal.SIGINT)  # bringup's own group: it stops the nodes itself, in order
     rc, out, err = wait_exit(proc, timeout=60)
@@ -87,12 +88,12 @@ def test_bringup_interrupted_prints_the_run_so_far(ros_env):
 def test_bringup_record(ros_env, tmp_path):
     import importlib.util
 
-    if importlib.util.find_spec("blfanbg_ros.recorder_node") is None:
-        pytest.skip("blfanbg_ros.recorder_node is not in this tree")
+    if importlib.util.find_spec("blfanbg_ros.ros.recorder_node") is None:
+        pytest.skip("blfanbg_ros.ros.recorder_node is not in this tree")
     import yaml
 
     bag = tmp_path / "bag"
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
                           "--record", str(bag))
     rc, out, err = wait_exit(proc, timeout=180)
     assert rc == 0, err
@@ -114,7 +115,7 @@ def test_bringup_record(ros_env, tmp_path):
     # issue 4: the report of a lockstep ROS bag equals `blfanbg simulate` of the same config
     import json
 
-    from blfanbg_ros import cli
+    from blfanbg_ros.cli import main as cli
     assert cli.main(["report", str(bag), "--out", str(tmp_path / "report")]) == 0
     assert cli.main(["simulate", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
                      "--json", str(tmp_path / "offline.json")]) == 0
@@ -141,7 +142,7 @@ def tiny_disk(tmp_path):
 def test_full_disk_fails_the_recording_not_the_run(ros_env, tiny_disk):
     """The disk fills mid-run: the recorder says so and exits 1, the run goes on to its end, bringup exits 1."""
     bag = tiny_disk / "bag"
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
                           "--record", str(bag))
     rc, out, err = wait_exit(proc, timeout=180)
     assert rc == 1, err
@@ -171,11 +172,11 @@ def _processes_in_domain(domain_id):
 def test_bringup_leaves_no_process_and_no_shm_file_behind(ros_env, tmp_path):
     """Checked here without the fixture's clean-up: the nodes exit on their own and remove their Fast DDS
     segments (the fixture's SIGKILL and unlink are only a safety net for tests that kill on purpose)."""
-    from blfanbg_ros import bench
+    from blfanbg_ros.bench import bench
     from conftest import shm_files
 
     before = shm_files()
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.05",
                           "--record", str(tmp_path / "bag"))
     rc, out, err = wait_exit(proc, timeout=120)
     assert rc == 0, err

@@ -7,7 +7,7 @@ from sensor_msgs.msg import JointState
 
 from ros_probe import Probe, wait_exit
 
-from blfanbg_ros.cmd_echo import message_to_yaml
+from blfanbg_ros.cli.echo import message_to_yaml
 
 
 def without_dds_noise(out: str) -> str:
@@ -52,7 +52,7 @@ def test_echo_once_prints_a_joint_state(ros_env):
         pub = probe.node.create_publisher(JointState, "/joint_states", 10)
         msg = sample()
         probe.node.create_timer(0.05, lambda: pub.publish(msg))
-        proc = ros_env.python("blfanbg_ros.cli", "echo", "/joint_states", "--once")
+        proc = ros_env.python("blfanbg_ros.cli.main", "echo", "/joint_states", "--once")
         probe.spin_until(lambda: proc.poll() is not None, timeout=60)
         rc, out, err = wait_exit(proc, timeout=10)
     assert rc == 0, err
@@ -67,7 +67,7 @@ def test_echo_count_with_explicit_type(ros_env):
         from std_msgs.msg import Float64MultiArray
         pub = probe.node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
         probe.node.create_timer(0.05, lambda: pub.publish(Float64MultiArray(data=[1.5, -2.0])))
-        proc = ros_env.python("blfanbg_ros.cli", "echo", "/effort_controller/commands", "--count", "2",
+        proc = ros_env.python("blfanbg_ros.cli.main", "echo", "/effort_controller/commands", "--count", "2",
                               "--type", "std_msgs/msg/Float64MultiArray")
         probe.spin_until(lambda: proc.poll() is not None, timeout=60)
         rc, out, err = wait_exit(proc, timeout=10)
@@ -77,7 +77,7 @@ def test_echo_count_with_explicit_type(ros_env):
 
 
 def test_echo_unknown_topic_fails(ros_env):
-    proc = ros_env.python("blfanbg_ros.cli", "echo", "/nothing_here", "--wait", "0.5")
+    proc = ros_env.python("blfanbg_ros.cli.main", "echo", "/nothing_here", "--wait", "0.5")
     rc, out, err = wait_exit(proc, timeout=30)
     assert rc == 2
     assert "/nothing_here" in err

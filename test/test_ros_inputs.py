@@ -13,10 +13,11 @@ from std_msgs.msg import Float64MultiArray
 from conftest import config
 from ros_probe import Probe, first_of_step, ros_args, steps, stop
 
-from blfanbg_ros import schema, topics
-from blfanbg_ros.controller_node import carry_state, retuned_runner
-from blfanbg_ros.ros_runtime import stamp_of_step
-from blfanbg_ros.simulation import ControllerRunner, PlantRunner
+from blfanbg_ros.core import schema
+from blfanbg_ros.core import topics
+from blfanbg_ros.ros.controller_node import carry_state, retuned_runner
+from blfanbg_ros.ros.runtime import stamp_of_step
+from blfanbg_ros.core.simulation import ControllerRunner, PlantRunner
 
 DT = 1e-4
 
@@ -44,7 +45,7 @@ def test_controller_remaps_names_and_drops_bad_states(ros_env):
     with Probe() as probe:
         commands = probe.collect(Float64MultiArray, topics.COMMANDS)
         pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
-        proc = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
+        proc = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
         probe.wait_matched(pub, procs=[proc])
         probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
 
@@ -82,7 +83,7 @@ def test_sim_rejects_bad_commands(ros_env):
     offline = PlantRunner(blocks["sim"])
     with Probe() as probe:
         states = probe.collect(JointState, topics.JOINT_STATES)
-        proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
+        proc = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(config("step.yaml")))
         pub = advertise_commands_when_matched(probe, [proc])
         assert probe.spin_until(lambda: len(states) >= 1, 20, [proc]), "state 0 never came"
         assert list(states[0].effort) == [0.0, 0.0] and list(states[0].position) == offline.q
@@ -155,7 +156,7 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
     with Probe() as probe:
         states = probe.collect(JointState, topics.JOINT_STATES)
         commands = probe.collect(Float64MultiArray, topics.COMMANDS)
-        sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml")))
+        sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(config("step.yaml")))
         cmd_pub = advertise_commands_when_matched(probe, [sim])
         assert probe.spin_until(lambda: len(states) >= 1, 20, [sim])
         client = probe.parameter_client("blfanbg_sim", procs=[sim])
@@ -166,7 +167,7 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
         stop(sim)
 
         state_pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, 10)
-        ctl = ros_env.python("blfanbg_ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
+        ctl = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
         probe.wait_matched(state_pub, procs=[ctl])
         probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [ctl])
         client = probe.parameter_client("blfanbg_controller", procs=[ctl])
@@ -183,7 +184,7 @@ def test_runtime_torque_limit_reaches_the_plant_and_the_controller(ros_env):
 
 
 def test_log_throttle_lets_one_through_per_period(monkeypatch):
-    from blfanbg_ros import ros_runtime
+    from blfanbg_ros.ros import runtime as ros_runtime
     now = [100.0]
     monkeypatch.setattr(ros_runtime.time, "monotonic", lambda: now[0])
     throttle = ros_runtime.LogThrottle()
@@ -199,7 +200,7 @@ def test_nodes_do_not_use_rclpys_throttle_on_per_step_paths():
     """rclpy inspects the caller's frame before it throttles: ~0.7 ms a suppressed call here, which made
     lockstep ~15 % slower while the barrier was breached (a warning per step).  The nodes use LogThrottle."""
     import pathlib
-    pkg = pathlib.Path(__file__).resolve().parent.parent / "blfanbg_ros"
+    pkg = pathlib.Path(__file__).resolve().parent.parent / "blfanbg_ros" / "ros"
     for name in ("controller_node.py", "sim_node.py", "recorder_node.py", "replay_node.py"):
         code = (pkg / name).read_text(encoding="utf-8")
         assert "throttle_duration_sec" not in code, name

@@ -10,9 +10,9 @@ import pytest
 from conftest import config
 from ros_probe import ros_args, stop, wait_exit
 
-from blfanbg_ros.metrics import run_metrics
-from blfanbg_ros.run_series import load_series, merge_series
-from blfanbg_ros.simulation import load_scenario, simulate
+from blfanbg_ros.core.metrics import run_metrics
+from blfanbg_ros.core.run_series import load_series, merge_series
+from blfanbg_ros.core.simulation import load_scenario, simulate
 
 DURATION = 0.2  # s of sim time: 2000 steps at dt = 1e-4 s
 
@@ -20,8 +20,8 @@ DURATION = 0.2  # s of sim time: 2000 steps at dt = 1e-4 s
 def run_lockstep(ros_env, tmp_path, name, duration, **extra):
     cfg = config(name)
     sim_file, ctrl_file = str(tmp_path / "sim.npz"), str(tmp_path / "ctrl.npz")
-    controller = ros_env.python("blfanbg_ros.controller_node", *ros_args(cfg, output__series=ctrl_file, **extra))
-    sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(cfg, timing__duration=duration, output__series=sim_file))
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg, output__series=ctrl_file, **extra))
+    sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__duration=duration, output__series=sim_file))
     rc, _, err = wait_exit(sim, timeout=120)
     assert rc == 0, err
     assert "finished: " in err
@@ -52,7 +52,7 @@ def test_lockstep_trajectory_equals_simulate(ros_env, tmp_path, name):
 
 def test_bringup_metrics_equal_simulate(ros_env, tmp_path):
     out_json = tmp_path / "metrics.json"
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", config("step.yaml"), "--duration", "0.1",
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", config("step.yaml"), "--duration", "0.1",
                           "--json", str(out_json))
     rc, out, err = wait_exit(proc, timeout=120)
     assert rc == 0, err
@@ -75,11 +75,11 @@ def test_lockstep_baselines_equal_simulate(ros_env, tmp_path, controller):
 def test_a_second_run_against_the_same_controller_is_identical(ros_env, tmp_path):
     """The controller resets its adaptive state when time starts again at 0 (a new simulator)."""
     cfg = config("step.yaml")
-    controller = ros_env.python("blfanbg_ros.controller_node", *ros_args(cfg))
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
     runs = []
     for i in range(2):
         path = str(tmp_path / f"sim{i}.npz")
-        sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(cfg, timing__duration=0.05, output__series=path))
+        sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__duration=0.05, output__series=path))
         rc, _, err = wait_exit(sim, timeout=120)
         assert rc == 0, err
         runs.append(load_series(path))

@@ -10,7 +10,7 @@ from rcl_interfaces.msg import ParameterType
 from conftest import config
 from ros_probe import Probe, ros_args, stop, wait_exit
 
-from blfanbg_ros import schema
+from blfanbg_ros.core import schema
 
 
 @pytest.fixture
@@ -30,8 +30,8 @@ def close(a, b):
 
 
 @pytest.mark.parametrize("cfg", ["step_table5.yaml", "planar3_step.yaml"])
-@pytest.mark.parametrize("block,module,node_name", [("controller", "blfanbg_ros.controller_node", "blfanbg_controller"),
-                                                    ("sim", "blfanbg_ros.sim_node", "blfanbg_sim")])
+@pytest.mark.parametrize("block,module,node_name", [("controller", "blfanbg_ros.ros.controller_node", "blfanbg_controller"),
+                                                    ("sim", "blfanbg_ros.ros.sim_node", "blfanbg_sim")])
 def test_params_file_reads_back(ros_env, probe, cfg, block, module, node_name):
     # one node at a time: alone it waits for its partner, idle, and answers at once
     expected = schema.load_params_file(config(cfg))[block]
@@ -55,8 +55,8 @@ NODE_OPTIONS = {
 }
 
 
-@pytest.mark.parametrize("block,module,node_name", [("controller", "blfanbg_ros.controller_node", "blfanbg_controller"),
-                                                    ("sim", "blfanbg_ros.sim_node", "blfanbg_sim")])
+@pytest.mark.parametrize("block,module,node_name", [("controller", "blfanbg_ros.ros.controller_node", "blfanbg_controller"),
+                                                    ("sim", "blfanbg_ros.ros.sim_node", "blfanbg_sim")])
 def test_node_options_from_a_params_file_read_back(ros_env, probe, tmp_path, block, module, node_name):
     """The node-scope values (timing, watchdogs, executor, outputs), not the defaults, set in a params file."""
     import yaml
@@ -77,7 +77,7 @@ def test_node_options_from_a_params_file_read_back(ros_env, probe, tmp_path, blo
 
 
 def test_descriptors_carry_schema(ros_env, probe):
-    proc = start(ros_env, "blfanbg_ros.controller_node", config("step.yaml"))
+    proc = start(ros_env, "blfanbg_ros.ros.controller_node", config("step.yaml"))
     client = probe.parameter_client("blfanbg_controller", procs=[proc])
     names = ["joints", "dt", "gains.surface1.beta", "blf.a", "metrics.jitter_window", "output.series"]
     d = dict(zip(names, probe.describe(client, names)))
@@ -94,7 +94,7 @@ def test_descriptors_carry_schema(ros_env, probe):
 
 
 def test_runtime_changes_are_validated(ros_env, probe):
-    proc = start(ros_env, "blfanbg_ros.controller_node", config("step.yaml"))
+    proc = start(ros_env, "blfanbg_ros.ros.controller_node", config("step.yaml"))
     client = probe.parameter_client("blfanbg_controller", procs=[proc])
 
     result = probe.set_parameters(client, {"gains.surface1.beta": [1.5, 0.5]})
@@ -131,7 +131,7 @@ def test_runtime_changes_are_validated(ros_env, probe):
 
 
 def test_sim_runtime_change(ros_env, probe):
-    proc = start(ros_env, "blfanbg_ros.sim_node", config("step.yaml"))
+    proc = start(ros_env, "blfanbg_ros.ros.sim_node", config("step.yaml"))
     client = probe.parameter_client("blfanbg_sim", procs=[proc])
     assert probe.set_parameters(client, {"torque.max": [15.0, 15.0]}).successful
     bad = probe.set_parameters(client, {"torque.max": [-30.0, 15.0]})
@@ -151,10 +151,10 @@ def bad_config(tmp_path, old, new):
 
 
 @pytest.mark.parametrize("module,old,new,expected", [
-    ("blfanbg_ros.controller_node", "beta: [0.5, 0.5]", "beta: [1.5, 0.5]", "gains.surface1.beta: element 0 is 1.5"),
-    ("blfanbg_ros.controller_node", "xi: [1800.0, 1800.0]", "xi: [2500.0, 1800.0]", "delta > xi"),
-    ("blfanbg_ros.sim_node", "dt: 0.0001", "dt: 1", "dt: expected double, got integer 1"),
-    ("blfanbg_ros.sim_node", "gravity: 9.81", "gravity: 9.81\n      gravityy: 9.81", "arm.gravityy: unknown parameter"),
+    ("blfanbg_ros.ros.controller_node", "beta: [0.5, 0.5]", "beta: [1.5, 0.5]", "gains.surface1.beta: element 0 is 1.5"),
+    ("blfanbg_ros.ros.controller_node", "xi: [1800.0, 1800.0]", "xi: [2500.0, 1800.0]", "delta > xi"),
+    ("blfanbg_ros.ros.sim_node", "dt: 0.0001", "dt: 1", "dt: expected double, got integer 1"),
+    ("blfanbg_ros.ros.sim_node", "gravity: 9.81", "gravity: 9.81\n      gravityy: 9.81", "arm.gravityy: unknown parameter"),
 ])
 def test_bad_params_file_exits_naming_the_parameter(ros_env, tmp_path, module, old, new, expected):
     proc = ros_env.python(module, *ros_args(bad_config(tmp_path, old, new)))
@@ -164,7 +164,7 @@ def test_bad_params_file_exits_naming_the_parameter(ros_env, tmp_path, module, o
     assert len([line for line in err.splitlines() if "error" in line]) == 1, err
 
 
-@pytest.mark.parametrize("module", ["blfanbg_ros.controller_node", "blfanbg_ros.sim_node"])
+@pytest.mark.parametrize("module", ["blfanbg_ros.ros.controller_node", "blfanbg_ros.ros.sim_node"])
 @pytest.mark.parametrize("text,expected", [
     (None, "no such file"),
     ("blfanbg_sim:\n  ros__parameters:\n    dt: [1.0, 2\n", "malformed YAML at line 4, column 1"),
@@ -185,7 +185,7 @@ def test_unreadable_params_file_is_one_line_not_a_traceback(ros_env, tmp_path, m
     assert len(lines) == 1 and expected in lines[0] and str(path) in lines[0], err
 
 
-@pytest.mark.parametrize("module", ["blfanbg_ros.controller_node", "blfanbg_ros.sim_node"])
+@pytest.mark.parametrize("module", ["blfanbg_ros.ros.controller_node", "blfanbg_ros.ros.sim_node"])
 def test_an_output_file_that_cannot_be_written_is_refused_at_start(ros_env, module):
     proc = ros_env.python(module, *ros_args(config("step.yaml"), output__series="/nonexistent_blfanbg_dir/x.npz"))
     rc, _, err = wait_exit(proc, timeout=60)
@@ -194,7 +194,7 @@ def test_an_output_file_that_cannot_be_written_is_refused_at_start(ros_env, modu
 
 
 def test_bad_node_only_value_exits(ros_env):
-    proc = ros_env.python("blfanbg_ros.sim_node", *ros_args(config("step.yaml"), timing__mode="fast"))
+    proc = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(config("step.yaml"), timing__mode="fast"))
     rc, _, err = wait_exit(proc, timeout=60)
     assert rc == 2
     assert "timing.mode" in err and "lockstep" in err

@@ -10,8 +10,8 @@ from ros_probe import ros_args, stop, wait_exit
 
 def test_realtime_run_reports_missed_commands(ros_env, tmp_path):
     cfg = config("step.yaml")
-    controller = ros_env.python("blfanbg_ros.controller_node", *ros_args(cfg))
-    sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(cfg, timing__mode="realtime", timing__duration=0.3))
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
+    sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__mode="realtime", timing__duration=0.3))
     rc, _, err = wait_exit(sim, timeout=60)
     assert rc == 0, err
     line = next(l for l in err.splitlines() if "finished: " in l)
@@ -32,8 +32,8 @@ def test_realtime_run_reports_missed_commands(ros_env, tmp_path):
 
 def test_realtime_paces_sim_time_to_wall_time(ros_env):
     cfg = config("step.yaml")
-    controller = ros_env.python("blfanbg_ros.controller_node", *ros_args(cfg))
-    sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(cfg, timing__mode="realtime", timing__duration=0.2,
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
+    sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__mode="realtime", timing__duration=0.2,
                                                           timing__real_time_factor=0.25))
     rc, _, err = wait_exit(sim, timeout=60)
     assert rc == 0, err
@@ -43,7 +43,7 @@ def test_realtime_paces_sim_time_to_wall_time(ros_env):
 
 
 def test_bringup_realtime(ros_env):
-    proc = ros_env.python("blfanbg_ros.cli", "bringup", config("step.yaml"), "--duration", "0.1", "--mode", "realtime")
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", config("step.yaml"), "--duration", "0.1", "--mode", "realtime")
     rc, out, err = wait_exit(proc, timeout=60)
     assert rc == 0, err
     assert re.search(r"realtime: 1000 steps, \d+ ran without a fresh command", out), out

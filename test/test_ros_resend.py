@@ -13,11 +13,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from conftest import config
 from ros_probe import Probe, ros_args, steps, stop, wait_exit
 
-from blfanbg_ros import topics
-from blfanbg_ros.run_series import load_series
-from blfanbg_ros.ros_runtime import step_of_stamp
-from blfanbg_ros.schema import load_params_file
-from blfanbg_ros.simulation import PlantRunner
+from blfanbg_ros.core import topics
+from blfanbg_ros.core.run_series import load_series
+from blfanbg_ros.ros.runtime import step_of_stamp
+from blfanbg_ros.core.schema import load_params_file
+from blfanbg_ros.core.simulation import PlantRunner
 
 DT = 1e-4
 STEPS = 10
@@ -39,7 +39,7 @@ def test_a_lost_answer_costs_a_resend_not_the_run(ros_env, tmp_path):
         probe.node.create_subscription(JointState, topics.JOINT_STATES,
                                        lambda m: (states.append(m), arrivals.append(time.monotonic())), 10)
         pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
-        sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(
+        sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(
             config("step.yaml"), timing__duration=STEPS * DT, timing__resend_period=RESEND, output__series=series))
         probe.wait_matched(pub, procs=[sim])
         seen, skipped = 0, False
@@ -89,11 +89,11 @@ def test_lockstep_with_the_controller_node_survives_a_resend(ros_env, tmp_path):
     A re-send is forced by a resend period shorter than a step takes, so most states go out twice;
     the trajectory must still equal ``blfanbg simulate``.
     """
-    from blfanbg_ros.simulation import load_scenario, simulate
+    from blfanbg_ros.core.simulation import load_scenario, simulate
     cfg = config("step.yaml")
     series = str(tmp_path / "sim.npz")
-    controller = ros_env.python("blfanbg_ros.controller_node", *ros_args(cfg))
-    sim = ros_env.python("blfanbg_ros.sim_node", *ros_args(
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
+    sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(
         cfg, timing__duration=0.02, timing__resend_period=1e-4, output__series=series))
     rc, _, err = wait_exit(sim, timeout=120)
     assert rc == 0, err

@@ -18,14 +18,15 @@ from std_srvs.srv import Trigger
 from conftest import config
 from ros_probe import Probe, ros_args, steps, stop, wait_exit
 
-from blfanbg_ros import schema, topics
-from blfanbg_ros.ros_runtime import stamp_of_step
-from blfanbg_ros.simulation import ControllerRunner
+from blfanbg_ros.core import schema
+from blfanbg_ros.core import topics
+from blfanbg_ros.ros.runtime import stamp_of_step
+from blfanbg_ros.core.simulation import ControllerRunner
 
 DT = 1e-4
 J = ["joint1", "joint2"]
-CONTROLLER = "blfanbg_ros.controller_node"
-SIM = "blfanbg_ros.sim_node"
+CONTROLLER = "blfanbg_ros.ros.controller_node"
+SIM = "blfanbg_ros.ros.sim_node"
 
 
 def state(k, names, q, dq):

@@ -8,11 +8,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from blfanbg_ros import barrier
-from blfanbg_ros.controllers import CONTROLLERS, make_controller
-from blfanbg_ros.references import BoundsSample, RefSample
-from blfanbg_ros.schema import load_params_file, validate_params
-from blfanbg_ros.simulation import load_scenario, simulate
+from blfanbg_ros.core import barrier
+from blfanbg_ros.core.controllers import CONTROLLERS, make_controller
+from blfanbg_ros.core.references import BoundsSample, RefSample
+from blfanbg_ros.core.schema import load_params_file, validate_params
+from blfanbg_ros.core.simulation import load_scenario, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PARAMS = validate_params("controller", {})

@@ -16,13 +16,13 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .controllers import Controller, make_controller
-from .fastpath import dynamics_function
-from .fastpath_control import fast_plant_advance, make_fast_controller, make_fast_sampler
-from .integrator import rk4_step
-from .plant import Plant, lumped_disturbance, plant_from_params
-from .references import Bounds, SumOfSinusoids, bounds_from_params, reference_from_params
-from .schema import ParameterError, load_params_file
+from blfanbg_ros.core.controllers import Controller, make_controller
+from blfanbg_ros.core.fastpath import dynamics_function
+from blfanbg_ros.core.fastpath_control import fast_plant_advance, make_fast_controller, make_fast_sampler
+from blfanbg_ros.core.integrator import rk4_step
+from blfanbg_ros.core.plant import Plant, lumped_disturbance, plant_from_params
+from blfanbg_ros.core.references import Bounds, SumOfSinusoids, bounds_from_params, reference_from_params
+from blfanbg_ros.core.schema import ParameterError, load_params_file
 
 
 @dataclass
@@ -54,7 +54,7 @@ def load_scenario(path: str, overrides: Optional[Dict[str, Dict]] = None) -> Sce
     """Load and validate a params file (plus optional per-block overrides)."""
     blocks = load_params_file(path)
     if overrides:
-        from .schema import validate_params
+        from blfanbg_ros.core.schema import validate_params
         for node, values in overrides.items():
             raw = dict(blocks[node])
             raw.update(values)
@@ -66,7 +66,7 @@ def load_scenario(path: str, overrides: Optional[Dict[str, Dict]] = None) -> Sce
 def planar_chain_scenario(n: int, base_config: str, offset: float = 0.2) -> Scenario:
     """An n-joint ``planar_chain`` scenario: ``base_config`` with every per-joint array set to its
     schema default's first element, Q = 60 I, and a step of ``offset`` rad on every joint."""
-    from . import schema
+    from blfanbg_ros.core import schema
     over = {"joints": [f"j{i}" for i in range(n)], "arm.model": "planar_chain"}
     for node in ("sim", "controller"):
         for k, p in schema.params_for(node).items():

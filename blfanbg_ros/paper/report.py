@@ -19,11 +19,11 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from . import __version__
-from .metrics import run_metrics
-from .simulation import SERIES, load_scenario, simulate
+from blfanbg_ros import __version__
+from blfanbg_ros.core.metrics import run_metrics
+from blfanbg_ros.core.simulation import SERIES, load_scenario, simulate
 
-CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config")
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "config")
 
 UNSATURATED = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
 LITERAL = {"drive.reading": "literal"}
@@ -362,7 +362,7 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
 
 
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int) -> str:
-    from .plotting import plot_compare, plot_network
+    from blfanbg_ros.paper.plotting import plot_compare, plot_network
     os.makedirs(out_dir, exist_ok=True)
     figs = []
 

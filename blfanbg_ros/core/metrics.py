@@ -128,7 +128,7 @@ def joint_metrics(name: str, t, q, q_d, y_min, y_max, tau, tau_sat, tau_min, tau
 
 
 def run_metrics(result, steady_start: float = 2.0, jitter_window: float = 0.05) -> RunMetrics:
-    """Metrics of a :class:`~blfanbg_ros.simulation.SimResult` (or anything with its arrays)."""
+    """Metrics of a :class:`~blfanbg_ros.core.simulation.SimResult` (or anything with its arrays)."""
     joints = []
     for j, name in enumerate(result.joints):
         joints.append(joint_metrics(

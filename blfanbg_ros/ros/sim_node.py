@@ -66,13 +66,13 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from . import topics
-from .plant import plant_from_params
-from .ros_params import ParameterGuard, declare_schema_parameters
-from .ros_runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, stamp_of_step
-from .run_series import SIM_COLUMNS, SeriesBuffer
-from .schema import ParameterError, check_output_file
-from .simulation import PlantRunner
+from blfanbg_ros.core import topics
+from blfanbg_ros.core.plant import plant_from_params
+from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
+from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, stamp_of_step
+from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
+from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.simulation import PlantRunner
 
 NODE_NAME = "blfanbg_sim"
 LISTENER_SETTLE_S = 0.5  # s (wall), with timing.listeners > 0: discovery time before state 0

@@ -26,7 +26,7 @@ EXECUTORS = ("events", "single_threaded")
 # command would stall lockstep.
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
-LATEST_RELIABLE = LATEST  # the name blfanbg_ros.bench imports
+LATEST_RELIABLE = LATEST  # the name blfanbg_ros.bench.bench imports
 
 # Publishers keep a deep history, so a slower reliable reader (a recorder, an echo)
 # is repaired from it instead of losing samples the writer already replaced.
@@ -112,7 +112,7 @@ def spin(node, executor, stop: StopSignal) -> None:
 def run_node(node_class, node_name: str, args=None) -> int:
     """The nodes' main(): the ros2/examples (jazzy) shape, plus a signal flag and a clean close.
 
-    ``rclpy.init``; build the node (a :class:`~blfanbg_ros.schema.ParameterError` at start-up ends
+    ``rclpy.init``; build the node (a :class:`~blfanbg_ros.core.schema.ParameterError` at start-up ends
     with its one-line message and exit 2); spin until SIGINT/SIGTERM; then ``node.close()`` (logged),
     ``destroy_node`` and ``rclpy.try_shutdown()``.  Returns the node's exit code.
     """
@@ -122,7 +122,7 @@ def run_node(node_class, node_name: str, args=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from .schema import ParameterError
+    from blfanbg_ros.core.schema import ParameterError
 
     if not init_rclpy(node_name, args, signal_handler_options=SignalHandlerOptions.NO):
         return 2
@@ -163,7 +163,7 @@ def init_rclpy(node_name: str, args=None, **init_kwargs) -> bool:
 
     import rclpy
 
-    from .schema import ConfigFileError
+    from blfanbg_ros.core.schema import ConfigFileError
     try:
         check_params_files(sys.argv if args is None else args)
         rclpy.init(args=args, **init_kwargs)
@@ -181,7 +181,7 @@ def check_params_files(argv: Sequence[str]) -> None:
     gives (schema.read_yaml_file).  What the file holds is validated later,
     per node, against the schema.
     """
-    from .schema import check_uniform_arrays, read_yaml_file
+    from blfanbg_ros.core.schema import check_uniform_arrays, read_yaml_file
     argv = list(argv)
     in_ros_args = False
     for i, arg in enumerate(argv):

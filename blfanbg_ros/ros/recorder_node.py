@@ -45,8 +45,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import bag as B
-from . import topics as T
+from blfanbg_ros import bag as B
+from blfanbg_ros.core import topics as T
 
 NODE_NAME = "blfanbg_recorder"
 PARAM_NODES = ("blfanbg_sim", "blfanbg_controller")
@@ -91,7 +91,7 @@ class RecorderNode(Node):
         self._manifest: Optional[Dict[str, str]] = None
         params_file = self.get_parameter("params_file").value
         if params_file:
-            from .schema import load_params_file
+            from blfanbg_ros.core.schema import load_params_file
             blocks = load_params_file(params_file)
             self._manifest = B.build_manifest(blocks["sim"], blocks["controller"],
                                               scenario=self.scenario or os.path.splitext(os.path.basename(params_file))[0],
@@ -199,7 +199,7 @@ class RecorderNode(Node):
             elif state[0] == "list" and state[1].done():
                 res = state[1].result()
                 # the node's own parameters (the schema's, both scopes), not rclpy's use_sim_time & co.
-                from .schema import params_for
+                from blfanbg_ros.core.schema import params_for
                 known = set(params_for("sim" if node == "blfanbg_sim" else "controller"))
                 pnames = [n for n in res.result.names if n in known] if res else []
                 self._pending[node] = ("get", client.get_parameters(pnames), pnames)
@@ -211,7 +211,7 @@ class RecorderNode(Node):
                         values[n] = parameter_value_to_python(v)
                 self._param_results[node] = values
         if all(n in self._param_results for n in PARAM_NODES):
-            from .schema import params_for
+            from blfanbg_ros.core.schema import params_for
             split = {}
             for node, values in self._param_results.items():
                 defs = params_for("sim" if node == "blfanbg_sim" else "controller")
@@ -271,8 +271,8 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     """Exit status: 0, 2 for a start-up error (one line), 1 if the bag could not be written in full."""
-    from .ros_runtime import init_rclpy, shutdown_executor
-    from .schema import ConfigFileError, ParameterError
+    from blfanbg_ros.ros.runtime import init_rclpy, shutdown_executor
+    from blfanbg_ros.core.schema import ConfigFileError, ParameterError
     if not init_rclpy(NODE_NAME, args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
         return 2
     stop = threading.Event()

@@ -66,13 +66,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
-from . import topics
-from .controllers import Controller
-from .ros_params import ParameterGuard, declare_schema_parameters, parameter_overrides
-from .ros_runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, step_of_stamp
-from .run_series import CONTROLLER_COLUMNS, SeriesBuffer
-from .schema import ParameterError, check_output_file
-from .simulation import ControllerRunner
+from blfanbg_ros.core import topics
+from blfanbg_ros.core.controllers import Controller
+from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters, parameter_overrides
+from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, step_of_stamp
+from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
+from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.simulation import ControllerRunner
 
 NODE_NAME = "blfanbg_controller"
 

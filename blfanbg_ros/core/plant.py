@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import List, Sequence, Tuple
 
-from .models import Matrix, Vector, make_arm, mat_vec, solve
+from blfanbg_ros.core.models import Matrix, Vector, make_arm, mat_vec, solve
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .schema import render_docs
+from blfanbg_ros.core.schema import render_docs
 
 
 def add_arguments(p) -> None:

@@ -2,13 +2,13 @@
 
 What a launch file would do, without ``launch``: start ``blfanbg_controller``
 and ``blfanbg_sim`` as two processes with ``--ros-args --params-file CONFIG``
-(plus ``blfanbg_ros.recorder_node`` first with ``--record DIR``), wait until
+(plus ``blfanbg_ros.ros.recorder_node`` first with ``--record DIR``), wait until
 the simulator has run ``--duration`` seconds of sim time and exited, stop the
 others (SIGINT; SIGTERM after a grace period; SIGKILL last; the recorder
 last of all), then print the metrics table of the run.
 
 The metrics come from per-step series the two nodes write at exit
-(``output.series``, see :mod:`blfanbg_ros.run_series`): exactly the values
+(``output.series``, see :mod:`blfanbg_ros.core.run_series`): exactly the values
 they exchanged and computed.  In lockstep mode the table is identical to
 ``blfanbg simulate CONFIG --duration D``.
 
@@ -30,10 +30,10 @@ import tempfile
 import time
 from typing import Dict, List, Optional
 
-from .metrics import format_table, run_metrics
-from .run_series import SeriesError, load_series, merge_series
-from .schema import ParameterError
-from .simulation import load_scenario
+from blfanbg_ros.core.metrics import format_table, run_metrics
+from blfanbg_ros.core.run_series import SeriesError, load_series, merge_series
+from blfanbg_ros.core.schema import ParameterError
+from blfanbg_ros.core.simulation import load_scenario
 
 GRACE_S = 5.0        # s, after SIGINT before SIGTERM
 TERM_GRACE_S = 2.0   # s, after SIGTERM before SIGKILL
@@ -51,7 +51,7 @@ def add_arguments(p) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (deterministic, as fast as the nodes go; default) or realtime (wall-clock paced)")
     p.add_argument("--controller", help="override controller.type for this run")
-    p.add_argument("--record", metavar="DIR", help="also record the run's topics into DIR (blfanbg_ros.recorder_node)")
+    p.add_argument("--record", metavar="DIR", help="also record the run's topics into DIR (blfanbg_ros.ros.recorder_node)")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
 
 
@@ -167,8 +167,8 @@ def run(args) -> int:
 
     record = None
     if args.record:
-        if importlib.util.find_spec("blfanbg_ros.recorder_node") is None:
-            print("blfanbg bringup: warning: --record ignored: blfanbg_ros.recorder_node is not installed",
+        if importlib.util.find_spec("blfanbg_ros.ros.recorder_node") is None:
+            print("blfanbg bringup: warning: --record ignored: blfanbg_ros.ros.recorder_node is not installed",
                   file=sys.stderr)
         else:
             record = os.path.abspath(args.record)
@@ -193,14 +193,14 @@ def run(args) -> int:
     failure: Optional[str] = None
     try:
         if record:
-            from .topics import RECORDED
+            from blfanbg_ros.core.topics import RECORDED
             processes["recorder"] = NodeProcess(
-                "recorder", python("blfanbg_ros.recorder_node", "-p", f"output:={record}", "-p", f"scenario:={scenario.name}",
+                "recorder", python("blfanbg_ros.ros.recorder_node", "-p", f"output:={record}", "-p", f"scenario:={scenario.name}",
                        "-p", f"params_file:={config}"), log_file("recorder"), env)
             _wait_for_recorder(processes["recorder"], RECORDED)
-        processes["controller"] = NodeProcess("controller", python("blfanbg_ros.controller_node", *controller_args),
+        processes["controller"] = NodeProcess("controller", python("blfanbg_ros.ros.controller_node", *controller_args),
                                               log_file("controller"), env)
-        processes["sim"] = NodeProcess("sim", python("blfanbg_ros.sim_node", *sim_args), log_file("sim"), env)
+        processes["sim"] = NodeProcess("sim", python("blfanbg_ros.ros.sim_node", *sim_args), log_file("sim"), env)
         while processes["sim"].running():
             if not processes["controller"].running():
                 failure = f"blfanbg_controller exited with status {processes['controller'].returncode} during the run"

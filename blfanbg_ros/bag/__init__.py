@@ -49,8 +49,8 @@ from typing import Callable, Dict, Iterable, Iterator, List, Optional, Sequence,
 import numpy as np
 import yaml
 
-from . import __version__
-from . import topics as T
+from blfanbg_ros import __version__
+from blfanbg_ros.core import topics as T
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ROS_DISTRO = "jazzy"
@@ -1065,7 +1065,7 @@ def manifest_for(scenario, controller: str = "", source: str = "blfanbg simulate
 
 def write_result_bag(result, scenario, path: str, compression: str = "zstd", every: int = 1,
                      overwrite: bool = True) -> Dict:
-    """Write a :class:`~blfanbg_ros.simulation.SimResult` as the bag a ROS run of it records.
+    """Write a :class:`~blfanbg_ros.core.simulation.SimResult` as the bag a ROS run of it records.
 
     Same topics, types and fields as ``topics.RECORDED``; stamps and log_time
     are sim time t_k = k*dt in ns; every step by default (``every`` keeps one
@@ -1283,7 +1283,7 @@ def _params_from_manifest(manifest: Dict[str, str]) -> Tuple[Dict, Dict]:
 
 
 def result_from_bag(path: str):
-    """A :class:`~blfanbg_ros.simulation.SimResult` rebuilt from a bag, so ``metrics.run_metrics`` works on it.
+    """A :class:`~blfanbg_ros.core.simulation.SimResult` rebuilt from a bag, so ``metrics.run_metrics`` works on it.
 
     Rows are the sim instants present on every needed topic (by header
     stamp).  f_true = f_ext - (tau - tau_s) from the disturbance and torque
@@ -1291,7 +1291,7 @@ def result_from_bag(path: str):
     manifest (dt falls back to the median stamp step, limits to +-inf).
     ``extra`` holds ddq_d, dy_min, dy_max, e2, the parameters and the manifest.
     """
-    from .simulation import SimResult
+    from blfanbg_ros.core.simulation import SimResult
     needed = [T.JOINT_STATES, T.DISTURBANCE, T.REFERENCE, T.BOUNDS_LOWER, T.BOUNDS_UPPER, T.ERROR, T.GAINS,
               T.NETWORK, T.TORQUE]
     raw: Dict[str, List[bytes]] = {t: [] for t in needed}

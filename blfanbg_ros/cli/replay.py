@@ -23,7 +23,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from . import bag as B
+    from blfanbg_ros import bag as B
     if args.rate <= 0:
         print(f"blfanbg replay: error: --rate {args.rate} must be > 0", file=sys.stderr)
         return 2
@@ -38,7 +38,7 @@ def run(args) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from .replay_node import ReplayNode
+    from blfanbg_ros.ros.replay_node import ReplayNode
     rclpy.init()
     node = None
     try:

@@ -18,7 +18,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from . import bag as B
+    from blfanbg_ros import bag as B
     try:
         if args.bag_command == "info":
             meta = B.bag_info(args.bag)

@@ -13,7 +13,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from .paper import run_all, write_report
+    from blfanbg_ros.paper.report import run_all, write_report
     t0 = time.perf_counter()
     specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True)
     wall = time.perf_counter() - t0

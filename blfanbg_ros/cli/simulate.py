@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 import time
 
-from .metrics import format_table, run_metrics
-from .schema import ParameterError
-from .simulation import load_scenario, simulate
+from blfanbg_ros.core.metrics import format_table, run_metrics
+from blfanbg_ros.core.schema import ParameterError
+from blfanbg_ros.core.simulation import load_scenario, simulate
 
 
 def add_arguments(p) -> None:
@@ -42,9 +42,9 @@ def run(args) -> int:
         with open(args.json, "w", encoding="utf-8") as stream:
             json.dump(metrics.as_dict(), stream, indent=2)
     if args.plot:
-        from .plotting import plot_run
+        from blfanbg_ros.paper.plotting import plot_run
         plot_run(result, args.plot)
     if args.bag:
-        from .bag import write_result_bag
+        from blfanbg_ros.bag import write_result_bag
         write_result_bag(result, scenario, args.bag, compression=args.bag_compression, every=args.bag_every)
     return 0

@@ -28,7 +28,7 @@ of 201 + pid % 31, which the test fixture never uses, ROS_LOG_DIR in a temporary
 process group, are stopped with SIGINT then SIGKILL, and Fast DDS
 shared-memory files they leave behind (not mapped or open by any process) are
 removed.  This module is also the children's entry point
-(``python -m blfanbg_ros.bench ping|pong|pingpong|lockstep ...``).
+(``python -m blfanbg_ros.bench.bench ping|pong|pingpong|lockstep ...``).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIG = os.path.join(ROOT, "config")
 PERIOD_US = 100.0  # the paper's sampling period, 1e-4 s
 
@@ -93,20 +93,20 @@ class Progress:
 # =========================================================================== offline
 
 def scenario_2dof(name: str = "step"):
-    from .simulation import load_scenario
+    from blfanbg_ros.core.simulation import load_scenario
     return load_scenario(os.path.join(CONFIG, f"{name}.yaml"))
 
 
 def scenario_chain(n: int = 6):
     """An n-joint planar_chain from the schema defaults (simulation.planar_chain_scenario)."""
-    from .simulation import planar_chain_scenario
+    from blfanbg_ros.core.simulation import planar_chain_scenario
     return planar_chain_scenario(n, os.path.join(CONFIG, "step.yaml"))
 
 
 def record_inputs(sc, name: str, steps: int):
     """(t, q, dq, ref, bounds) and (t, x, tau_sat) along the readable closed loop of controller ``name``."""
-    from .controllers import make_controller
-    from .integrator import rk4_step
+    from blfanbg_ros.core.controllers import make_controller
+    from blfanbg_ros.core.integrator import rk4_step
     ctl = make_controller(sc.controller, name)
     x = list(sc.sim["initial.position"]) + list(sc.sim["initial.velocity"])
     n, dt = len(sc.sim["joints"]), sc.dt
@@ -124,7 +124,7 @@ def record_inputs(sc, name: str, steps: int):
 
 def interface_floor(n: int):
     """The least a step() behind the Controller interface does: unpack, build ControlOutput + Diagnostics."""
-    from .controllers import ControlOutput, Diagnostics
+    from blfanbg_ros.core.controllers import ControlOutput, Diagnostics
 
     def step(t, q, dq, ref, bounds):
         qq, dd = list(q), list(dq)
@@ -198,7 +198,7 @@ def _loop_round(make_step, steps):
 
 
 def _simulate_round(sc, name, steps):
-    from .simulation import simulate
+    from blfanbg_ros.core.simulation import simulate
 
     def make():
         return (lambda: simulate(sc, name, duration=steps * sc.dt)), steps
@@ -207,9 +207,9 @@ def _simulate_round(sc, name, steps):
 
 def readable_loop(sc, name):
     """ClosedLoop.step's arithmetic on the readable path only: readable controller and samplers, Plant.dynamics."""
-    from .controllers import make_controller
-    from .integrator import rk4_step
-    from .plant import lumped_disturbance
+    from blfanbg_ros.core.controllers import make_controller
+    from blfanbg_ros.core.integrator import rk4_step
+    from blfanbg_ros.core.plant import lumped_disturbance
     ctl = make_controller(sc.controller, name)
     plant, ref_s, bnd_s, dt = sc.plant, sc.reference.sample, sc.bounds.sample, sc.dt
     n = plant.n
@@ -231,7 +231,7 @@ def readable_loop(sc, name):
 
 def shipped_loop(sc, name):
     """simulation.ClosedLoop as simulation.py builds it (whatever it wires in)."""
-    from .simulation import ClosedLoop
+    from blfanbg_ros.core.simulation import ClosedLoop
 
     def make():
         return ClosedLoop(sc, controller_name=name).step
@@ -240,8 +240,8 @@ def shipped_loop(sc, name):
 
 def fast_loop(sc, name):
     """ClosedLoop.step with the fastpath_control pieces: sampler, fused controller, fused plant period."""
-    from .fastpath_control import fast_plant_advance, make_fast_controller, make_fast_sampler
-    from .plant import lumped_disturbance
+    from blfanbg_ros.core.fastpath_control import fast_plant_advance, make_fast_controller, make_fast_sampler
+    from blfanbg_ros.core.plant import lumped_disturbance
     ctl = make_fast_controller(sc.controller, name)
     advance = fast_plant_advance(sc.plant)
     if ctl is None or advance is None:
@@ -263,11 +263,11 @@ def fast_loop(sc, name):
 
 
 def offline_rows(quick: bool, progress) -> List[Row]:
-    from .controllers import CONTROLLERS, make_controller
-    from .fastpath import dynamics_function
-    from .fastpath_control import fast_plant_advance, fast_rk4_two_link, make_fast_controller
-    from .integrator import rk4_step
-    from .simulation import PlantRunner
+    from blfanbg_ros.core.controllers import CONTROLLERS, make_controller
+    from blfanbg_ros.core.fastpath import dynamics_function
+    from blfanbg_ros.core.fastpath_control import fast_plant_advance, fast_rk4_two_link, make_fast_controller
+    from blfanbg_ros.core.integrator import rk4_step
+    from blfanbg_ros.core.simulation import PlantRunner
 
     rounds = 4 if quick else 9
     steps2 = 800 if quick else 4000    # 2-DOF steps per round
@@ -507,7 +507,7 @@ def ros_rows(quick: bool, progress, executors: Sequence[str]) -> List[Row]:
     except ImportError as exc:
         return [Row("ros", "ROS lockstep", None, "steps/s", None, "", None, "", note=f"not available: {exc}")]
     rows: List[Row] = []
-    have_nodes = all(os.path.exists(os.path.join(ROOT, "blfanbg_ros", f)) for f in ("sim_node.py", "controller_node.py"))
+    have_nodes = all(os.path.exists(os.path.join(ROOT, "blfanbg_ros", "ros", f)) for f in ("sim_node.py", "controller_node.py"))
     count = 1500 if quick else 10000
     duration = 0.15 if quick else 1.0
     log_dir = tempfile.mkdtemp(prefix="blfanbg_bench_ros_")
@@ -562,10 +562,10 @@ def _pingpong(env, executor: str, count: int, two_processes: bool):
         try:
             timeout = 30.0 + count / 200.0
             if two_processes:
-                kids.start([py, "-m", "blfanbg_ros.bench", "pong", "--executor", executor])
-                ping = kids.start([py, "-m", "blfanbg_ros.bench", "ping", "--executor", executor, "--count", str(count)])
+                kids.start([py, "-m", "blfanbg_ros.bench.bench", "pong", "--executor", executor])
+                ping = kids.start([py, "-m", "blfanbg_ros.bench.bench", "ping", "--executor", executor, "--count", str(count)])
             else:
-                ping = kids.start([py, "-m", "blfanbg_ros.bench", "pingpong", "--executor", executor,
+                ping = kids.start([py, "-m", "blfanbg_ros.bench.bench", "pingpong", "--executor", executor,
                                    "--count", str(count)])
             out, err, timed_out = _communicate(ping, timeout)
             result = _last_json(out)
@@ -588,9 +588,9 @@ def _lockstep(env, executor: str, duration: float, two_processes: bool, params: 
         kids = Children(env)
         try:
             if two_processes:
-                kids.start([py, "-m", "blfanbg_ros.controller_node", "--ros-args", "--params-file", params,
+                kids.start([py, "-m", "blfanbg_ros.ros.controller_node", "--ros-args", "--params-file", params,
                             "-p", f"executor:={executor}"])
-                sim = kids.start([py, "-m", "blfanbg_ros.sim_node", "--ros-args", "--params-file", params,
+                sim = kids.start([py, "-m", "blfanbg_ros.ros.sim_node", "--ros-args", "--params-file", params,
                                   "-p", f"executor:={executor}", "-p", f"timing.duration:={duration}",
                                   "-p", "timing.progress_period:=0.0"])
                 out, err, timed_out = _communicate(sim, timeout)
@@ -600,7 +600,7 @@ def _lockstep(env, executor: str, duration: float, two_processes: bool, params: 
                     why = f"timed out after {timeout:.0f} s" if timed_out else "failed"
                     return None, f"{why}: " + _tail(text or "no output"), {}
                 return float(m.group(3)), "", {"steps": int(m.group(1)), "wall_s": float(m.group(2))}
-            p = kids.start([py, "-m", "blfanbg_ros.bench", "lockstep", "--executor", executor, "--duration",
+            p = kids.start([py, "-m", "blfanbg_ros.bench.bench", "lockstep", "--executor", executor, "--duration",
                             str(duration), "--params", params, "--timeout", str(timeout - 10.0)])
             out, err, timed_out = _communicate(p, timeout)
             result = _last_json(out)
@@ -623,7 +623,7 @@ def _tail(text: str, n: int = 160) -> str:
 
 def _qos():
     try:
-        from .ros_runtime import LATEST_RELIABLE
+        from blfanbg_ros.ros.runtime import LATEST_RELIABLE
         return LATEST_RELIABLE
     except ImportError:  # the nodes' profile, if ros_runtime is not there
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -633,7 +633,7 @@ def _qos():
 
 def _shutdown_executor(executor) -> None:
     try:
-        from .ros_runtime import shutdown_executor
+        from blfanbg_ros.ros.runtime import shutdown_executor
     except ImportError:
         return
     shutdown_executor(executor)
@@ -641,7 +641,7 @@ def _shutdown_executor(executor) -> None:
 
 def _executor(kind: str):
     try:
-        from .ros_runtime import make_executor
+        from blfanbg_ros.ros.runtime import make_executor
         return make_executor(kind)
     except ImportError:
         from rclpy.executors import SingleThreadedExecutor
@@ -736,7 +736,7 @@ def _spin_until(executor, done: Callable[[], bool], timeout: float, idle: Callab
 
 
 def child_main(argv: Optional[List[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m blfanbg_ros.bench")
+    ap = argparse.ArgumentParser(prog="python -m blfanbg_ros.bench.bench")
     ap.add_argument("role", choices=["ping", "pong", "pingpong", "lockstep"])
     ap.add_argument("--executor", default="events", choices=sorted(EXECUTOR_LABEL))
     ap.add_argument("--count", type=int, default=2000)
@@ -788,8 +788,8 @@ def _lockstep_child(a) -> int:
     """blfanbg_sim and blfanbg_controller in this one process, on one executor."""
     import rclpy
     from rclpy.parameter import Parameter
-    from .controller_node import ControllerNode
-    from .sim_node import SimNode
+    from blfanbg_ros.ros.controller_node import ControllerNode
+    from blfanbg_ros.ros.sim_node import SimNode
     rclpy.init(args=["--ros-args", "--params-file", a.params])
     executor = _executor(a.executor)
     sim = ctl = None
@@ -837,12 +837,12 @@ def _lockstep_child(a) -> int:
 
 def recorder_rows(quick: bool, progress) -> List[Row]:
     try:
-        from .bag import BagWriter, encode_joint_state
+        from blfanbg_ros.bag import BagWriter, encode_joint_state
     except ImportError as exc:
         return [Row("recorder", "BagWriter", None, "messages/s", None, "", None, "", note=f"not available: {exc}")]
     from mcap.writer import CompressionType, Writer
-    from . import topics as T
-    from .bag import DEFAULT_CHUNK_SIZE, message_definition
+    from blfanbg_ros.core import topics as T
+    from blfanbg_ros.bag import DEFAULT_CHUNK_SIZE, message_definition
     count = 20000 if quick else 100000
     rounds = 3 if quick else 5
     msgs = [encode_joint_state(k * 100000, ["joint1", "joint2"], [1e-4 * k, 0.5], [0.1, -0.1], [1.0, 2.0])
@@ -895,7 +895,7 @@ def recorder_rows(quick: bool, progress) -> List[Row]:
 # =========================================================================== paper
 
 def paper_rows(quick: bool, progress, loop_us: Optional[float]) -> List[Row]:
-    from .paper import all_specs
+    from blfanbg_ros.paper.report import all_specs
     duration = 0.3 if quick else 10.0
     jobs = os.cpu_count() or 1
     specs = all_specs()
@@ -903,7 +903,7 @@ def paper_rows(quick: bool, progress, loop_us: Optional[float]) -> List[Row]:
     progress(f"paper: --duration {duration:g} --jobs {jobs}")
     try:
         t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli", "paper", "--out", out, "--duration",
+        p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli.main", "paper", "--out", out, "--duration",
                             str(duration), "--jobs", str(jobs)], cwd=ROOT, capture_output=True, text=True,
                            timeout=1800)
         wall = time.perf_counter() - t0
@@ -938,7 +938,7 @@ def run_bench(quick: bool, sections: Sequence[str], executors: Sequence[str], pr
         loop = next((r.value for r in rows if r.section == "loop" and r.name == "closed loop blf_anbg step"
                      and r.path == "shipped"), None)
         if loop is None:
-            from .simulation import ClosedLoop
+            from blfanbg_ros.core.simulation import ClosedLoop
             sc = scenario_2dof("step")
             step = ClosedLoop(sc).step
             t1 = time.perf_counter()

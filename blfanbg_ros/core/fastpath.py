@@ -90,7 +90,7 @@ def two_link_dynamics(plant):
 
 def dynamics_function(plant, fast: bool = True):
     """The plant's f(t, x, u): the fused 2-DOF code when it applies, else ``plant.dynamics``."""
-    from .models import TwoLinkArm
+    from blfanbg_ros.core.models import TwoLinkArm
     if fast and isinstance(plant.drive.arm, TwoLinkArm):
         return two_link_dynamics(plant)
     return plant.dynamics

@@ -32,9 +32,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import bag as B
-from . import topics as T
-from .recorder_node import message_class
+from blfanbg_ros import bag as B
+from blfanbg_ros.core import topics as T
+from blfanbg_ros.ros.recorder_node import message_class
 
 NODE_NAME = "blfanbg_replay"
 

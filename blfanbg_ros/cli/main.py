@@ -1,6 +1,6 @@
 """``blfanbg``: the offline and ROS command line.
 
-Each subcommand lives in its own module ``blfanbg_ros.cmd_<name>`` with
+Each subcommand lives in its own module ``blfanbg_ros.cli.<name>`` with
 ``add_arguments(parser)`` and ``run(args) -> int``; modules are imported only
 when their subcommand runs, so ``blfanbg simulate`` never imports rclpy.
 Bad input (a missing file, malformed YAML, a parameter that breaks a rule)
@@ -14,7 +14,7 @@ import importlib
 import sys
 from typing import List, Optional
 
-from .schema import ConfigFileError, ParameterError
+from blfanbg_ros.core.schema import ConfigFileError, ParameterError
 
 SUBCOMMANDS = {
     "simulate": "run a params file offline (no ROS) and print per-joint metrics",
@@ -35,9 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name, help_text in SUBCOMMANDS.items():
         try:
-            module = importlib.import_module(f"blfanbg_ros.cmd_{name}")
+            module = importlib.import_module(f"blfanbg_ros.cli.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"blfanbg_ros.cmd_{name}":
+            if exc.name == f"blfanbg_ros.cli.{name}":
                 continue  # not shipped yet
             raise
         p = sub.add_parser(name, help=help_text, description=help_text)

@@ -26,11 +26,12 @@ import math
 from dataclasses import dataclass
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from . import barrier, rbf
-from .gains import scheduled_gain, surface_from_params
-from .models import solve
-from .plant import Drive, drive_from_params
-from .references import BoundsSample, RefSample
+from blfanbg_ros.core import barrier
+from blfanbg_ros.core import rbf
+from blfanbg_ros.core.gains import scheduled_gain, surface_from_params
+from blfanbg_ros.core.models import solve
+from blfanbg_ros.core.plant import Drive, drive_from_params
+from blfanbg_ros.core.references import BoundsSample, RefSample
 
 
 @dataclass

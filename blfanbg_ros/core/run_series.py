@@ -4,8 +4,8 @@
 simulator writes what it applied and measured per step k (q, dq, tau_s,
 f_ext); the controller what it computed for the state of step k (q_d, ...,
 f_hat).  :func:`merge_series` joins them on k into the
-:class:`~blfanbg_ros.simulation.SimResult` ``blfanbg simulate`` would have
-returned, so :func:`~blfanbg_ros.metrics.run_metrics` gives the same table.
+:class:`~blfanbg_ros.core.simulation.SimResult` ``blfanbg simulate`` would have
+returned, so :func:`~blfanbg_ros.core.metrics.run_metrics` gives the same table.
 
 In lockstep every simulator step has the controller row of the same k, and
 the result is identical to ``simulate``.  In realtime mode a step may run on a
@@ -23,7 +23,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from .simulation import SimResult
+from blfanbg_ros.core.simulation import SimResult
 
 SIM_COLUMNS = ("q", "dq", "tau_s", "f_ext")
 CONTROLLER_COLUMNS = ("q_d", "dq_d", "ddq_d", "y_min", "dy_min", "y_max", "dy_max", "tau", "tau_sat", "e2", "dk1", "dk2",

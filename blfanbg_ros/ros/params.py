@@ -24,8 +24,8 @@ from typing import Any, Dict, List, Mapping, Sequence, Tuple
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 
-from . import schema
-from .schema import ParameterError
+from blfanbg_ros.core import schema
+from blfanbg_ros.core.schema import ParameterError
 
 _ROS_TYPES = {
     "double": ParameterType.PARAMETER_DOUBLE,

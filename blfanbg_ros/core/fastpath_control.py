@@ -40,11 +40,11 @@ from __future__ import annotations
 import math
 from typing import Dict, List, Optional
 
-from .barrier import WIDTH_FLOOR
-from .controllers import Controller, ControlOutput, Diagnostics, _finite, _margins
-from .gains import TWO_OVER_PI, surface_from_params
-from .models import TwoLinkArm
-from .plant import Drive, drive_from_params
+from blfanbg_ros.core.barrier import WIDTH_FLOOR
+from blfanbg_ros.core.controllers import Controller, ControlOutput, Diagnostics, _finite, _margins
+from blfanbg_ros.core.gains import TWO_OVER_PI, surface_from_params
+from blfanbg_ros.core.models import TwoLinkArm
+from blfanbg_ros.core.plant import Drive, drive_from_params
 
 BLF_NAMES = {  # name -> (gain schedule, network)
     "blf_anbg": ("switching", True),
@@ -1021,7 +1021,7 @@ def make_fast_sampler(reference, bounds):
     folded (exact: Python evaluates ``a * w * co`` as ``(a * w) * co``).  Works
     for any joint count; returns None if the three samplers disagree on it.
     """
-    from .references import BoundsSample, RefSample
+    from blfanbg_ros.core.references import BoundsSample, RefSample
     n = len(reference.offset)
     if len(bounds.lower.offset) != n or len(bounds.upper.offset) != n:
         return None

@@ -16,8 +16,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from . import bag as B
-    from .metrics import format_table, run_metrics
+    from blfanbg_ros import bag as B
+    from blfanbg_ros.core.metrics import format_table, run_metrics
     try:
         result = B.result_from_bag(args.bag)
     except B.BagError as exc:
@@ -38,11 +38,11 @@ def run(args) -> int:
             json.dump(metrics.as_dict(), stream, indent=2)
         print(f"wrote {path}", file=sys.stderr)
         try:
-            plotting = importlib.import_module("blfanbg_ros.plotting")
+            plotting = importlib.import_module("blfanbg_ros.paper.plotting")
         except ModuleNotFoundError as exc:
-            if exc.name != "blfanbg_ros.plotting":
+            if exc.name != "blfanbg_ros.paper.plotting":
                 raise
-            print("blfanbg report: note: figures skipped (blfanbg_ros.plotting is not available yet)",
+            print("blfanbg report: note: figures skipped (blfanbg_ros.paper.plotting is not available yet)",
                   file=sys.stderr)
         else:
             png = os.path.join(args.out, f"{result.scenario}_{result.controller}.png")

@@ -1,0 +1,1 @@
+"""``blfanbg bench``: hot paths measured beside their ceilings."""

@@ -1,0 +1,1 @@
+"""The ``blfanbg`` command line: one module per subcommand."""

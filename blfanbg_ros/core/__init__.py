@@ -1,0 +1,1 @@
+"""ROS-free core: arms, drive, plant, controllers, references, constraints, metrics, simulation (numpy only)."""

@@ -1,0 +1,1 @@
+"""The Section 5 rerun, its report and figures."""

@@ -1,0 +1,1 @@
+"""ROS 2 adapters: the nodes, their runtime and parameters."""
