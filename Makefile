@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 SCENARIO ?= config/step.yaml
 DURATION ?= 2.0
 
-.PHONY: run test paper docs clean constraints
+.PHONY: run test test-fast paper docs clean constraints
 
 CHECK_PYTHON = @$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if (3, 11) <= v <= (3, 13) else \
 	"blfanbg_ros needs Python 3.11-3.13 (the pinned numpy, matplotlib and hypothesis); $(PYTHON) is %d.%d: " \
@@ -26,6 +26,10 @@ run: $(VENV)
 
 test: $(VENV)
 	$(BIN)/python -m pytest -q test
+
+# the tests that start no ROS process and take seconds
+test-fast: $(VENV)
+	$(BIN)/python -m pytest -q test -m "not ros and not slow"
 
 paper: $(VENV)
 	$(BIN)/blfanbg paper --out paper_out

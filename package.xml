@@ -24,12 +24,15 @@
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-numba-pip</exec_depend>
+  <exec_depend>example-robot-data</exec_depend>
 
   <!-- keys not in rosdistro are defined in rosdep/blfanbg_ros.yaml (see the README) -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-mcap-ros2-support-pip</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>pinocchio</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

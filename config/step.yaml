@@ -7,6 +7,9 @@ blfanbg_sim:
     dt: 0.0001
     arm:
       model: two_link
+      urdf: ""
+      base_link: ""
+      tip_link: ""
       link_masses: [0.5, 0.5]
       link_lengths: [1.0, 1.0]
       gravity: 9.81
@@ -40,6 +43,9 @@ blfanbg_controller:
     dt: 0.0001
     arm:
       model: two_link
+      urdf: ""
+      base_link: ""
+      tip_link: ""
       link_masses: [0.5, 0.5]
       link_lengths: [1.0, 1.0]
       gravity: 9.81

@@ -32,3 +32,10 @@ python3-lz4:
 python3-hypothesis:
   debian: [python3-hypothesis]
   ubuntu: [python3-hypothesis]
+python3-numba-pip:
+  debian:
+    pip:
+      packages: [numba]
+  ubuntu:
+    pip:
+      packages: [numba]

@@ -125,3 +125,24 @@ def ros_env(tmp_path, monkeypatch):
 
 def config(name):
     return os.path.join(CONFIG, name)
+
+
+def pytest_sessionstart(session):
+    """Fill the kernel's compile cache once, before any test starts node processes that would each compile."""
+    subprocess.run([sys.executable, "-m", "blfanbg_ros.core.warmup"], check=True, timeout=900)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "ros: starts ROS 2 processes over real DDS")
+    config.addinivalue_line("markers", "slow: takes more than a few seconds")
+
+
+ROS_MODULES = ("test_ros_", "test_record", "test_colcon", "test_bench")  # start ROS 2 processes over DDS
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests that start node processes ``ros`` and ``slow`` (``make test-fast`` leaves them out)."""
+    for item in items:
+        if item.module.__name__.split(".")[-1].startswith(ROS_MODULES):
+            item.add_marker(pytest.mark.ros)
+            item.add_marker(pytest.mark.slow)

@@ -33,14 +33,13 @@ def test_quick_bench_json_has_every_figure(quick_report):
     assert report["quick"] is True and report["period_us"] == 100.0
     rows = report["rows"]
     assert all(set(r) == ROW_KEYS for r in rows)
-    assert {r["section"] for r in rows} == {"controller", "plant", "loop", "ros", "recorder", "paper"}
+    assert {r["section"] for r in rows} == {"controller", "plant", "loop", "compile", "ros", "recorder", "paper"}
     names = {(r["name"], r["path"]) for r in rows}
-    for name in ("blf_anbg n=2", "blf_gss n=2", "blf_error_gain n=2", "blf_rate_gain n=2", "smc n=2"):
-        assert (name, "readable") in names and (name, "fast") in names
-    for name in ("blf_anbg n=6", "pd_gravity n=6"):
-        assert (name, "readable") in names
-    assert ("closed loop blf_anbg step", "fast") in names and ("closed loop blf_anbg step", "readable") in names
-    assert ("plant RK4 step step", "fast") in names
+    for name in ("blf_anbg", "blf_gss", "blf_error_gain", "blf_rate_gain", "backstepping", "smc", "pd_gravity"):
+        assert (f"{name} n=2", "kernel") in names
+    for arm in ("paper n=2", "planar_chain n=6", "ur5 n=6", "panda n=7"):
+        assert (f"closed loop blf_anbg {arm}", "kernel") in names
+    assert ("kernel cached load", "kernel") in names
     for r in rows:
         if r["value"] is None:  # only a library that is not installed excuses a missing figure, never a failure
             assert r["note"].startswith("not available"), r

@@ -7,13 +7,14 @@ import pytest
 
 from blfanbg_ros.core import barrier
 from blfanbg_ros.core import rbf
-from blfanbg_ros.core.gains import SurfaceGains, error_gain, rate_gain, smooth_switching_gain, switching
+from blfanbg_ros.core import plant as P
+from blfanbg_ros.core.gains import error_gain, rate_gain, smooth_switching_gain, switching
 from blfanbg_ros.core.controllers import make_controller
 from blfanbg_ros.core.references import BoundsSample, RefSample
 from blfanbg_ros.core.schema import validate_params
 
 ALPHA, BETA, DELTA, XI, ZETA, SIGMA = 1000.0, 0.5, 2000.0, 1800.0, 0.5, 0.5
-GAINS = SurfaceGains((ALPHA,), (BETA,), (DELTA,), (XI,), (ZETA,), (SIGMA,))
+GAINS = np.array([[ALPHA], [BETA], [DELTA], [XI], [ZETA], [SIGMA]])  # rows gains.ALPHA .. SIGMA, one joint
 
 
 # ---------------------------------------------------------------- eqs 18-21: gain bounds and switching limits
@@ -117,7 +118,7 @@ def test_lyapunov_residual_and_kronecker_solution(a, b, q1, q2):
 # ---------------------------------------------------------------- eqs 15-17: the network
 
 def test_activations_hand_value():
-    h = rbf.activations([0.5, -0.5, 1.0, 0.0], [0.0, 1.0], [2.0, 1.0])
+    h = rbf.activations(np.array([0.5, -0.5, 1.0, 0.0]), np.array([0.0, 1.0]), np.array([2.0, 1.0]))
     assert h[0] == pytest.approx(math.exp(-(0.25 + 0.25 + 1.0) / 4.0))
     assert h[1] == pytest.approx(math.exp(-(0.25 + 2.25 + 0.0 + 1.0) / 1.0))
 
@@ -151,11 +152,14 @@ def test_control_law_produces_eq34_acceleration():
     bnd = BoundsSample([-0.3, -0.3], [0.02, 0.0], [1.3, 1.3], [0.0, 0.01])
     out = ctl.step(0.0, q, dq, ref, bnd)
     d = out.diag
-    m_bar, c_bar, g_bar = ctl.drive.matrices(q, dq)
-    tau_f = ctl.drive.friction(dq)
+    qa, dqa = np.array(q), np.array(dq)
+    m_bar = P.drive_mass_matrix(ctl.drive, qa)
+    c_bar = P.two_link_damping_matrix(ctl.drive, qa, dqa)
+    g_bar = P.drive_gravity(ctl.drive, qa)
+    tau_f = P.friction(ctl.drive, dqa)
     mu = ctl.drive.gear_ratio
-    rhs = np.array(out.tau_sat) - np.array(c_bar) @ dq - np.array(g_bar) - np.array(mu) * tau_f
-    ddq = np.linalg.solve(np.array(m_bar), rhs)
+    rhs = np.array(out.tau_sat) - c_bar @ dqa - g_bar - mu * tau_f
+    ddq = np.linalg.solve(m_bar, rhs)
     expected = []
     for i in range(2):
         y_a = ref.x_d[i] - bnd.y_min[i]

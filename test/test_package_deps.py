@@ -12,7 +12,9 @@ KEYS = {"numpy": "python3-numpy", "PyYAML": "python3-yaml", "matplotlib": "pytho
         "mcap": "python3-mcap-pip", "mcap-ros2-support": "python3-mcap-ros2-support-pip",
         "zstandard": "python3-zstandard", "lz4": "python3-lz4", "pytest": "python3-pytest",
         "hypothesis": "python3-hypothesis", "rosbags": "python3-rosbags-pip",
-        "colcon-common-extensions": None}  # a build tool, not a dependency of the package
+        "colcon-common-extensions": None,
+        "numba": "python3-numba-pip", "llvmlite": None,  # llvmlite comes with numba
+        "example-robot-data": "example-robot-data", "pin": "pinocchio"}  # a build tool, not a dependency of the package
 STANDARD = {"python3-numpy", "python3-yaml", "python3-matplotlib", "python3-pytest"}  # in rosdistro
 
 
@@ -38,7 +40,7 @@ def test_every_pinned_package_is_a_package_xml_dependency():
         if name.startswith("ros-jazzy-"):
             ros = name[len("ros-jazzy-"):].replace("-", "_")
             assert ros in deps["exec_depend"], name
-        elif name != "mcap-ros2-support":  # only the tests decode with it (bag.read_bag)
+        elif name != "mcap-ros2-support" and KEYS[name] is not None:  # mcap-ros2-support: only the tests decode with it
             assert KEYS[name] in deps["exec_depend"], name
     for name in dev:
         if KEYS.get(name):

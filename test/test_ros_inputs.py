@@ -118,8 +118,8 @@ def test_retune_keeps_the_adaptive_state(name):
     assert retuned.params["gains.surface1.alpha"] == [900.0, 900.0]
     assert retuned.controller.state_dict() == before
     if name.startswith("blf"):
-        assert set(before) == {"weights", "_e2_prev", "_x2d_prev", "_tau_prev"}
-        assert before["_e2_prev"] is not None
+        assert set(before) == {"weights", "e2_prev", "x2d_prev", "tau_prev", "flags"}
+        assert before["flags"] == [1, 1, 1]  # e2, x2d and the torque of the last period are held
     if name == "blf_anbg":
         assert any(w != 0.0 for row in before["weights"] for w in row)
     # the state is complete: rebuilt with the same parameters, it continues exactly as the old one
@@ -130,10 +130,9 @@ def test_retune_keeps_the_adaptive_state(name):
         assert new_out.tau_sat == old_out.tau_sat and new_out.diag.f_hat == old_out.diag.f_hat
 
 
-@pytest.mark.parametrize("fast", [True, False], ids=["fast", "readable"])
-def test_state_dict_is_a_copy_and_load_state_checks_it(fast):
+def test_state_dict_is_a_copy_and_load_state_checks_it():
     params = schema.load_params_file(config("step.yaml"))["controller"]
-    runner = ControllerRunner(params, fast=fast)
+    runner = ControllerRunner(params)
     for k in range(20):
         runner.compute(k * DT, [0.01 * k, 0.0], [0.1, 0.0])
     state = runner.controller.state_dict()

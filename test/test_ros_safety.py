@@ -236,7 +236,7 @@ def test_state_watchdog_holds_and_resumes_without_touching_the_weights(ros_env):
         weights = offline.controller.weights
         assert float(values(s)["weights_norm"]) == math.sqrt(sum(w * w for row in weights for w in row)) > 0
         # states are back: control resumes from the same weights
-        offline.controller._e2_prev = offline.controller._x2d_prev = None
+        offline.controller.forget_rates()
         c = h.send(state(20, J, [0.02, 0.0], [0.1, 0.0]))
         assert not is_watchdog(c)
         assert list(c.data) == offline.compute(20 * DT, [0.02, 0.0], [0.1, 0.0])[2].tau_sat

@@ -30,14 +30,14 @@ PARAMS_BY_N = {2: PARAMS,
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_any_state_gives_finite_saturated_torque(name, n, data):
-    """n = 2 (the paper's arm, fast path) and n = 3 (a planar chain, readable path)."""
+    """n = 2 (the paper's arm, closed form) and n = 3 (a planar chain, recursive dynamics)."""
     def joints(elem):
         return data.draw(st.lists(elem, min_size=n, max_size=n))
     t, q, dq, xd, lo = data.draw(anything), joints(anything), joints(anything), joints(finite), joints(finite)
     ctl = make_controller(PARAMS_BY_N[n], name)
     ref = RefSample(xd, [0.0] * n, [0.0] * n)
     bnd = BoundsSample(lo, [0.0] * n, [v + 1.0 for v in lo], [0.0] * n)
-    weights_before = [list(r) for r in getattr(ctl, "weights", [])]
+    weights_before = [list(r) for r in (ctl.weights or [])]
     for _ in range(3):
         out = ctl.step(t, q, dq, ref, bnd)
         assert len(out.tau_sat) == n
@@ -48,8 +48,8 @@ def test_any_state_gives_finite_saturated_torque(name, n, data):
     if not inputs_ok:
         assert out.diag.fault == "non-finite input"
     if out.diag.fault in ("non-finite input", "numeric error"):
-        assert getattr(ctl, "weights", []) == weights_before  # a bad sample never touches the weights
-    for row in getattr(ctl, "weights", []):
+        assert (ctl.weights or []) == weights_before  # a bad sample never touches the weights
+    for row in (ctl.weights or []):
         assert all(math.isfinite(w) and abs(w) <= 100.0 for w in row)
 
 

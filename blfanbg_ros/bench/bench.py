@@ -46,7 +46,7 @@ import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIG = os.path.join(ROOT, "config")
@@ -103,266 +103,174 @@ def scenario_chain(n: int = 6):
     return planar_chain_scenario(n, os.path.join(CONFIG, "step.yaml"))
 
 
-def record_inputs(sc, name: str, steps: int):
-    """(t, q, dq, ref, bounds) and (t, x, tau_sat) along the readable closed loop of controller ``name``."""
-    from blfanbg_ros.core.controllers import make_controller
-    from blfanbg_ros.core.integrator import rk4_step
-    ctl = make_controller(sc.controller, name)
-    x = list(sc.sim["initial.position"]) + list(sc.sim["initial.velocity"])
-    n, dt = len(sc.sim["joints"]), sc.dt
-    inputs, plant_inputs = [], []
-    for k in range(steps):
-        t = k * dt
-        ref, bnd = sc.reference.sample(t), sc.bounds.sample(t)
-        out = ctl.step(t, x[:n], x[n:], ref, bnd)
-        inputs.append((t, x[:n], x[n:], ref, bnd))
-        tau_s = sc.plant.drive.saturate(out.tau_sat)
-        plant_inputs.append((t, list(x), tau_s))
-        x, _ = rk4_step(sc.plant.dynamics, t, x, tau_s, dt)
-    return inputs, plant_inputs
+def scenario_urdf(config: str):
+    """A URDF arm's shipped config, or None where its robot data is not installed."""
+    from blfanbg_ros.core.schema import ParameterError
+    from blfanbg_ros.core.simulation import load_scenario
+    try:
+        return load_scenario(os.path.join(CONFIG, config))
+    except (ParameterError, ValueError, OSError):
+        return None
 
 
-def interface_floor(n: int):
-    """The least a step() behind the Controller interface does: unpack, build ControlOutput + Diagnostics."""
-    from blfanbg_ros.core.controllers import ControlOutput, Diagnostics
-
-    def step(t, q, dq, ref, bounds):
-        qq, dd = list(q), list(dq)
-        x = ref.x_d
-        return ControlOutput(list(qq), Diagnostics(list(dd), list(x), list(x), list(x), list(x), list(x),
-                                                   list(x), list(x), list(x), list(x), False))
-    return step
+def _best_us(fn, count: int, rounds: int) -> Tuple[float, float]:
+    """(min, median) microseconds per call of fn() run count times, over interleaving-free rounds."""
+    samples = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        fn(count)
+        samples.append((time.perf_counter() - t0) / count * 1e6)
+    return min(samples), statistics.median(samples)
 
 
-class Timer:
-    """Interleaved rounds: ``add(key, make_round)``; make_round() returns (fn, count), fn() runs count steps."""
+def _controller_calls(sc, name: str):
+    """ControllerRunner.compute as the controller node calls it, on states along the arm's own closed loop."""
+    from blfanbg_ros.core.simulation import ClosedLoop, ControllerRunner
+    loop = ClosedLoop(sc, name)
+    record = loop.run(200)
+    q, dq = record[0], record[1]
+    runner = ControllerRunner(sc.controller, name)
+    dt = sc.dt
 
-    def __init__(self, rounds: int) -> None:
-        self.rounds = rounds
-        self.items: List = []
-
-    def add(self, key, make_round: Callable) -> None:
-        self.items.append((key, make_round))
-
-    def run(self, progress: Callable[[str], None] = lambda s: None) -> Dict:
-        samples: Dict = {key: [] for key, _ in self.items}
-        for r in range(self.rounds):
-            for key, make_round in self.items:
-                progress(f"offline: round {r + 1}/{self.rounds}, {key}")
-                fn, count = make_round()
-                t0 = time.perf_counter()
-                fn()
-                samples[key].append((time.perf_counter() - t0) / count * 1e6)
-        return {key: (min(v), statistics.median(v)) for key, v in samples.items()}
+    def fn(count):
+        compute = runner.compute
+        for k in range(count):
+            j = k % 200
+            compute(j * dt, q[j], dq[j])
+    return fn
 
 
-def _controller_round(factory, inputs):
-    def make():
-        ctl = factory()
-        step = ctl.step
-
-        def fn():
-            for t, q, dq, ref, bnd in inputs:
-                step(t, q, dq, ref, bnd)
-        return fn, len(inputs)
-    return make
-
-
-def _rk4_round(rk4, plant_inputs, dt):
-    def make():
-        def fn():
-            for t, x, u in plant_inputs:
-                rk4(t, x, u, dt)
-        return fn, len(plant_inputs)
-    return make
-
-
-def _advance_round(advance, plant_inputs, dt):
-    def make():
-        def fn():
-            for t, x, u in plant_inputs:
-                advance(t, x, u, dt)
-        return fn, len(plant_inputs)
-    return make
-
-
-def _loop_round(make_step, steps):
-    def make():
-        step = make_step()
-
-        def fn():
-            for _ in range(steps):
-                step()
-        return fn, steps
-    return make
-
-
-def _simulate_round(sc, name, steps):
-    from blfanbg_ros.core.simulation import simulate
-
-    def make():
-        return (lambda: simulate(sc, name, duration=steps * sc.dt)), steps
-    return make
-
-
-def readable_loop(sc, name):
-    """ClosedLoop.step's arithmetic on the readable path only: readable controller and samplers, Plant.dynamics."""
-    from blfanbg_ros.core.controllers import make_controller
-    from blfanbg_ros.core.integrator import rk4_step
-    from blfanbg_ros.core.plant import lumped_disturbance
-    ctl = make_controller(sc.controller, name)
-    plant, ref_s, bnd_s, dt = sc.plant, sc.reference.sample, sc.bounds.sample, sc.dt
-    n = plant.n
-    state = {"k": 0, "x": list(sc.sim["initial.position"]) + list(sc.sim["initial.velocity"])}
-
-    def step():
-        k, x = state["k"], state["x"]
-        t = k * dt
-        q, dq = x[:n], x[n:]
-        ref, bnd = ref_s(t), bnd_s(t)
-        out = ctl.step(t, q, dq, ref, bnd)
-        tau_s = plant.drive.saturate(out.tau_sat)
-        x_next, k1 = rk4_step(plant.dynamics, t, x, tau_s, dt)
-        f_ext = plant.external_disturbance(t, q, dq, k1[n:])
-        state["x"], state["k"] = x_next, k + 1
-        return t, q, dq, ref, bnd, out, tau_s, lumped_disturbance(f_ext, out.diag.tau, tau_s)
-    return step
-
-
-def shipped_loop(sc, name):
-    """simulation.ClosedLoop as simulation.py builds it (whatever it wires in)."""
+def _loop_calls(sc, name: str):
     from blfanbg_ros.core.simulation import ClosedLoop
 
-    def make():
-        return ClosedLoop(sc, controller_name=name).step
-    return make
+    def fn(count):
+        ClosedLoop(sc, name).run(count)
+    return fn
 
 
-def fast_loop(sc, name):
-    """ClosedLoop.step with the fastpath_control pieces: sampler, fused controller, fused plant period."""
-    from blfanbg_ros.core.fastpath_control import fast_plant_advance, make_fast_controller, make_fast_sampler
-    from blfanbg_ros.core.plant import lumped_disturbance
-    ctl = make_fast_controller(sc.controller, name)
-    advance = fast_plant_advance(sc.plant)
-    if ctl is None or advance is None:
-        return None
-    sample = make_fast_sampler(sc.reference, sc.bounds)
-    cstep, dt = ctl.step, sc.dt
-    state = {"k": 0, "x": list(sc.sim["initial.position"]) + list(sc.sim["initial.velocity"])}
+def _dynamics_pair(sc, rounds: int, count: int):
+    """Our compiled M + (C dq + G) + forward dynamics against Pinocchio's crba + rnea + aba, same arm and states,
+    both called from Python once per state.  None for Pinocchio when it is not installed."""
+    import numpy as np
+    from blfanbg_ros.core import rigid_body as rb
+    chain = sc.plant.drive.arm.chain
+    n = chain.mass.shape[0]
+    rng = np.random.default_rng(0)
+    states = [(rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(-5, 5, n)) for _ in range(64)]
 
-    def step():
-        k, x = state["k"], state["x"]
-        t = k * dt
-        q, dq = x[:2], x[2:]
-        ref, bnd = sample(t)
-        out = cstep(t, q, dq, ref, bnd)
-        x_next, tau_s, f_ext = advance(t, x, out.tau_sat, dt)
-        state["x"], state["k"] = x_next, k + 1
-        return t, q, dq, ref, bnd, out, tau_s, lumped_disturbance(f_ext, out.diag.tau, tau_s)
-    return step
+    def ours(c):
+        for k in range(c):
+            q, dq, tau = states[k % 64]
+            rb.mass_matrix(chain, q)
+            rb.rnea(chain, q, dq, dq, 1.0)
+            rb.forward_dynamics(chain, q, dq, tau)
+    ours(10)
+    mine = _best_us(ours, count, rounds)
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return mine, None, "not available: pin (Pinocchio) is not installed"
+    from blfanbg_ros.core.urdf import resolve_source
+    model = pin.buildModelFromUrdf(resolve_source(sc.sim["arm.urdf"])[1])
+    names = list(sc.joints)
+    keep = {model.getJointId(nm) for nm in names}
+    lock = [i for i in range(1, model.njoints) if i not in keep]
+    if lock:
+        model = pin.buildReducedModel(model, lock, pin.neutral(model))
+    data = model.createData()
+
+    def theirs(c):
+        for k in range(c):
+            q, dq, tau = states[k % 64]
+            pin.crba(model, data, q)
+            pin.rnea(model, data, q, dq, dq)
+            pin.aba(model, data, q, dq, tau)
+    theirs(10)
+    return mine, _best_us(theirs, count, rounds), ""
 
 
 def offline_rows(quick: bool, progress) -> List[Row]:
-    from blfanbg_ros.core.controllers import CONTROLLERS, make_controller
-    from blfanbg_ros.core.fastpath import dynamics_function
-    from blfanbg_ros.core.fastpath_control import fast_plant_advance, fast_rk4_two_link, make_fast_controller
-    from blfanbg_ros.core.integrator import rk4_step
-    from blfanbg_ros.core.simulation import PlantRunner
+    from blfanbg_ros.core.controllers import CONTROLLERS
 
-    rounds = 4 if quick else 9
-    steps2 = 800 if quick else 4000    # 2-DOF steps per round
-    steps6 = 100 if quick else 600     # 6-joint steps per round
-    timer = Timer(rounds)
-    meta: Dict = {}
-
-    progress("offline: recording inputs")
-    sc2 = {"step": scenario_2dof("step"), "periodic_table5": scenario_2dof("periodic_table5")}
-    sc6 = scenario_chain(6)
-    names = list(CONTROLLERS)
-    for n_joints, sc, steps in ((2, sc2["step"], steps2), (6, sc6, steps6)):
-        timer.add(("floor", n_joints, "", ""), _controller_round(lambda n=n_joints: _Floor(n),
-                                                                 record_inputs(sc, "pd_gravity", steps)[0]))
-        for name in names:
-            inputs, _ = record_inputs(sc, name, steps)
-            timer.add(("controller", n_joints, name, "readable"),
-                      _controller_round(lambda sc=sc, name=name: make_controller(sc.controller, name), inputs))
-            if make_fast_controller(sc.controller, name) is not None:
-                timer.add(("controller", n_joints, name, "fast"),
-                          _controller_round(lambda sc=sc, name=name: make_fast_controller(sc.controller, name),
-                                            inputs))
-    # plant
-    for label, sc, steps in (("step", sc2["step"], steps2), ("periodic_table5", sc2["periodic_table5"], steps2),
-                             ("planar_chain6", sc6, steps6)):
-        _, plant_inputs = record_inputs(sc, "blf_anbg", steps)
-        dt = sc.dt
-        timer.add(("rk4", label, "readable"), _rk4_round(lambda t, x, u, h, p=sc.plant: rk4_step(p.dynamics, t, x, u, h),
-                                                         plant_inputs, dt))
-        f = dynamics_function(sc.plant, True)
-        if f != sc.plant.dynamics:
-            timer.add(("rk4", label, "shipped"), _rk4_round(lambda t, x, u, h, f=f: rk4_step(f, t, x, u, h),
-                                                            plant_inputs, dt))
-        fused = fast_rk4_two_link(sc.plant)
-        if fused is not None:
-            timer.add(("rk4", label, "fast"), _rk4_round(fused, plant_inputs, dt))
-        runner = PlantRunner(sc.sim, sc.plant)
-
-        def shipped_advance(t, x, u, h, runner=runner):
-            runner.x = x
-            return runner.advance(u)
-        timer.add(("period", label, "shipped"), _advance_round(shipped_advance, plant_inputs, dt))
-        adv = fast_plant_advance(sc.plant)
-        if adv is not None:
-            timer.add(("period", label, "fast"), _advance_round(adv, plant_inputs, dt))
-    # closed loop
-    for label, sc, steps in (("step", sc2["step"], steps2), ("periodic_table5", sc2["periodic_table5"], steps2),
-                             ("planar_chain6", sc6, steps6)):
-        timer.add(("loop", label, "readable"), _loop_round(lambda sc=sc: readable_loop(sc, "blf_anbg"), steps))
-        timer.add(("loop", label, "shipped"), _loop_round(shipped_loop(sc, "blf_anbg"), steps))
-        if fast_loop(sc, "blf_anbg") is not None:
-            timer.add(("loop", label, "fast"), _loop_round(lambda sc=sc: fast_loop(sc, "blf_anbg"), steps))
-        timer.add(("simulate", label, "shipped"), _simulate_round(sc, "blf_anbg", steps))
-
-    res = timer.run(progress)
+    rounds = 3 if quick else 7
+    ctl_steps = 2000 if quick else 20000
+    loop_steps = 5000 if quick else 100000
     rows: List[Row] = []
-    floors = {n: res[("floor", n, "", "")][0] for n in (2, 6)}
 
-    def row(section, name, key, path, n_joints, note=""):
-        best, median = res[key]
-        floor = floors[n_joints]
+    def row(section, name, best_median, path, note=""):
+        best, median = best_median
         rows.append(Row(section, name, _sig(best), "us/step", PERIOD_US, "paper sampling period",
                         _sig(PERIOD_US / best), "period / time (> 1 keeps up with real time)", path, "", note,
-                        {"median_us": round(median, 3), "x_interface_floor": round(best / floor, 2),
-                         "rounds": rounds}))
+                        {"median_us": round(median, 3), "rounds": rounds}))
 
-    for n_joints in (2, 6):
-        best, median = res[("floor", n_joints, "", "")]
-        rows.append(Row("controller", f"interface floor n={n_joints}", _sig(best), "us/step", PERIOD_US,
-                        "paper sampling period", _sig(PERIOD_US / best), "period / time", "floor", "",
-                        "a step() that only builds ControlOutput + Diagnostics", {"median_us": round(median, 3)}))
-        for name in names:
-            for path in ("readable", "fast"):
-                key = ("controller", n_joints, name, path)
-                if key in res:
-                    row("controller", f"{name} n={n_joints}", key, path, n_joints,
-                        "config/step.yaml" if n_joints == 2 else "planar_chain, schema defaults")
-    for section, what in (("rk4", "plant RK4 step"), ("period", "plant period (saturate, RK4, f_ext)"),
-                          ("loop", "closed loop blf_anbg"), ("simulate", "simulate() blf_anbg, recording")):
-        for label in ("step", "periodic_table5", "planar_chain6"):
-            for path in ("readable", "shipped", "fast"):
-                key = (section, label, path)
-                if key in res:
-                    row("loop" if section in ("loop", "simulate") else "plant", f"{what} {label}", key, path,
-                        6 if label == "planar_chain6" else 2)
-    meta["rounds"] = rounds
+    progress("offline: loading the arms")
+    arms = [("paper n=2", scenario_2dof("step")), ("planar_chain n=6", scenario_chain(6))]
+    for label, config in (("ur5 n=6", "ur5_step.yaml"), ("panda n=7", "panda_periodic.yaml")):
+        sc = scenario_urdf(config)
+        if sc is not None:
+            arms.append((label, sc))
+        else:
+            rows.append(Row("loop", f"closed loop blf_anbg {label}", None, "us/step", PERIOD_US, "", None, "",
+                            "kernel", "", f"not available: {config} could not be loaded (example-robot-data?)", {}))
+    paper = arms[0][1]
+    for name in CONTROLLERS:
+        progress(f"offline: controller {name}")
+        fn = _controller_calls(paper, name)
+        fn(10)
+        row("controller", f"{name} n=2", _best_us(fn, ctl_steps, rounds), "kernel",
+            "ControllerRunner.compute (the node's call): sample + control step + diagnostics")
+    for label, sc in arms:
+        progress(f"offline: closed loop {label}")
+        fn = _loop_calls(sc, "blf_anbg")
+        fn(10)
+        steps = loop_steps if sc.plant.drive.arm.kind == 0 else max(1000, loop_steps // 5)
+        row("loop", f"closed loop blf_anbg {label}", _best_us(fn, steps, rounds), "kernel",
+            f"{sc.name}: compiled controller + RK4 plant + recording")
+        if sc.plant.drive.arm.kind == 1 and "urdf" == sc.sim["arm.model"]:
+            progress(f"offline: dynamics vs Pinocchio {label}")
+            mine, theirs, note = _dynamics_pair(sc, rounds, 2000 if quick else 20000)
+            ratio = _sig(mine[0] / theirs[0]) if theirs else None
+            rows.append(Row("plant", f"dynamics M + RNEA + FD {label}", _sig(mine[0]), "us/call",
+                            _sig(theirs[0]) if theirs else None, "Pinocchio crba + rnea + aba", ratio,
+                            "ours / Pinocchio (<= 3 is the target)", "kernel", "", note,
+                            {"median_us": round(mine[1], 3), "pinocchio_median_us": round(theirs[1], 3) if theirs else None}))
+    progress("offline: plant period")
+    from blfanbg_ros.core.simulation import PlantRunner
+    runner = PlantRunner(paper.sim, paper.plant)
+
+    def period(count):
+        adv = runner.advance
+        for _ in range(count):
+            adv([1.0, -1.0])
+    period(10)
+    row("plant", "plant period (saturate, RK4, f_ext) step", _best_us(period, ctl_steps, rounds), "kernel",
+        "PlantRunner.advance (the sim node's call)")
+    rows += compile_rows(quick)
     return rows
 
 
-class _Floor:
-    def __init__(self, n: int) -> None:
-        self.step = interface_floor(n)
+def compile_rows(quick: bool) -> List[Row]:
+    """Cold compile (empty cache) and cached load of the kernel in a fresh process: what a node pays at start."""
+    code = ("import time; t0 = time.perf_counter(); from blfanbg_ros.core.warmup import warm_up; warm_up(); "
+            "print(time.perf_counter() - t0)")
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        kinds = (("cached load", dict(os.environ)),) if quick else (("cold compile", env), ("cached load", env))
+        for what, e in kinds:
+            p = subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True, timeout=900,
+                               cwd=ROOT)
+            try:
+                seconds = float(p.stdout.strip().splitlines()[-1])
+            except (ValueError, IndexError):
+                out.append(Row("compile", f"kernel {what}", None, "s", None, "", None, "", "kernel", "",
+                               f"not available: {p.stderr.strip()[-200:]}", {}))
+                continue
+            out.append(Row("compile", f"kernel {what}", _sig(seconds), "s", None, "", None, "", "kernel", "",
+                           "import + warm_up() in a fresh process" + ("" if what == "cached load" or quick
+                                                                      else " with an empty NUMBA_CACHE_DIR"), {}))
+    return out
 
-
-# =========================================================================== ROS
 
 def domain_id() -> int:
     """201 + pid % 31: above the 1..200 that test/conftest.py hands out, below Fast DDS's limit of 232."""

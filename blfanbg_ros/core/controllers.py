@@ -1,10 +1,14 @@
-"""BLF-ANBG (eqs 30-37) and the paper's baselines, behind one interface.
+"""BLF-ANBG (eqs 30-37) and the paper's baselines, compiled, behind one interface.
 
-Every controller is built from a validated ``blfanbg_controller`` parameter
-block and has ``step(t, q, dq, ref, bounds) -> ControlOutput``: the saturated
-torque (eq. 9) plus a :class:`Diagnostics` record.  Controllers keep their own
-state (network weights, previous e2); ``reset()`` clears it.  Torques are motor
-electromagnetic torques in N*m, like eq. 34.
+The kernel is :func:`control_step`: one control period of any controller for
+any n, from a :class:`ControllerParams` (immutable) and a :class:`ControllerState`
+(the adaptive state, arrays updated in place).  It writes the diagnostics into
+an (11, n) array (rows ``TAU .. F_HAT``) and returns ``(fault, breached)``.
+Torques are motor electromagnetic torques in N*m, like eq. 34; the output is
+always finite and inside [tau_min, tau_max] (eq. 9).
+
+:class:`Controller` is the Python face the nodes and tests use:
+``step(t, q, dq, ref, bounds) -> ControlOutput``.
 
 Names (``CONTROLLERS``):
 
@@ -21,18 +25,266 @@ Names (``CONTROLLERS``):
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence
 
-from blfanbg_ros.core import barrier
+import numpy as np
+
+from blfanbg_ros.core import gains as G
+from blfanbg_ros.core import plant as P
 from blfanbg_ros.core import rbf
-from blfanbg_ros.core.gains import scheduled_gain, surface_from_params
-from blfanbg_ros.core.models import solve
-from blfanbg_ros.core.plant import Drive, drive_from_params
+from blfanbg_ros.core import references as R
+from blfanbg_ros.core.barrier import barrier_terms
+from blfanbg_ros.core.jit import JIT_DISABLED, njit
 from blfanbg_ros.core.references import BoundsSample, RefSample
 
+BLF, BACKSTEPPING, SMC, PD = range(4)
+
+# rows of the diagnostics array
+TAU, TAU_SAT, E1, DE1, E2, DK1, DK2, K_BAR, ZETA, MARGIN, F_HAT = range(11)
+DIAG_ROWS = 11
+
+# faults (Diagnostics.fault)
+OK, NON_FINITE_INPUT, NON_FINITE_COMMAND, NUMERIC_ERROR = range(4)
+FAULTS = ("", "non-finite input", "non-finite command replaced", "numeric error")
+
+# the adaptive state's flags
+HAS_E2, HAS_X2D, HAS_TAU = range(3)
+
+
+class ControllerParams(NamedTuple):
+    kind: int                 # BLF, BACKSTEPPING, SMC or PD
+    schedule: int             # gains.SWITCHING | ERROR | RATE (BLF)
+    network: bool             # the RBF network on (BLF)
+    surface1: np.ndarray      # (6, n) Table 2, surface 1 (gains.ALPHA .. SIGMA)
+    surface2: np.ndarray      # (6, n) surface 2
+    a: float                  # 1/s, eq. 32's constant
+    barrier_floor: float      # 1, see barrier.py
+    psi: float                # eq. 17's adaptation rate
+    q_diag: np.ndarray        # (2n,) eq. 37's Q
+    centers: np.ndarray       # (K,) eq. 15
+    widths: np.ndarray        # (K,) eq. 15
+    weight_limit: float       # N*m, box projection (0 = none)
+    leakage: float            # 1/s, sigma-modification (0 = eq. 17 as printed)
+    initial_weight: float     # N*m
+    e2_model: bool            # de2 from the model (controller.e2_rate: model) or a backward difference
+    x2d_backward: bool        # dx2d by backward difference (controller.x2d_rate) or eq. 35
+    k1: np.ndarray            # (n,) 1/s, backstepping
+    k2: np.ndarray            # (n,) 1/s
+    smc_lambda: np.ndarray    # (n,) 1/s
+    smc_k: np.ndarray         # (n,) 1/s
+    smc_rho: np.ndarray       # (n,) rad/s^2
+    smc_phi: float            # boundary layer (0 = sgn)
+    kp: np.ndarray            # (n,) N*m/rad
+    kd: np.ndarray            # (n,) N*m*s/rad
+    dt: float                 # s, the control period
+    drive: P.Drive            # the nominal model
+
+
+class ControllerState(NamedTuple):
+    """The adaptive state; arrays are updated in place by :func:`control_step`."""
+    weights: np.ndarray   # (K, n) N*m, w_hat
+    e2_prev: np.ndarray   # (n,) rad/s
+    x2d_prev: np.ndarray  # (n,) rad/s
+    tau_prev: np.ndarray  # (n,) N*m, the last saturated command
+    flags: np.ndarray     # (3,) int64: HAS_E2, HAS_X2D, HAS_TAU
+
+
+@njit
+def margins(q, sample, out):
+    """barrier margin min(q - y_min, y_max - q) per joint (rad; < 0 is a violation)."""
+    for i in range(q.shape[0]):
+        out[i] = min(q[i] - sample[R.Y_MIN, i], sample[R.Y_MAX, i] - q[i])
+
+
+@njit
+def _all_finite(a):
+    for v in a.ravel():
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit
+def blf_command(p, st, q, dq, sample, diag):
+    """Eqs 30-37: BLF-ANBG and its ablations.  Writes diag rows E1 .. F_HAT and TAU; returns breached."""
+    n = q.shape[0]
+    x_d, dx_d, ddx_d = sample[R.X_D], sample[R.DX_D], sample[R.DDX_D]
+    e1, de1, e2 = diag[E1], diag[DE1], diag[E2]
+    dk1, dk2, kb, zeta = diag[DK1], diag[DK2], diag[K_BAR], diag[ZETA]
+    eta = np.empty(n)
+    x2d = np.empty(n)
+    dx2d = np.empty(n)
+    breached = False
+    for i in range(n):
+        e1[i] = q[i] - x_d[i]
+        de1[i] = dq[i] - dx_d[i]
+    for i in range(n):
+        _, _, zeta[i], eta[i], kb[i], b = barrier_terms(e1[i], x_d[i], dx_d[i], sample[R.Y_MIN, i],
+                                                        sample[R.DY_MIN, i], sample[R.Y_MAX, i],
+                                                        sample[R.DY_MAX, i], p.a, p.barrier_floor)
+        breached |= b
+        dk1[i] = G.scheduled_gain(p.schedule, e1[i], de1[i], p.surface1, i)
+        x2d[i] = -(dk1[i] + kb[i]) * e1[i] + dx_d[i]              # eq. 30
+        e2[i] = dq[i] - x2d[i]
+        if p.x2d_backward and st.flags[HAS_X2D]:
+            dx2d[i] = (x2d[i] - st.x2d_prev[i]) / p.dt
+        else:
+            dx2d[i] = ddx_d[i] - (dk1[i] + kb[i]) * de1[i]         # eq. 35, gains frozen
+    de2 = np.zeros(n)
+    if p.e2_model and st.flags[HAS_TAU]:
+        ddq = P.drive_acceleration(p.drive, q, dq, st.tau_prev)
+        for i in range(n):
+            de2[i] = ddq[i] - dx2d[i]
+    elif st.flags[HAS_E2]:
+        for i in range(n):
+            de2[i] = (e2[i] - st.e2_prev[i]) / p.dt
+    v = np.empty(n)
+    for i in range(n):
+        dk2[i] = G.scheduled_gain(p.schedule, e2[i], de2[i], p.surface2, i)
+        v[i] = -dk2[i] * e2[i] + dx2d[i] - eta[i] * e1[i]          # bracket of eq. 34
+    f_hat = diag[F_HAT]
+    if p.network:
+        z = np.empty(2 * n)
+        z[:n] = e1
+        z[n:] = de1
+        h = rbf.activations(z, p.centers, p.widths)
+        f_hat[:] = rbf.estimate(st.weights, h)
+    else:
+        f_hat[:] = 0.0
+    ff = P.model_torque(p.drive, q, dq, v)
+    for i in range(n):
+        diag[TAU, i] = ff[i] - f_hat[i]                             # eq. 34
+    if p.network:
+        adapt(p, st, h, e1, de1, dk1, dk2, kb, eta)
+    st.e2_prev[:] = e2
+    st.x2d_prev[:] = x2d
+    st.flags[HAS_E2] = 1
+    st.flags[HAS_X2D] = 1
+    return breached
+
+
+@njit
+def adapt(p, st, h, e1, de1, dk1, dk2, kb, eta):
+    """Eq. 17 by forward Euler over one period, P from eq. 37's closed-loop A (per joint, closed form)."""
+    n = e1.shape[0]
+    zpb = np.empty(n)
+    for j in range(n):
+        a = dk2[j] * (dk1[j] + kb[j]) + eta[j]
+        b = dk1[j] + dk2[j] + kb[j]
+        _, p12, p22 = rbf.lyapunov_2x2(a, b, p.q_diag[j], p.q_diag[n + j])
+        zpb[j] = p12 * e1[j] + p22 * de1[j]
+    if not (_all_finite(zpb) and _all_finite(h)):
+        return  # never let a bad sample corrupt the weights
+    rate = rbf.weight_rate(h, zpb, p.psi)
+    leak, limit, w = p.leakage * p.psi, p.weight_limit, st.weights
+    for k in range(w.shape[0]):
+        for j in range(n):
+            x = w[k, j] + p.dt * (rate[k, j] - leak * w[k, j])
+            if limit > 0.0:
+                x = limit if x > limit else (-limit if x < -limit else x)  # projection onto the box
+            w[k, j] = x
+
+
+@njit
+def backstepping_command(p, q, dq, sample, diag):
+    """Conventional backstepping with fixed gains k1, k2 (no barrier, no network)."""
+    n = q.shape[0]
+    v = np.empty(n)
+    for i in range(n):
+        e1 = q[i] - sample[R.X_D, i]
+        de1 = dq[i] - sample[R.DX_D, i]
+        x2d = -p.k1[i] * e1 + sample[R.DX_D, i]
+        e2 = dq[i] - x2d
+        v[i] = -p.k2[i] * e2 + sample[R.DDX_D, i] - p.k1[i] * de1 - e1
+        diag[E1, i], diag[DE1, i], diag[E2, i] = e1, de1, e2
+        diag[DK1, i], diag[DK2, i] = p.k1[i], p.k2[i]
+    diag[TAU] = P.model_torque(p.drive, q, dq, v)
+
+
+@njit
+def smc_command(p, q, dq, sample, diag):
+    """SMC: s = de1 + lambda e1, v = ddx_d - lambda de1 - k s - rho sgn(s), model feedforward."""
+    n = q.shape[0]
+    v = np.empty(n)
+    for i in range(n):
+        e1 = q[i] - sample[R.X_D, i]
+        de1 = dq[i] - sample[R.DX_D, i]
+        s = de1 + p.smc_lambda[i] * e1
+        if p.smc_phi > 0.0:
+            sw = max(-1.0, min(1.0, s / p.smc_phi))
+        else:
+            sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+        v[i] = sample[R.DDX_D, i] - p.smc_lambda[i] * de1 - p.smc_k[i] * s - p.smc_rho[i] * sw
+        diag[E1, i], diag[DE1, i], diag[E2, i] = e1, de1, s
+    diag[TAU] = P.model_torque(p.drive, q, dq, v)
+
+
+@njit
+def pd_command(p, q, dq, sample, diag):
+    """PD with gravity compensation: tau = -kp e1 - kd de1 + G_bar(q)."""
+    g_bar = P.drive_gravity(p.drive, q)
+    for i in range(q.shape[0]):
+        e1 = q[i] - sample[R.X_D, i]
+        de1 = dq[i] - sample[R.DX_D, i]
+        diag[TAU, i] = -p.kp[i] * e1 - p.kd[i] * de1 + g_bar[i]
+        diag[E1, i], diag[DE1, i] = e1, de1
+
+
+@njit
+def control_step(p, st, t, q, dq, sample, diag):
+    """One control period for the state (q, dq) measured at t and the (7, n) trajectory sample.
+
+    Non-finite inputs leave the adaptive state untouched and give the safe
+    torque (0 clipped into the limits); a non-finite command from finite but
+    extreme inputs is replaced entry by entry (+inf -> tau_max, -inf ->
+    tau_min, nan -> safe).  Returns ``(fault, breached)``; diag[TAU_SAT] is
+    what goes to the drive (eq. 9).
+    """
+    diag[:] = 0.0
+    margins(q, sample, diag[MARGIN])
+    dr = p.drive
+    if not (math.isfinite(t) and _all_finite(q) and _all_finite(dq) and _all_finite(sample)):
+        safe = P.safe_torque(dr)
+        diag[TAU] = safe
+        diag[TAU_SAT] = safe
+        for i in range(q.shape[0]):
+            if not math.isfinite(diag[MARGIN, i]):
+                diag[MARGIN, i] = 0.0
+        return NON_FINITE_INPUT, False
+    breached = False
+    if p.kind == BLF:
+        breached = blf_command(p, st, q, dq, sample, diag)
+    elif p.kind == BACKSTEPPING:
+        backstepping_command(p, q, dq, sample, diag)
+    elif p.kind == SMC:
+        smc_command(p, q, dq, sample, diag)
+    else:
+        pd_command(p, q, dq, sample, diag)
+    fault = OK
+    tau = diag[TAU]
+    for i in range(tau.shape[0]):
+        v = tau[i]
+        if not math.isfinite(v):
+            tau[i] = dr.tau_max[i] if v > 0 else (dr.tau_min[i] if v < 0 else min(max(0.0, dr.tau_min[i]),
+                                                                                  dr.tau_max[i]))
+            fault = NON_FINITE_COMMAND
+    diag[TAU_SAT] = P.saturate(dr, tau)
+    if p.kind == BLF:
+        st.tau_prev[:] = diag[TAU_SAT]
+        st.flags[HAS_TAU] = 1
+    return fault, breached
+
+
+@njit
+def controller_compute(p, st, traj, t, q, dq, sample, diag):
+    """Sample the reference and bounds at t into ``sample``, then :func:`control_step`."""
+    R.sample_trajectory(traj, t, sample)
+    return control_step(p, st, t, q, dq, sample, diag)
+
+
+# ---------------------------------------------------------------- the Python face
 
 @dataclass
 class Diagnostics:
@@ -48,7 +300,7 @@ class Diagnostics:
     barrier_margin: List[float]  # rad, min(q - y_min, y_max - q); < 0 is a violation
     f_hat: List[float]          # N*m, network estimate (0 without one)
     breached: bool              # some |zeta| >= 1 (the barrier terms were floored, see barrier.py)
-    fault: str = ""             # non-empty when the step fell back to a safe torque (see Controller.step)
+    fault: str = ""             # non-empty when the step fell back to a safe torque (see control_step)
 
 
 @dataclass
@@ -57,319 +309,147 @@ class ControlOutput:
     diag: Diagnostics
 
 
-def _margins(q: Sequence[float], bounds: BoundsSample) -> List[float]:
-    return [min(qi - lo, hi - qi) for qi, lo, hi in zip(q, bounds.y_min, bounds.y_max)]
+def diagnostics_of(diag: np.ndarray, fault: int, breached: bool) -> ControlOutput:
+    rows = diag.tolist()
+    return ControlOutput(rows[TAU_SAT], Diagnostics(rows[TAU], rows[E1], rows[DE1], rows[E2], rows[DK1], rows[DK2],
+                                                    rows[K_BAR], rows[ZETA], rows[MARGIN], rows[F_HAT],
+                                                    bool(breached), FAULTS[fault]))
 
 
-def _sign(x: float) -> float:
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-
-
-def _finite(values) -> bool:
-    isfinite = math.isfinite
-    return all(isfinite(v) for v in values)
-
-
-class Controller:
-    """Common interface; subclasses implement :meth:`command`."""
-
-    name = "controller"
-
-    def __init__(self, params: Dict, drive: Optional[Drive] = None) -> None:
-        self.params = params
-        self.drive = drive if drive is not None else drive_from_params(params)
-        self.n = self.drive.n
-        self.dt = params["dt"]  # s
-        self.reset()
-
-    # attributes that make up the adaptive state (what reset() sets back); see state_dict()
-    state_attributes: Tuple[str, ...] = ()
-
-    def reset(self) -> None:
-        pass
-
-    def state_dict(self) -> Dict[str, Any]:
-        """A copy of the adaptive state (network weights, previous e2 / x2d / torque), by attribute name."""
-        return {name: copy.deepcopy(getattr(self, name)) for name in self.state_attributes}
-
-    def load_state(self, state: Mapping[str, Any]) -> None:
-        """Continue from ``state_dict()`` of a controller of the same kind (a retuned one keeps its state)."""
-        unknown = set(state) - set(self.state_attributes)
-        if unknown:
-            raise ValueError(f"load_state: {self.name} has no state {sorted(unknown)}")
-        for name, value in state.items():
-            setattr(self, name, copy.deepcopy(value))
-
-    def step(self, t: float, q: Sequence[float], dq: Sequence[float], ref: RefSample,
-             bounds: BoundsSample) -> ControlOutput:
-        """One control period.  The output is always finite and inside [tau_min, tau_max].
-
-        Non-finite inputs (or a math error on absurd ones) leave the controller's
-        state (network weights, memories) untouched and return the safe torque
-        (0 clipped into the limits); a
-        non-finite command from finite but extreme inputs is replaced entry by
-        entry (+inf -> tau_max, -inf -> tau_min, nan -> safe).  ``diag.fault``
-        says which happened.
-        """
-        if not (math.isfinite(t) and _finite(q) and _finite(dq) and _finite(ref.x_d) and _finite(ref.dx_d)
-                and _finite(ref.ddx_d) and _finite(bounds.y_min) and _finite(bounds.y_max)
-                and _finite(bounds.dy_min) and _finite(bounds.dy_max)):
-            return self._safe_output(q, bounds, "non-finite input")
-        try:
-            tau, diag = self.command(t, q, dq, ref, bounds)
-        except (ArithmeticError, ValueError):  # e.g. cos(inf) from finite but absurd angles
-            return self._safe_output(q, bounds, "numeric error")
-        if not _finite(tau):
-            lo, hi = self.drive.tau_min, self.drive.tau_max
-            tau = [v if math.isfinite(v) else (hi[i] if v > 0 else (lo[i] if v < 0 else self._safe(i)))
-                   for i, v in enumerate(tau)]
-            diag.tau = tau
-            diag.fault = "non-finite command replaced"
-        tau_sat = self.drive.saturate(tau)
-        self.after_step(tau_sat)
-        return ControlOutput(tau_sat, diag)
-
-    def _safe(self, i: int) -> float:
-        return min(max(0.0, self.drive.tau_min[i]), self.drive.tau_max[i])
-
-    def _safe_output(self, q, bounds, fault: str) -> ControlOutput:
-        n = self.n
-        tau = [self._safe(i) for i in range(n)]
-        zeros = [0.0] * n
-        margins = [m if math.isfinite(m) else 0.0 for m in _margins(q, bounds)]
-        diag = Diagnostics(list(tau), zeros, zeros, zeros, zeros, zeros, zeros, zeros, margins, zeros, False, fault)
-        return ControlOutput(tau, diag)
-
-    def command(self, t, q, dq, ref, bounds):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def after_step(self, tau_sat: List[float]) -> None:
-        pass
-
-    def _feedforward(self, q, dq, v):
-        """M_bar v + C_bar dq + G_bar + mu tau_f: the model part of eq. 34."""
-        n = self.n
-        m_bar, c_bar, g_bar = self.drive.matrices(q, dq)
-        tau_f = self.drive.friction(dq)
-        mu = self.drive.gear_ratio
-        return [sum(m_bar[i][j] * v[j] + c_bar[i][j] * dq[j] for j in range(n)) + g_bar[i] + mu[i] * tau_f[i]
-                for i in range(n)]
-
-
-class BlfController(Controller):
-    """BLF-ANBG and its ablations (eqs 15-37)."""
-
-    def __init__(self, params: Dict, drive: Optional[Drive] = None, schedule: str = "switching",
-                 network: bool = True, name: str = "blf_anbg") -> None:
-        self.schedule = schedule
-        self.use_network = network
-        self.name = name
-        self.s1 = surface_from_params(params, 1)
-        self.s2 = surface_from_params(params, 2)
-        self.a = params["blf.a"]
-        self.psi = params["network.psi"]
-        self.q_diag = tuple(params["network.q_diag"])
-        self.centers = tuple(params["network.centers"])
-        self.widths = tuple(params["network.widths"])
-        self.e2_rate = params["controller.e2_rate"]
-        self.x2d_rate = params["controller.x2d_rate"]
-        self.weight_limit = params["network.weight_limit"]  # N*m, 0 = no projection
-        self.leakage = params["network.leakage"]            # 1/s, sigma-modification, 0 = paper's eq. 17
-        self.barrier_floor = params["blf.barrier_floor"]
-        super().__init__(params, drive)
-
-    state_attributes = ("weights", "_e2_prev", "_x2d_prev", "_tau_prev")
-
-    def reset(self) -> None:
-        self.reset_network()
-        self._e2_prev: Optional[List[float]] = None
-        self._x2d_prev: Optional[List[float]] = None
-        self._tau_prev: Optional[List[float]] = None
-
-    def load_state(self, state: Mapping[str, Any]) -> None:
-        weights = state.get("weights")
-        if weights is not None and (len(weights) != len(self.centers) or any(len(row) != self.n for row in weights)):
-            raise ValueError(f"load_state: weights must be {len(self.centers)} x {self.n} (neurons x joints)")
-        super().load_state(state)
-
-    def reset_network(self) -> None:
-        """Set w_hat back to network.initial_weight (the nodes expose this as a service)."""
-        w0 = self.params["network.initial_weight"]
-        self.weights = [[w0] * self.n for _ in self.centers]  # N*m, K x n
-
-    def network_estimate(self, e1: Sequence[float], de1: Sequence[float]) -> List[float]:
-        if not self.use_network:
-            return [0.0] * self.n
-        return rbf.estimate(self.weights, rbf.activations(list(e1) + list(de1), self.centers, self.widths))
-
-    def command(self, t, q, dq, ref: RefSample, bounds: BoundsSample):
-        n, dt = self.n, self.dt
-        e1 = [q[i] - ref.x_d[i] for i in range(n)]
-        de1 = [dq[i] - ref.dx_d[i] for i in range(n)]
-        dk1, dk2, kb, zeta, eta, x2d, dx2d, e2 = ([0.0] * n for _ in range(8))
-        breached = False
-        for i in range(n):
-            b = barrier.barrier_state(e1[i], ref.x_d[i], ref.dx_d[i], bounds.y_min[i], bounds.dy_min[i],
-                                      bounds.y_max[i], bounds.dy_max[i], self.a, self.barrier_floor)
-            breached |= b.breached
-            kb[i], zeta[i], eta[i] = b.k_bar, b.zeta, b.eta
-            dk1[i] = scheduled_gain(self.schedule, e1[i], de1[i], self.s1, i)
-            x2d[i] = -(dk1[i] + kb[i]) * e1[i] + ref.dx_d[i]           # eq. 30
-            e2[i] = dq[i] - x2d[i]
-            if self.x2d_rate == "backward_difference" and self._x2d_prev is not None:
-                dx2d[i] = (x2d[i] - self._x2d_prev[i]) / dt
-            else:
-                dx2d[i] = ref.ddx_d[i] - (dk1[i] + kb[i]) * de1[i]      # eq. 35, gains frozen
-        de2 = self._e2_rate(q, dq, e2, dx2d)
-        v = [0.0] * n
-        for i in range(n):
-            dk2[i] = scheduled_gain(self.schedule, e2[i], de2[i], self.s2, i)
-            v[i] = -dk2[i] * e2[i] + dx2d[i] - eta[i] * e1[i]           # bracket of eq. 34
-        z = e1 + de1
-        h = rbf.activations(z, self.centers, self.widths) if self.use_network else None
-        f_hat = rbf.estimate(self.weights, h) if self.use_network else [0.0] * n
-        ff = self._feedforward(q, dq, v)
-        tau = [ff[i] - f_hat[i] for i in range(n)]                       # eq. 34
-        if self.use_network:
-            self._adapt(h, e1, de1, dk1, dk2, kb, eta)
-        self._e2_prev, self._x2d_prev = e2, x2d
-        diag = Diagnostics(tau=tau, e1=e1, de1=de1, e2=e2, dk1=dk1, dk2=dk2, k_bar=kb, zeta=zeta,
-                           barrier_margin=_margins(q, bounds), f_hat=f_hat, breached=breached)
-        return tau, diag
-
-    def _e2_rate(self, q, dq, e2, dx2d) -> List[float]:
-        n = self.n
-        if self.e2_rate == "model" and self._tau_prev is not None:
-            m_bar, c_bar, g_bar = self.drive.matrices(q, dq)
-            tau_f = self.drive.friction(dq)
-            mu = self.drive.gear_ratio
-            rhs = [self._tau_prev[i] - g_bar[i] - mu[i] * tau_f[i] - sum(c_bar[i][j] * dq[j] for j in range(n))
-                   for i in range(n)]
-            ddq = solve(m_bar, rhs)
-            return [ddq[i] - dx2d[i] for i in range(n)]
-        if self._e2_prev is None:
-            return [0.0] * n
-        return [(e2[i] - self._e2_prev[i]) / self.dt for i in range(n)]
-
-    def _adapt(self, h, e1, de1, dk1, dk2, kb, eta) -> None:
-        """Eq. 17 by forward Euler over one period, P from eq. 37's closed-loop A."""
-        n, q = self.n, self.q_diag
-        zpb = [0.0] * n
-        for j in range(n):
-            a = dk2[j] * (dk1[j] + kb[j]) + eta[j]
-            b = dk1[j] + dk2[j] + kb[j]
-            _, p12, p22 = rbf.lyapunov_2x2(a, b, q[j], q[n + j])
-            zpb[j] = p12 * e1[j] + p22 * de1[j]
-        rate = rbf.weight_rate(h, zpb, self.psi)
-        if not (_finite(zpb) and _finite(h)):
-            return  # never let a bad sample corrupt the weights
-        dt, leak, limit = self.dt, self.leakage * self.psi, self.weight_limit
-        for k, row in enumerate(self.weights):
-            rk = rate[k]
-            for j in range(n):
-                w = row[j] + dt * (rk[j] - leak * row[j])
-                if limit > 0.0:
-                    w = limit if w > limit else (-limit if w < -limit else w)  # projection onto the box
-                row[j] = w
-
-    def after_step(self, tau_sat):
-        self._tau_prev = tau_sat
-
-
-class Backstepping(Controller):
-    """Conventional backstepping with fixed gains k1, k2 (no barrier, no network)."""
-
-    name = "backstepping"
-
-    def __init__(self, params: Dict, drive: Optional[Drive] = None) -> None:
-        preset = params["backstepping.preset"]
-        s1, s2 = surface_from_params(params, 1), surface_from_params(params, 2)
-        if preset == "big":
-            self.k1 = [d + a for d, a in zip(s1.delta, s1.alpha)]
-            self.k2 = [d + a for d, a in zip(s2.delta, s2.alpha)]
-        elif preset == "small":
-            self.k1 = [d - x for d, x in zip(s1.delta, s1.xi)]
-            self.k2 = [d - x for d, x in zip(s2.delta, s2.xi)]
-        else:
-            self.k1, self.k2 = list(params["backstepping.k1"]), list(params["backstepping.k2"])
-        self.name = f"backstepping_{preset}"
-        super().__init__(params, drive)
-
-    def command(self, t, q, dq, ref, bounds):
-        n = self.n
-        e1 = [q[i] - ref.x_d[i] for i in range(n)]
-        de1 = [dq[i] - ref.dx_d[i] for i in range(n)]
-        x2d = [-self.k1[i] * e1[i] + ref.dx_d[i] for i in range(n)]
-        e2 = [dq[i] - x2d[i] for i in range(n)]
-        v = [-self.k2[i] * e2[i] + ref.ddx_d[i] - self.k1[i] * de1[i] - e1[i] for i in range(n)]
-        tau = self._feedforward(q, dq, v)
-        zeros = [0.0] * n
-        return tau, Diagnostics(tau, e1, de1, e2, list(self.k1), list(self.k2), zeros, zeros,
-                                _margins(q, bounds), zeros, False)
-
-
-class SlidingMode(Controller):
-    """SMC: s = de1 + lambda e1, v = ddx_d - lambda de1 - k s - rho sgn(s), model feedforward."""
-
-    name = "smc"
-
-    def __init__(self, params: Dict, drive: Optional[Drive] = None) -> None:
-        self.lam = params["smc.lambda"]
-        self.k = params["smc.k"]
-        self.rho = params["smc.rho"]
-        self.phi = params["smc.boundary_layer"]
-        super().__init__(params, drive)
-
-    def command(self, t, q, dq, ref, bounds):
-        n = self.n
-        e1 = [q[i] - ref.x_d[i] for i in range(n)]
-        de1 = [dq[i] - ref.dx_d[i] for i in range(n)]
-        s = [de1[i] + self.lam[i] * e1[i] for i in range(n)]
-        if self.phi > 0.0:
-            sw = [max(-1.0, min(1.0, si / self.phi)) for si in s]
-        else:
-            sw = [_sign(si) for si in s]
-        v = [ref.ddx_d[i] - self.lam[i] * de1[i] - self.k[i] * s[i] - self.rho[i] * sw[i] for i in range(n)]
-        tau = self._feedforward(q, dq, v)
-        zeros = [0.0] * n
-        return tau, Diagnostics(tau, e1, de1, s, zeros, zeros, zeros, zeros, _margins(q, bounds), zeros, False)
-
-
-class PdGravity(Controller):
-    """PD with gravity compensation: tau = -kp e1 - kd de1 + G_bar(q)."""
-
-    name = "pd_gravity"
-
-    def __init__(self, params: Dict, drive: Optional[Drive] = None) -> None:
-        self.kp = params["pd.kp"]
-        self.kd = params["pd.kd"]
-        super().__init__(params, drive)
-
-    def command(self, t, q, dq, ref, bounds):
-        n = self.n
-        e1 = [q[i] - ref.x_d[i] for i in range(n)]
-        de1 = [dq[i] - ref.dx_d[i] for i in range(n)]
-        mu = self.drive.gear_ratio
-        g = self.drive.arm.gravity(q)
-        tau = [-self.kp[i] * e1[i] - self.kd[i] * de1[i] + mu[i] * g[i] for i in range(n)]
-        zeros = [0.0] * n
-        return tau, Diagnostics(tau, e1, de1, zeros, zeros, zeros, zeros, zeros, _margins(q, bounds), zeros, False)
-
-
+# name -> (kind, schedule, network)
 CONTROLLERS = {
-    "blf_anbg": lambda p, d=None: BlfController(p, d, "switching", True, "blf_anbg"),
-    "blf_gss": lambda p, d=None: BlfController(p, d, "switching", False, "blf_gss"),
-    "blf_error_gain": lambda p, d=None: BlfController(p, d, "error", True, "blf_error_gain"),
-    "blf_rate_gain": lambda p, d=None: BlfController(p, d, "rate", True, "blf_rate_gain"),
-    "backstepping": Backstepping,
-    "smc": SlidingMode,
-    "pd_gravity": PdGravity,
+    "blf_anbg": (BLF, G.SWITCHING, True),
+    "blf_gss": (BLF, G.SWITCHING, False),
+    "blf_error_gain": (BLF, G.ERROR, True),
+    "blf_rate_gain": (BLF, G.RATE, True),
+    "backstepping": (BACKSTEPPING, G.SWITCHING, False),
+    "smc": (SMC, G.SWITCHING, False),
+    "pd_gravity": (PD, G.SWITCHING, False),
 }
 
 
-def make_controller(params: Dict, name: Optional[str] = None, drive: Optional[Drive] = None) -> Controller:
-    """Build the controller ``name`` (default ``controller.type``) from a validated block."""
-    name = name or params["controller.type"]
+def _vec(v) -> np.ndarray:
+    a = np.array(v, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def controller_params(params: Dict, name: str, drive: Optional[P.Drive] = None) -> ControllerParams:
+    """The compiled controller's parameters from a validated ``blfanbg_controller`` block."""
     if name not in CONTROLLERS:
         raise ValueError(f"controller.type: {name!r} is not one of {', '.join(CONTROLLERS)}")
-    return CONTROLLERS[name](params, drive)
+    kind, schedule, network = CONTROLLERS[name]
+    drive = drive if drive is not None else P.drive_from_params(params)
+    s1, s2 = G.surface_from_params(params, 1), G.surface_from_params(params, 2)
+    preset = params["backstepping.preset"]
+    if preset == "big":
+        k1, k2 = s1[G.DELTA] + s1[G.ALPHA], s2[G.DELTA] + s2[G.ALPHA]
+    elif preset == "small":
+        k1, k2 = s1[G.DELTA] - s1[G.XI], s2[G.DELTA] - s2[G.XI]
+    else:
+        k1, k2 = params["backstepping.k1"], params["backstepping.k2"]
+    return ControllerParams(
+        kind, schedule, network, _vec(s1), _vec(s2), float(params["blf.a"]), float(params["blf.barrier_floor"]),
+        float(params["network.psi"]), _vec(params["network.q_diag"]), _vec(params["network.centers"]),
+        _vec(params["network.widths"]), float(params["network.weight_limit"]), float(params["network.leakage"]),
+        float(params["network.initial_weight"]), params["controller.e2_rate"] == "model",
+        params["controller.x2d_rate"] == "backward_difference", _vec(k1), _vec(k2), _vec(params["smc.lambda"]),
+        _vec(params["smc.k"]), _vec(params["smc.rho"]), float(params["smc.boundary_layer"]), _vec(params["pd.kp"]),
+        _vec(params["pd.kd"]), float(params["dt"]), drive)
+
+
+def initial_state(p: ControllerParams) -> ControllerState:
+    n, k = p.drive.gear_ratio.shape[0], p.centers.shape[0]
+    return ControllerState(np.full((k, n), p.initial_weight), np.zeros(n), np.zeros(n), np.zeros(n),
+                           np.zeros(3, dtype=np.int64))
+
+
+STATE_FIELDS = ("weights", "e2_prev", "x2d_prev", "tau_prev", "flags")
+
+
+class Controller:
+    """One controller: compiled parameters, adaptive state, and the interface the nodes use."""
+
+    def __init__(self, params: Dict, name: Optional[str] = None, drive: Optional[P.Drive] = None) -> None:
+        name = name or params["controller.type"]
+        self.params = params
+        self.kernel = controller_params(params, name, drive)
+        self.drive = self.kernel.drive
+        self.n = int(self.drive.gear_ratio.shape[0])
+        self.dt = float(params["dt"])  # s
+        self.name = f"backstepping_{params['backstepping.preset']}" if name == "backstepping" else name
+        self.has_network = self.kernel.network
+        self._diag = np.zeros((DIAG_ROWS, self.n))
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial adaptive state (network weights included)."""
+        self.state = initial_state(self.kernel)
+
+    def reset_network(self) -> None:
+        """Set w_hat back to network.initial_weight (the nodes expose this as a service)."""
+        self.state.weights[:] = self.kernel.initial_weight
+
+    @property
+    def weights(self) -> Optional[List[List[float]]]:
+        """w_hat (neurons x joints, N*m) as lists, or None for a controller without a network."""
+        return self.state.weights.tolist() if self.kernel.kind == BLF else None
+
+    def network_estimate(self, e1: Sequence[float], de1: Sequence[float]) -> List[float]:
+        """f_hat of eq. 16 at z = [e1; de1] with the current weights (zeros without the network)."""
+        if not self.has_network:
+            return [0.0] * self.n
+        z = np.concatenate([np.asarray(e1, dtype=np.float64), np.asarray(de1, dtype=np.float64)])
+        return rbf.estimate(self.state.weights, rbf.activations(z, self.kernel.centers, self.kernel.widths)).tolist()
+
+    def forget_rates(self) -> None:
+        """Drop the previous e2 and x2d (their backward differences restart), keeping the weights."""
+        self.state.flags[HAS_E2] = 0
+        self.state.flags[HAS_X2D] = 0
+
+    def state_dict(self) -> Dict[str, Any]:
+        """A copy of the adaptive state (network weights, previous e2 / x2d / torque, flags) as lists."""
+        return {name: getattr(self.state, name).tolist() for name in STATE_FIELDS}
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        """Continue from ``state_dict()`` of a controller of the same kind and size."""
+        unknown = set(state) - set(STATE_FIELDS)
+        if unknown:
+            raise ValueError(f"load_state: {self.name} has no state {sorted(unknown)}")
+        for name, value in state.items():
+            target = getattr(self.state, name)
+            if np.shape(value) != target.shape:
+                raise ValueError(f"load_state: {name} must be {' x '.join(map(str, target.shape))}"
+                                 + (" (neurons x joints)" if name == "weights" else ""))
+        for name, value in state.items():
+            getattr(self.state, name)[...] = np.asarray(value, dtype=getattr(self.state, name).dtype)
+
+    def step_sample(self, t: float, q, dq, sample: np.ndarray) -> ControlOutput:
+        """One control period on a (7, n) trajectory sample (references.X_D .. DY_MAX)."""
+        q = np.asarray(q, dtype=np.float64)
+        dq = np.asarray(dq, dtype=np.float64)
+        try:
+            fault, breached = control_step(self.kernel, self.state, float(t), q, dq, sample, self._diag)
+        except (ArithmeticError, ValueError):  # only without the compiler: math.cos(inf) raises in Python
+            return self._numeric_error(q, sample)
+        return diagnostics_of(self._diag, fault, breached)
+
+    def step(self, t: float, q: Sequence[float], dq: Sequence[float], ref: RefSample,
+             bounds: BoundsSample) -> ControlOutput:
+        """One control period.  The output is always finite and inside [tau_min, tau_max]; see control_step."""
+        return self.step_sample(t, q, dq, R.join_sample(ref, bounds))
+
+    def _numeric_error(self, q, sample) -> ControlOutput:
+        diag = np.zeros((DIAG_ROWS, self.n))
+        safe = P.safe_torque(self.drive)
+        diag[TAU] = safe
+        diag[TAU_SAT] = safe
+        with np.errstate(invalid="ignore"):
+            m = np.minimum(q - sample[R.Y_MIN], sample[R.Y_MAX] - q)
+        diag[MARGIN] = np.where(np.isfinite(m), m, 0.0)
+        return diagnostics_of(diag, NUMERIC_ERROR, False)
+
+
+def make_controller(params: Dict, name: Optional[str] = None, drive: Optional[P.Drive] = None) -> Controller:
+    """Build the controller ``name`` (default ``controller.type``) from a validated block."""
+    return Controller(params, name, drive)

@@ -39,32 +39,51 @@ dt:
 arm.model:
   type: string
   default_value: "two_link"
-  description: "Serial chain: two_link is the paper's eq. 51 closed form; planar_chain is an n-link planar arm with point masses at the link tips (equal to two_link for n = 2)."
+  description: "Serial chain: two_link is the paper's eq. 51 closed form; planar_chain is an n-link planar arm with point masses at the link tips (equal to two_link for n = 2); urdf is the revolute chain of arm.urdf from arm.base_link to arm.tip_link (M by CRBA, C dq + G by RNEA)."
   nodes: [sim, controller]
   read_only: true
   validation:
-    one_of<>: [["two_link", "planar_chain"]]
+    one_of<>: [["two_link", "planar_chain", "urdf"]]
+
+arm.urdf:
+  type: string
+  default_value: ""
+  description: "With arm.model urdf: a URDF file path, a package://pkg/path URI (resolved through AMENT_PREFIX_PATH), or the name of an example-robot-data robot (ur5, panda, ...). Its revolute chain's joint names must equal joints."
+  nodes: [sim, controller]
+  read_only: true
+
+arm.base_link:
+  type: string
+  default_value: ""
+  description: "With arm.model urdf: the chain's first link (empty: the URDF's root link)."
+  nodes: [sim, controller]
+  read_only: true
+
+arm.tip_link:
+  type: string
+  default_value: ""
+  description: "With arm.model urdf: the chain's last link (empty: the end of the unique chain of movable joints). Everything below it is folded into the last body with its joints at 0."
+  nodes: [sim, controller]
+  read_only: true
 
 arm.link_masses:
   type: double_array
   default_value: [0.5, 0.5]
   unit: kg
-  description: "Point mass at the tip of each link (Table 1: m1, m2)."
+  description: "Point mass at the tip of each link (Table 1: m1, m2); one per joint, unused with arm.model urdf."
   nodes: [sim, controller]
   read_only: true
   validation:
-    size_of_joints<>: []
     element_gt<>: [0.0]
 
 arm.link_lengths:
   type: double_array
   default_value: [1.0, 1.0]
   unit: m
-  description: "Length of each link (Table 1: l1, l2)."
+  description: "Length of each link (Table 1: l1, l2); one per joint, unused with arm.model urdf."
   nodes: [sim, controller]
   read_only: true
   validation:
-    size_of_joints<>: []
     element_gt<>: [0.0]
 
 arm.gravity:

@@ -1,4 +1,4 @@
-"""The arm driven by PMSMs through a gearbox (paper Section 2), and its dynamics.
+"""The arm driven by PMSMs through a gearbox (paper Section 2), and its dynamics, compiled.
 
 All torques here are electromagnetic motor torques (N*m at the motor shaft), the
 units of eq. 8, eq. 9 and the controller output; joint angles are in rad.
@@ -13,251 +13,379 @@ Readings of the paper chosen here (README, "Paper notes"):
 * Table 5's Delta_G = 0.2 M(q) is read as 0.2 G(q) by default.
 * eq. 11: the plant applies the saturated torque, so the lumped f written
   against the *command* tau carries -tau_n (see :func:`lumped_disturbance`).
+
+Models are immutable NamedTuples of arrays (:class:`Drive`, :class:`Table5`,
+:class:`PlantModel`); the dynamics are ``f(t, x, u, plant)`` in the manner of
+python-control (:func:`plant_dynamics`), integrated by :func:`rk4_step`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import List, Sequence, Tuple
+from typing import NamedTuple
 
-from blfanbg_ros.core.models import Matrix, Vector, make_arm, mat_vec, solve
+import numpy as np
+
+from blfanbg_ros.core import arm as arms
+from blfanbg_ros.core.arm import Arm
+from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.linalg import solve
+
+READINGS = {"joint_side_damping": 0, "literal": 1}
 
 
-@dataclass(frozen=True)
-class Drive:
+class Drive(NamedTuple):
     """Nominal arm + PMSM drive + friction: everything a model-based controller knows."""
+    arm: Arm
+    gear_ratio: np.ndarray      # (n,) mu, 1
+    rotor_inertia: np.ndarray   # (n,) J_m, kg*m^2
+    motor_damping: np.ndarray   # (n,) R_m, N*m*s/rad
+    damping_gain: np.ndarray    # (n,) coefficient on R_m in C_bar: mu (joint_side_damping) or 1/mu (literal)
+    viscous: np.ndarray         # (n,) R_f, N*m*s/rad
+    coulomb: np.ndarray         # (n,) F_c, N*m
+    sign_smoothing: float       # v_s, rad/s (0: the exact sign)
+    tau_min: np.ndarray         # (n,) N*m
+    tau_max: np.ndarray         # (n,) N*m
 
-    arm: object                      # TwoLinkArm or PlanarChain
-    gear_ratio: Tuple[float, ...]    # mu, 1
-    rotor_inertia: Tuple[float, ...]  # J_m, kg*m^2
-    motor_damping: Tuple[float, ...]  # R_m, N*m*s/rad
-    reading: str                     # joint_side_damping | literal
-    viscous: Tuple[float, ...]       # R_f, N*m*s/rad
-    coulomb: Tuple[float, ...]       # F_c, N*m
-    sign_smoothing: float            # v_s, rad/s
-    tau_min: Tuple[float, ...]       # N*m
-    tau_max: Tuple[float, ...]       # N*m
 
-    @property
-    def n(self) -> int:
-        return self.arm.n
+class Table5(NamedTuple):
+    """Table 5: modelling errors, unknown load and measurement disturbance. All off by default."""
+    active: bool                # any of the below is non-zero
+    inertia_scale: float        # Delta_M = s M
+    coriolis_scale: float       # Delta_C = s C
+    gravity_scale: float        # Delta_G = s G  (or s M 1, literal_inertia)
+    gravity_literal: bool       # Delta_G read as printed, 0.2 M(q) 1
+    rotor_inertia_scale: float  # Delta_J_m = s J_m
+    load: np.ndarray            # (3, n) amplitude N*m, frequency rad/s, phase rad: tau_L = A sin(w t + phi)
+    measurement: np.ndarray     # (3, n) the same for Delta_E = A cos(w t + phi)
 
-    def damping_gain(self) -> Tuple[float, ...]:
-        """Coefficient on R_m in C_bar (eq. 8): mu (default reading) or 1/mu (literal)."""
-        if self.reading == "literal":
-            return tuple(1.0 / mu for mu in self.gear_ratio)
-        return tuple(self.gear_ratio)
 
-    def matrices(self, q: Sequence[float], dq: Sequence[float]) -> Tuple[Matrix, Matrix, Vector]:
-        """M_bar(q), C_bar(q, dq), G_bar(q) of eq. 8."""
-        n = self.arm.n
-        mu = self.gear_ratio
-        m = self.arm.mass_matrix(q)
-        c = self.arm.coriolis_matrix(q, dq)
-        g = self.arm.gravity(q)
-        rd = self.damping_gain()
-        m_bar = [[mu[i] * m[i][j] for j in range(n)] for i in range(n)]
-        c_bar = [[mu[i] * c[i][j] for j in range(n)] for i in range(n)]
+class PlantModel(NamedTuple):
+    """The "true" system the simulator integrates: nominal drive plus Table 5 effects."""
+    drive: Drive
+    errors: Table5
+
+
+# ---------------------------------------------------------------- eqs 2, 8, 9, 10
+
+@njit
+def friction(drive, dq):
+    """tau_f = R_f dq + F_c sgn(dq) of eq. 2 (joint side, N*m), sgn smoothed by tanh."""
+    vs = drive.sign_smoothing
+    out = np.empty(dq.shape[0])
+    for i in range(dq.shape[0]):
+        v = dq[i]
+        if vs > 0.0:
+            sgn = math.tanh(v / vs)
+        else:
+            sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+        out[i] = drive.viscous[i] * v + drive.coulomb[i] * sgn
+    return out
+
+
+@njit
+def saturate(drive, tau):
+    """tau_s of eq. 9.  A NaN entry (no comparison holds) becomes 0 clipped into the limits."""
+    out = np.empty(tau.shape[0])
+    for i in range(tau.shape[0]):
+        t, lo, hi = tau[i], drive.tau_min[i], drive.tau_max[i]
+        out[i] = hi if t >= hi else (lo if t <= lo else (t if t == t else min(max(0.0, lo), hi)))
+    return out
+
+
+@njit
+def safe_torque(drive):
+    """The fallback command: 0 clipped into [tau_min, tau_max] (N*m)."""
+    out = np.empty(drive.tau_min.shape[0])
+    for i in range(out.shape[0]):
+        out[i] = min(max(0.0, drive.tau_min[i]), drive.tau_max[i])
+    return out
+
+
+@njit
+def drive_mass_matrix(drive, q):
+    """M_bar(q) = mu M(q) + J_m / mu of eq. 8 (row i scaled by mu_i)."""
+    m = arms.mass_matrix(drive.arm, q)
+    mu = drive.gear_ratio
+    n = q.shape[0]
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = mu[i] * m[i, j]
+        out[i, i] += drive.rotor_inertia[i] / mu[i]
+    return out
+
+
+@njit
+def two_link_damping_matrix(drive, q, dq):
+    """C_bar(q, dq) = mu C + damping_gain R_m of eq. 8 as a matrix, for the closed-form arm."""
+    mu = drive.gear_ratio
+    c = arms.two_link_coriolis_matrix(drive.arm.closed_form, q, dq)
+    for i in range(2):
+        for j in range(2):
+            c[i, j] = mu[i] * c[i, j]
+        c[i, i] += drive.damping_gain[i] * drive.motor_damping[i]
+    return c
+
+
+@njit
+def drive_damping_torque(drive, q, dq):
+    """C_bar(q, dq) dq of eq. 8: mu C dq plus the motor damping (damping_gain R_m) dq."""
+    mu = drive.gear_ratio
+    n = q.shape[0]
+    out = np.empty(n)
+    if drive.arm.kind == arms.TWO_LINK:  # through the matrix, row by row, as eq. 8 reads
+        c_bar = two_link_damping_matrix(drive, q, dq)
         for i in range(n):
-            m_bar[i][i] += self.rotor_inertia[i] / mu[i]
-            c_bar[i][i] += rd[i] * self.motor_damping[i]
-        g_bar = [mu[i] * g[i] for i in range(n)]
-        return m_bar, c_bar, g_bar
-
-    def friction(self, dq: Sequence[float]) -> Vector:
-        """tau_f = R_f dq + F_c sgn(dq) of eq. 2 (joint side, N*m), sgn smoothed by tanh."""
-        vs = self.sign_smoothing
-        out = []
-        for i, v in enumerate(dq):
-            if vs > 0.0:
-                sgn = math.tanh(v / vs)
-            else:
-                sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-            out.append(self.viscous[i] * v + self.coulomb[i] * sgn)
+            acc = 0.0
+            for j in range(n):
+                acc += c_bar[i, j] * dq[j]
+            out[i] = acc
         return out
-
-    def saturate(self, tau: Sequence[float]) -> Vector:
-        """tau_s of eq. 9.  A NaN entry (no comparison holds) becomes 0 clipped into the limits."""
-        lo, hi = self.tau_min, self.tau_max
-        return [hi[i] if t >= hi[i] else (lo[i] if t <= lo[i] else
-                (t if t == t else min(max(0.0, lo[i]), hi[i]))) for i, t in enumerate(tau)]
+    cdq = arms.coriolis_torque(drive.arm, q, dq)
+    for i in range(n):
+        out[i] = mu[i] * cdq[i] + drive.damping_gain[i] * drive.motor_damping[i] * dq[i]
+    return out
 
 
-def unexecuted_torque(tau: Sequence[float], tau_s: Sequence[float]) -> Vector:
+@njit
+def drive_gravity(drive, q):
+    """G_bar(q) = mu G(q) of eq. 8."""
+    g = arms.gravity(drive.arm, q)
+    out = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        out[i] = drive.gear_ratio[i] * g[i]
+    return out
+
+
+@njit
+def model_torque(drive, q, dq, v):
+    """M_bar v + C_bar dq + G_bar + mu tau_f: the model part of eq. 34 (and of SMC's feedforward)."""
+    m_bar = drive_mass_matrix(drive, q)
+    g_bar = drive_gravity(drive, q)
+    tau_f = friction(drive, dq)
+    n = q.shape[0]
+    out = np.empty(n)
+    if drive.arm.kind == arms.TWO_LINK:  # row i of M_bar v + C_bar dq, term by term
+        c_bar = two_link_damping_matrix(drive, q, dq)
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += m_bar[i, j] * v[j] + c_bar[i, j] * dq[j]
+            out[i] = acc + g_bar[i] + drive.gear_ratio[i] * tau_f[i]
+        return out
+    c_dq = drive_damping_torque(drive, q, dq)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += m_bar[i, j] * v[j]
+        out[i] = acc + c_dq[i] + g_bar[i] + drive.gear_ratio[i] * tau_f[i]
+    return out
+
+
+@njit
+def drive_acceleration(drive, q, dq, tau):
+    """ddq of eq. 8 for the nominal model and torque tau: M_bar^-1 (tau - G_bar - mu tau_f - C_bar dq)."""
+    m_bar = drive_mass_matrix(drive, q)
+    c_dq = drive_damping_torque(drive, q, dq)
+    g_bar = drive_gravity(drive, q)
+    tau_f = friction(drive, dq)
+    n = q.shape[0]
+    rhs = np.empty(n)
+    for i in range(n):
+        rhs[i] = tau[i] - g_bar[i] - drive.gear_ratio[i] * tau_f[i] - c_dq[i]
+    return solve(m_bar, rhs)
+
+
+@njit
+def unexecuted_torque(tau, tau_s):
     """tau_n = tau - tau_s of eq. 10."""
-    return [a - b for a, b in zip(tau, tau_s)]
+    return tau - tau_s
 
 
-def lumped_disturbance(f_ext: Sequence[float], tau: Sequence[float], tau_s: Sequence[float]) -> Vector:
+@njit
+def lumped_disturbance(f_ext, tau, tau_s):
     """The true f of eq. 11 for the command tau, which the network f_hat estimates.
 
     With the command tau on the right of eq. 11,
     ``M_bar ddq + C_bar dq + G_bar = tau - mu tau_f + f`` holds for
-    ``f = -tau_n + f_ext`` (f_ext from :meth:`Plant.external_disturbance`).
+    ``f = -tau_n + f_ext`` (f_ext from :func:`external_disturbance`).
     The paper prints +tau_n, which would make the plant apply the unsaturated
     torque; the minus sign is the one consistent with eq. 9.
     """
-    return [fe - tn for fe, tn in zip(f_ext, unexecuted_torque(tau, tau_s))]
+    return f_ext - unexecuted_torque(tau, tau_s)
 
 
-@dataclass(frozen=True)
-class Disturbances:
-    """Table 5: modelling errors, unknown load and measurement disturbance. All off by default."""
+# ---------------------------------------------------------------- Table 5
 
-    inertia_scale: float = 0.0        # Delta_M = s M
-    coriolis_scale: float = 0.0       # Delta_C = s C
-    gravity_scale: float = 0.0        # Delta_G = s G  (or s M 1, literal)
-    gravity_reading: str = "gravity"
-    rotor_inertia_scale: float = 0.0  # Delta_J_m = s J_m
-    load_amplitude: Tuple[float, ...] = ()     # N*m
-    load_frequency: Tuple[float, ...] = ()     # rad/s
-    load_phase: Tuple[float, ...] = ()         # rad
-    meas_amplitude: Tuple[float, ...] = ()     # N*m
-    meas_frequency: Tuple[float, ...] = ()     # rad/s
-    meas_phase: Tuple[float, ...] = ()         # rad
-
-    def load(self, t: float) -> Vector:
-        """tau_L(t) = A sin(w t + phi) (Table 5)."""
-        return [a * math.sin(w * t + p) for a, w, p in zip(self.load_amplitude, self.load_frequency, self.load_phase)]
-
-    def measurement(self, t: float) -> Vector:
-        """Delta_E(t) = A cos(w t + phi) (Table 5)."""
-        return [a * math.cos(w * t + p) for a, w, p in zip(self.meas_amplitude, self.meas_frequency, self.meas_phase)]
-
-    def any(self) -> bool:
-        return bool(self.inertia_scale or self.coriolis_scale or self.gravity_scale or self.rotor_inertia_scale
-                    or any(self.load_amplitude) or any(self.meas_amplitude))
-
-
-@dataclass(frozen=True)
-class Plant:
-    """The "true" system the simulator integrates: nominal drive plus Table 5 effects."""
-
-    drive: Drive
-    dist: Disturbances
-
-    @property
-    def n(self) -> int:
-        return self.drive.arm.n
-
-    def _error_terms(self, t: float, q: Sequence[float], dq: Sequence[float]):
-        """Delta terms of eq. 8: extra inertia (matrix), and the velocity/position force vector."""
-        d, dr = self.dist, self.drive
-        n = dr.arm.n
-        mu = dr.gear_ratio
-        extra_m = [[0.0] * n for _ in range(n)]
-        force = [0.0] * n  # mu (tau_L + Delta_E) + mu (Delta_C dq + Delta_G)
-        if d.inertia_scale or d.rotor_inertia_scale or (d.gravity_scale and d.gravity_reading == "literal_inertia"):
-            m = dr.arm.mass_matrix(q)
-        if d.inertia_scale:
+@njit
+def error_terms(plant, t, q, dq):
+    """Delta terms of eq. 8: the extra inertia (n, n), and the force mu (tau_L + Delta_E) + mu (Delta_C dq + Delta_G)."""
+    d = plant.errors
+    dr = plant.drive
+    mu = dr.gear_ratio
+    n = q.shape[0]
+    extra_m = np.zeros((n, n))
+    force = np.zeros(n)
+    if d.inertia_scale != 0.0 or d.rotor_inertia_scale != 0.0 or (d.gravity_scale != 0.0 and d.gravity_literal):
+        m = arms.mass_matrix(dr.arm, q)
+    else:
+        m = extra_m
+    if d.inertia_scale != 0.0:
+        for i in range(n):
+            for j in range(n):
+                extra_m[i, j] += mu[i] * d.inertia_scale * m[i, j]
+    if d.rotor_inertia_scale != 0.0:
+        for i in range(n):
+            extra_m[i, i] += d.rotor_inertia_scale * dr.rotor_inertia[i] / mu[i]
+    if d.coriolis_scale != 0.0:
+        cdq = arms.coriolis_torque(dr.arm, q, dq)
+        for i in range(n):
+            force[i] += mu[i] * d.coriolis_scale * cdq[i]
+    if d.gravity_scale != 0.0:
+        if d.gravity_literal:
+            dg = np.empty(n)
             for i in range(n):
+                acc = 0.0
                 for j in range(n):
-                    extra_m[i][j] += mu[i] * d.inertia_scale * m[i][j]
-        if d.rotor_inertia_scale:
+                    acc += m[i, j]
+                dg[i] = d.gravity_scale * acc
+        else:
+            g = arms.gravity(dr.arm, q)
+            dg = np.empty(n)
             for i in range(n):
-                extra_m[i][i] += d.rotor_inertia_scale * dr.rotor_inertia[i] / mu[i]
-        if d.coriolis_scale:
-            cdq = mat_vec(dr.arm.coriolis_matrix(q, dq), dq)
-            for i in range(n):
-                force[i] += mu[i] * d.coriolis_scale * cdq[i]
-        if d.gravity_scale:
-            if d.gravity_reading == "literal_inertia":
-                dg = [d.gravity_scale * sum(row) for row in m]
-            else:
-                dg = [d.gravity_scale * g for g in dr.arm.gravity(q)]
-            for i in range(n):
-                force[i] += mu[i] * dg[i]
-        if d.load_amplitude:
-            for i, v in enumerate(d.load(t)):
-                force[i] += mu[i] * v
-        if d.meas_amplitude:
-            for i, v in enumerate(d.measurement(t)):
-                force[i] += mu[i] * v
-        return extra_m, force
-
-    def acceleration(self, t: float, q: Sequence[float], dq: Sequence[float], tau_s: Sequence[float]) -> Vector:
-        """ddq from eq. 8 with the applied (saturated) torque tau_s."""
-        dr = self.drive
-        n = dr.arm.n
-        m_bar, c_bar, g_bar = dr.matrices(q, dq)
-        tau_f = dr.friction(dq)
-        mu = dr.gear_ratio
-        rhs = [tau_s[i] - g_bar[i] - mu[i] * tau_f[i] - sum(c_bar[i][j] * dq[j] for j in range(n)) for i in range(n)]
-        if self.dist.any():
-            extra_m, force = self._error_terms(t, q, dq)
-            for i in range(n):
-                rhs[i] -= force[i]
-                for j in range(n):
-                    m_bar[i][j] += extra_m[i][j]
-        return solve(m_bar, rhs)
-
-    def external_disturbance(self, t: float, q: Sequence[float], dq: Sequence[float], ddq: Sequence[float]) -> Vector:
-        """The part of eq. 11's f that the plant owns (everything but tau_n).
-
-        ``-mu (tau_L + Delta_E) - mu (Delta_M ddq + Delta_C dq + Delta_G) - Delta_J_m ddq / mu``;
-        zero without Table 5 effects.  The simulator publishes this; see
-        :func:`lumped_disturbance` for the full f.
-        """
-        n = self.n
-        f = [0.0] * n
-        if self.dist.any():
-            extra_m, force = self._error_terms(t, q, dq)
-            for i in range(n):
-                f[i] = -force[i] - sum(extra_m[i][j] * ddq[j] for j in range(n))
-        return f
-
-    def dynamics(self, t: float, x: Sequence[float], u: Sequence[float]) -> Vector:
-        """dx/dt = f(t, x, u) with x = [q; dq] and u = tau_s (eqs 12-13)."""
-        n = self.n
-        q, dq = x[:n], x[n:]
-        return list(dq) + self.acceleration(t, q, dq, u)
-
-    def energy(self, q: Sequence[float], dq: Sequence[float]) -> float:
-        """Total mechanical energy in motor units: 1/2 dq' M_bar dq + mu U(q).
-
-        Defined for one gear ratio on every joint only: with unequal mu_i the
-        drive's gravity mu_i G_i(q) is not the gradient of any potential.
-        """
-        mu = self.drive.gear_ratio
-        if any(m != mu[0] for m in mu):
-            raise ValueError(f"drive.gear_ratio: {list(mu)}, rule: energy() needs one gear ratio on every joint")
-        m_bar, _, _ = self.drive.matrices(q, dq)
-        n = self.n
-        kinetic = 0.5 * sum(dq[i] * m_bar[i][j] * dq[j] for i in range(n) for j in range(n))
-        return kinetic + self.drive.gear_ratio[0] * self.drive.arm.potential_energy(q)
+                dg[i] = d.gravity_scale * g[i]
+        for i in range(n):
+            force[i] += mu[i] * dg[i]
+    for i in range(n):
+        a = d.load[0, i]
+        if a != 0.0:
+            force[i] += mu[i] * (a * math.sin(d.load[1, i] * t + d.load[2, i]))
+    for i in range(n):
+        a = d.measurement[0, i]
+        if a != 0.0:
+            force[i] += mu[i] * (a * math.cos(d.measurement[1, i] * t + d.measurement[2, i]))
+    return extra_m, force
 
 
-def drive_from_params(p) -> Drive:
-    """Build the nominal drive from a validated parameter dict (either node block)."""
-    arm = make_arm(p["arm.model"], p["arm.link_masses"], p["arm.link_lengths"], p["arm.gravity"])
-    return Drive(
-        arm=arm,
-        gear_ratio=tuple(p["drive.gear_ratio"]),
-        rotor_inertia=tuple(p["drive.rotor_inertia"]),
-        motor_damping=tuple(p["drive.motor_damping"]),
-        reading=p["drive.reading"],
-        viscous=tuple(p["friction.viscous"]),
-        coulomb=tuple(p["friction.coulomb"]),
-        sign_smoothing=p["friction.sign_smoothing"],
-        tau_min=tuple(p["torque.min"]),
-        tau_max=tuple(p["torque.max"]),
-    )
+@njit
+def plant_acceleration(plant, t, q, dq, tau_s):
+    """ddq from eq. 8 with the applied (saturated) torque tau_s, Table 5 effects included."""
+    dr = plant.drive
+    m_bar = drive_mass_matrix(dr, q)
+    c_dq = drive_damping_torque(dr, q, dq)
+    g_bar = drive_gravity(dr, q)
+    tau_f = friction(dr, dq)
+    n = q.shape[0]
+    rhs = np.empty(n)
+    for i in range(n):
+        rhs[i] = tau_s[i] - g_bar[i] - dr.gear_ratio[i] * tau_f[i] - c_dq[i]
+    if plant.errors.active:
+        extra_m, force = error_terms(plant, t, q, dq)
+        for i in range(n):
+            rhs[i] -= force[i]
+            for j in range(n):
+                m_bar[i, j] += extra_m[i, j]
+    return solve(m_bar, rhs)
 
 
-def plant_from_params(p) -> Plant:
-    """Build the true plant from the validated ``blfanbg_sim`` block."""
-    dist = Disturbances(
-        inertia_scale=p["errors.inertia_scale"],
-        coriolis_scale=p["errors.coriolis_scale"],
-        gravity_scale=p["errors.gravity_scale"],
-        gravity_reading=p["errors.gravity_reading"],
-        rotor_inertia_scale=p["errors.rotor_inertia_scale"],
-        load_amplitude=tuple(p["load.amplitude"]) if any(p["load.amplitude"]) else (),
-        load_frequency=tuple(p["load.frequency"]),
-        load_phase=tuple(p["load.phase"]),
-        meas_amplitude=tuple(p["measurement.amplitude"]) if any(p["measurement.amplitude"]) else (),
-        meas_frequency=tuple(p["measurement.frequency"]),
-        meas_phase=tuple(p["measurement.phase"]),
-    )
-    return Plant(drive=drive_from_params(p), dist=dist)
+@njit
+def external_disturbance(plant, t, q, dq, ddq):
+    """The part of eq. 11's f that the plant owns (everything but tau_n).
+
+    ``-mu (tau_L + Delta_E) - mu (Delta_M ddq + Delta_C dq + Delta_G) - Delta_J_m ddq / mu``;
+    zero without Table 5 effects.  The simulator publishes this; see
+    :func:`lumped_disturbance` for the full f.
+    """
+    n = q.shape[0]
+    f = np.zeros(n)
+    if plant.errors.active:
+        extra_m, force = error_terms(plant, t, q, dq)
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += extra_m[i, j] * ddq[j]
+            f[i] = -force[i] - acc
+    return f
+
+
+@njit
+def plant_dynamics(t, x, u, plant):
+    """dx/dt = f(t, x, u) with x = [q; dq] and u = tau_s (eqs 12-13)."""
+    n = x.shape[0] // 2
+    out = np.empty(2 * n)
+    out[:n] = x[n:]
+    out[n:] = plant_acceleration(plant, t, x[:n], x[n:], u)
+    return out
+
+
+@njit
+def rk4_step(plant, t, x, u, dt):
+    """One classical Runge-Kutta step of :func:`plant_dynamics`, u held over [t, t + dt] (zero-order hold).
+
+    RK4 because the plant is smooth (Coulomb sgn is tanh-smoothed), the step is
+    fixed by the paper's 1e-4 s sampling, and the torque is held as a digital
+    controller's DAC holds it.  Error per step is O(dt^5).  Returns
+    ``(x_next, k1)``; k1 = f(t, x, u) gives the true ddq for eq. 11.
+    """
+    h2 = 0.5 * dt
+    k1 = plant_dynamics(t, x, u, plant)
+    k2 = plant_dynamics(t + h2, x + h2 * k1, u, plant)
+    k3 = plant_dynamics(t + h2, x + h2 * k2, u, plant)
+    k4 = plant_dynamics(t + dt, x + dt * k3, u, plant)
+    s = dt / 6.0
+    return x + s * (k1 + 2.0 * k2 + 2.0 * k3 + k4), k1
+
+
+@njit
+def plant_period(plant, t, x, tau_cmd, dt):
+    """One sampling period: apply sat(tau_cmd) (eq. 9) over [t, t + dt]; return (x_next, tau_s, f_ext at t)."""
+    n = x.shape[0] // 2
+    tau_s = saturate(plant.drive, tau_cmd)
+    x_next, k1 = rk4_step(plant, t, x, tau_s, dt)
+    f_ext = external_disturbance(plant, t, x[:n], x[n:], k1[n:])
+    return x_next, tau_s, f_ext
+
+
+@njit
+def energy(plant, q, dq):
+    """Total mechanical energy in motor units, 1/2 dq' M_bar dq + mu U(q) (one gear ratio on every joint)."""
+    m_bar = drive_mass_matrix(plant.drive, q)
+    kinetic = 0.0
+    for i in range(q.shape[0]):
+        for j in range(q.shape[0]):
+            kinetic += dq[i] * m_bar[i, j] * dq[j]
+    return 0.5 * kinetic + plant.drive.gear_ratio[0] * arms.potential_energy(plant.drive.arm, q)
+
+
+# ---------------------------------------------------------------- construction
+
+def _vec(v) -> np.ndarray:
+    a = np.array(v, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def drive_from_params(p, arm: Arm = None) -> Drive:
+    """The nominal drive of a validated parameter block (either node)."""
+    arm = arm if arm is not None else arms.arm_from_params(p)
+    mu = _vec(p["drive.gear_ratio"])
+    gain = 1.0 / mu if p["drive.reading"] == "literal" else mu
+    return Drive(arm, mu, _vec(p["drive.rotor_inertia"]), _vec(p["drive.motor_damping"]), _vec(gain),
+                 _vec(p["friction.viscous"]), _vec(p["friction.coulomb"]), float(p["friction.sign_smoothing"]),
+                 _vec(p["torque.min"]), _vec(p["torque.max"]))
+
+
+def table5_from_params(p) -> Table5:
+    load = _vec([p["load.amplitude"], p["load.frequency"], p["load.phase"]])
+    meas = _vec([p["measurement.amplitude"], p["measurement.frequency"], p["measurement.phase"]])
+    scales = (p["errors.inertia_scale"], p["errors.coriolis_scale"], p["errors.gravity_scale"],
+              p["errors.rotor_inertia_scale"])
+    active = bool(any(scales) or np.any(load[0]) or np.any(meas[0]))
+    return Table5(active, float(scales[0]), float(scales[1]), float(scales[2]),
+                  p["errors.gravity_reading"] == "literal_inertia", float(scales[3]), load, meas)
+
+
+def plant_from_params(p, arm: Arm = None) -> PlantModel:
+    """The true plant from the validated ``blfanbg_sim`` block."""
+    return PlantModel(drive_from_params(p, arm), table5_from_params(p))

@@ -1,4 +1,4 @@
-"""Adaptive RBF network, eqs 15-17, with P from the closed loop of eq. 37.
+"""Adaptive RBF network, eqs 15-17, with P from the closed loop of eq. 37, compiled.
 
 z = [e1; de1] (2n inputs), K hidden neurons (paper: 5), weights w_hat (K x n).
 
@@ -16,22 +16,28 @@ and f_hat = w_hat^T h follows f; test_equations.py checks this direction.
 from __future__ import annotations
 
 import math
-from typing import List, Sequence, Tuple
+
+import numpy as np
+
+from blfanbg_ros.core.jit import njit
 
 
-def activations(z: Sequence[float], centers: Sequence[float], widths: Sequence[float]) -> List[float]:
+@njit
+def activations(z, centers, widths):
     """Eq. 15: h_k = exp(-||z - c_k||^2 / b_k^2), c_k = centers[k] in every component."""
-    out = []
-    for c, b in zip(centers, widths):
+    out = np.empty(centers.shape[0])
+    for k in range(centers.shape[0]):
+        c, b = centers[k], widths[k]
         d2 = 0.0
         for v in z:
             d = v - c
             d2 += d * d
-        out.append(math.exp(-d2 / (b * b)))
+        out[k] = math.exp(-d2 / (b * b))
     return out
 
 
-def lyapunov_2x2(a: float, b: float, q1: float, q2: float) -> Tuple[float, float, float]:
+@njit
+def lyapunov_2x2(a, b, q1, q2):
     """Solve P A + A^T P = -diag(q1, q2) for A = [[0, 1], [-a, -b]], a, b > 0.
 
     Returns (p11, p12, p22) of the symmetric positive-definite P.
@@ -42,12 +48,24 @@ def lyapunov_2x2(a: float, b: float, q1: float, q2: float) -> Tuple[float, float
     return p11, p12, p22
 
 
-def estimate(weights: Sequence[Sequence[float]], h: Sequence[float]) -> List[float]:
+@njit
+def estimate(weights, h):
     """Eq. 16: f_hat = w_hat^T h (one entry per joint)."""
-    n = len(weights[0])
-    return [sum(weights[k][j] * h[k] for k in range(len(h))) for j in range(n)]
+    n = weights.shape[1]
+    out = np.zeros(n)
+    for j in range(n):
+        acc = 0.0
+        for k in range(h.shape[0]):
+            acc += weights[k, j] * h[k]
+        out[j] = acc
+    return out
 
 
-def weight_rate(h: Sequence[float], zpb: Sequence[float], psi: float) -> List[List[float]]:
+@njit
+def weight_rate(h, zpb, psi):
     """Eq. 17: d w_hat / dt = psi h (z^T P B), a K x n matrix."""
-    return [[psi * hk * v for v in zpb] for hk in h]
+    out = np.empty((h.shape[0], zpb.shape[0]))
+    for k in range(h.shape[0]):
+        for j in range(zpb.shape[0]):
+            out[k, j] = psi * h[k] * zpb[j]
+    return out

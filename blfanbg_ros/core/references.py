@@ -1,4 +1,4 @@
-"""Desired trajectories x_d(t) and time-varying output constraints (Section 5).
+"""Desired trajectories x_d(t) and time-varying output constraints (Section 5), compiled.
 
 Both are sums of sinusoids with analytic derivatives, so nothing is
 differentiated numerically.  Per joint i:
@@ -7,13 +7,86 @@ differentiated numerically.  Per joint i:
   offset 1 with zero amplitude (it holds from t = 0, q(0) = 0 gives the step).
 * ``y_min,i(t) = a_i + b_i sin(w_i t + phi_i)`` and likewise ``y_max,i(t)``
   (Assumption 3, eqs 22-23).
+
+A :class:`Trajectory` is sampled into one (7, n) array, rows ``X_D .. DY_MAX``.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import List, Sequence, Tuple
+from typing import List, NamedTuple, Sequence
+
+import math
+
+import numpy as np
+
+from blfanbg_ros.core.jit import njit
+
+# rows of a trajectory sample
+X_D, DX_D, DDX_D, Y_MIN, DY_MIN, Y_MAX, DY_MAX = range(7)
+SAMPLE_ROWS = 7
+
+
+class Sinusoids(NamedTuple):
+    """offset_i + sum_k A_ik sin(w_ik t + phi_ik), per joint i."""
+    offset: np.ndarray     # (n,) rad
+    amplitude: np.ndarray  # (n, K) rad
+    frequency: np.ndarray  # (n, K) rad/s
+    phase: np.ndarray      # (n, K) rad
+
+
+class Trajectory(NamedTuple):
+    """The reference x_d(t) and the constraints y_min(t), y_max(t)."""
+    reference: Sinusoids
+    lower: Sinusoids
+    upper: Sinusoids
+
+
+@njit
+def sample_sinusoids(s, t, value, rate, accel):
+    """Write x(t), dx/dt and d^2x/dt^2 of every joint into the three (n,) rows."""
+    for i in range(s.offset.shape[0]):
+        v, d, dd = s.offset[i], 0.0, 0.0
+        for k in range(s.amplitude.shape[1]):
+            a = s.amplitude[i, k]
+            if a:
+                w = s.frequency[i, k]
+                arg = w * t + s.phase[i, k]
+                sn, co = math.sin(arg), math.cos(arg)
+                v += a * sn
+                d += a * w * co
+                dd -= a * w * w * sn
+        value[i] = v
+        rate[i] = d
+        accel[i] = dd
+
+
+@njit
+def sample_trajectory(traj, t, out):
+    """Fill the (7, n) sample ``out`` at time t (s): x_d, dx_d, ddx_d, y_min, dy_min, y_max, dy_max."""
+    sample_sinusoids(traj.reference, t, out[X_D], out[DX_D], out[DDX_D])
+    scratch = np.empty(out.shape[1])
+    sample_sinusoids(traj.lower, t, out[Y_MIN], out[DY_MIN], scratch)
+    sample_sinusoids(traj.upper, t, out[Y_MAX], out[DY_MAX], scratch)
+
+
+def sinusoids(offset: Sequence[float], amplitude: Sequence[float], frequency: Sequence[float],
+              phase: Sequence[float]) -> Sinusoids:
+    """From the params file's joint-major flat lists (K components per joint)."""
+    n = len(offset)
+    k = len(amplitude) // n
+
+    def grid(v):
+        return np.ascontiguousarray(np.asarray(v, dtype=np.float64).reshape(n, k))
+    return Sinusoids(np.asarray(offset, dtype=np.float64), grid(amplitude), grid(frequency), grid(phase))
+
+
+def trajectory_from_params(p) -> Trajectory:
+    def side(name):
+        return sinusoids(p[f"bounds.{name}.offset"], p[f"bounds.{name}.amplitude"], p[f"bounds.{name}.frequency"],
+                         p[f"bounds.{name}.phase"])
+    ref = sinusoids(p["reference.offset"], p["reference.amplitude"], p["reference.frequency"], p["reference.phase"])
+    return Trajectory(ref, side("lower"), side("upper"))
 
 
 @dataclass(frozen=True)
@@ -33,56 +106,14 @@ class BoundsSample:
     dy_max: List[float]
 
 
-@dataclass(frozen=True)
-class SumOfSinusoids:
-    offset: Tuple[float, ...]
-    amplitude: Tuple[Tuple[float, ...], ...]  # [joint][component]
-    frequency: Tuple[Tuple[float, ...], ...]
-    phase: Tuple[Tuple[float, ...], ...]
-
-    @classmethod
-    def joint_major(cls, offset: Sequence[float], amplitude: Sequence[float], frequency: Sequence[float],
-                    phase: Sequence[float]) -> "SumOfSinusoids":
-        n = len(offset)
-        k = len(amplitude) // n
-
-        def split(v):
-            return tuple(tuple(v[i * k:(i + 1) * k]) for i in range(n))
-        return cls(tuple(offset), split(amplitude), split(frequency), split(phase))
-
-    def sample(self, t: float) -> RefSample:
-        x, dx, ddx = [], [], []
-        for i, c in enumerate(self.offset):
-            v, d, dd = c, 0.0, 0.0
-            for a, w, p in zip(self.amplitude[i], self.frequency[i], self.phase[i]):
-                if a:
-                    s, co = math.sin(w * t + p), math.cos(w * t + p)
-                    v += a * s
-                    d += a * w * co
-                    dd -= a * w * w * s
-            x.append(v)
-            dx.append(d)
-            ddx.append(dd)
-        return RefSample(x, dx, ddx)
+def split_sample(sample: np.ndarray):
+    """A (7, n) sample as (RefSample, BoundsSample) of lists, for messages and callers outside the kernel."""
+    rows = sample.tolist()
+    return (RefSample(rows[X_D], rows[DX_D], rows[DDX_D]),
+            BoundsSample(rows[Y_MIN], rows[DY_MIN], rows[Y_MAX], rows[DY_MAX]))
 
 
-@dataclass(frozen=True)
-class Bounds:
-    lower: SumOfSinusoids
-    upper: SumOfSinusoids
-
-    def sample(self, t: float) -> BoundsSample:
-        lo, hi = self.lower.sample(t), self.upper.sample(t)
-        return BoundsSample(lo.x_d, lo.dx_d, hi.x_d, hi.dx_d)
-
-
-def reference_from_params(p) -> SumOfSinusoids:
-    return SumOfSinusoids.joint_major(p["reference.offset"], p["reference.amplitude"], p["reference.frequency"],
-                                      p["reference.phase"])
-
-
-def bounds_from_params(p) -> Bounds:
-    def side(name):
-        return SumOfSinusoids.joint_major(p[f"bounds.{name}.offset"], p[f"bounds.{name}.amplitude"],
-                                          p[f"bounds.{name}.frequency"], p[f"bounds.{name}.phase"])
-    return Bounds(side("lower"), side("upper"))
+def join_sample(ref: RefSample, bounds: BoundsSample) -> np.ndarray:
+    """The (7, n) sample array of a RefSample and a BoundsSample."""
+    return np.array([ref.x_d, ref.dx_d, ref.ddx_d, bounds.y_min, bounds.dy_min, bounds.y_max, bounds.dy_max],
+                     dtype=np.float64)

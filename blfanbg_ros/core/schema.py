@@ -293,6 +293,19 @@ def _rule_network_layout(values):
     return None
 
 
+def _rule_arm_layout(values):
+    model = values.get("arm.model")
+    n = len(values.get("joints", ()))
+    if model == "urdf":
+        if not values.get("arm.urdf"):
+            return "arm.urdf", "is empty", "arm.model urdf needs a URDF path, package:// URI or robot name"
+        return None
+    for name in ("arm.link_masses", "arm.link_lengths"):
+        if name in values and len(values[name]) != n:
+            return name, f"has {len(values[name])} elements", f"{model} needs one per joint ({n})"
+    return None
+
+
 def _rule_two_link(values):
     if values.get("arm.model") == "two_link" and "joints" in values and len(values["joints"]) != 2:
         return ("arm.model", f"is two_link with {len(values['joints'])} joints", "two_link (eq. 51) has exactly 2 joints; use planar_chain")
@@ -306,6 +319,7 @@ CROSS_RULES: Tuple[Tuple[str, Callable[[Mapping[str, Any]], Optional[Tuple[str, 
     ("reference arrays share one layout", _rule_reference_layout),
     ("one width per neuron", _rule_network_layout),
     ("two_link has 2 joints", _rule_two_link),
+    ("link masses and lengths: one per joint (two_link, planar_chain); arm.urdf set (urdf)", _rule_arm_layout),
 )
 
 

@@ -1,9 +1,12 @@
 """Offline closed loop: plant + controller at a fixed period, no ROS.
 
-A :class:`Scenario` is what a params file describes (both node blocks);
-:class:`ClosedLoop` advances it one period at a time (the ROS lockstep mode
-runs the same two calls on two processes), and :func:`simulate` runs it to the
-end and returns a :class:`SimResult` of numpy arrays.
+A :class:`Scenario` is what a params file describes (both node blocks).
+:class:`PlantRunner` (the simulator's side) and :class:`ControllerRunner` (the
+controller's side) each call one compiled kernel per period; the ROS lockstep
+mode runs exactly these two calls on two processes.  :func:`simulate` runs the
+same kernels in one compiled loop (:func:`closed_loop`) and returns a
+:class:`SimResult` of numpy arrays; it is the same arithmetic, so a lockstep
+run equals it bit for bit.
 """
 
 from __future__ import annotations
@@ -12,16 +15,17 @@ import math
 import os
 import sys
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from blfanbg_ros.core import controllers as C
+from blfanbg_ros.core import plant as P
+from blfanbg_ros.core import references as R
 from blfanbg_ros.core.controllers import Controller, make_controller
-from blfanbg_ros.core.fastpath import dynamics_function
-from blfanbg_ros.core.fastpath_control import fast_plant_advance, make_fast_controller, make_fast_sampler
-from blfanbg_ros.core.integrator import rk4_step
-from blfanbg_ros.core.plant import Plant, lumped_disturbance, plant_from_params
-from blfanbg_ros.core.references import Bounds, SumOfSinusoids, bounds_from_params, reference_from_params
+from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.plant import PlantModel, plant_from_params
+from blfanbg_ros.core.references import Trajectory, split_sample, trajectory_from_params
 from blfanbg_ros.core.schema import ParameterError, load_params_file
 
 
@@ -30,9 +34,8 @@ class Scenario:
     name: str
     sim: Dict            # validated blfanbg_sim block
     controller: Dict     # validated blfanbg_controller block
-    plant: Plant
-    reference: SumOfSinusoids
-    bounds: Bounds
+    plant: PlantModel
+    trajectory: Trajectory
 
     @property
     def joints(self) -> List[str]:
@@ -42,10 +45,35 @@ class Scenario:
     def dt(self) -> float:
         return self.sim["dt"]
 
+    @property
+    def reference(self) -> "TrajectoryView":
+        return TrajectoryView(self.trajectory)
+
+    @property
+    def bounds(self) -> "TrajectoryView":
+        return TrajectoryView(self.trajectory, bounds=True)
+
+
+class TrajectoryView:
+    """``sample(t)`` of a trajectory as a RefSample (or, with bounds=True, a BoundsSample)."""
+
+    def __init__(self, trajectory: Trajectory, bounds: bool = False) -> None:
+        self.trajectory, self.bounds = trajectory, bounds
+
+    def sample(self, t: float):
+        out = np.empty((R.SAMPLE_ROWS, self.trajectory.reference.offset.shape[0]))
+        R.sample_trajectory(self.trajectory, float(t), out)
+        return split_sample(out)[1 if self.bounds else 0]
+
 
 def scenario_from_params(name: str, sim: Dict, controller: Dict) -> Scenario:
-    sc = Scenario(name, sim, controller, plant_from_params(sim), reference_from_params(controller),
-                  bounds_from_params(controller))
+    try:
+        plant = plant_from_params(sim)
+    except ParameterError:
+        raise
+    except ValueError as exc:  # an arm the URDF loader refuses: one line naming the field
+        raise ParameterError(str(exc)) from None
+    sc = Scenario(name, sim, controller, plant, trajectory_from_params(controller))
     check_initial_state(sc)
     return sc
 
@@ -72,6 +100,8 @@ def planar_chain_scenario(n: int, base_config: str, offset: float = 0.2) -> Scen
         for k, p in schema.params_for(node).items():
             if p.type == "double_array" and ("size_of_joints<>", ()) in p.validation:
                 over[k] = [p.default[0]] * n
+    for k in ("arm.link_masses", "arm.link_lengths"):
+        over[k] = [schema.params_for("sim")[k].default[0]] * n
     over["network.q_diag"] = [60.0] * (2 * n)
     over["reference.amplitude"] = [0.0] * n
     over["reference.frequency"] = [0.0] * n
@@ -102,25 +132,21 @@ def check_initial_state(sc: Scenario) -> None:
 class PlantRunner:
     """The simulator's side: holds x = [q; dq] and integrates one period per command."""
 
-    def __init__(self, sim_params: Dict, plant: Optional[Plant] = None, fast: bool = True) -> None:
-        self.fast = fast
-        self.plant = plant or plant_from_params(sim_params)  # the setter builds f and the fused period
-        self.n = self.plant.n
+    def __init__(self, sim_params: Dict, plant: Optional[PlantModel] = None) -> None:
+        self.plant = plant if plant is not None else plant_from_params(sim_params)
+        self.n = int(self.plant.drive.gear_ratio.shape[0])
         self.dt = sim_params["dt"]  # s
         self.k = 0
-        self.x = list(sim_params["initial.position"]) + list(sim_params["initial.velocity"])
+        self.state = np.array(list(sim_params["initial.position"]) + list(sim_params["initial.velocity"]),
+                              dtype=np.float64)
 
     @property
-    def plant(self) -> Plant:
-        return self._plant
+    def x(self) -> List[float]:
+        return self.state.tolist()
 
-    @plant.setter
-    def plant(self, plant: Plant) -> None:
-        """Replacing the plant (e.g. a runtime parameter change) rebuilds its dynamics too."""
-        self._plant = plant
-        self.f = dynamics_function(plant, self.fast)  # fused 2-DOF right-hand side or Plant.dynamics
-        # fused saturation + RK4 + f_ext for the 2-DOF arm (fastpath_control); None: readable path
-        self._advance = fast_plant_advance(plant) if self.fast else None
+    @x.setter
+    def x(self, value: Sequence[float]) -> None:
+        self.state = np.array(value, dtype=np.float64)
 
     @property
     def t(self) -> float:
@@ -128,48 +154,79 @@ class PlantRunner:
 
     @property
     def q(self) -> List[float]:
-        return self.x[:self.n]
+        return self.state[:self.n].tolist()
 
     @property
     def dq(self) -> List[float]:
-        return self.x[self.n:]
+        return self.state[self.n:].tolist()
 
     def advance(self, tau_cmd: Sequence[float]):
-        """Apply sat(tau_cmd) (eq. 9) over [t, t + dt] with RK4; return (tau_s, f_ext at t)."""
-        if self._advance is not None:
-            self.x, tau_s, f_ext = self._advance(self.t, self.x, tau_cmd, self.dt)
-            self.k += 1
-            return tau_s, f_ext
-        n, t = self.n, self.t
-        tau_s = self.plant.drive.saturate(tau_cmd)
-        x_next, k1 = rk4_step(self.f, t, self.x, tau_s, self.dt)
-        f_ext = self.plant.external_disturbance(t, self.x[:n], self.x[n:], k1[n:])
-        self.x = x_next
+        """Apply sat(tau_cmd) (eq. 9) over [t, t + dt] with RK4; return (tau_s, f_ext at t) as lists."""
+        self.state, tau_s, f_ext = P.plant_period(self.plant, self.t, self.state,
+                                                  np.asarray(tau_cmd, dtype=np.float64), self.dt)
         self.k += 1
-        return tau_s, f_ext
+        return tau_s.tolist(), f_ext.tolist()
 
 
 class ControllerRunner:
     """The controller's side: reference, bounds and control law at one instant."""
 
     def __init__(self, controller_params: Dict, controller_name: Optional[str] = None,
-                 controller: Optional[Controller] = None, fast: bool = True) -> None:
+                 controller: Optional[Controller] = None) -> None:
         self.params = controller_params
-        if controller is None and fast:
-            controller = make_fast_controller(controller_params, controller_name)  # None: not applicable
         self.controller = controller or make_controller(controller_params, controller_name)
-        self.reference = reference_from_params(controller_params)
-        self.bounds = bounds_from_params(controller_params)
-        self._sample = make_fast_sampler(self.reference, self.bounds) if fast else None
+        self.trajectory = trajectory_from_params(controller_params)
+        self.sample = np.zeros((R.SAMPLE_ROWS, self.controller.n))
 
     def compute(self, t: float, q: Sequence[float], dq: Sequence[float]):
         """Return (ref, bounds, ControlOutput) for the state measured at t."""
-        if self._sample is not None:
-            ref, bnd = self._sample(t)
-        else:
-            ref = self.reference.sample(t)
-            bnd = self.bounds.sample(t)
-        return ref, bnd, self.controller.step(t, q, dq, ref, bnd)
+        ctl = self.controller
+        qa = np.asarray(q, dtype=np.float64)
+        dqa = np.asarray(dq, dtype=np.float64)
+        try:
+            fault, breached = C.controller_compute(ctl.kernel, ctl.state, self.trajectory, float(t), qa, dqa,
+                                                   self.sample, ctl._diag)
+            out = C.diagnostics_of(ctl._diag, fault, breached)
+        except (ArithmeticError, ValueError):  # only without the compiler (NUMBA_DISABLE_JIT=1)
+            out = ctl._numeric_error(qa, self.sample)
+        ref, bnd = split_sample(self.sample)
+        return ref, bnd, out
+
+
+# rows of the closed loop's record, in SimResult's field names
+SERIES = ("q", "dq", "q_d", "dq_d", "y_min", "y_max", "tau", "tau_sat", "dk1", "dk2", "zeta", "f_hat", "f_true",
+          "e2", "ddq_d", "dy_min", "dy_max")
+_DIAG_SERIES = ((6, C.TAU), (7, C.TAU_SAT), (8, C.DK1), (9, C.DK2), (10, C.ZETA), (11, C.F_HAT), (13, C.E2))
+_SAMPLE_SERIES = ((2, R.X_D), (3, R.DX_D), (4, R.Y_MIN), (5, R.Y_MAX), (14, R.DDX_D), (15, R.DY_MIN),
+                  (16, R.DY_MAX))
+
+
+@njit
+def closed_loop(plant, ctrl, state, traj, x, k0, dt, record):
+    """Run record.shape[1] periods from step k0 and state x (updated in place): control at t_k, then the
+    plant over [t_k, t_k+1].  record[s, j] gets series SERIES[s] at step j.  Returns the faults seen."""
+    n = plant.drive.gear_ratio.shape[0]
+    sample = np.empty((R.SAMPLE_ROWS, n))
+    diag = np.empty((C.DIAG_ROWS, n))
+    faults = 0
+    for j in range(record.shape[1]):
+        t = (k0 + j) * dt
+        q, dq = x[:n].copy(), x[n:].copy()
+        R.sample_trajectory(traj, t, sample)
+        fault, _ = C.control_step(ctrl, state, t, q, dq, sample, diag)
+        if fault != C.OK:
+            faults += 1
+        x_next, tau_s, f_ext = P.plant_period(plant, t, x, diag[C.TAU_SAT], dt)
+        record[0, j] = q
+        record[1, j] = dq
+        for s, r in _SAMPLE_SERIES:
+            record[s, j] = sample[r]
+        for s, r in _DIAG_SERIES:
+            record[s, j] = diag[r]
+        record[7, j] = tau_s
+        record[12, j] = P.lumped_disturbance(f_ext, diag[C.TAU], tau_s)
+        x[:] = x_next
+    return faults
 
 
 class ClosedLoop:
@@ -186,7 +243,28 @@ class ClosedLoop:
         t, q, dq = self.plant.t, self.plant.q, self.plant.dq
         ref, bnd, out = self.ctrl.compute(t, q, dq)
         tau_s, f_ext = self.plant.advance(out.tau_sat)
-        return t, q, dq, ref, bnd, out, tau_s, lumped_disturbance(f_ext, out.diag.tau, tau_s)
+        f_true = P.lumped_disturbance(np.asarray(f_ext), np.asarray(out.diag.tau), np.asarray(tau_s)).tolist()
+        return t, q, dq, ref, bnd, out, tau_s, f_true
+
+    def run(self, steps: int, progress: Optional[Callable[[int], None]] = None,
+            chunk: int = 20000) -> np.ndarray:
+        """``steps`` periods in the compiled loop; returns the (len(SERIES), steps, n) record."""
+        n = self.plant.n
+        record = np.empty((len(SERIES), steps, n))
+        ctl = self.controller
+        done = 0
+        while done < steps:
+            todo = min(chunk, steps - done)
+            part = record[:, done:done + todo]
+            block = np.empty((len(SERIES), todo, n))
+            closed_loop(self.plant.plant, ctl.kernel, ctl.state, self.ctrl.trajectory, self.plant.state,
+                        self.plant.k, self.plant.dt, block)
+            part[...] = block
+            self.plant.k += todo
+            done += todo
+            if progress is not None:
+                progress(done)
+        return record
 
 
 @dataclass
@@ -227,56 +305,34 @@ class SimResult:
         return float(self.t[-1] + self.dt) if len(self.t) else 0.0
 
 
-SERIES = ("q", "dq", "q_d", "dq_d", "y_min", "y_max", "tau", "tau_sat", "dk1", "dk2", "zeta", "f_hat", "f_true",
-          "e2", "ddq_d", "dy_min", "dy_max")
+MAX_SERIES_BYTES = 8 * 2 ** 30  # a run whose series would not fit in this is refused before it starts
 
 
 def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration: float = 10.0,
              progress: bool = False) -> SimResult:
-    """Run the closed loop for ``duration`` seconds (steps = round(duration / dt))."""
+    """Run the closed loop for ``duration`` seconds (steps = round(duration / dt)) in the compiled loop."""
     if not math.isfinite(duration):
         raise ParameterError(f"duration: {duration} s, rule: must be finite")
-    loop = ClosedLoop(scenario, controller_name=controller_name)
     steps = int(round(duration / scenario.dt))
     if steps <= 0:
         raise ParameterError(f"duration: {duration} s is shorter than one period dt = {scenario.dt} s, rule: duration >= dt")
-    # flat per-series lists, extended per step and reshaped once: much cheaper than lists of lists
-    rec = {k: [] for k in SERIES}
-    t_list = []
-    (q_l, dq_l, qd_l, dqd_l, ymin_l, ymax_l, tau_l, taus_l, dk1_l, dk2_l, zeta_l, fhat_l, ftrue_l, e2_l, ddqd_l,
-     dymin_l, dymax_l) = (rec[k] for k in SERIES)
+    n = len(scenario.joints)
+    if steps * n * len(SERIES) * 8 > MAX_SERIES_BYTES:
+        raise ParameterError(f"duration: {duration} s is {steps} steps, whose series need "
+                             f"{steps * n * len(SERIES) * 8 / 2 ** 30:.1f} GiB, rule: at most "
+                             f"{MAX_SERIES_BYTES / 2 ** 30:.0f} GiB of series per run")
+    loop = ClosedLoop(scenario, controller_name=controller_name)
     show = progress and sys.stderr.isatty()
-    chunk = max(1, steps // 50)
-    step = loop.step
-    for k in range(steps):
-        t, q, dq, ref, bnd, out, tau_s, f_true = step()
-        d = out.diag
-        t_list.append(t)
-        q_l.extend(q)
-        dq_l.extend(dq)
-        qd_l.extend(ref.x_d)
-        dqd_l.extend(ref.dx_d)
-        ymin_l.extend(bnd.y_min)
-        ymax_l.extend(bnd.y_max)
-        tau_l.extend(d.tau)
-        taus_l.extend(tau_s)
-        dk1_l.extend(d.dk1)
-        dk2_l.extend(d.dk2)
-        zeta_l.extend(d.zeta)
-        fhat_l.extend(d.f_hat)
-        ftrue_l.extend(f_true)
-        e2_l.extend(d.e2)
-        ddqd_l.extend(ref.ddx_d)
-        dymin_l.extend(bnd.dy_min)
-        dymax_l.extend(bnd.dy_max)
-        if show and k % chunk == 0:
-            sys.stderr.write(f"\r{scenario.name}/{loop.controller.name}: {100 * k // steps:3d}%")
-            sys.stderr.flush()
+    label = f"{scenario.name}/{loop.controller.name}"
+
+    def report(done: int) -> None:
+        sys.stderr.write(f"\r{label}: {100 * done // steps:3d}%")
+        sys.stderr.flush()
+    record = loop.run(steps, report if show else None)
     if show:
         sys.stderr.write("\r" + " " * 60 + "\r")
-    n = loop.plant.n
-    arrays = {k: np.asarray(v, dtype=float).reshape(steps, n) for k, v in rec.items()}
+    arrays = {k: record[i] for i, k in enumerate(SERIES)}
     drive = scenario.plant.drive
     return SimResult(scenario=scenario.name, controller=loop.controller.name, joints=scenario.joints,
-                     dt=scenario.dt, t=np.asarray(t_list), tau_min=np.asarray(drive.tau_min),
+                     dt=scenario.dt, t=np.arange(steps) * scenario.dt, tau_min=np.asarray(drive.tau_min),
                      tau_max=np.asarray(drive.tau_max), **arrays)

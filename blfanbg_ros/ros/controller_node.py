@@ -72,6 +72,7 @@ from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters, pa
 from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, step_of_stamp
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import ControllerRunner
 
 NODE_NAME = "blfanbg_controller"
@@ -92,7 +93,7 @@ class JointStateRejected(ValueError):
 
 def carry_state(old: Controller, new: Controller) -> bool:
     """Copy ``old``'s adaptive state into ``new`` if they are the same kind; return whether it was."""
-    if type(new) is not type(old) or new.name != old.name:
+    if new.name != old.name:
         return False
     new.load_state(old.state_dict())
     return True
@@ -128,6 +129,7 @@ class ControllerNode(Node):
         self.done = False  # the controller runs until it is stopped
         self.executor_kind = self.options["executor"]
         self.runner = ControllerRunner(self.params)
+        warm_up()  # compile (or load) the kernel now, before the start handshake: no step pays for it
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
         self.dt = self.params["dt"]  # s
@@ -564,10 +566,7 @@ class ControllerNode(Node):
         """States are back: forget the difference quotients' previous values (their period is gone); the network
         weights are kept as they were."""
         self.timed_out = False
-        ctl = self.runner.controller
-        for attr in ("_e2_prev", "_x2d_prev"):
-            if hasattr(ctl, attr):
-                setattr(ctl, attr, None)
+        self.runner.controller.forget_rates()
         self.get_logger().info(f"{topics.JOINT_STATES} back at step {self.last_k}; control resumed")
 
     def on_reset_network(self, request, response):

@@ -72,6 +72,7 @@ from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, stamp_of_step
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import PlantRunner
 
 NODE_NAME = "blfanbg_sim"
@@ -93,6 +94,7 @@ class SimNode(Node):
         self.done = False
         self.executor_kind = self.options["executor"]
         self.runner = PlantRunner(self.params)
+        warm_up()  # compile (or load) the kernel now, before the start handshake: no step pays for it
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
         self.dt = self.params["dt"]  # s
@@ -449,7 +451,7 @@ class SimNode(Node):
         series = self.series
         drive = self.runner.plant.drive
         series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt, "mode": self.options["timing.mode"],
-                           "tau_min": list(drive.tau_min), "tau_max": list(drive.tau_max),
+                           "tau_min": drive.tau_min.tolist(), "tau_max": drive.tau_max.tolist(),
                            "missed_command_steps": self.missed_steps, "steps": self.runner.k,
                            "resent_states": self.resent_states})
         self.series = None
