@@ -1,0 +1,75 @@
+"""The run manifest (``blfanbg_manifest`` metadata record): built, hashed, parameters read back."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+
+from blfanbg_ros import __version__
+
+MANIFEST_NAME = "blfanbg_manifest"
+
+
+def canonical_json(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+
+
+def params_hash(sim_params: Dict, controller_params: Dict) -> str:
+    """sha256 of the canonical JSON of both nodes' resolved parameters."""
+    doc = {"blfanbg_sim": sim_params, "blfanbg_controller": controller_params}
+    return hashlib.sha256(canonical_json(doc).encode("utf-8")).hexdigest()
+
+
+def _jsonable(v):
+    import array
+    if isinstance(v, array.array):
+        return v.tolist()
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def build_manifest(sim_params: Optional[Dict], controller_params: Optional[Dict], controller: str = "",
+                   scenario: str = "", source: str = "",
+                   options: Optional[Dict[str, Dict]] = None) -> Dict[str, str]:
+    """The ``blfanbg_manifest`` metadata record (string values, as MCAP metadata requires).
+
+    ``sim_params`` / ``controller_params`` are the scenario (schema scope
+    ``scenario``), which ``params_sha256`` covers; ``options`` maps a node name to
+    its node-scope values (timing mode, timeouts), recorded as
+    ``options.<node>`` beside them but not hashed, so a ROS run and a
+    ``blfanbg simulate`` run of one scenario share a hash.
+    """
+    sim = _jsonable(dict(sim_params or {}))
+    ctrl = _jsonable(dict(controller_params or {}))
+    if not controller:
+        controller = str(ctrl.get("controller.type", ""))
+    extra = {f"options.{node}": canonical_json(_jsonable(dict(values))) for node, values in (options or {}).items()}
+    return {**extra, 
+        "package": "blfanbg_ros",
+        "version": __version__,
+        "source": source,
+        "scenario": scenario,
+        "controller": controller,
+        "params.blfanbg_sim": canonical_json(sim),
+        "params.blfanbg_controller": canonical_json(ctrl),
+        "params_sha256": params_hash(sim, ctrl),
+    }
+
+
+def _params_from_manifest(manifest: Dict[str, str]) -> Tuple[Dict, Dict]:
+    def load(key):
+        try:
+            return json.loads(manifest.get(key, "{}") or "{}")
+        except ValueError:
+            return {}
+    return load("params.blfanbg_sim"), load("params.blfanbg_controller")

@@ -1,0 +1,104 @@
+"""Message definitions (schemas): the concatenated ``ros2msg`` text and type hash rosbag2 stores."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from functools import lru_cache
+from typing import List, Tuple
+
+from blfanbg_ros.bag.errors import BagError
+
+# rosbag2_cpp LocalMessageDefinitionSource: field types in a .msg ("foo_msgs/Bar" in "foo_msgs/Bar[] bar")
+_MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
+_PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
+               "uint32", "int64", "uint64", "string"}
+_DELIMITER = "=" * 80 + "\n"
+
+
+def share_dirs() -> List[str]:
+    """``<prefix>/share`` for each prefix of AMENT_PREFIX_PATH, then this interpreter's prefix."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes.append(sys.prefix)
+    out = []
+    for p in prefixes:
+        d = os.path.join(p, "share")
+        if d not in out and os.path.isdir(d):
+            out.append(d)
+    return out
+
+
+def _split_type(msgtype: str) -> Tuple[str, str, str]:
+    parts = msgtype.split("/")
+    if len(parts) == 2:
+        return parts[0], "msg", parts[1]
+    if len(parts) == 3:
+        return parts[0], parts[1], parts[2]
+    raise BagError(f"message type {msgtype!r} is not pkg/msg/Type")
+
+
+def _interface_file(msgtype: str, ext: str) -> str:
+    pkg, ns, name = _split_type(msgtype)
+    for share in share_dirs():
+        path = os.path.join(share, pkg, ns, name + ext)
+        if os.path.isfile(path):
+            return path
+    raise BagError(f"no {ns}/{name}{ext} for {msgtype} under any of {share_dirs()} "
+                   "(install the message package, or set AMENT_PREFIX_PATH)")
+
+
+@lru_cache(maxsize=None)
+def _msg_text(msgtype: str) -> str:
+    with open(_interface_file(msgtype, ".msg"), "r", encoding="utf-8") as stream:
+        return stream.read()
+
+
+def _msg_dependencies(text: str, package: str) -> List[str]:
+    deps = set()
+    for m in _MSG_FIELD_TYPE.finditer(text):
+        t = m.group(1)
+        if t in _PRIMITIVES:
+            continue
+        deps.add(t if "/" in t else f"{package}/{t}")
+    return sorted(deps)  # std::set order
+
+
+@lru_cache(maxsize=None)
+def message_definition(msgtype: str) -> str:
+    """The complete ``ros2msg`` definition rosbag2 stores for ``msgtype``.
+
+    The type's .msg text, then each dependency (depth first, in sorted order,
+    each once) after a line of 80 ``=`` and ``MSG: <name as written>``, as
+    rosbag2_cpp's LocalMessageDefinitionSource::get_full_text builds it.
+    """
+    seen = set()
+
+    def rec(t: str, depth: int) -> str:
+        if depth <= 0:
+            raise BagError(f"message definition of {msgtype} nests too deep")
+        text = _msg_text(t)
+        out = text
+        for dep in _msg_dependencies(text, _split_type(t)[0]):
+            if dep not in seen:
+                seen.add(dep)
+                out += "\n" + _DELIMITER + "MSG: " + dep + "\n" + rec(dep, depth - 1)
+        return out
+
+    return rec(msgtype, 50)
+
+
+@lru_cache(maxsize=None)
+def type_description_hash(msgtype: str) -> str:
+    """``RIHS01_...`` of ``msgtype`` from the type-description JSON beside its .msg ("" if none)."""
+    try:
+        path = _interface_file(msgtype, ".json")
+        with open(path, "r", encoding="utf-8") as stream:
+            doc = json.load(stream)
+    except (BagError, OSError, ValueError):
+        return ""
+    for entry in doc.get("type_hashes", []):
+        if entry.get("type_name") == msgtype:
+            return entry.get("hash_string", "")
+    return ""

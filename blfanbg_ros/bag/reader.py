@@ -1,0 +1,200 @@
+"""Reading a bag: its files, raw and decoded messages, the manifest, and the run rebuilt as a SimResult."""
+
+from __future__ import annotations
+
+import os
+import struct
+from typing import Dict, Iterable, Iterator, List, Optional, Tuple
+
+import numpy as np
+
+from blfanbg_ros.bag.cdr import _decode_joint_states
+from blfanbg_ros.bag.errors import BagError
+from blfanbg_ros.bag.manifest import MANIFEST_NAME, _params_from_manifest
+from blfanbg_ros.bag.metadata import read_metadata_yaml
+from blfanbg_ros.core import topics as T
+
+
+def find_mcap_files(path: str) -> List[str]:
+    """The .mcap files of a bag directory (from metadata.yaml when present) or of a single .mcap path."""
+    if os.path.isfile(path):
+        return [path]
+    if not os.path.isdir(path):
+        raise BagError(f"no bag at {path}")
+    meta_path = os.path.join(path, "metadata.yaml")
+    if os.path.isfile(meta_path):
+        meta = read_metadata_yaml(path)
+        files = [os.path.join(path, f) for f in meta.get("relative_file_paths", [])]
+        if files and all(os.path.isfile(f) for f in files):
+            return files
+    files = sorted(os.path.join(path, f) for f in os.listdir(path) if f.endswith(".mcap"))
+    if not files:
+        raise BagError(f"{path} holds no .mcap file")
+    return files
+
+
+def _reader(stream):
+    from mcap.reader import make_reader
+    return make_reader(stream)
+
+
+def read_manifest(path: str) -> Dict[str, str]:
+    """The ``blfanbg_manifest`` record of a bag ({} if it has none)."""
+    for f in find_mcap_files(path):
+        with open(f, "rb") as stream:
+            try:
+                for rec in _reader(stream).iter_metadata():
+                    if rec.name == MANIFEST_NAME:
+                        return dict(rec.metadata)
+            except Exception as exc:  # noqa: BLE001 - a bag without a summary: scan it
+                raise BagError(f"{f}: cannot read metadata ({exc}); run `blfanbg bag recover {path}`") from None
+    return {}
+
+
+def _decompress(kind: str, data: bytes, size: int) -> bytes:
+    if kind == "":
+        return data
+    if kind == "zstd":
+        import zstandard
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if kind == "lz4":
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise BagError(f"unsupported chunk compression {kind!r}")
+
+
+def _iter_chunks_fast(stream, summary, want_ids):
+    """Messages of an indexed file, chunk by chunk in file order, parsed with struct (no per-record objects)."""
+    hdr = struct.Struct("<HIQQ")
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if want_ids is not None and ci.message_index_offsets and not (set(ci.message_index_offsets) & want_ids):
+            continue
+        stream.seek(ci.chunk_start_offset)
+        rec = stream.read(ci.chunk_length)
+        if len(rec) != ci.chunk_length or rec[0] != 0x06:
+            raise BagError("chunk index points at no chunk; the file is damaged (try `blfanbg bag recover`)")
+        pos = 9 + 8 + 8
+        usize, _crc, clen = struct.unpack_from("<QII", rec, pos)
+        pos += 16
+        comp = rec[pos:pos + clen].decode()
+        pos += clen
+        (rlen,) = struct.unpack_from("<Q", rec, pos)
+        pos += 8
+        buf = _decompress(comp, rec[pos:pos + rlen], usize)
+        p, end = 0, len(buf)
+        unpack_q = struct.Struct("<BQ").unpack_from
+        while p < end:
+            op, length = unpack_q(buf, p)
+            if op == 0x05:
+                cid, seq, log, pub = hdr.unpack_from(buf, p + 9)
+                if want_ids is None or cid in want_ids:
+                    yield cid, log, pub, buf[p + 31:p + 9 + length]
+            p += 9 + length
+
+
+def iter_raw(path: str, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, str, int, int, bytes]]:
+    """(topic, type, log_time, publish_time, cdr bytes) in file order."""
+    want = set(topics) if topics else None
+    for f in find_mcap_files(path):
+        with open(f, "rb") as stream:
+            reader = _reader(stream)
+            try:
+                summary = reader.get_summary()
+            except Exception:  # noqa: BLE001 - no summary: the library's scan below
+                summary = None
+            if summary is not None and summary.chunk_indexes:
+                ids = None if want is None else {cid for cid, ch in summary.channels.items() if ch.topic in want}
+                info = {cid: (ch.topic, summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "")
+                        for cid, ch in summary.channels.items()}
+                for cid, log, pub, data in _iter_chunks_fast(stream, summary, ids):
+                    topic, typ = info[cid]
+                    yield topic, typ, log, pub, data
+                continue
+            stream.seek(0)
+            reader = _reader(stream)
+            for schema, channel, message in reader.iter_messages(topics=list(want) if want else None,
+                                                                 log_time_order=False):
+                yield channel.topic, schema.name if schema else "", message.log_time, message.publish_time, message.data
+
+
+def read_bag(path: str, topics: Optional[Iterable[str]] = None) -> Dict[str, List[Tuple[int, object]]]:
+    """{topic: [(log_time, decoded message), ...]} decoded by mcap_ros2 from the bag's own schemas."""
+    from mcap_ros2.decoder import DecoderFactory
+    want = list(topics) if topics else None
+    out: Dict[str, List[Tuple[int, object]]] = {}
+    for f in find_mcap_files(path):
+        with open(f, "rb") as stream:
+            from mcap.reader import make_reader
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for schema, channel, message, decoded in reader.iter_decoded_messages(topics=want, log_time_order=True):
+                out.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return out
+
+
+def result_from_bag(path: str):
+    """A :class:`~blfanbg_ros.core.simulation.SimResult` rebuilt from a bag, so ``metrics.run_metrics`` works on it.
+
+    Rows are the sim instants present on every needed topic (by header
+    stamp).  f_true = f_ext - (tau - tau_s) from the disturbance and torque
+    topics; dt, scenario, controller and torque limits come from the
+    manifest (dt falls back to the median stamp step, limits to +-inf).
+    ``extra`` holds ddq_d, dy_min, dy_max, e2, the parameters and the manifest.
+    """
+    from blfanbg_ros.core.simulation import SimResult
+    needed = [T.JOINT_STATES, T.DISTURBANCE, T.REFERENCE, T.BOUNDS_LOWER, T.BOUNDS_UPPER, T.ERROR, T.GAINS,
+              T.NETWORK, T.TORQUE]
+    raw: Dict[str, List[bytes]] = {t: [] for t in needed}
+    for topic, msgtype, _, _, data in iter_raw(path, needed):
+        raw[topic].append(data)
+    missing = [t for t in needed if not raw[t]]
+    if missing:
+        raise BagError(f"{path}: no messages on {', '.join(missing)}; cannot rebuild the run")
+    dec = {}
+    joints = None
+    for t in needed:
+        stamps, names, arrays = _decode_joint_states(raw[t])
+        raw[t] = []
+        if joints is None:
+            joints = names
+        elif names != joints:
+            raise BagError(f"{path}: {t} names joints {names}, {T.JOINT_STATES} names {joints}")
+        _, first = np.unique(stamps, return_index=True)
+        dec[t] = (stamps[first], [a[first] if a.size else a for a in arrays])
+    common = dec[needed[0]][0]
+    for t in needed[1:]:
+        common = np.intersect1d(common, dec[t][0], assume_unique=True)
+    n = len(joints)
+
+    def col(topic, i):
+        stamps, arrays = dec[topic]
+        a = arrays[i]
+        if a.shape[1] == 0:
+            return np.zeros((len(common), n))
+        return a[np.searchsorted(stamps, common)]
+
+    manifest = read_manifest(path)
+    sim_p, ctrl_p = _params_from_manifest(manifest)
+    t = common.astype(np.float64) / 1e9
+    dt = sim_p.get("dt") or ctrl_p.get("dt")
+    if not dt:
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    elif len(common):
+        # the nodes stamp t_k = k*dt; rebuild exactly that float when the stamps sit on the grid
+        k = np.rint(common / (dt * 1e9))
+        if np.all(np.abs(k * dt * 1e9 - common) <= 1.0):
+            t = k * dt
+    tau_min = np.asarray(sim_p.get("torque.min") or ctrl_p.get("torque.min") or [-np.inf] * n, dtype=float)
+    tau_max = np.asarray(sim_p.get("torque.max") or ctrl_p.get("torque.max") or [np.inf] * n, dtype=float)
+    tau, tau_sat = col(T.TORQUE, 0), col(T.TORQUE, 2)
+    f_ext = col(T.DISTURBANCE, 2)
+    extra = {"ddq_d": col(T.REFERENCE, 2), "dy_min": col(T.BOUNDS_LOWER, 1), "dy_max": col(T.BOUNDS_UPPER, 1),
+             "e2": col(T.ERROR, 2), "f_ext": f_ext, "params": {"blfanbg_sim": sim_p, "blfanbg_controller": ctrl_p},
+             "manifest": manifest, "bag": os.path.abspath(path)}
+    scenario = manifest.get("scenario") or os.path.basename(os.path.abspath(path).rstrip(os.sep))
+    controller = manifest.get("controller") or str(ctrl_p.get("controller.type", "unknown"))
+    return SimResult(
+        scenario=scenario, controller=controller, joints=list(joints), dt=float(dt), t=t,
+        q=col(T.JOINT_STATES, 0), dq=col(T.JOINT_STATES, 1), q_d=col(T.REFERENCE, 0), dq_d=col(T.REFERENCE, 1),
+        y_min=col(T.BOUNDS_LOWER, 0), y_max=col(T.BOUNDS_UPPER, 0), tau=tau, tau_sat=tau_sat,
+        dk1=col(T.GAINS, 0), dk2=col(T.GAINS, 1), zeta=col(T.GAINS, 2), f_hat=col(T.NETWORK, 2),
+        f_true=f_ext - (tau - tau_sat), tau_min=tau_min, tau_max=tau_max, extra=extra)

@@ -1,0 +1,63 @@
+"""Crash recovery of a truncated bag, and ``blfanbg bag info`` / ``bag recover``."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import pytest
+
+from blfanbg_ros import bag as B
+
+from .conftest import mcap_path
+
+
+def test_recover_a_truncated_bag(run, offline, tmp_path):
+    """A file cut mid-way (no summary, no footer) is rebuilt: every complete chunk survives."""
+    from mcap.reader import make_reader
+    d, meta = offline
+    bad = tmp_path / "step"
+    shutil.copytree(d, bad)
+    os.unlink(bad / "metadata.yaml")
+    path = bad / "step_0.mcap"
+    with open(mcap_path(d), "rb") as f:
+        summary = make_reader(f).get_summary()
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    cut = chunks[-2].chunk_start_offset + chunks[-2].chunk_length // 2  # inside the second-to-last chunk
+    with open(path, "r+b") as f:
+        f.truncate(cut)
+    with pytest.raises(B.BagError):
+        B.bag_info(str(bad))
+    # messages in the chunks before the torn one
+    from mcap.stream_reader import StreamReader, breakup_chunk
+    per_chunk = []
+    with open(mcap_path(d), "rb") as f:
+        for rec in StreamReader(f, emit_chunks=True).records:
+            if type(rec).__name__ == "Chunk":
+                per_chunk.append(sum(1 for r in breakup_chunk(rec) if type(r).__name__ == "Message"))
+    rep = B.recover(str(bad))
+    assert rep.chunks == len(chunks) - 2 and not rep.had_summary and rep.lost_bytes > 0
+    assert rep.messages == sum(per_chunk[:-2])
+    info = B.read_metadata_yaml(str(bad))
+    with open(path, "rb") as f:
+        s2 = make_reader(f).get_summary()
+    assert s2.statistics.message_count == info["message_count"] == rep.messages
+    assert info["custom_data"]["blfanbg.recovered"] == "true"
+    assert B.read_manifest(str(bad))["controller"] == "blf_anbg"
+    assert os.path.exists(str(path) + ".orig")
+    r = B.result_from_bag(str(bad))
+    assert len(r.t) > 0 and r.t[0] == 0.0
+
+
+def test_cli_bag_info_and_recover(offline, tmp_path, capsys):
+    from blfanbg_ros.cli import main as cli
+    d, meta = offline
+    assert cli.main(["bag", "info", d]) == 0
+    out = capsys.readouterr().out
+    assert f"Messages:          {meta['message_count']}" in out
+    assert "Topic: /joint_states" in out and "sensor_msgs/msg/JointState" in out
+    copy = tmp_path / "copy"
+    shutil.copytree(d, copy)
+    assert cli.main(["bag", "recover", str(copy), "--no-backup"]) == 0
+    assert B.read_metadata_yaml(str(copy))["message_count"] == meta["message_count"]
+    assert cli.main(["bag", "info", str(tmp_path / "nothing")]) == 2
