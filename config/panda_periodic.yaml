@@ -3,7 +3,7 @@
 # tools/make_arm_configs.py: do not edit by hand.
 blfanbg_sim:
   ros__parameters:
-    joints: &id001 [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+    joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
     dt: 0.0001
     arm:
       model: urdf
@@ -23,8 +23,8 @@ blfanbg_sim:
       coulomb: [3.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0]
       sign_smoothing: 0.001
     torque:
-      min: &id002 [-0.87, -0.87, -0.87, -0.87, -0.12, -0.12, -0.12]
-      max: &id003 [0.87, 0.87, 0.87, 0.87, 0.12, 0.12, 0.12]
+      min: [-0.87, -0.87, -0.87, -0.87, -0.12, -0.12, -0.12]
+      max: [0.87, 0.87, 0.87, 0.87, 0.12, 0.12, 0.12]
     initial:
       position: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
       velocity: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -40,7 +40,7 @@ blfanbg_sim:
       phase: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 blfanbg_controller:
   ros__parameters:
-    joints: *id001
+    joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
     dt: 0.0001
     arm:
       model: urdf
@@ -60,8 +60,8 @@ blfanbg_controller:
       coulomb: [3.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0]
       sign_smoothing: 0.001
     torque:
-      min: *id002
-      max: *id003
+      min: [-0.87, -0.87, -0.87, -0.87, -0.12, -0.12, -0.12]
+      max: [0.87, 0.87, 0.87, 0.87, 0.12, 0.12, 0.12]
     controller: {type: blf_anbg, e2_rate: backward_difference, x2d_rate: frozen_gain}
     reference:
       offset: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
@@ -82,18 +82,18 @@ blfanbg_controller:
     gains:
       surface1:
         alpha: [10.52, 6.32, 8.0, 7.0, 7.96, 7.12, 9.48]
-        beta: &id004 [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        beta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
         delta: [15.78, 9.48, 12.0, 10.5, 11.94, 10.68, 14.22]
         xi: [7.89, 4.74, 6.0, 5.25, 5.97, 5.34, 7.11]
-        zeta: *id004
-        sigma: *id004
+        zeta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        sigma: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
       surface2:
         alpha: [10.52, 6.32, 8.0, 7.0, 7.96, 7.12, 9.48]
-        beta: &id005 [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        beta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
         delta: [15.78, 9.48, 12.0, 10.5, 11.94, 10.68, 14.22]
         xi: [7.89, 4.74, 6.0, 5.25, 5.97, 5.34, 7.11]
-        zeta: *id005
-        sigma: *id005
+        zeta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        sigma: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
     blf: {a: 1.0, barrier_floor: 1.0e-06}
     network:
       psi: 10.0

@@ -3,7 +3,7 @@
 # tools/make_arm_configs.py: do not edit by hand.
 blfanbg_sim:
   ros__parameters:
-    joints: &id001 [shoulder_pan_joint, shoulder_lift_joint, elbow_joint, wrist_1_joint, wrist_2_joint, wrist_3_joint]
+    joints: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint, wrist_1_joint, wrist_2_joint, wrist_3_joint]
     dt: 0.0001
     arm:
       model: urdf
@@ -23,8 +23,8 @@ blfanbg_sim:
       coulomb: [3.0, 3.0, 3.0, 3.0, 3.0, 3.0]
       sign_smoothing: 0.001
     torque:
-      min: &id002 [-1.5, -1.5, -1.5, -0.28, -0.28, -0.28]
-      max: &id003 [1.5, 1.5, 1.5, 0.28, 0.28, 0.28]
+      min: [-1.5, -1.5, -1.5, -0.28, -0.28, -0.28]
+      max: [1.5, 1.5, 1.5, 0.28, 0.28, 0.28]
     initial:
       position: [0.0, -1.0, 1.0, 0.0, 0.0, 0.0]
       velocity: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -39,7 +39,7 @@ blfanbg_sim:
       phase: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 blfanbg_controller:
   ros__parameters:
-    joints: *id001
+    joints: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint, wrist_1_joint, wrist_2_joint, wrist_3_joint]
     dt: 0.0001
     arm:
       model: urdf
@@ -59,8 +59,8 @@ blfanbg_controller:
       coulomb: [3.0, 3.0, 3.0, 3.0, 3.0, 3.0]
       sign_smoothing: 0.001
     torque:
-      min: *id002
-      max: *id003
+      min: [-1.5, -1.5, -1.5, -0.28, -0.28, -0.28]
+      max: [1.5, 1.5, 1.5, 0.28, 0.28, 0.28]
     controller: {type: blf_anbg, e2_rate: backward_difference, x2d_rate: frozen_gain}
     reference:
       offset: [0.2, -0.8, 1.2, 0.2, 0.2, 0.2]
@@ -81,18 +81,18 @@ blfanbg_controller:
     gains:
       surface1:
         alpha: [6.8, 5.08, 10.72, 8.12, 7.96, 13.84]
-        beta: &id004 [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        beta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
         delta: [10.2, 7.62, 16.08, 12.18, 11.94, 20.76]
         xi: [5.1, 3.81, 8.04, 6.09, 5.97, 10.38]
-        zeta: *id004
-        sigma: *id004
+        zeta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        sigma: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
       surface2:
         alpha: [6.8, 5.08, 10.72, 8.12, 7.96, 13.84]
-        beta: &id005 [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        beta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
         delta: [10.2, 7.62, 16.08, 12.18, 11.94, 20.76]
         xi: [5.1, 3.81, 8.04, 6.09, 5.97, 10.38]
-        zeta: *id005
-        sigma: *id005
+        zeta: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
+        sigma: [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]
     blf: {a: 1.0, barrier_floor: 1.0e-06}
     network:
       psi: 10.0

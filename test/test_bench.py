@@ -47,9 +47,14 @@ def test_quick_bench_json_has_every_figure(quick_report):
         assert r["value"] > 0
         if r["ceiling"] is not None and r["ratio"] is not None:
             assert r["ratio"] > 0
-    offline = [r for r in rows if r["section"] in ("controller", "plant", "loop")]
-    assert all(r["value"] is not None and r["ceiling"] == 100.0 and r["ratio"] == pytest.approx(100.0 / r["value"],
-               rel=1e-2) for r in offline)
+    offline = [r for r in rows if r["section"] in ("controller", "plant", "loop") and r["value"] is not None]
+    periods = [r for r in offline if r["unit"] == "us/step"]
+    assert periods and all(r["ceiling"] == 100.0 and r["ratio"] == pytest.approx(100.0 / r["value"], rel=1e-2)
+                           for r in periods)
+    dynamics = [r for r in offline if r["unit"] == "us/call"]  # our dynamics beside Pinocchio's, same arm
+    assert {r["name"] for r in dynamics} == {"dynamics M + RNEA + FD ur5 n=6", "dynamics M + RNEA + FD panda n=7"}
+    assert all(r["ceiling_name"].startswith("Pinocchio") and r["ratio"] == pytest.approx(r["value"] / r["ceiling"],
+               rel=1e-2) for r in dynamics)
 
 
 def test_quick_bench_ros_rows_name_their_executor(quick_report):

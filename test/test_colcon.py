@@ -42,12 +42,12 @@ def workspace(tmp_path_factory):
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     # the installed copy is another source path, so numba compiles it afresh once (tens of seconds); a node
     # would do the same before its start handshake (warm_up), here it is done once up front
-    warm = subprocess.run(sourced(ws, f"cd {ws} && {sys.executable} -m blfanbg_ros.core.warmup"),
+    warm = subprocess.run(sourced(ws, f"{sys.executable} -m blfanbg_ros.core.warmup"), cwd=ws,
                           capture_output=True, text=True, timeout=900, env=env)
     assert warm.returncode == 0, warm.stderr[-4000:]
-    assert str(ws / "install") in subprocess.run(
-        sourced(ws, f"cd {ws} && {sys.executable} -c 'import blfanbg_ros.core.jit as j; print(j.__file__)'"),
-        capture_output=True, text=True, timeout=120, env=env).stdout
+    where = subprocess.run(sourced(ws, f"{sys.executable} -c 'import blfanbg_ros.core.jit as j; print(j.__file__)'"),
+                           cwd=ws, capture_output=True, text=True, timeout=120, env=env)
+    assert str(ws / "install") in where.stdout, where.stdout + where.stderr
     return ws
 
 

@@ -153,10 +153,8 @@ def test_control_law_produces_eq34_acceleration():
     out = ctl.step(0.0, q, dq, ref, bnd)
     d = out.diag
     qa, dqa = np.array(q), np.array(dq)
-    m_bar = P.drive_mass_matrix(ctl.drive, qa)
+    m_bar, _, g_bar, tau_f = P.drive_terms(ctl.drive, qa, dqa)
     c_bar = P.two_link_damping_matrix(ctl.drive, qa, dqa)
-    g_bar = P.drive_gravity(ctl.drive, qa)
-    tau_f = P.friction(ctl.drive, dqa)
     mu = ctl.drive.gear_ratio
     rhs = np.array(out.tau_sat) - c_bar @ dqa - g_bar - mu * tau_f
     ddq = np.linalg.solve(m_bar, rhs)

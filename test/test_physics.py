@@ -125,11 +125,11 @@ def test_drive_matrices_eq8_readings():
     m = A.mass_matrix(arm, q)
     for reading, damping in (("joint_side_damping", 0.01 * 6.0), ("literal", 6.0 / 0.01)):
         d = drive(reading)
-        m_bar, g_bar = P.drive_mass_matrix(d, q), P.drive_gravity(d, q)
+        m_bar, _, g_bar, _ = P.drive_terms(d, q, np.zeros(2))
         assert m_bar[0][0] == pytest.approx(0.01 * m[0][0] + 0.0025 / 0.01)
         assert m_bar[0][1] == pytest.approx(0.01 * m[0][1])
         # C(q, 0) = 0, only R_m is left: C_bar dq = damping dq
-        assert P.drive_damping_torque(d, q, np.array([1.0, 0.0]))[0] == pytest.approx(damping, rel=1e-3)
+        assert P.drive_terms(d, q, np.array([1.0, 0.0]))[1][0] == pytest.approx(damping, rel=1e-3)
         assert P.two_link_damping_matrix(d, q, np.zeros(2))[0, 0] == pytest.approx(damping)
         assert g_bar == pytest.approx([0.01 * g for g in A.gravity(arm, q)])
 
@@ -160,7 +160,8 @@ def test_eq11_identity_with_table5_and_saturation():
     ddq = P.plant_acceleration(plant, t, q, dq, tau_s)
     f = P.lumped_disturbance(P.external_disturbance(plant, t, q, dq, ddq), tau, tau_s)
     d = plant.drive
-    lhs = P.drive_mass_matrix(d, q) @ ddq + P.drive_damping_torque(d, q, dq) + P.drive_gravity(d, q)
+    m_bar, c_bar_dq, g_bar, _ = P.drive_terms(d, q, dq)
+    lhs = m_bar @ ddq + c_bar_dq + g_bar
     rhs = tau - 0.01 * P.friction(d, dq) + f
     assert lhs == pytest.approx(rhs, rel=1e-10, abs=1e-12)
     assert f[0] < -14.0  # carries -tau_n = -15

@@ -7,7 +7,7 @@ An :class:`Arm` is immutable and of one of two kinds:
   the horizontal).
 * ``CHAIN``: any serial chain of revolute joints (a URDF arm, or the planar
   point-mass chain), by the recursive algorithms of :mod:`rigid_body`
-  (CRBA for M, RNEA for C dq + G).
+  (CRBA for M, RNEA for C dq, composite masses for G).
 
 Every function takes the arm first and dispatches on ``arm.kind`` inside the
 compiled code.  ``C`` is available as a matrix (:func:`coriolis_matrix`, the
@@ -40,42 +40,25 @@ class Arm(NamedTuple):
 
 # ---------------------------------------------------------------- eq. 51, closed form
 
-@njit
-def two_link_mass_matrix(p, q):  # kg*m^2
-    """Eq. 51's M(q)."""
-    m1, m2, l1, l2 = p[M1], p[M2], p[L1], p[L2]
+@njit(inline="always")
+def two_link_terms_into(p, q, dq, m, c, g):
+    """Eq. 51: M(q) into m, C(q, dq) into c (matrices), G(q) into g.  kg*m^2, N*m*s/rad, N*m."""
+    m1, m2, l1, l2, grav = p[M1], p[M2], p[L1], p[L2], p[GRAV]
     c2 = math.cos(q[1])
     m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
-    out = np.empty((2, 2))
-    out[0, 0] = m1 * l1 * l1 + m2 * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2
-    out[0, 1] = m12
-    out[1, 0] = m12
-    out[1, 1] = m2 * l2 * l2
-    return out
-
-
-@njit
-def two_link_coriolis_matrix(p, q, dq):  # N*m*s/rad
-    """Eq. 51's C(q, dq)."""
-    h = p[M2] * p[L1] * p[L2] * math.sin(q[1])
-    out = np.empty((2, 2))
-    out[0, 0] = -h * dq[1]
-    out[0, 1] = -h * dq[0] - h * dq[1]
-    out[1, 0] = h * dq[0]
-    out[1, 1] = 0.0
-    return out
-
-
-@njit
-def two_link_gravity(p, q):  # N*m
-    """Eq. 51's G(q)."""
-    m1, m2, l1, l2, g = p[M1], p[M2], p[L1], p[L2], p[GRAV]
+    m[0, 0] = m1 * l1 * l1 + m2 * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2
+    m[0, 1] = m12
+    m[1, 0] = m12
+    m[1, 1] = m2 * l2 * l2
+    h = m2 * l1 * l2 * math.sin(q[1])
+    c[0, 0] = -h * dq[1]
+    c[0, 1] = -h * dq[0] - h * dq[1]
+    c[1, 0] = h * dq[0]
+    c[1, 1] = 0.0
     c1 = math.cos(q[0])
     c12 = math.cos(q[0] + q[1])
-    out = np.empty(2)
-    out[0] = m1 * l1 * g * c1 + m2 * l1 * g * c1 + m2 * l2 * g * c12
-    out[1] = m2 * l2 * g * c12
-    return out
+    g[0] = m1 * l1 * grav * c1 + m2 * l1 * grav * c1 + m2 * l2 * grav * c12
+    g[1] = m2 * l2 * grav * c12
 
 
 @njit
@@ -87,44 +70,60 @@ def two_link_potential_energy(p, q):  # J, zero at the shoulder height
 
 # ---------------------------------------------------------------- any arm
 
+@njit(inline="always")
+def arm_terms_into(arm, q, dq, m, c, cdq, g, work):
+    """M(q), C(q, dq) dq and G(q) of eq. 1 into m, cdq, g (and, for the closed form, C itself into c).
+
+    ``work`` is the chain's (n, rigid_body.NW) scratch; nothing is allocated.
+    """
+    n = q.shape[0]
+    if arm.kind == TWO_LINK:
+        two_link_terms_into(arm.closed_form, q, dq, m, c, g)
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += c[i, j] * dq[j]
+            cdq[i] = acc
+    else:
+        rb.dynamics_terms_into(arm.chain, q, dq, work, m, cdq, g)
+
+
 @njit
 def mass_matrix(arm, q):
     """M(q) of eq. 1 (kg*m^2)."""
-    if arm.kind == TWO_LINK:
-        return two_link_mass_matrix(arm.closed_form, q)
-    return rb.mass_matrix(arm.chain, q)
+    n = q.shape[0]
+    m, c, cdq, g, w = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n), np.empty((n, rb.NW))
+    arm_terms_into(arm, q, np.zeros(n), m, c, cdq, g, w)
+    return m
 
 
 @njit
 def coriolis_matrix(arm, q, dq):
-    """C(q, dq) of eq. 1 as a matrix (N*m*s/rad)."""
+    """C(q, dq) of eq. 1 as a matrix (N*m*s/rad); the Christoffel form, so dM/dt - 2C is skew."""
     if arm.kind == TWO_LINK:
-        return two_link_coriolis_matrix(arm.closed_form, q, dq)
+        n = q.shape[0]
+        m, c, cdq, g = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n)
+        two_link_terms_into(arm.closed_form, q, dq, m, c, g)
+        return c
     return rb.coriolis_matrix(arm.chain, q, dq)
 
 
 @njit
 def gravity(arm, q):
     """G(q) of eq. 1 (N*m)."""
-    if arm.kind == TWO_LINK:
-        return two_link_gravity(arm.closed_form, q)
-    return rb.gravity_torque(arm.chain, q)
+    n = q.shape[0]
+    m, c, cdq, g, w = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n), np.empty((n, rb.NW))
+    arm_terms_into(arm, q, np.zeros(n), m, c, cdq, g, w)
+    return g
 
 
 @njit
 def coriolis_torque(arm, q, dq):
     """C(q, dq) dq (N*m): the closed form's matrix times dq, or RNEA without gravity for a chain."""
-    if arm.kind == TWO_LINK:
-        c = two_link_coriolis_matrix(arm.closed_form, q, dq)
-        out = np.empty(2)
-        for i in range(2):
-            acc = 0.0
-            for j in range(2):
-                acc += c[i, j] * dq[j]
-            out[i] = acc
-        return out
-    zero = np.zeros(q.shape[0])
-    return rb.rnea(arm.chain, q, dq, zero, 0.0)
+    n = q.shape[0]
+    m, c, cdq, g, w = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n), np.empty((n, rb.NW))
+    arm_terms_into(arm, q, dq, m, c, cdq, g, w)
+    return cdq
 
 
 @njit

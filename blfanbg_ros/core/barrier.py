@@ -19,13 +19,13 @@ BARRIER_FLOOR = 1e-6   # 1, default relative floor on 1 - zeta^2 (blf.barrier_fl
 WIDTH_FLOOR = 1e-9     # rad, floor on y_a, y_b
 
 
-@njit
+@njit(inline="always")
 def barrier_widths(x_d, dx_d, y_min, dy_min, y_max, dy_max):
     """Eqs 22-23 and their time derivatives: y_a = x_d - y_min, y_b = y_max - x_d."""
     return x_d - y_min, dx_d - dy_min, y_max - x_d, dy_max - dx_d
 
 
-@njit
+@njit(inline="always")
 def transform(e1, y_a, y_b):
     """Eqs 25-27: zeta = e1 / y_b if e1 > 0 (lambda = 1), else e1 / y_a."""
     return e1 / y_b if e1 > 0.0 else e1 / y_a
@@ -37,7 +37,7 @@ def blf_value(zeta):
     return 0.5 * math.log(1.0 / (1.0 - zeta * zeta))
 
 
-@njit
+@njit(inline="always")
 def eta_coefficient(e1, y_a, y_b, floor=BARRIER_FLOOR):
     """The eq. 33 cross-term coefficient used as eta in eq. 34.
 
@@ -49,7 +49,7 @@ def eta_coefficient(e1, y_a, y_b, floor=BARRIER_FLOOR):
     return 1.0 / max(y * y - e1 * e1, floor * y * y)
 
 
-@njit
+@njit(inline="always")
 def k_bar(y_a, dy_a, y_b, dy_b, a):
     """Eq. 32: k_bar_1i(t) = sqrt((dy_a / y_a)^2 + (dy_b / y_b)^2) + a."""
     ra = dy_a / max(y_a, WIDTH_FLOOR)
@@ -57,7 +57,7 @@ def k_bar(y_a, dy_a, y_b, dy_b, a):
     return math.sqrt(ra * ra + rb * rb) + a
 
 
-@njit
+@njit(inline="always")
 def barrier_terms(e1, x_d, dx_d, y_min, dy_min, y_max, dy_max, a, floor):
     """Eqs 22-33 for one joint: ``(y_a, y_b, zeta, eta, k_bar, breached)``.
 

@@ -91,14 +91,34 @@ class ControllerState(NamedTuple):
     flags: np.ndarray     # (3,) int64: HAS_E2, HAS_X2D, HAS_TAU
 
 
-@njit
+class ControllerWorkspace(NamedTuple):
+    """Scratch arrays of one controller, so that no period allocates."""
+    eta: np.ndarray    # (n,) 1/rad^2
+    x2d: np.ndarray    # (n,) rad/s, eq. 30
+    dx2d: np.ndarray   # (n,) rad/s^2
+    de2: np.ndarray    # (n,) rad/s^2
+    v: np.ndarray      # (n,) rad/s^2, the bracket of eq. 34
+    ddq: np.ndarray    # (n,) rad/s^2
+    ff: np.ndarray     # (n,) N*m
+    zpb: np.ndarray    # (n,) z^T P B
+    z: np.ndarray      # (2n,) [e1; de1]
+    h: np.ndarray      # (K,) eq. 15
+    dyn: P.Workspace   # the nominal model's scratch
+
+
+def controller_workspace(n: int, neurons: int) -> ControllerWorkspace:
+    return ControllerWorkspace(*(np.empty(n) for _ in range(8)), np.empty(2 * n), np.empty(neurons),
+                               P.workspace(n))
+
+
+@njit(inline="always")
 def margins(q, sample, out):
     """barrier margin min(q - y_min, y_max - q) per joint (rad; < 0 is a violation)."""
     for i in range(q.shape[0]):
         out[i] = min(q[i] - sample[R.Y_MIN, i], sample[R.Y_MAX, i] - q[i])
 
 
-@njit
+@njit(inline="always")
 def _all_finite(a):
     for v in a.ravel():
         if not math.isfinite(v):
@@ -106,182 +126,189 @@ def _all_finite(a):
     return True
 
 
-@njit
-def blf_command(p, st, q, dq, sample, diag):
+@njit(inline="always")
+def blf_command(p, st, q, dq, sample, diag, w):
     """Eqs 30-37: BLF-ANBG and its ablations.  Writes diag rows E1 .. F_HAT and TAU; returns breached."""
     n = q.shape[0]
     x_d, dx_d, ddx_d = sample[R.X_D], sample[R.DX_D], sample[R.DDX_D]
     e1, de1, e2 = diag[E1], diag[DE1], diag[E2]
     dk1, dk2, kb, zeta = diag[DK1], diag[DK2], diag[K_BAR], diag[ZETA]
-    eta = np.empty(n)
-    x2d = np.empty(n)
-    dx2d = np.empty(n)
+    eta, x2d, dx2d, de2, v = w.eta, w.x2d, w.dx2d, w.de2, w.v
+    y_min, dy_min, y_max, dy_max = sample[R.Y_MIN], sample[R.DY_MIN], sample[R.Y_MAX], sample[R.DY_MAX]
+    surface1, surface2, schedule, a, floor, dt = p.surface1, p.surface2, p.schedule, p.a, p.barrier_floor, p.dt
+    x2d_prev, e2_prev, flags = st.x2d_prev, st.e2_prev, st.flags
     breached = False
     for i in range(n):
         e1[i] = q[i] - x_d[i]
         de1[i] = dq[i] - dx_d[i]
     for i in range(n):
-        _, _, zeta[i], eta[i], kb[i], b = barrier_terms(e1[i], x_d[i], dx_d[i], sample[R.Y_MIN, i],
-                                                        sample[R.DY_MIN, i], sample[R.Y_MAX, i],
-                                                        sample[R.DY_MAX, i], p.a, p.barrier_floor)
+        _, _, zeta[i], eta[i], kb[i], b = barrier_terms(e1[i], x_d[i], dx_d[i], y_min[i], dy_min[i], y_max[i],
+                                                        dy_max[i], a, floor)
         breached |= b
-        dk1[i] = G.scheduled_gain(p.schedule, e1[i], de1[i], p.surface1, i)
+        dk1[i] = G.scheduled_gain(schedule, e1[i], de1[i], surface1, i)
         x2d[i] = -(dk1[i] + kb[i]) * e1[i] + dx_d[i]              # eq. 30
         e2[i] = dq[i] - x2d[i]
-        if p.x2d_backward and st.flags[HAS_X2D]:
-            dx2d[i] = (x2d[i] - st.x2d_prev[i]) / p.dt
+        if p.x2d_backward and flags[HAS_X2D]:
+            dx2d[i] = (x2d[i] - x2d_prev[i]) / dt
         else:
             dx2d[i] = ddx_d[i] - (dk1[i] + kb[i]) * de1[i]         # eq. 35, gains frozen
-    de2 = np.zeros(n)
-    if p.e2_model and st.flags[HAS_TAU]:
-        ddq = P.drive_acceleration(p.drive, q, dq, st.tau_prev)
+    if p.e2_model and flags[HAS_TAU]:
+        ddq = w.ddq
+        P.drive_acceleration_into(p.drive, q, dq, st.tau_prev, w.dyn, ddq)
         for i in range(n):
             de2[i] = ddq[i] - dx2d[i]
-    elif st.flags[HAS_E2]:
+    elif flags[HAS_E2]:
         for i in range(n):
-            de2[i] = (e2[i] - st.e2_prev[i]) / p.dt
-    v = np.empty(n)
+            de2[i] = (e2[i] - e2_prev[i]) / dt
+    else:
+        for i in range(n):
+            de2[i] = 0.0
     for i in range(n):
-        dk2[i] = G.scheduled_gain(p.schedule, e2[i], de2[i], p.surface2, i)
+        dk2[i] = G.scheduled_gain(schedule, e2[i], de2[i], surface2, i)
         v[i] = -dk2[i] * e2[i] + dx2d[i] - eta[i] * e1[i]          # bracket of eq. 34
     f_hat = diag[F_HAT]
+    z, h, ff, tau = w.z, w.h, w.ff, diag[TAU]
     if p.network:
-        z = np.empty(2 * n)
-        z[:n] = e1
-        z[n:] = de1
-        h = rbf.activations(z, p.centers, p.widths)
-        f_hat[:] = rbf.estimate(st.weights, h)
+        for i in range(n):
+            z[i] = e1[i]
+            z[n + i] = de1[i]
+        rbf.activations_into(z, p.centers, p.widths, h)
+        rbf.estimate_into(st.weights, h, f_hat)
     else:
-        f_hat[:] = 0.0
-    ff = P.model_torque(p.drive, q, dq, v)
+        for i in range(n):
+            f_hat[i] = 0.0
+    P.model_torque_into(p.drive, q, dq, v, w.dyn, ff)
     for i in range(n):
-        diag[TAU, i] = ff[i] - f_hat[i]                             # eq. 34
+        tau[i] = ff[i] - f_hat[i]                                   # eq. 34
     if p.network:
-        adapt(p, st, h, e1, de1, dk1, dk2, kb, eta)
-    st.e2_prev[:] = e2
-    st.x2d_prev[:] = x2d
-    st.flags[HAS_E2] = 1
-    st.flags[HAS_X2D] = 1
+        adapt(p, st, w, e1, de1, dk1, dk2, kb, eta)
+    for i in range(n):
+        e2_prev[i] = e2[i]
+        x2d_prev[i] = x2d[i]
+    flags[HAS_E2] = 1
+    flags[HAS_X2D] = 1
     return breached
 
 
-@njit
-def adapt(p, st, h, e1, de1, dk1, dk2, kb, eta):
+@njit(inline="always")
+def adapt(p, st, w, e1, de1, dk1, dk2, kb, eta):
     """Eq. 17 by forward Euler over one period, P from eq. 37's closed-loop A (per joint, closed form)."""
     n = e1.shape[0]
-    zpb = np.empty(n)
+    zpb, h, q_diag = w.zpb, w.h, p.q_diag
     for j in range(n):
         a = dk2[j] * (dk1[j] + kb[j]) + eta[j]
         b = dk1[j] + dk2[j] + kb[j]
-        _, p12, p22 = rbf.lyapunov_2x2(a, b, p.q_diag[j], p.q_diag[n + j])
+        _, p12, p22 = rbf.lyapunov_2x2(a, b, q_diag[j], q_diag[n + j])
         zpb[j] = p12 * e1[j] + p22 * de1[j]
     if not (_all_finite(zpb) and _all_finite(h)):
         return  # never let a bad sample corrupt the weights
-    rate = rbf.weight_rate(h, zpb, p.psi)
-    leak, limit, w = p.leakage * p.psi, p.weight_limit, st.weights
-    for k in range(w.shape[0]):
+    leak, limit, wt, psi, dt = p.leakage * p.psi, p.weight_limit, st.weights, p.psi, p.dt
+    for k in range(wt.shape[0]):
         for j in range(n):
-            x = w[k, j] + p.dt * (rate[k, j] - leak * w[k, j])
+            x = wt[k, j] + dt * (rbf.weight_rate_entry(h, zpb, psi, k, j) - leak * wt[k, j])
             if limit > 0.0:
                 x = limit if x > limit else (-limit if x < -limit else x)  # projection onto the box
-            w[k, j] = x
+            wt[k, j] = x
 
 
-@njit
-def backstepping_command(p, q, dq, sample, diag):
+@njit(inline="always")
+def backstepping_command(p, q, dq, sample, diag, w):
     """Conventional backstepping with fixed gains k1, k2 (no barrier, no network)."""
     n = q.shape[0]
-    v = np.empty(n)
+    v, k1, k2 = w.v, p.k1, p.k2
+    x_d, dx_d, ddx_d = sample[R.X_D], sample[R.DX_D], sample[R.DDX_D]
     for i in range(n):
-        e1 = q[i] - sample[R.X_D, i]
-        de1 = dq[i] - sample[R.DX_D, i]
-        x2d = -p.k1[i] * e1 + sample[R.DX_D, i]
+        e1 = q[i] - x_d[i]
+        de1 = dq[i] - dx_d[i]
+        x2d = -k1[i] * e1 + dx_d[i]
         e2 = dq[i] - x2d
-        v[i] = -p.k2[i] * e2 + sample[R.DDX_D, i] - p.k1[i] * de1 - e1
+        v[i] = -k2[i] * e2 + ddx_d[i] - k1[i] * de1 - e1
         diag[E1, i], diag[DE1, i], diag[E2, i] = e1, de1, e2
-        diag[DK1, i], diag[DK2, i] = p.k1[i], p.k2[i]
-    diag[TAU] = P.model_torque(p.drive, q, dq, v)
+        diag[DK1, i], diag[DK2, i] = k1[i], k2[i]
+    P.model_torque_into(p.drive, q, dq, v, w.dyn, diag[TAU])
 
 
-@njit
-def smc_command(p, q, dq, sample, diag):
+@njit(inline="always")
+def smc_command(p, q, dq, sample, diag, w):
     """SMC: s = de1 + lambda e1, v = ddx_d - lambda de1 - k s - rho sgn(s), model feedforward."""
     n = q.shape[0]
-    v = np.empty(n)
+    v, lam, k, rho, phi = w.v, p.smc_lambda, p.smc_k, p.smc_rho, p.smc_phi
+    x_d, dx_d, ddx_d = sample[R.X_D], sample[R.DX_D], sample[R.DDX_D]
     for i in range(n):
-        e1 = q[i] - sample[R.X_D, i]
-        de1 = dq[i] - sample[R.DX_D, i]
-        s = de1 + p.smc_lambda[i] * e1
-        if p.smc_phi > 0.0:
-            sw = max(-1.0, min(1.0, s / p.smc_phi))
+        e1 = q[i] - x_d[i]
+        de1 = dq[i] - dx_d[i]
+        s = de1 + lam[i] * e1
+        if phi > 0.0:
+            sw = max(-1.0, min(1.0, s / phi))
         else:
             sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-        v[i] = sample[R.DDX_D, i] - p.smc_lambda[i] * de1 - p.smc_k[i] * s - p.smc_rho[i] * sw
+        v[i] = ddx_d[i] - lam[i] * de1 - k[i] * s - rho[i] * sw
         diag[E1, i], diag[DE1, i], diag[E2, i] = e1, de1, s
-    diag[TAU] = P.model_torque(p.drive, q, dq, v)
+    P.model_torque_into(p.drive, q, dq, v, w.dyn, diag[TAU])
 
 
-@njit
-def pd_command(p, q, dq, sample, diag):
+@njit(inline="always")
+def pd_command(p, q, dq, sample, diag, w):
     """PD with gravity compensation: tau = -kp e1 - kd de1 + G_bar(q)."""
-    g_bar = P.drive_gravity(p.drive, q)
+    P.drive_terms_into(p.drive, q, dq, w.dyn)
+    g_bar, kp, kd, x_d, dx_d = w.dyn.g_bar, p.kp, p.kd, sample[R.X_D], sample[R.DX_D]
     for i in range(q.shape[0]):
-        e1 = q[i] - sample[R.X_D, i]
-        de1 = dq[i] - sample[R.DX_D, i]
-        diag[TAU, i] = -p.kp[i] * e1 - p.kd[i] * de1 + g_bar[i]
+        e1 = q[i] - x_d[i]
+        de1 = dq[i] - dx_d[i]
+        diag[TAU, i] = -kp[i] * e1 - kd[i] * de1 + g_bar[i]
         diag[E1, i], diag[DE1, i] = e1, de1
 
 
 @njit
-def control_step(p, st, t, q, dq, sample, diag):
+def control_step(p, st, t, q, dq, sample, diag, w):
     """One control period for the state (q, dq) measured at t and the (7, n) trajectory sample.
 
     Non-finite inputs leave the adaptive state untouched and give the safe
     torque (0 clipped into the limits); a non-finite command from finite but
     extreme inputs is replaced entry by entry (+inf -> tau_max, -inf ->
     tau_min, nan -> safe).  Returns ``(fault, breached)``; diag[TAU_SAT] is
-    what goes to the drive (eq. 9).
+    what goes to the drive (eq. 9).  ``w`` is the controller's scratch.
     """
     diag[:] = 0.0
     margins(q, sample, diag[MARGIN])
     dr = p.drive
     if not (math.isfinite(t) and _all_finite(q) and _all_finite(dq) and _all_finite(sample)):
-        safe = P.safe_torque(dr)
-        diag[TAU] = safe
-        diag[TAU_SAT] = safe
+        P.safe_torque_into(dr, diag[TAU])
+        P.safe_torque_into(dr, diag[TAU_SAT])
         for i in range(q.shape[0]):
             if not math.isfinite(diag[MARGIN, i]):
                 diag[MARGIN, i] = 0.0
         return NON_FINITE_INPUT, False
     breached = False
     if p.kind == BLF:
-        breached = blf_command(p, st, q, dq, sample, diag)
+        breached = blf_command(p, st, q, dq, sample, diag, w)
     elif p.kind == BACKSTEPPING:
-        backstepping_command(p, q, dq, sample, diag)
+        backstepping_command(p, q, dq, sample, diag, w)
     elif p.kind == SMC:
-        smc_command(p, q, dq, sample, diag)
+        smc_command(p, q, dq, sample, diag, w)
     else:
-        pd_command(p, q, dq, sample, diag)
+        pd_command(p, q, dq, sample, diag, w)
     fault = OK
-    tau = diag[TAU]
+    tau, tau_sat, tau_min, tau_max = diag[TAU], diag[TAU_SAT], dr.tau_min, dr.tau_max
     for i in range(tau.shape[0]):
         v = tau[i]
         if not math.isfinite(v):
-            tau[i] = dr.tau_max[i] if v > 0 else (dr.tau_min[i] if v < 0 else min(max(0.0, dr.tau_min[i]),
-                                                                                  dr.tau_max[i]))
+            tau[i] = tau_max[i] if v > 0 else (tau_min[i] if v < 0 else min(max(0.0, tau_min[i]), tau_max[i]))
             fault = NON_FINITE_COMMAND
-    diag[TAU_SAT] = P.saturate(dr, tau)
+    P.saturate_into(dr, tau, tau_sat)
     if p.kind == BLF:
-        st.tau_prev[:] = diag[TAU_SAT]
+        tau_prev = st.tau_prev
+        for i in range(tau.shape[0]):
+            tau_prev[i] = tau_sat[i]
         st.flags[HAS_TAU] = 1
     return fault, breached
 
 
 @njit
-def controller_compute(p, st, traj, t, q, dq, sample, diag):
+def controller_compute(p, st, traj, t, q, dq, sample, diag, w):
     """Sample the reference and bounds at t into ``sample``, then :func:`control_step`."""
     R.sample_trajectory(traj, t, sample)
-    return control_step(p, st, t, q, dq, sample, diag)
+    return control_step(p, st, t, q, dq, sample, diag, w)
 
 
 # ---------------------------------------------------------------- the Python face
@@ -380,6 +407,7 @@ class Controller:
         self.name = f"backstepping_{params['backstepping.preset']}" if name == "backstepping" else name
         self.has_network = self.kernel.network
         self._diag = np.zeros((DIAG_ROWS, self.n))
+        self.work = controller_workspace(self.n, int(self.kernel.centers.shape[0]))
         self.reset()
 
     def reset(self) -> None:
@@ -429,7 +457,7 @@ class Controller:
         q = np.asarray(q, dtype=np.float64)
         dq = np.asarray(dq, dtype=np.float64)
         try:
-            fault, breached = control_step(self.kernel, self.state, float(t), q, dq, sample, self._diag)
+            fault, breached = control_step(self.kernel, self.state, float(t), q, dq, sample, self._diag, self.work)
         except (ArithmeticError, ValueError):  # only without the compiler: math.cos(inf) raises in Python
             return self._numeric_error(q, sample)
         return diagnostics_of(self._diag, fault, breached)

@@ -30,28 +30,28 @@ SWITCHING, ERROR, RATE = 0, 1, 2
 SCHEDULES = {"switching": SWITCHING, "error": ERROR, "rate": RATE}
 
 
-@njit
+@njit(inline="always")
 def error_gain(e, alpha, beta, delta):
     """Eq. 18: dk(e) = 2 alpha / pi * arctan((e / beta)^2) + delta, in [delta, delta + alpha)."""
     u = e / beta
     return TWO_OVER_PI * alpha * math.atan(u * u) + delta
 
 
-@njit
+@njit(inline="always")
 def rate_gain(de, xi, zeta, delta):
     """Eq. 19: dk(de) = delta - 2 xi / pi * arctan((de / zeta)^2), in (delta - xi, delta]."""
     u = de / zeta
     return delta - TWO_OVER_PI * xi * math.atan(u * u)
 
 
-@njit
+@njit(inline="always")
 def switching(e, sigma):
     """Eq. 20: f(e) = 1 - exp(-(e / sigma)^2); 0 at e = 0, -> 1 for |e| >> sigma."""
     u = e / sigma
     return 1.0 - math.exp(-u * u)
 
 
-@njit
+@njit(inline="always")
 def smooth_switching_gain(e, de, surface, j):
     """Eq. 21: dk = f(e) dk(e) + (1 - f(e)) dk(de) for joint j of a (6, n) surface array."""
     f = switching(e, surface[SIGMA, j])
@@ -59,7 +59,7 @@ def smooth_switching_gain(e, de, surface, j):
             + (1.0 - f) * rate_gain(de, surface[XI, j], surface[ZETA, j], surface[DELTA, j]))
 
 
-@njit
+@njit(inline="always")
 def scheduled_gain(schedule, e, de, surface, j):
     """The gain of one surface under a schedule: SWITCHING (eq. 21), ERROR (eq. 18) or RATE (eq. 19)."""
     if schedule == SWITCHING:

@@ -2,10 +2,9 @@
 
 ``njit`` is ``numba.njit(cache=True, error_model="numpy")``:
 
-* ``cache=True``: compiled code is written next to the source (``__pycache__``)
-  or, where that folder is read-only (a colcon ``install/`` tree), to numba's
-  user-wide cache directory (``NUMBA_CACHE_DIR`` if set); numba picks the first
-  writable one itself.
+* ``cache=True``: compiled code is kept in :func:`cache_dir`, a user cache
+  folder named by a hash of the kernel's sources (so an edit never reuses stale
+  code, and a read-only install still caches).
 * ``error_model="numpy"``: a division by zero gives inf/nan as in numpy, instead
   of raising; the controllers' guards then see the non-finite value and fall
   back to the safe torque (``controllers.control_step``).
@@ -19,13 +18,55 @@ wrappers turn those into the same safe output.
 
 from __future__ import annotations
 
+import hashlib
+import os
+
 import numba
 
 JIT_DISABLED = bool(numba.config.DISABLE_JIT)
 
+# the modules whose compiled code calls into each other (and inlines each other)
+KERNEL_MODULES = ("jit", "linalg", "rigid_body", "arm", "gains", "barrier", "rbf", "references", "plant",
+                  "controllers", "simulation")
+
+
+def kernel_source_hash() -> str:
+    """A hash of every kernel module's source.
+
+    numba checks only a function's own file when it reuses a cached compile, but
+    a compiled function carries the code of the kernel functions it calls (and
+    inlines); so the cache lives in a folder named by this hash, and an edit to
+    any kernel module starts a fresh one instead of running stale code.
+    """
+    here = os.path.dirname(os.path.abspath(__file__))
+    digest = hashlib.sha256()
+    for name in KERNEL_MODULES:
+        with open(os.path.join(here, name + ".py"), "rb") as f:
+            digest.update(f.read())
+    return digest.hexdigest()[:16]
+
+
+def cache_dir() -> str:
+    """``$NUMBA_CACHE_DIR`` or ``$XDG_CACHE_HOME/blfanbg_ros`` (``~/.cache``), then ``numba-<source hash>``.
+
+    A user cache directory also serves a read-only install (a colcon ``install/`` tree).
+    """
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "blfanbg_ros")
+    return os.path.join(base, f"numba-{kernel_source_hash()}")
+
+
+if not JIT_DISABLED:
+    numba.config.CACHE_DIR = cache_dir()
+
 
 def njit(fn=None, **kwargs):
-    """``numba.njit`` with the package's options (see the module docstring)."""
+    """``numba.njit`` with the package's options (see the module docstring).
+
+    Hot helpers are declared ``@njit(inline="always")``: a call that is not
+    inlined costs a reference-count pair per array held in its NamedTuple
+    arguments (measured here ~40 ns an array), more than the arithmetic.
+    """
     options = {"cache": True, "error_model": "numpy"}
     options.update(kwargs)
     if fn is None:

@@ -29,7 +29,8 @@ import numpy as np
 from blfanbg_ros.core import arm as arms
 from blfanbg_ros.core.arm import Arm
 from blfanbg_ros.core.jit import njit
-from blfanbg_ros.core.linalg import solve
+from blfanbg_ros.core import rigid_body as rb
+from blfanbg_ros.core.linalg import solve_into
 
 READINGS = {"joint_side_damping": 0, "literal": 1}
 
@@ -66,135 +67,341 @@ class PlantModel(NamedTuple):
     errors: Table5
 
 
-# ---------------------------------------------------------------- eqs 2, 8, 9, 10
+class Workspace(NamedTuple):
+    """Scratch arrays for one arm's dynamics, so that no period allocates (see :func:`workspace`)."""
+    m: np.ndarray          # (n, n) M(q), kg*m^2
+    c: np.ndarray          # (n, n) C(q, dq), closed form only
+    cdq: np.ndarray        # (n,) C dq, N*m
+    g: np.ndarray          # (n,) G(q), N*m
+    m_bar: np.ndarray      # (n, n) eq. 8
+    c_bar_dq: np.ndarray   # (n,) C_bar dq
+    g_bar: np.ndarray      # (n,) G_bar
+    tau_f: np.ndarray      # (n,) eq. 2
+    rhs: np.ndarray        # (n,)
+    aug: np.ndarray        # (n, n + 1) the solve's augmented matrix
+    extra_m: np.ndarray    # (n, n) Table 5 inertia
+    force: np.ndarray      # (n,) Table 5 force
+    stages: np.ndarray     # (5, 2n) RK4's k1..k4 and the stage state
+    chain: np.ndarray      # (n, rigid_body.NW) the recursive algorithms' scratch
+
 
 @njit
-def friction(drive, dq):
+def workspace(n):
+    """A Workspace for an n-joint arm (from Python or from compiled code)."""
+    return Workspace(np.empty((n, n)), np.zeros((n, n)), np.empty(n), np.empty(n), np.empty((n, n)), np.empty(n),
+                     np.empty(n), np.empty(n), np.empty(n), np.empty((n, n + 1)), np.empty((n, n)), np.empty(n),
+                     np.empty((5, 2 * n)), np.empty((n, rb.NW)))
+
+
+# ---------------------------------------------------------------- eqs 2, 8, 9, 10
+#
+# Hot functions read each array out of its NamedTuple once, into a local: every
+# attribute access of a tuple-held array costs a reference-count pair, which in
+# an inner loop costs more than the arithmetic.
+
+@njit(inline="always")
+def friction_into(drive, dq, out):
     """tau_f = R_f dq + F_c sgn(dq) of eq. 2 (joint side, N*m), sgn smoothed by tanh."""
     vs = drive.sign_smoothing
-    out = np.empty(dq.shape[0])
+    viscous, coulomb = drive.viscous, drive.coulomb
     for i in range(dq.shape[0]):
         v = dq[i]
         if vs > 0.0:
             sgn = math.tanh(v / vs)
         else:
             sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-        out[i] = drive.viscous[i] * v + drive.coulomb[i] * sgn
+        out[i] = viscous[i] * v + coulomb[i] * sgn
+
+
+@njit(inline="always")
+def saturate_into(drive, tau, out):
+    """tau_s of eq. 9.  A NaN entry (no comparison holds) becomes 0 clipped into the limits."""
+    tau_min, tau_max = drive.tau_min, drive.tau_max
+    for i in range(tau.shape[0]):
+        t, lo, hi = tau[i], tau_min[i], tau_max[i]
+        out[i] = hi if t >= hi else (lo if t <= lo else (t if t == t else min(max(0.0, lo), hi)))
+
+
+@njit(inline="always")
+def safe_torque_into(drive, out):
+    """The fallback command: 0 clipped into [tau_min, tau_max] (N*m)."""
+    tau_min, tau_max = drive.tau_min, drive.tau_max
+    for i in range(out.shape[0]):
+        out[i] = min(max(0.0, tau_min[i]), tau_max[i])
+
+
+@njit(inline="always")
+def damping_entry(mu, c, gain, r_m, i, j):
+    """C_bar_ij of eq. 8 for the closed-form arm: mu_i C_ij, plus damping_gain_i R_m,i on the diagonal."""
+    cb = mu[i] * c[i, j]
+    if i == j:
+        cb += gain[i] * r_m[i]
+    return cb
+
+
+@njit(inline="always")
+def drive_terms_into(drive, q, dq, ws):
+    """Eq. 8's M_bar = mu M + J_m / mu, C_bar dq = mu C dq + damping_gain R_m dq and G_bar = mu G, and
+    eq. 2's tau_f, into ws.m_bar, ws.c_bar_dq, ws.g_bar, ws.tau_f."""
+    m, c, cdq, g = ws.m, ws.c, ws.cdq, ws.g
+    m_bar, c_bar_dq, g_bar = ws.m_bar, ws.c_bar_dq, ws.g_bar
+    arms.arm_terms_into(drive.arm, q, dq, m, c, cdq, g, ws.chain)
+    mu, j_m, gain, r_m = drive.gear_ratio, drive.rotor_inertia, drive.damping_gain, drive.motor_damping
+    n = q.shape[0]
+    for i in range(n):
+        for j in range(n):
+            m_bar[i, j] = mu[i] * m[i, j]
+        m_bar[i, i] += j_m[i] / mu[i]
+        g_bar[i] = mu[i] * g[i]
+    if drive.arm.kind == arms.TWO_LINK:  # through the matrix, row by row, as eq. 8 reads
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += damping_entry(mu, c, gain, r_m, i, j) * dq[j]
+            c_bar_dq[i] = acc
+    else:
+        for i in range(n):
+            c_bar_dq[i] = mu[i] * cdq[i] + gain[i] * r_m[i] * dq[i]
+    friction_into(drive, dq, ws.tau_f)
+
+
+@njit(inline="always")
+def model_torque_into(drive, q, dq, v, ws, out):
+    """M_bar v + C_bar dq + G_bar + mu tau_f: the model part of eq. 34 (and of SMC's feedforward)."""
+    drive_terms_into(drive, q, dq, ws)
+    m_bar, c, c_bar_dq, g_bar, tau_f = ws.m_bar, ws.c, ws.c_bar_dq, ws.g_bar, ws.tau_f
+    mu, gain, r_m = drive.gear_ratio, drive.damping_gain, drive.motor_damping
+    n = q.shape[0]
+    if drive.arm.kind == arms.TWO_LINK:  # row i of M_bar v + C_bar dq, term by term
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += m_bar[i, j] * v[j] + damping_entry(mu, c, gain, r_m, i, j) * dq[j]
+            out[i] = acc + g_bar[i] + mu[i] * tau_f[i]
+    else:
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += m_bar[i, j] * v[j]
+            out[i] = acc + c_bar_dq[i] + g_bar[i] + mu[i] * tau_f[i]
+
+
+@njit(inline="always")
+def nominal_rhs(drive, tau, ws):
+    """ws.rhs = tau - G_bar - mu tau_f - C_bar dq (eq. 8 solved for M_bar ddq), after drive_terms_into."""
+    rhs, g_bar, tau_f, c_bar_dq, mu = ws.rhs, ws.g_bar, ws.tau_f, ws.c_bar_dq, drive.gear_ratio
+    for i in range(tau.shape[0]):
+        rhs[i] = tau[i] - g_bar[i] - mu[i] * tau_f[i] - c_bar_dq[i]
+
+
+@njit(inline="always")
+def drive_acceleration_into(drive, q, dq, tau, ws, out):
+    """ddq of eq. 8 for the nominal model and torque tau."""
+    drive_terms_into(drive, q, dq, ws)
+    nominal_rhs(drive, tau, ws)
+    solve_into(ws.m_bar, ws.rhs, ws.aug, out)
+
+
+@njit(inline="always")
+def lumped_disturbance_into(f_ext, tau, tau_s, out):
+    """The true f of eq. 11 for the command tau, which the network f_hat estimates.
+
+    With the command tau on the right of eq. 11,
+    ``M_bar ddq + C_bar dq + G_bar = tau - mu tau_f + f`` holds for
+    ``f = -tau_n + f_ext``, tau_n = tau - tau_s of eq. 10 (f_ext from
+    :func:`external_disturbance_into`).  The paper prints +tau_n, which would
+    make the plant apply the unsaturated torque; the minus sign is the one
+    consistent with eq. 9.
+    """
+    for i in range(f_ext.shape[0]):
+        out[i] = f_ext[i] - (tau[i] - tau_s[i])
+
+
+# ---------------------------------------------------------------- Table 5
+
+@njit(inline="always")
+def error_terms_into(plant, t, q, dq, ws):
+    """Delta terms of eq. 8 into ws.extra_m (inertia) and ws.force (mu (tau_L + Delta_E) + mu (Delta_C dq + Delta_G)).
+
+    Call after :func:`drive_terms_into` for the same (q, dq): it reuses M, C dq and G in ws.
+    """
+    d = plant.errors
+    mu, j_m = plant.drive.gear_ratio, plant.drive.rotor_inertia
+    m, cdq, g, extra_m, force = ws.m, ws.cdq, ws.g, ws.extra_m, ws.force
+    load, meas = d.load, d.measurement
+    n = q.shape[0]
+    for i in range(n):
+        force[i] = 0.0
+        for j in range(n):
+            extra_m[i, j] = 0.0
+    if d.inertia_scale != 0.0:
+        for i in range(n):
+            for j in range(n):
+                extra_m[i, j] += mu[i] * d.inertia_scale * m[i, j]
+    if d.rotor_inertia_scale != 0.0:
+        for i in range(n):
+            extra_m[i, i] += d.rotor_inertia_scale * j_m[i] / mu[i]
+    if d.coriolis_scale != 0.0:
+        for i in range(n):
+            force[i] += mu[i] * d.coriolis_scale * cdq[i]
+    if d.gravity_scale != 0.0:
+        for i in range(n):
+            if d.gravity_literal:
+                acc = 0.0
+                for j in range(n):
+                    acc += m[i, j]
+                dg = d.gravity_scale * acc
+            else:
+                dg = d.gravity_scale * g[i]
+            force[i] += mu[i] * dg
+    for i in range(n):
+        a = load[0, i]
+        if a != 0.0:
+            force[i] += mu[i] * (a * math.sin(load[1, i] * t + load[2, i]))
+    for i in range(n):
+        a = meas[0, i]
+        if a != 0.0:
+            force[i] += mu[i] * (a * math.cos(meas[1, i] * t + meas[2, i]))
+
+
+@njit(inline="always")
+def plant_acceleration_into(plant, t, q, dq, tau_s, ws, out):
+    """ddq from eq. 8 with the applied (saturated) torque tau_s, Table 5 effects included."""
+    drive_terms_into(plant.drive, q, dq, ws)
+    nominal_rhs(plant.drive, tau_s, ws)
+    n = q.shape[0]
+    if plant.errors.active:
+        error_terms_into(plant, t, q, dq, ws)
+        rhs, force, m_bar, extra_m = ws.rhs, ws.force, ws.m_bar, ws.extra_m
+        for i in range(n):
+            rhs[i] -= force[i]
+            for j in range(n):
+                m_bar[i, j] += extra_m[i, j]
+    solve_into(ws.m_bar, ws.rhs, ws.aug, out)
+
+
+@njit(inline="always")
+def external_disturbance_into(plant, t, q, dq, ddq, ws, out):
+    """The part of eq. 11's f that the plant owns (everything but tau_n).
+
+    ``-mu (tau_L + Delta_E) - mu (Delta_M ddq + Delta_C dq + Delta_G) - Delta_J_m ddq / mu``;
+    zero without Table 5 effects.  The simulator publishes this; see
+    :func:`lumped_disturbance_into` for the full f.
+    """
+    n = q.shape[0]
+    if not plant.errors.active:
+        for i in range(n):
+            out[i] = 0.0
+        return
+    drive_terms_into(plant.drive, q, dq, ws)
+    error_terms_into(plant, t, q, dq, ws)
+    extra_m, force = ws.extra_m, ws.force
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += extra_m[i, j] * ddq[j]
+        out[i] = -force[i] - acc
+
+
+@njit(inline="always")
+def plant_dynamics_into(t, x, u, plant, ws, out):
+    """dx/dt = f(t, x, u) with x = [q; dq] and u = tau_s (eqs 12-13), into out."""
+    n = x.shape[0] // 2
+    out[:n] = x[n:]
+    plant_acceleration_into(plant, t, x[:n], x[n:], u, ws, out[n:])
+
+
+@njit
+def rk4_step_into(plant, t, x, u, dt, ws, x_next):
+    """One classical Runge-Kutta step of :func:`plant_dynamics_into`, u held over [t, t + dt] (zero-order hold).
+
+    RK4 because the plant is smooth (Coulomb sgn is tanh-smoothed), the step is
+    fixed by the paper's 1e-4 s sampling, and the torque is held as a digital
+    controller's DAC holds it.  Error per step is O(dt^5).  Leaves k1 = f(t, x, u)
+    in ws.stages[0] (the true ddq for eq. 11).
+    """
+    k1, k2, k3, k4, xs = ws.stages[0], ws.stages[1], ws.stages[2], ws.stages[3], ws.stages[4]
+    m = x.shape[0]
+    h2 = 0.5 * dt
+    plant_dynamics_into(t, x, u, plant, ws, k1)
+    for i in range(m):
+        xs[i] = x[i] + h2 * k1[i]
+    plant_dynamics_into(t + h2, xs, u, plant, ws, k2)
+    for i in range(m):
+        xs[i] = x[i] + h2 * k2[i]
+    plant_dynamics_into(t + h2, xs, u, plant, ws, k3)
+    for i in range(m):
+        xs[i] = x[i] + dt * k3[i]
+    plant_dynamics_into(t + dt, xs, u, plant, ws, k4)
+    s = dt / 6.0
+    for i in range(m):
+        x_next[i] = x[i] + s * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit
+def plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext):
+    """One sampling period: apply sat(tau_cmd) (eq. 9) over [t, t + dt]; x_next, tau_s and f_ext at t."""
+    n = x.shape[0] // 2
+    saturate_into(plant.drive, tau_cmd, tau_s)
+    rk4_step_into(plant, t, x, tau_s, dt, ws, x_next)
+    external_disturbance_into(plant, t, x[:n], x[n:], ws.stages[0, n:], ws, f_ext)
+
+
+# ---------------------------------------------------------------- allocating forms (tests, callers outside loops)
+
+@njit
+def friction(drive, dq):
+    out = np.empty(dq.shape[0])
+    friction_into(drive, dq, out)
     return out
 
 
 @njit
 def saturate(drive, tau):
-    """tau_s of eq. 9.  A NaN entry (no comparison holds) becomes 0 clipped into the limits."""
     out = np.empty(tau.shape[0])
-    for i in range(tau.shape[0]):
-        t, lo, hi = tau[i], drive.tau_min[i], drive.tau_max[i]
-        out[i] = hi if t >= hi else (lo if t <= lo else (t if t == t else min(max(0.0, lo), hi)))
+    saturate_into(drive, tau, out)
     return out
 
 
 @njit
 def safe_torque(drive):
-    """The fallback command: 0 clipped into [tau_min, tau_max] (N*m)."""
     out = np.empty(drive.tau_min.shape[0])
-    for i in range(out.shape[0]):
-        out[i] = min(max(0.0, drive.tau_min[i]), drive.tau_max[i])
+    safe_torque_into(drive, out)
     return out
 
 
 @njit
-def drive_mass_matrix(drive, q):
-    """M_bar(q) = mu M(q) + J_m / mu of eq. 8 (row i scaled by mu_i)."""
-    m = arms.mass_matrix(drive.arm, q)
-    mu = drive.gear_ratio
-    n = q.shape[0]
-    out = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            out[i, j] = mu[i] * m[i, j]
-        out[i, i] += drive.rotor_inertia[i] / mu[i]
-    return out
+def drive_terms(drive, q, dq):
+    """(M_bar, C_bar dq, G_bar, tau_f) of eqs 8 and 2 at (q, dq), freshly allocated."""
+    ws = workspace(q.shape[0])
+    drive_terms_into(drive, q, dq, ws)
+    return ws.m_bar, ws.c_bar_dq, ws.g_bar, ws.tau_f
 
 
 @njit
 def two_link_damping_matrix(drive, q, dq):
-    """C_bar(q, dq) = mu C + damping_gain R_m of eq. 8 as a matrix, for the closed-form arm."""
-    mu = drive.gear_ratio
-    c = arms.two_link_coriolis_matrix(drive.arm.closed_form, q, dq)
+    """C_bar(q, dq) of eq. 8 as a matrix, for the closed-form arm."""
+    ws = workspace(q.shape[0])
+    drive_terms_into(drive, q, dq, ws)
+    out = np.empty((2, 2))
     for i in range(2):
         for j in range(2):
-            c[i, j] = mu[i] * c[i, j]
-        c[i, i] += drive.damping_gain[i] * drive.motor_damping[i]
-    return c
-
-
-@njit
-def drive_damping_torque(drive, q, dq):
-    """C_bar(q, dq) dq of eq. 8: mu C dq plus the motor damping (damping_gain R_m) dq."""
-    mu = drive.gear_ratio
-    n = q.shape[0]
-    out = np.empty(n)
-    if drive.arm.kind == arms.TWO_LINK:  # through the matrix, row by row, as eq. 8 reads
-        c_bar = two_link_damping_matrix(drive, q, dq)
-        for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += c_bar[i, j] * dq[j]
-            out[i] = acc
-        return out
-    cdq = arms.coriolis_torque(drive.arm, q, dq)
-    for i in range(n):
-        out[i] = mu[i] * cdq[i] + drive.damping_gain[i] * drive.motor_damping[i] * dq[i]
-    return out
-
-
-@njit
-def drive_gravity(drive, q):
-    """G_bar(q) = mu G(q) of eq. 8."""
-    g = arms.gravity(drive.arm, q)
-    out = np.empty(q.shape[0])
-    for i in range(q.shape[0]):
-        out[i] = drive.gear_ratio[i] * g[i]
+            out[i, j] = damping_entry(drive.gear_ratio, ws.c, drive.damping_gain, drive.motor_damping, i, j)
     return out
 
 
 @njit
 def model_torque(drive, q, dq, v):
-    """M_bar v + C_bar dq + G_bar + mu tau_f: the model part of eq. 34 (and of SMC's feedforward)."""
-    m_bar = drive_mass_matrix(drive, q)
-    g_bar = drive_gravity(drive, q)
-    tau_f = friction(drive, dq)
-    n = q.shape[0]
-    out = np.empty(n)
-    if drive.arm.kind == arms.TWO_LINK:  # row i of M_bar v + C_bar dq, term by term
-        c_bar = two_link_damping_matrix(drive, q, dq)
-        for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += m_bar[i, j] * v[j] + c_bar[i, j] * dq[j]
-            out[i] = acc + g_bar[i] + drive.gear_ratio[i] * tau_f[i]
-        return out
-    c_dq = drive_damping_torque(drive, q, dq)
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += m_bar[i, j] * v[j]
-        out[i] = acc + c_dq[i] + g_bar[i] + drive.gear_ratio[i] * tau_f[i]
+    out = np.empty(q.shape[0])
+    model_torque_into(drive, q, dq, v, workspace(q.shape[0]), out)
     return out
 
 
 @njit
 def drive_acceleration(drive, q, dq, tau):
-    """ddq of eq. 8 for the nominal model and torque tau: M_bar^-1 (tau - G_bar - mu tau_f - C_bar dq)."""
-    m_bar = drive_mass_matrix(drive, q)
-    c_dq = drive_damping_torque(drive, q, dq)
-    g_bar = drive_gravity(drive, q)
-    tau_f = friction(drive, dq)
-    n = q.shape[0]
-    rhs = np.empty(n)
-    for i in range(n):
-        rhs[i] = tau[i] - g_bar[i] - drive.gear_ratio[i] * tau_f[i] - c_dq[i]
-    return solve(m_bar, rhs)
+    out = np.empty(q.shape[0])
+    drive_acceleration_into(drive, q, dq, tau, workspace(q.shape[0]), out)
+    return out
 
 
 @njit
@@ -205,152 +412,48 @@ def unexecuted_torque(tau, tau_s):
 
 @njit
 def lumped_disturbance(f_ext, tau, tau_s):
-    """The true f of eq. 11 for the command tau, which the network f_hat estimates.
-
-    With the command tau on the right of eq. 11,
-    ``M_bar ddq + C_bar dq + G_bar = tau - mu tau_f + f`` holds for
-    ``f = -tau_n + f_ext`` (f_ext from :func:`external_disturbance`).
-    The paper prints +tau_n, which would make the plant apply the unsaturated
-    torque; the minus sign is the one consistent with eq. 9.
-    """
-    return f_ext - unexecuted_torque(tau, tau_s)
-
-
-# ---------------------------------------------------------------- Table 5
-
-@njit
-def error_terms(plant, t, q, dq):
-    """Delta terms of eq. 8: the extra inertia (n, n), and the force mu (tau_L + Delta_E) + mu (Delta_C dq + Delta_G)."""
-    d = plant.errors
-    dr = plant.drive
-    mu = dr.gear_ratio
-    n = q.shape[0]
-    extra_m = np.zeros((n, n))
-    force = np.zeros(n)
-    if d.inertia_scale != 0.0 or d.rotor_inertia_scale != 0.0 or (d.gravity_scale != 0.0 and d.gravity_literal):
-        m = arms.mass_matrix(dr.arm, q)
-    else:
-        m = extra_m
-    if d.inertia_scale != 0.0:
-        for i in range(n):
-            for j in range(n):
-                extra_m[i, j] += mu[i] * d.inertia_scale * m[i, j]
-    if d.rotor_inertia_scale != 0.0:
-        for i in range(n):
-            extra_m[i, i] += d.rotor_inertia_scale * dr.rotor_inertia[i] / mu[i]
-    if d.coriolis_scale != 0.0:
-        cdq = arms.coriolis_torque(dr.arm, q, dq)
-        for i in range(n):
-            force[i] += mu[i] * d.coriolis_scale * cdq[i]
-    if d.gravity_scale != 0.0:
-        if d.gravity_literal:
-            dg = np.empty(n)
-            for i in range(n):
-                acc = 0.0
-                for j in range(n):
-                    acc += m[i, j]
-                dg[i] = d.gravity_scale * acc
-        else:
-            g = arms.gravity(dr.arm, q)
-            dg = np.empty(n)
-            for i in range(n):
-                dg[i] = d.gravity_scale * g[i]
-        for i in range(n):
-            force[i] += mu[i] * dg[i]
-    for i in range(n):
-        a = d.load[0, i]
-        if a != 0.0:
-            force[i] += mu[i] * (a * math.sin(d.load[1, i] * t + d.load[2, i]))
-    for i in range(n):
-        a = d.measurement[0, i]
-        if a != 0.0:
-            force[i] += mu[i] * (a * math.cos(d.measurement[1, i] * t + d.measurement[2, i]))
-    return extra_m, force
+    out = np.empty(f_ext.shape[0])
+    lumped_disturbance_into(f_ext, tau, tau_s, out)
+    return out
 
 
 @njit
 def plant_acceleration(plant, t, q, dq, tau_s):
-    """ddq from eq. 8 with the applied (saturated) torque tau_s, Table 5 effects included."""
-    dr = plant.drive
-    m_bar = drive_mass_matrix(dr, q)
-    c_dq = drive_damping_torque(dr, q, dq)
-    g_bar = drive_gravity(dr, q)
-    tau_f = friction(dr, dq)
-    n = q.shape[0]
-    rhs = np.empty(n)
-    for i in range(n):
-        rhs[i] = tau_s[i] - g_bar[i] - dr.gear_ratio[i] * tau_f[i] - c_dq[i]
-    if plant.errors.active:
-        extra_m, force = error_terms(plant, t, q, dq)
-        for i in range(n):
-            rhs[i] -= force[i]
-            for j in range(n):
-                m_bar[i, j] += extra_m[i, j]
-    return solve(m_bar, rhs)
+    out = np.empty(q.shape[0])
+    plant_acceleration_into(plant, t, q, dq, tau_s, workspace(q.shape[0]), out)
+    return out
 
 
 @njit
 def external_disturbance(plant, t, q, dq, ddq):
-    """The part of eq. 11's f that the plant owns (everything but tau_n).
-
-    ``-mu (tau_L + Delta_E) - mu (Delta_M ddq + Delta_C dq + Delta_G) - Delta_J_m ddq / mu``;
-    zero without Table 5 effects.  The simulator publishes this; see
-    :func:`lumped_disturbance` for the full f.
-    """
-    n = q.shape[0]
-    f = np.zeros(n)
-    if plant.errors.active:
-        extra_m, force = error_terms(plant, t, q, dq)
-        for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += extra_m[i, j] * ddq[j]
-            f[i] = -force[i] - acc
-    return f
-
-
-@njit
-def plant_dynamics(t, x, u, plant):
-    """dx/dt = f(t, x, u) with x = [q; dq] and u = tau_s (eqs 12-13)."""
-    n = x.shape[0] // 2
-    out = np.empty(2 * n)
-    out[:n] = x[n:]
-    out[n:] = plant_acceleration(plant, t, x[:n], x[n:], u)
+    out = np.empty(q.shape[0])
+    external_disturbance_into(plant, t, q, dq, ddq, workspace(q.shape[0]), out)
     return out
 
 
 @njit
 def rk4_step(plant, t, x, u, dt):
-    """One classical Runge-Kutta step of :func:`plant_dynamics`, u held over [t, t + dt] (zero-order hold).
-
-    RK4 because the plant is smooth (Coulomb sgn is tanh-smoothed), the step is
-    fixed by the paper's 1e-4 s sampling, and the torque is held as a digital
-    controller's DAC holds it.  Error per step is O(dt^5).  Returns
-    ``(x_next, k1)``; k1 = f(t, x, u) gives the true ddq for eq. 11.
-    """
-    h2 = 0.5 * dt
-    k1 = plant_dynamics(t, x, u, plant)
-    k2 = plant_dynamics(t + h2, x + h2 * k1, u, plant)
-    k3 = plant_dynamics(t + h2, x + h2 * k2, u, plant)
-    k4 = plant_dynamics(t + dt, x + dt * k3, u, plant)
-    s = dt / 6.0
-    return x + s * (k1 + 2.0 * k2 + 2.0 * k3 + k4), k1
+    """(x_next, k1) of :func:`rk4_step_into`."""
+    n = x.shape[0] // 2
+    ws = workspace(n)
+    x_next = np.empty(2 * n)
+    rk4_step_into(plant, t, x, u, dt, ws, x_next)
+    return x_next, ws.stages[0].copy()
 
 
 @njit
-def plant_period(plant, t, x, tau_cmd, dt):
-    """One sampling period: apply sat(tau_cmd) (eq. 9) over [t, t + dt]; return (x_next, tau_s, f_ext at t)."""
+def plant_period(plant, t, x, tau_cmd, dt, ws):
+    """One sampling period with a caller's workspace: (x_next, tau_s, f_ext), freshly allocated."""
     n = x.shape[0] // 2
-    tau_s = saturate(plant.drive, tau_cmd)
-    x_next, k1 = rk4_step(plant, t, x, tau_s, dt)
-    f_ext = external_disturbance(plant, t, x[:n], x[n:], k1[n:])
+    x_next, tau_s, f_ext = np.empty(2 * n), np.empty(n), np.empty(n)
+    plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext)
     return x_next, tau_s, f_ext
 
 
 @njit
 def energy(plant, q, dq):
     """Total mechanical energy in motor units, 1/2 dq' M_bar dq + mu U(q) (one gear ratio on every joint)."""
-    m_bar = drive_mass_matrix(plant.drive, q)
+    m_bar = drive_terms(plant.drive, q, dq)[0]
     kinetic = 0.0
     for i in range(q.shape[0]):
         for j in range(q.shape[0]):

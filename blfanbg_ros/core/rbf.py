@@ -22,10 +22,9 @@ import numpy as np
 from blfanbg_ros.core.jit import njit
 
 
-@njit
-def activations(z, centers, widths):
+@njit(inline="always")
+def activations_into(z, centers, widths, out):
     """Eq. 15: h_k = exp(-||z - c_k||^2 / b_k^2), c_k = centers[k] in every component."""
-    out = np.empty(centers.shape[0])
     for k in range(centers.shape[0]):
         c, b = centers[k], widths[k]
         d2 = 0.0
@@ -33,10 +32,25 @@ def activations(z, centers, widths):
             d = v - c
             d2 += d * d
         out[k] = math.exp(-d2 / (b * b))
-    return out
 
 
-@njit
+@njit(inline="always")
+def estimate_into(weights, h, out):
+    """Eq. 16: f_hat = w_hat^T h (one entry per joint)."""
+    for j in range(weights.shape[1]):
+        acc = 0.0
+        for k in range(h.shape[0]):
+            acc += weights[k, j] * h[k]
+        out[j] = acc
+
+
+@njit(inline="always")
+def weight_rate_entry(h, zpb, psi, k, j):
+    """Eq. 17: (d w_hat / dt)_kj = psi h_k (z^T P B)_j."""
+    return psi * h[k] * zpb[j]
+
+
+@njit(inline="always")
 def lyapunov_2x2(a, b, q1, q2):
     """Solve P A + A^T P = -diag(q1, q2) for A = [[0, 1], [-a, -b]], a, b > 0.
 
@@ -49,23 +63,24 @@ def lyapunov_2x2(a, b, q1, q2):
 
 
 @njit
+def activations(z, centers, widths):
+    out = np.empty(centers.shape[0])
+    activations_into(z, centers, widths, out)
+    return out
+
+
+@njit
 def estimate(weights, h):
-    """Eq. 16: f_hat = w_hat^T h (one entry per joint)."""
-    n = weights.shape[1]
-    out = np.zeros(n)
-    for j in range(n):
-        acc = 0.0
-        for k in range(h.shape[0]):
-            acc += weights[k, j] * h[k]
-        out[j] = acc
+    out = np.empty(weights.shape[1])
+    estimate_into(weights, h, out)
     return out
 
 
 @njit
 def weight_rate(h, zpb, psi):
-    """Eq. 17: d w_hat / dt = psi h (z^T P B), a K x n matrix."""
+    """Eq. 17 as the whole K x n matrix."""
     out = np.empty((h.shape[0], zpb.shape[0]))
     for k in range(h.shape[0]):
         for j in range(zpb.shape[0]):
-            out[k, j] = psi * h[k] * zpb[j]
+            out[k, j] = weight_rate_entry(h, zpb, psi, k, j)
     return out

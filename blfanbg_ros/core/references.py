@@ -42,32 +42,33 @@ class Trajectory(NamedTuple):
     upper: Sinusoids
 
 
-@njit
-def sample_sinusoids(s, t, value, rate, accel):
-    """Write x(t), dx/dt and d^2x/dt^2 of every joint into the three (n,) rows."""
-    for i in range(s.offset.shape[0]):
-        v, d, dd = s.offset[i], 0.0, 0.0
-        for k in range(s.amplitude.shape[1]):
-            a = s.amplitude[i, k]
+@njit(inline="always")
+def sample_sinusoids(s, t, out, value, rate, accel):
+    """Write x(t), dx/dt and (if accel >= 0) d^2x/dt^2 of every joint into rows value, rate, accel of out."""
+    offset, amplitude, frequency, phase = s.offset, s.amplitude, s.frequency, s.phase
+    for i in range(offset.shape[0]):
+        v, d, dd = offset[i], 0.0, 0.0
+        for k in range(amplitude.shape[1]):
+            a = amplitude[i, k]
             if a:
-                w = s.frequency[i, k]
-                arg = w * t + s.phase[i, k]
+                w = frequency[i, k]
+                arg = w * t + phase[i, k]
                 sn, co = math.sin(arg), math.cos(arg)
                 v += a * sn
                 d += a * w * co
                 dd -= a * w * w * sn
-        value[i] = v
-        rate[i] = d
-        accel[i] = dd
+        out[value, i] = v
+        out[rate, i] = d
+        if accel >= 0:
+            out[accel, i] = dd
 
 
-@njit
+@njit(inline="always")
 def sample_trajectory(traj, t, out):
     """Fill the (7, n) sample ``out`` at time t (s): x_d, dx_d, ddx_d, y_min, dy_min, y_max, dy_max."""
-    sample_sinusoids(traj.reference, t, out[X_D], out[DX_D], out[DDX_D])
-    scratch = np.empty(out.shape[1])
-    sample_sinusoids(traj.lower, t, out[Y_MIN], out[DY_MIN], scratch)
-    sample_sinusoids(traj.upper, t, out[Y_MAX], out[DY_MAX], scratch)
+    sample_sinusoids(traj.reference, t, out, X_D, DX_D, DDX_D)
+    sample_sinusoids(traj.lower, t, out, Y_MIN, DY_MIN, -1)
+    sample_sinusoids(traj.upper, t, out, Y_MAX, DY_MAX, -1)
 
 
 def sinusoids(offset: Sequence[float], amplitude: Sequence[float], frequency: Sequence[float],

@@ -55,6 +55,7 @@ __all__ = [
     "gravity_torque",
     "bias_torque",
     "mass_matrix_and_bias",
+    "dynamics_terms_into",
     "coriolis_matrix",
     "forward_dynamics",
     "forward_dynamics_into",
@@ -491,6 +492,16 @@ def mass_matrix_and_bias_into(model, q, dq, W, M, b):
     _rnea_pass(model, dq, dq, False, 1.0, W, b)
     _composite(W)
     _crba_fill(W, M)
+
+
+@njit
+def dynamics_terms_into(model, q, dq, W, M, cdq, g):
+    """M(q) into M, C(q,dq) dq into cdq and G(q) into g, sharing one kinematics pass; no allocation."""
+    _forward_kinematics(model, q, W)
+    _rnea_pass(model, dq, dq, False, 0.0, W, cdq)
+    _composite(W)
+    _crba_fill(W, M)
+    _gravity_fill(model, W, g)
 
 
 @njit

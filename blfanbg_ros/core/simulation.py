@@ -139,6 +139,7 @@ class PlantRunner:
         self.k = 0
         self.state = np.array(list(sim_params["initial.position"]) + list(sim_params["initial.velocity"]),
                               dtype=np.float64)
+        self.work = P.workspace(self.n)
 
     @property
     def x(self) -> List[float]:
@@ -163,7 +164,7 @@ class PlantRunner:
     def advance(self, tau_cmd: Sequence[float]):
         """Apply sat(tau_cmd) (eq. 9) over [t, t + dt] with RK4; return (tau_s, f_ext at t) as lists."""
         self.state, tau_s, f_ext = P.plant_period(self.plant, self.t, self.state,
-                                                  np.asarray(tau_cmd, dtype=np.float64), self.dt)
+                                                  np.asarray(tau_cmd, dtype=np.float64), self.dt, self.work)
         self.k += 1
         return tau_s.tolist(), f_ext.tolist()
 
@@ -185,7 +186,7 @@ class ControllerRunner:
         dqa = np.asarray(dq, dtype=np.float64)
         try:
             fault, breached = C.controller_compute(ctl.kernel, ctl.state, self.trajectory, float(t), qa, dqa,
-                                                   self.sample, ctl._diag)
+                                                   self.sample, ctl._diag, ctl.work)
             out = C.diagnostics_of(ctl._diag, fault, breached)
         except (ArithmeticError, ValueError):  # only without the compiler (NUMBA_DISABLE_JIT=1)
             out = ctl._numeric_error(qa, self.sample)
@@ -196,36 +197,47 @@ class ControllerRunner:
 # rows of the closed loop's record, in SimResult's field names
 SERIES = ("q", "dq", "q_d", "dq_d", "y_min", "y_max", "tau", "tau_sat", "dk1", "dk2", "zeta", "f_hat", "f_true",
           "e2", "ddq_d", "dy_min", "dy_max")
-_DIAG_SERIES = ((6, C.TAU), (7, C.TAU_SAT), (8, C.DK1), (9, C.DK2), (10, C.ZETA), (11, C.F_HAT), (13, C.E2))
+_DIAG_SERIES = ((6, C.TAU), (8, C.DK1), (9, C.DK2), (10, C.ZETA), (11, C.F_HAT), (13, C.E2))
 _SAMPLE_SERIES = ((2, R.X_D), (3, R.DX_D), (4, R.Y_MIN), (5, R.Y_MAX), (14, R.DDX_D), (15, R.DY_MIN),
                   (16, R.DY_MAX))
 
 
 @njit
-def closed_loop(plant, ctrl, state, traj, x, k0, dt, record):
+def closed_loop(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work):
     """Run record.shape[1] periods from step k0 and state x (updated in place): control at t_k, then the
     plant over [t_k, t_k+1].  record[s, j] gets series SERIES[s] at step j.  Returns the faults seen."""
-    n = plant.drive.gear_ratio.shape[0]
+    n = x.shape[0] // 2
     sample = np.empty((R.SAMPLE_ROWS, n))
     diag = np.empty((C.DIAG_ROWS, n))
+    q, dq, tau_cmd = np.empty(n), np.empty(n), np.empty(n)
+    x_next, tau_s, f_ext, f_true = np.empty(2 * n), np.empty(n), np.empty(n), np.empty(n)
+    tau = np.empty(n)
     faults = 0
     for j in range(record.shape[1]):
         t = (k0 + j) * dt
-        q, dq = x[:n].copy(), x[n:].copy()
+        for i in range(n):
+            q[i] = x[i]
+            dq[i] = x[n + i]
         R.sample_trajectory(traj, t, sample)
-        fault, _ = C.control_step(ctrl, state, t, q, dq, sample, diag)
+        fault, _ = C.control_step(ctrl, state, t, q, dq, sample, diag, ctrl_work)
         if fault != C.OK:
             faults += 1
-        x_next, tau_s, f_ext = P.plant_period(plant, t, x, diag[C.TAU_SAT], dt)
-        record[0, j] = q
-        record[1, j] = dq
-        for s, r in _SAMPLE_SERIES:
-            record[s, j] = sample[r]
-        for s, r in _DIAG_SERIES:
-            record[s, j] = diag[r]
-        record[7, j] = tau_s
-        record[12, j] = P.lumped_disturbance(f_ext, diag[C.TAU], tau_s)
-        x[:] = x_next
+        for i in range(n):
+            tau_cmd[i] = diag[C.TAU_SAT, i]
+            tau[i] = diag[C.TAU, i]
+        P.plant_period_into(plant, t, x, tau_cmd, dt, plant_work, x_next, tau_s, f_ext)
+        P.lumped_disturbance_into(f_ext, tau, tau_s, f_true)
+        for i in range(n):
+            record[0, j, i] = q[i]
+            record[1, j, i] = dq[i]
+            for s, r in _SAMPLE_SERIES:
+                record[s, j, i] = sample[r, i]
+            for s, r in _DIAG_SERIES:
+                record[s, j, i] = diag[r, i]
+            record[7, j, i] = tau_s[i]
+            record[12, j, i] = f_true[i]
+        for i in range(2 * n):
+            x[i] = x_next[i]
     return faults
 
 
@@ -258,7 +270,7 @@ class ClosedLoop:
             part = record[:, done:done + todo]
             block = np.empty((len(SERIES), todo, n))
             closed_loop(self.plant.plant, ctl.kernel, ctl.state, self.ctrl.trajectory, self.plant.state,
-                        self.plant.k, self.plant.dt, block)
+                        self.plant.k, self.plant.dt, block, self.plant.work, ctl.work)
             part[...] = block
             self.plant.k += todo
             done += todo
