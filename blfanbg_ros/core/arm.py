@@ -102,7 +102,7 @@ def coriolis_matrix(arm, q, dq):
     """C(q, dq) of eq. 1 as a matrix (N*m*s/rad); the Christoffel form, so dM/dt - 2C is skew."""
     if arm.kind == TWO_LINK:
         n = q.shape[0]
-        m, c, cdq, g = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n)
+        m, c, g = np.empty((n, n)), np.empty((n, n)), np.empty(n)
         two_link_terms_into(arm.closed_form, q, dq, m, c, g)
         return c
     return rb.coriolis_matrix(arm.chain, q, dq)

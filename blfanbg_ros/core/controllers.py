@@ -36,7 +36,7 @@ from blfanbg_ros.core import plant as P
 from blfanbg_ros.core import rbf
 from blfanbg_ros.core import references as R
 from blfanbg_ros.core.barrier import barrier_terms
-from blfanbg_ros.core.jit import JIT_DISABLED, njit
+from blfanbg_ros.core.jit import njit
 from blfanbg_ros.core.references import BoundsSample, RefSample
 
 BLF, BACKSTEPPING, SMC, PD = range(4)

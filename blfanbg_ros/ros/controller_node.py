@@ -72,23 +72,15 @@ from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters, pa
 from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, step_of_stamp
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core import timeline as TL
+from blfanbg_ros.core import watchdog as WD
+from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointStateRejected
+from blfanbg_ros.core.timeline import StampTimeline
+from blfanbg_ros.core.watchdog import StateWatchdog
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import ControllerRunner
 
 NODE_NAME = "blfanbg_controller"
-
-
-# /diagnostics "blfanbg_controller: input" counters, one per kind of rejected (or remapped) state.
-INPUT_FAULTS = ("non_finite", "size_mismatch", "unknown_joint", "missing_joint", "duplicate_joint", "reordered",
-                "stale_stamp")
-
-
-class JointStateRejected(ValueError):
-    """A /joint_states message the controller cannot use; the message says why, ``kind`` counts it."""
-
-    def __init__(self, kind: str, text: str) -> None:
-        super().__init__(text)
-        self.kind = kind
 
 
 def carry_state(old: Controller, new: Controller) -> bool:
@@ -152,8 +144,9 @@ class ControllerNode(Node):
         check_output_file("output.series", self.options["output.series"])  # fail at start, not at exit
         self.series = SeriesBuffer(CONTROLLER_COLUMNS, self.n) if self.options["output.series"] else None
 
-        self.index_cache: Dict[Tuple[str, ...], Tuple[int, ...]] = {}
-        self.last_k: Optional[int] = None
+        self.joint_map = JointMap(self.joints)
+        self.reported_order = False
+        self.timeline = StampTimeline(self.options["stamp_rebase_timeout"])
         self.computed = 0
         self.dropped_states = 0
         self.non_finite_outputs = 0
@@ -166,16 +159,8 @@ class ControllerNode(Node):
         self.last_compute_wall = 0.0
         self.input_faults: Dict[str, int] = dict.fromkeys(INPUT_FAULTS, 0)
         self.log_throttle = LogThrottle()  # warnings on per-step paths: at most one per key and period
-        self.state_timeout = self.options["state_timeout"]  # s (wall), 0 = off
-        self.last_state_wall: Optional[float] = None  # monotonic s of the last valid state
-        self.timed_out = False
-        self.timeouts = 0               # outages the watchdog acted on
+        self.watchdog = StateWatchdog(self.options["state_timeout"])
         self.fallback_commands = 0      # commands the watchdog published
-        self.awaiting_new_run = False   # the command subscriber left during an outage: stay quiet
-        self.simulator_left = False     # a poll saw no /joint_states publisher or no command subscriber
-        self.stale_since: Optional[float] = None  # monotonic s of the first of the current run of stale stamps
-        self.stale_last = 0.0                     # monotonic s of the latest stale stamp
-        self.stale_first_k = 0                    # the step of the first of them
         self.new_runs = 0               # time went back to step 0 from a simulator that was new
         self.rebases = 0                # time lines followed after stamp_rebase_timeout
         self.fallback_msg = Float64MultiArray()  # labelled, so a lockstep simulator does not step on it
@@ -191,7 +176,7 @@ class ControllerNode(Node):
         self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=wall)
         self.flush_timer = self.create_timer(0.01, self.flush_pending_command, clock=wall)
         self.advertise_timer = self.create_timer(0.01, self.advertise_commands, clock=wall)
-        self.watchdog_timer = self.create_timer(self.watchdog_period(), self.check_state_timeout, clock=wall)
+        self.watchdog_timer = self.create_timer(self.watchdog.period, self.check_state_timeout, clock=wall)
         self.simulator_timer = self.create_timer(0.1, self.watch_simulator, clock=wall)
         self.reset_service = self.create_service(Trigger, "~/reset_network", self.on_reset_network)
         self.get_logger().info(
@@ -200,47 +185,19 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ input
 
-    def joint_order(self, names: Sequence[str]) -> Tuple[int, ...]:
-        """Index into the message's arrays for each of our joints, by name."""
-        key = tuple(names)
-        order = self.index_cache.get(key)
-        if order is None:
-            where = {name: i for i, name in enumerate(key)}
-            missing = [j for j in self.joints if j not in where]
-            if missing:
-                raise JointStateRejected("missing_joint", f"names {list(key)} lack joint(s) {missing}")
-            if len(where) != len(key):
-                raise JointStateRejected("duplicate_joint", f"names {list(key)} repeat a joint")
-            order = tuple(where[j] for j in self.joints)
-            if len(self.index_cache) < 16:
-                self.index_cache[key] = order
-        return order
-
     def measured_state(self, msg: JointState) -> Tuple[List[float], List[float]]:
-        names, position, velocity = msg.name, msg.position, msg.velocity
-        if len(position) != len(names) or len(velocity) != len(names):
-            raise JointStateRejected("size_mismatch", f"{len(names)} names but {len(position)} positions and "
-                                     f"{len(velocity)} velocities")
-        if names == self.joints:
-            q, dq = list(position), list(velocity)
-        else:
-            order = self.joint_order(names)
-            q = [position[i] for i in order]
-            dq = [velocity[i] for i in order]
-        if not (all(map(math.isfinite, q)) and all(map(math.isfinite, dq))):
-            raise JointStateRejected("non_finite", f"non-finite value in q = {q} or dq = {dq}")
-        if names != self.joints:
-            # usable: our joints found by name; count what was remapped or ignored
-            if len(names) > self.n:
-                self.input_faults["unknown_joint"] += 1
-                if self.log_throttle.due("unknown_joint", 1.0):
-                    self.get_logger().warning(f"{topics.JOINT_STATES}: ignoring joint(s) "
-                                              f"{[j for j in names if j not in self.joints]} (not in {self.joints})")
-            if [j for j in names if j in self.joints] != self.joints:
-                self.input_faults["reordered"] += 1
-                if self.log_throttle.due("reordered", 5.0):
-                    self.get_logger().warning(f"{topics.JOINT_STATES}: joints {list(names)} remapped by name to "
-                                              f"{self.joints}")
+        """Our q, dq from a message, by joint name (core.joint_map); remapped or extra joints are counted."""
+        q, dq, unknown, reordered = self.joint_map.measure(msg.name, msg.position, msg.velocity)
+        if unknown:
+            self.input_faults["unknown_joint"] += 1
+            if self.log_throttle.due("unknown_joint", 1.0):
+                self.get_logger().warning(f"{topics.JOINT_STATES}: ignoring joint(s) {unknown} (not in {self.joints})")
+        if reordered:
+            self.input_faults["reordered"] += 1
+            if not self.reported_order:  # a normal joint_state_broadcaster order: say it once, quietly
+                self.reported_order = True
+                self.get_logger().info(f"{topics.JOINT_STATES}: joints {list(msg.name)} matched by name to "
+                                       f"{self.joints}")
         return q, dq
 
     def reject(self, kind: str, text: str) -> None:
@@ -258,35 +215,29 @@ class ControllerNode(Node):
             return
         stamp = msg.header.stamp
         k = step_of_stamp(stamp.sec, stamp.nanosec, self.dt)
-        if self.last_k is not None and k <= self.last_k:
-            if self.answered is not None and self.answered == (k, q, dq):
-                self.answer_again(k)
-                return
-            if k == 0 and self.simulator_left:
-                self.new_runs += 1
-                self.start_new_run(f"time went back from step {self.last_k} to 0 after the simulator left; "
-                                   "a new run")
-            elif self.stale_for_too_long(k):
-                self.rebases += 1
-                lasted = time.monotonic() - self.stale_since
-                if self.stale_first_k == 0:  # the stale states began at step 0: a simulator restarted
-                    self.start_new_run(f"every state for {lasted:.2f} s was older than step {self.last_k}, from "
-                                       f"step 0 on (stamp_rebase_timeout); a new run")
-                else:
-                    self.get_logger().error(f"{topics.JOINT_STATES}: every state for {lasted:.2f} s was older than "
-                                            f"step {self.last_k} (a stray future stamp?); following the states' "
-                                            f"time line from step {k}, the controller's state kept")
+        now = time.monotonic()
+        last = self.timeline.last_k
+        lasted = self.timeline.stale_lasted(now)  # s of old stamps before this one (for the re-base message)
+        decision = self.timeline.decide(k, now, self.answered is not None and self.answered == (k, q, dq))
+        if decision == TL.REPEAT:
+            self.answer_again(k)
+            return
+        if decision == TL.STALE:
+            self.reject("stale_stamp", f"stamp of step {k} after step {last}")
+            return
+        if decision == TL.NEW_RUN:
+            self.new_runs += 1
+            self.start_new_run(f"time went back from step {last} to 0 after the simulator left; a new run")
+        elif decision in (TL.REBASE_NEW_RUN, TL.REBASE):
+            self.rebases += 1
+            if decision == TL.REBASE_NEW_RUN:  # the stale states began at step 0: a simulator restarted
+                self.start_new_run(f"every state for {lasted:.2f} s was older than step {last}, from "
+                                   f"step 0 on (stamp_rebase_timeout); a new run")
             else:
-                # a repeated stamp, or time going back within a run: not a new state, never a command
-                # (in lockstep a second command for one state would step the simulator twice)
-                self.reject("stale_stamp", f"stamp of step {k} after step {self.last_k}")
-                return
-        self.stale_since = None
-        self.simulator_left = False
-        self.last_k = k
-        self.last_state_wall = time.monotonic()
-        self.awaiting_new_run = False
-        if self.timed_out:
+                self.get_logger().error(f"{topics.JOINT_STATES}: every state for {lasted:.2f} s was older than "
+                                        f"step {last} (a stray future stamp?); following the states' "
+                                        f"time line from step {k}, the controller's state kept")
+        if self.watchdog.feed(now):
             self.resume_after_outage()
         t = k * self.dt  # s, exactly the simulator's t_k
         ref, bnd, out = self.runner.compute(t, q, dq)
@@ -347,19 +298,6 @@ class ControllerNode(Node):
         self.command_matched = False  # a new simulator: hold the first command until it is matched
         self.flush_timer.reset()
 
-    def stale_for_too_long(self, k: int) -> bool:
-        """True once an unbroken stream of stale stamps has lasted stamp_rebase_timeout s (0: never).
-
-        Unbroken: no gap between two stale states longer than half the timeout, so
-        two stray messages far apart never add up to a re-base.
-        """
-        now = time.monotonic()
-        timeout = self.options["stamp_rebase_timeout"]
-        if self.stale_since is None or now - self.stale_last > 0.5 * timeout:
-            self.stale_since, self.stale_first_k = now, k
-        self.stale_last = now
-        return timeout > 0 and now - self.stale_since >= timeout
-
     def watch_simulator(self) -> None:
         """Wall timer: note when no simulator is there (no state publisher, or no command subscriber).
 
@@ -368,14 +306,12 @@ class ControllerNode(Node):
         """
         if self.state_sub.get_publisher_count() == 0 or (
                 self.command_pub is not None and self.command_pub.get_subscription_count() == 0):
-            self.simulator_left = True
+            self.timeline.simulator_left = True
 
     def answer_again(self, k: int) -> None:
         """The simulator re-sent the state we answered last: send the same command again (no new step)."""
         self.repeated_states += 1
-        self.last_state_wall = time.monotonic()
-        self.awaiting_new_run = False
-        if self.timed_out:
+        if self.watchdog.feed(time.monotonic()):
             self.resume_after_outage()
         if self.log_throttle.due("repeated_state", 1.0):
             self.get_logger().warning(f"{topics.JOINT_STATES}: state of step {k} came again (the simulator did not "
@@ -451,7 +387,7 @@ class ControllerNode(Node):
         return {
             "controller": self.runner.controller.name,
             "computed": str(self.computed),
-            "last_step": str(self.last_k if self.last_k is not None else -1),
+            "last_step": str(self.timeline.last_k if self.timeline.last_k is not None else -1),
             "steps_per_second": f"{self.computed / wall:.1f}" if wall > 0 else "0",
             "dropped_states": str(self.dropped_states),
             "repeated_states": str(self.repeated_states),
@@ -476,16 +412,17 @@ class ControllerNode(Node):
         inp = status("input", DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
                      f"{bad} states dropped" if bad else "ok",
                      {**faults, "repeated_states": self.repeated_states})  # re-sent and answered again: no fault
-        if self.timed_out:
-            silent = time.monotonic() - (self.last_state_wall or 0.0)
+        wdog = self.watchdog
+        if wdog.timed_out:
+            silent = wdog.silent_for(time.monotonic())
             wd = status("watchdog", DiagnosticStatus.ERROR,
                         f"no valid {topics.JOINT_STATES} for {silent:.2f} s; publishing "
                         f"{self.options['state_timeout_action']} torque", {})
         else:
-            wd = status("watchdog", DiagnosticStatus.OK, "ok" if self.state_timeout > 0 else "disabled", {})
+            wd = status("watchdog", DiagnosticStatus.OK, "ok" if wdog.timeout > 0 else "disabled", {})
         wd.values = [KeyValue(key=k, value=str(v)) for k, v in {
-            "state_timeout": self.state_timeout, "action": self.options["state_timeout_action"],
-            "timed_out": str(self.timed_out).lower(), "timeouts": self.timeouts,
+            "state_timeout": wdog.timeout, "action": self.options["state_timeout_action"],
+            "timed_out": str(wdog.timed_out).lower(), "timeouts": wdog.timeouts,
             "fallback_commands": self.fallback_commands, "network_resets": self.network_resets,
             "weights_norm": repr(self.weights_norm())}.items()]
         if self.outside_start:
@@ -505,7 +442,7 @@ class ControllerNode(Node):
         if self.dropped_states or self.non_finite_outputs:
             level = DiagnosticStatus.WARN
             message = f"{self.dropped_states} states dropped, {self.non_finite_outputs} non-finite torques withheld"
-        if self.timed_out or self.outside_start:
+        if self.watchdog.timed_out or self.outside_start:
             level = DiagnosticStatus.ERROR
             message = self.outside_start or f"no valid {topics.JOINT_STATES}: state watchdog active"
         status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: control", message=message, hardware_id=NODE_NAME,
@@ -528,9 +465,6 @@ class ControllerNode(Node):
                 self.publish_diagnostics()
                 return
 
-    def watchdog_period(self) -> float:
-        return self.state_timeout / 2.0 if self.state_timeout > 0.0 else 0.5
-
     def fallback_torque(self) -> List[float]:
         if self.options["state_timeout_action"] == "hold" and len(self.command_msg.data) == self.n:
             return [float(v) for v in self.command_msg.data]
@@ -538,25 +472,23 @@ class ControllerNode(Node):
         return [min(max(0.0, lo), hi) for lo, hi in zip(drive.tau_min, drive.tau_max)]
 
     def check_state_timeout(self) -> None:
-        """Wall timer: no valid state for state_timeout s after the first one -> the fallback torque."""
-        if self.state_timeout <= 0.0 or self.last_state_wall is None or self.awaiting_new_run:
-            return
-        silent = time.monotonic() - self.last_state_wall
-        if silent < self.state_timeout:
-            return
-        if self.command_pub is None or self.command_pub.get_subscription_count() == 0:
+        """Wall timer: no valid state for state_timeout s after the first one -> the fallback torque (core.watchdog)."""
+        wdog = self.watchdog
+        present = self.command_pub is not None and self.command_pub.get_subscription_count() > 0
+        was_out = wdog.timed_out
+        action = wdog.check(time.monotonic(), present)
+        if action == WD.IDLE:
             # the simulator left (a run ended): stay quiet, so a new simulator's first state gets the first command
-            self.awaiting_new_run = True
-            if self.timed_out:
+            if was_out:
                 self.get_logger().info("the command subscriber left; state watchdog idle until the next state")
             return
-        if not self.timed_out:
-            self.timed_out = True
-            self.timeouts += 1
+        if action == WD.QUIET:
+            return
+        if action == WD.START:
             self.get_logger().warning(
-                f"no valid {topics.JOINT_STATES} for {silent:.2f} s (state_timeout = {self.state_timeout:g} s); "
-                f"publishing {self.options['state_timeout_action']} torque {self.fallback_torque()} on "
-                f"{topics.COMMANDS} every {self.watchdog_period():g} s")
+                f"no valid {topics.JOINT_STATES} for {wdog.silent_for(time.monotonic()):.2f} s (state_timeout = "
+                f"{wdog.timeout:g} s); publishing {self.options['state_timeout_action']} torque "
+                f"{self.fallback_torque()} on {topics.COMMANDS} every {wdog.period:g} s")
             self.publish_diagnostics()
         self.fallback_msg.data = self.fallback_torque()
         self.command_pub.publish(self.fallback_msg)
@@ -565,9 +497,8 @@ class ControllerNode(Node):
     def resume_after_outage(self) -> None:
         """States are back: forget the difference quotients' previous values (their period is gone); the network
         weights are kept as they were."""
-        self.timed_out = False
         self.runner.controller.forget_rates()
-        self.get_logger().info(f"{topics.JOINT_STATES} back at step {self.last_k}; control resumed")
+        self.get_logger().info(f"{topics.JOINT_STATES} back at step {self.timeline.last_k}; control resumed")
 
     def on_reset_network(self, request, response):
         reset = getattr(self.runner.controller, "reset_network", None)
@@ -590,14 +521,15 @@ class ControllerNode(Node):
         """Post-set: rebuild the controller from the accepted values, keeping its adaptive state."""
         changes, extras = self.guard.accepted(parameters)
         if "state_timeout" in extras:
-            self.state_timeout = extras["state_timeout"]
-            self.options["state_timeout"] = self.state_timeout
+            self.watchdog.timeout = extras["state_timeout"]
+            self.options["state_timeout"] = self.watchdog.timeout
             self.watchdog_timer.cancel()
-            self.watchdog_timer = self.create_timer(self.watchdog_period(), self.check_state_timeout,
+            self.watchdog_timer = self.create_timer(self.watchdog.period, self.check_state_timeout,
                                                     clock=Clock(clock_type=ClockType.STEADY_TIME))
         for name in ("state_timeout_action", "stamp_rebase_timeout"):  # read from options where used
             if name in extras:
                 self.options[name] = extras[name]
+        self.timeline.rebase_timeout = self.options["stamp_rebase_timeout"]
         if "output.diagnostic_topics" in extras:
             self.diagnostic_topics = extras["output.diagnostic_topics"]
             self.options["output.diagnostic_topics"] = self.diagnostic_topics
@@ -605,7 +537,7 @@ class ControllerNode(Node):
             return
         self.params = dict(self.guard.values)
         self.runner, carried = retuned_runner(self.runner, self.params)
-        self.get_logger().info(f"parameters applied after step {self.last_k}: "
+        self.get_logger().info(f"parameters applied after step {self.timeline.last_k}: "
                                + ", ".join(f"{k} = {v}" for k, v in changes.items())
                                + ("" if carried else "; the controller's adaptive state was reset"))
 

@@ -1,0 +1,76 @@
+"""Joint states matched by name: which message index holds each of our joints (no ROS).
+
+A ``sensor_msgs/JointState`` may list its joints in any order, carry joints
+we do not control, or be malformed.  :class:`JointMap` turns one message's
+``name``/``position``/``velocity`` into our ``q``/``dq`` or raises
+:class:`JointStateRejected` with a ``kind`` the controller counts
+(ros2_controllers' convention: joints indexed by name, finite-or-drop).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Dict, Sequence, Tuple
+
+# the kinds of rejected (or remapped) states the controller counts on /diagnostics
+INPUT_FAULTS = ("non_finite", "size_mismatch", "unknown_joint", "missing_joint", "duplicate_joint", "reordered",
+                "stale_stamp")
+
+
+class JointStateRejected(ValueError):
+    """A joint state the controller cannot use; the message says why, ``kind`` counts it."""
+
+    def __init__(self, kind: str, text: str) -> None:
+        super().__init__(text)
+        self.kind = kind
+
+
+class JointMap:
+    """Our joints, in our order; maps any message order onto it (the last 16 orders are cached)."""
+
+    CACHE = 16
+
+    def __init__(self, joints: Sequence[str]) -> None:
+        self.joints = list(joints)
+        self._known = set(self.joints)
+        self._orders: Dict[Tuple[str, ...], Tuple[int, ...]] = {}
+
+    def order(self, names: Sequence[str]) -> Tuple[int, ...]:
+        """Index into the message's arrays for each of our joints, by name."""
+        key = tuple(names)
+        order = self._orders.get(key)
+        if order is None:
+            where = {name: i for i, name in enumerate(key)}
+            missing = [j for j in self.joints if j not in where]
+            if missing:
+                raise JointStateRejected("missing_joint", f"names {list(key)} lack joint(s) {missing}")
+            if len(where) != len(key):
+                raise JointStateRejected("duplicate_joint", f"names {list(key)} repeat a joint")
+            order = tuple(where[j] for j in self.joints)
+            if len(self._orders) < self.CACHE:
+                self._orders[key] = order
+        return order
+
+    def measure(self, names: Sequence[str], position: Sequence[float], velocity: Sequence[float]):
+        """(q, dq, unknown, reordered) in our joint order, or JointStateRejected.
+
+        ``unknown``: names in the message that are not ours (ignored);
+        ``reordered``: our joints came in another order (remapped).
+        """
+        if len(position) != len(names) or len(velocity) != len(names):
+            raise JointStateRejected("size_mismatch", f"{len(names)} names but {len(position)} positions and "
+                                     f"{len(velocity)} velocities")
+        same = list(names) == self.joints
+        if same:
+            q, dq = list(position), list(velocity)
+        else:
+            order = self.order(names)
+            q = [position[i] for i in order]
+            dq = [velocity[i] for i in order]
+        if not (all(map(math.isfinite, q)) and all(map(math.isfinite, dq))):
+            raise JointStateRejected("non_finite", f"non-finite value in q = {q} or dq = {dq}")
+        if same:
+            return q, dq, [], False
+        unknown = [j for j in names if j not in self._known]
+        reordered = [j for j in names if j in self._known] != self.joints
+        return q, dq, unknown, reordered

@@ -1,0 +1,54 @@
+"""The controller's state watchdog: no valid joint state for ``state_timeout`` s -> a safe command (no ROS).
+
+Fed by every valid state (and every re-sent one), checked by a wall timer
+(:attr:`period`).  :meth:`check` says what the node does now:
+
+* ``QUIET``: nothing (off, no state yet, within the timeout, or waiting for a new run);
+* ``IDLE``: the command subscriber left (a run ended): stop acting until the next state;
+* ``START``: the timeout just passed: report the outage, publish the fallback;
+* ``CONTINUE``: still out: publish the fallback again.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+QUIET, IDLE, START, CONTINUE = "quiet", "idle", "start", "continue"
+
+
+class StateWatchdog:
+    def __init__(self, timeout: float) -> None:
+        self.timeout = timeout                 # s (wall), 0 = off
+        self.last_state: Optional[float] = None  # monotonic s of the last valid state
+        self.timed_out = False
+        self.timeouts = 0                      # outages acted on
+        self.awaiting_new_run = False          # the command subscriber left during an outage
+
+    @property
+    def period(self) -> float:
+        """How often the node's timer calls :meth:`check` (s)."""
+        return self.timeout / 2.0 if self.timeout > 0.0 else 0.5
+
+    def silent_for(self, now: float) -> float:
+        return now - (self.last_state or 0.0)
+
+    def feed(self, now: float) -> bool:
+        """A valid state arrived at ``now``; returns True if it ends an outage (the node then resumes)."""
+        self.last_state = now
+        self.awaiting_new_run = False
+        was_out, self.timed_out = self.timed_out, False
+        return was_out
+
+    def check(self, now: float, subscriber_present: bool) -> str:
+        if self.timeout <= 0.0 or self.last_state is None or self.awaiting_new_run:
+            return QUIET
+        if now - self.last_state < self.timeout:
+            return QUIET
+        if not subscriber_present:
+            self.awaiting_new_run = True
+            return IDLE
+        if not self.timed_out:
+            self.timed_out = True
+            self.timeouts += 1
+            return START
+        return CONTINUE

@@ -1,0 +1,124 @@
+"""The controller node's policies as plain objects: joint mapping, the stamp time line, the state watchdog."""
+
+import math
+
+import pytest
+
+from blfanbg_ros.core import timeline as TL
+from blfanbg_ros.core import watchdog as WD
+from blfanbg_ros.core.joint_map import JointMap, JointStateRejected
+from blfanbg_ros.core.timeline import StampTimeline
+from blfanbg_ros.core.watchdog import StateWatchdog
+
+J = ["shoulder", "elbow"]
+
+
+# ---------------------------------------------------------------- joint map
+
+def test_same_order_passes_through():
+    assert JointMap(J).measure(J, [0.1, 0.2], [1.0, 2.0]) == ([0.1, 0.2], [1.0, 2.0], [], False)
+
+
+def test_any_order_and_extra_joints_are_matched_by_name():
+    q, dq, unknown, reordered = JointMap(J).measure(["gripper", "elbow", "shoulder"], [9.0, 0.2, 0.1],
+                                                    [9.0, 2.0, 1.0])
+    assert (q, dq, unknown, reordered) == ([0.1, 0.2], [1.0, 2.0], ["gripper"], True)
+    # an extra joint alone, our joints in our order: ignored, not reordered
+    assert JointMap(J).measure(["shoulder", "x", "elbow"], [0.1, 5.0, 0.2], [1.0, 5.0, 2.0])[2:] == (["x"], False)
+
+
+@pytest.mark.parametrize("names,pos,vel,kind", [
+    (["shoulder"], [0.1], [1.0], "missing_joint"),
+    (["shoulder", "elbow", "elbow"], [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], "duplicate_joint"),
+    (J, [0.1], [1.0, 2.0], "size_mismatch"),
+    (J, [0.1, math.nan], [1.0, 2.0], "non_finite"),
+    (["elbow", "shoulder"], [0.1, 0.2], [math.inf, 2.0], "non_finite"),
+])
+def test_bad_states_are_rejected_with_their_kind(names, pos, vel, kind):
+    with pytest.raises(JointStateRejected) as e:
+        JointMap(J).measure(names, pos, vel)
+    assert e.value.kind == kind and isinstance(e.value, ValueError)
+
+
+def test_orders_are_cached_but_bounded():
+    m = JointMap(J)
+    for i in range(40):
+        m.measure(["elbow", "shoulder"] + [f"x{i}"], [0.2, 0.1, 0.0], [2.0, 1.0, 0.0])
+    assert len(m._orders) == JointMap.CACHE
+
+
+# ---------------------------------------------------------------- time line
+
+def test_steps_advance_and_repeats_are_answered_again():
+    tl = StampTimeline(rebase_timeout=1.0)
+    assert [tl.decide(k, 0.0, False) for k in (0, 1, 2)] == [TL.STEP] * 3
+    assert tl.decide(2, 0.1, True) == TL.REPEAT
+    assert tl.decide(2, 0.1, False) == TL.STALE and tl.decide(1, 0.1, False) == TL.STALE
+    assert tl.last_k == 2
+    assert tl.decide(5, 0.2, False) == TL.STEP  # a gap is a step (the sim is ahead)
+
+
+def test_step_zero_is_a_new_run_only_after_the_simulator_left():
+    tl = StampTimeline(rebase_timeout=1.0)
+    for k in range(5):
+        tl.decide(k, 0.0, False)
+    assert tl.decide(0, 0.0, False) == TL.STALE  # a stray stamp 0 from a simulator that is still there
+    tl.simulator_left = True
+    assert tl.decide(0, 0.1, False) == TL.NEW_RUN and tl.last_k == 0 and not tl.simulator_left
+
+
+def test_an_unbroken_stream_of_old_stamps_is_followed_after_the_timeout():
+    tl = StampTimeline(rebase_timeout=1.0)
+    tl.decide(0, 0.0, False)
+    tl.decide(10 ** 9, 0.0, False)  # one far-future stamp
+    decisions = [tl.decide(k, 0.1 * k, False) for k in range(1, 13)]  # the real stream, 0.1 s apart
+    assert decisions[:10] == [TL.STALE] * 10  # from t = 0.1 s to 1.0 s: less than the timeout
+    assert decisions[10] == TL.REBASE  # t = 1.1 s: 1 s of old stamps
+    assert decisions[11] == TL.STEP and tl.last_k == 12
+
+
+def test_a_restart_seen_as_old_stamps_from_step_zero_is_a_new_run():
+    tl = StampTimeline(rebase_timeout=1.0)
+    for k in range(100):
+        tl.decide(k, 0.0, False)
+    out = [tl.decide(k, 0.2 * k, False) for k in range(7)]  # a new simulator from 0, never seen to leave
+    assert out[:5] == [TL.STALE] * 5 and out[5] == TL.REBASE_NEW_RUN
+
+
+def test_two_stray_stamps_far_apart_never_add_up_to_a_rebase():
+    tl = StampTimeline(rebase_timeout=1.0)
+    for k in range(100):
+        tl.decide(k, 0.0, False)
+    assert tl.decide(3, 0.0, False) == TL.STALE
+    assert tl.decide(4, 2.0, False) == TL.STALE  # 2 s later: the first one does not count any more
+    assert tl.stale_lasted(2.0) == 0.0
+    assert StampTimeline(0.0).decide(0, 0.0, False) == TL.STEP
+
+
+# ---------------------------------------------------------------- watchdog
+
+def test_watchdog_acts_after_the_timeout_and_resumes():
+    wd = StateWatchdog(timeout=0.5)
+    assert wd.period == 0.25
+    assert wd.check(10.0, True) == WD.QUIET  # no state yet
+    assert not wd.feed(10.0)
+    assert wd.check(10.4, True) == WD.QUIET
+    assert wd.check(10.5, True) == WD.START and wd.timeouts == 1
+    assert wd.check(10.75, True) == WD.CONTINUE and wd.timeouts == 1
+    assert wd.feed(11.0) is True and not wd.timed_out  # the outage ends: the node resumes
+    assert wd.check(11.6, True) == WD.START and wd.timeouts == 2
+
+
+def test_watchdog_goes_idle_when_the_subscriber_left():
+    wd = StateWatchdog(timeout=0.5)
+    wd.feed(0.0)
+    assert wd.check(1.0, False) == WD.IDLE
+    assert wd.check(5.0, True) == WD.QUIET  # waits for the next state, then watches again
+    wd.feed(6.0)
+    assert wd.check(6.6, True) == WD.START
+
+
+def test_watchdog_off():
+    wd = StateWatchdog(timeout=0.0)
+    wd.feed(0.0)
+    assert wd.check(100.0, True) == WD.QUIET and wd.period == 0.5
