@@ -137,12 +137,12 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "slow: takes more than a few seconds")
 
 
-ROS_MODULES = ("test_ros_", "test_record", "test_colcon", "test_bench")  # start ROS 2 processes over DDS
+ROS_FOLDERS = ("ros", "bench")  # test/ros/ and test/bench/ start ROS 2 processes over DDS
 
 
 def pytest_collection_modifyitems(config, items):
     """Mark the tests that start node processes ``ros`` and ``slow`` (``make test-fast`` leaves them out)."""
     for item in items:
-        if item.module.__name__.split(".")[-1].startswith(ROS_MODULES):
+        if os.path.relpath(str(item.fspath), os.path.dirname(__file__)).split(os.sep)[0] in ROS_FOLDERS:
             item.add_marker(pytest.mark.ros)
             item.add_marker(pytest.mark.slow)

@@ -10,7 +10,7 @@ from blfanbg_ros.core.controllers import CONTROLLERS
 from blfanbg_ros.core.metrics import run_metrics
 from blfanbg_ros.core.simulation import load_scenario, planar_chain_scenario, simulate
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PAPER = ["step", "periodic", "step_table5", "periodic_table5"]
 UNSAT = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
 

@@ -20,8 +20,8 @@ from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-PUB = os.path.join(HERE, "bagtool_pub.py")
-LISTEN = os.path.join(HERE, "bagtool_listen.py")
+PUB = os.path.join(os.path.dirname(HERE), "bagtool_pub.py")  # helpers stay in test/
+LISTEN = os.path.join(os.path.dirname(HERE), "bagtool_listen.py")
 
 FIVE = [T.JOINT_STATES, T.COMMANDS, T.REFERENCE, T.BOUNDS_LOWER, T.TORQUE]
 

@@ -199,7 +199,7 @@ def test_nodes_do_not_use_rclpys_throttle_on_per_step_paths():
     """rclpy inspects the caller's frame before it throttles: ~0.7 ms a suppressed call here, which made
     lockstep ~15 % slower while the barrier was breached (a warning per step).  The nodes use LogThrottle."""
     import pathlib
-    pkg = pathlib.Path(__file__).resolve().parent.parent / "blfanbg_ros" / "ros"
+    pkg = pathlib.Path(__file__).resolve().parent.parent.parent / "blfanbg_ros" / "ros"
     for name in ("controller_node.py", "sim_node.py", "recorder_node.py", "replay_node.py"):
         code = (pkg / name).read_text(encoding="utf-8")
         assert "throttle_duration_sec" not in code, name

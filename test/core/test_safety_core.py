@@ -14,7 +14,7 @@ from blfanbg_ros.core.references import BoundsSample, RefSample
 from blfanbg_ros.core.schema import load_params_file, validate_params
 from blfanbg_ros.core.simulation import load_scenario, simulate
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PARAMS = validate_params("controller", {})
 anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                      st.floats(min_value=-1e3, max_value=1e3))

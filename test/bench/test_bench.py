@@ -10,7 +10,7 @@ import pytest
 
 from blfanbg_ros.bench import bench
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ROW_KEYS = {"section", "name", "value", "unit", "ceiling", "ceiling_name", "ratio", "ratio_meaning", "path",
             "executor", "note", "extra"}
 

@@ -10,7 +10,7 @@ from blfanbg_ros.core import schema
 from blfanbg_ros.core.schema import ConfigFileError, ParameterError, load_params_file, validate_params
 from blfanbg_ros.core.simulation import load_scenario
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIGS = sorted(glob.glob(os.path.join(ROOT, "config", "*.yaml")))
 
 

@@ -12,7 +12,7 @@ import sys
 import pytest
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-PKG = os.path.join(os.path.dirname(HERE), "blfanbg_ros")
+PKG = os.path.join(os.path.dirname(os.path.dirname(HERE)), "blfanbg_ros")
 
 
 def modules_under(layer):
