@@ -72,6 +72,7 @@ from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, stamp_of_step
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.pacing import CommandTimeout, RealtimePacer
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import PlantRunner
 
@@ -109,10 +110,8 @@ class SimNode(Node):
         self.clock_every = max(1, int(round(clock_period / self.dt))) if clock_period > 0.0 else 1
         progress = self.options["timing.progress_period"]
         self.progress_every = max(1, int(round(progress / self.dt))) if progress > 0.0 else 0
-        self.command_timeout = self.options["timing.command_timeout"]  # s (wall), 0 = off
+        self.commands = CommandTimeout(self.options["timing.command_timeout"])  # realtime: zero torque after it
         self.zero_torque = [0.0] * len(self.params["joints"])
-        self.command_timed_out = False  # realtime: applying zero torque for want of commands
-        self.command_timeouts = 0
         self.watchdog_commands = 0      # lockstep: controller watchdog fallbacks ignored
         self.resend_period = self.options["timing.resend_period"]  # s (wall), 0 = off
         self.pending_label = "step:0"   # lockstep: the label of the answer to the pending state
@@ -147,7 +146,7 @@ class SimNode(Node):
         self.max_lag = 0.0                              # realtime: s, wall time ahead of sim time
         self.wall_start = 0.0
         self.cpu_start = 0.0
-        self.last_command_wall = time.monotonic()
+        self.commands.last = time.monotonic()
         self.last_timeout_warning = 0.0
         self.warned_publishers = False
         self.listeners_ready_since: Optional[float] = None
@@ -157,7 +156,7 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self.start_timer = self.create_timer(0.02, self.try_start, clock=self.wall)
-        self.watchdog = self.create_timer(min(self.command_timeout, 0.5) if self.command_timeout > 0 else 0.5,
+        self.watchdog = self.create_timer(min(self.commands.timeout, 0.5) if self.commands.timeout > 0 else 0.5,
                                           self.check_command_timeout,
                                           clock=self.wall)
         self.diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics, clock=self.wall)
@@ -197,7 +196,7 @@ class SimNode(Node):
         self.get_logger().info("controller matched; starting at t = 0")
         self.wall_start = time.monotonic()
         self.cpu_start = time.process_time()
-        self.last_command_wall = self.wall_start
+        self.commands.last = self.wall_start
         if self.lockstep:
             self.publish_state()
         else:
@@ -236,12 +235,11 @@ class SimNode(Node):
             self.get_logger().warning(f"{topics.COMMANDS}: unlabelled commands after state 0 was re-sent: if the "
                                       "controller answered both copies, the plant took one step too many (label "
                                       "commands 'step:<k>' in layout.dim[0].label, or set timing.resend_period 0)")
-        self.last_command_wall = time.monotonic()
+        back = self.commands.command(time.monotonic())
         if not self.lockstep:
             self.held = tau
             self.fresh = True
-            if self.command_timed_out:
-                self.command_timed_out = False
+            if back:
                 self.get_logger().info(f"{topics.COMMANDS}: commands are back at t = {self.runner.t:.6g} s")
             return
         if not self.started or self.finished:
@@ -310,17 +308,14 @@ class SimNode(Node):
         """Run the steps that bring sim time up to (scaled) wall time, holding the last torque."""
         if self.finished:
             return
-        elapsed = (time.monotonic() - self.wall_start) * self.options["timing.real_time_factor"]  # sim s due
-        target = int(elapsed / self.dt)
-        if self.total_steps is not None:
-            target = min(target, self.total_steps)
-        todo = min(target - self.runner.k, self.options["timing.max_batch"])
-        if (self.command_timeout > 0.0 and not self.command_timed_out
-                and time.monotonic() - self.last_command_wall >= self.command_timeout):
-            self.command_timed_out = True
-            self.command_timeouts += 1
+        pacer = RealtimePacer(self.dt, self.options["timing.real_time_factor"], self.options["timing.max_batch"],
+                              self.total_steps)
+        wall = time.monotonic() - self.wall_start
+        elapsed = pacer.due(wall)  # sim s due
+        todo = pacer.steps_due(wall, self.runner.k)
+        if self.commands.expires(time.monotonic()):
             self.held = self.zero_torque
-            self.get_logger().warning(f"no command on {topics.COMMANDS} for {self.command_timeout:g} s "
+            self.get_logger().warning(f"no command on {topics.COMMANDS} for {self.commands.timeout:g} s "
                                       f"(timing.command_timeout); applying zero torque from t = {self.runner.t:.6g} s")
         for _ in range(todo):
             if self.fresh:
@@ -343,9 +338,9 @@ class SimNode(Node):
             self.get_logger().warning(f"{publishers} publishers on {topics.COMMANDS}: lockstep advances one step per "
                                       "command, so every extra command source makes the run wrong")
         now = time.monotonic()
-        silent = now - self.last_command_wall
-        if (self.command_timeout > 0.0 and silent >= self.command_timeout
-                and now - self.last_timeout_warning >= self.command_timeout):
+        silent = self.commands.silent_for(now)
+        timeout = self.commands.timeout
+        if timeout > 0.0 and silent >= timeout and now - self.last_timeout_warning >= timeout:
             self.last_timeout_warning = now
             what = (f"waiting for the command for t = {self.runner.t:.6g} s" if self.lockstep
                     else "applying zero torque")
@@ -365,9 +360,9 @@ class SimNode(Node):
             "rejected_commands": str(self.rejected_commands),
             "dropped_non_finite_commands": str(self.dropped_commands),
             "max_lag_s": f"{self.max_lag:.4f}",
-            "command_timeout": str(self.command_timeout),
-            "command_timed_out": str(self.command_timed_out).lower(),
-            "command_timeouts": str(self.command_timeouts),
+            "command_timeout": str(self.commands.timeout),
+            "command_timed_out": str(self.commands.timed_out).lower(),
+            "command_timeouts": str(self.commands.timeouts),
             "watchdog_commands_ignored": str(self.watchdog_commands),
             "resent_states": str(self.resent_states),
             "stale_commands_ignored": str(self.stale_commands),
@@ -382,7 +377,7 @@ class SimNode(Node):
             level = DiagnosticStatus.WARN
             message = (f"{self.missed_steps} steps without a fresh command, {self.rejected_commands} rejected and "
                        f"{self.dropped_commands} dropped commands")
-        if self.command_timed_out:
+        if self.commands.timed_out:
             level, message = DiagnosticStatus.ERROR, "command watchdog: no command, applying zero torque"
         status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: timing", message=message, hardware_id=NODE_NAME,
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
@@ -418,10 +413,10 @@ class SimNode(Node):
         changes, extras = self.guard.accepted(parameters)
         self.params = dict(self.guard.values)
         if "timing.command_timeout" in extras:
-            self.command_timeout = extras["timing.command_timeout"]
-            self.options["timing.command_timeout"] = self.command_timeout
+            self.commands.timeout = extras["timing.command_timeout"]
+            self.options["timing.command_timeout"] = self.commands.timeout
             self.watchdog.cancel()
-            self.watchdog = self.create_timer(min(self.command_timeout, 0.5) if self.command_timeout > 0 else 0.5,
+            self.watchdog = self.create_timer(min(self.commands.timeout, 0.5) if self.commands.timeout > 0 else 0.5,
                                               self.check_command_timeout, clock=self.wall)
         if changes:
             self.runner.plant = plant_from_params(self.params)

@@ -122,3 +122,27 @@ def test_watchdog_off():
     wd = StateWatchdog(timeout=0.0)
     wd.feed(0.0)
     assert wd.check(100.0, True) == WD.QUIET and wd.period == 0.5
+
+
+# ---------------------------------------------------------------- the simulator's pacing
+
+from blfanbg_ros.core.pacing import CommandTimeout, RealtimePacer  # noqa: E402
+
+
+def test_pacer_follows_scaled_wall_time_in_bounded_batches():
+    pacer = RealtimePacer(dt=1e-3, real_time_factor=2.0, max_batch=50, total_steps=300)
+    assert pacer.steps_due(0.0105, 0) == 21          # 21 ms of sim time is due after 10.5 ms at 2x
+    assert pacer.steps_due(1.0, 0) == 50             # never more than a batch per tick
+    assert pacer.steps_due(1.0, 290) == 10           # never past the run's length
+    assert pacer.steps_due(0.001, 10) == 0           # ahead of wall time: nothing (not negative)
+    assert RealtimePacer(1e-3, 1.0, 10 ** 6, None).steps_due(5.0, 0) == 5000
+
+
+def test_command_timeout_fires_once_and_clears_on_a_command():
+    ct = CommandTimeout(timeout=0.3)
+    ct.command(1.0)
+    assert not ct.expires(1.2)
+    assert ct.expires(1.3) and ct.timeouts == 1
+    assert not ct.expires(2.0)  # once per outage
+    assert ct.command(2.1) is True and not ct.timed_out
+    assert not CommandTimeout(0.0).expires(1e9)
