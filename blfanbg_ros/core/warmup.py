@@ -14,11 +14,22 @@ import time
 from blfanbg_ros.core.schema import validate_params
 
 
-def warm_up() -> float:
-    """Run each compiled entry point once on the default 2-DOF scenario; return the seconds it took."""
-    from blfanbg_ros.core.simulation import ClosedLoop, scenario_from_params
+def warm_up(parts: str = "all") -> float:
+    """Run compiled entry points once on the default 2-DOF scenario; return the seconds it took.
+
+    ``parts``: ``controller`` (what the controller node calls), ``plant`` (the
+    sim node), or ``all`` (also the offline loop and the Python-facing step).
+    """
+    from blfanbg_ros.core.simulation import ClosedLoop, ControllerRunner, PlantRunner, scenario_from_params
     t0 = time.perf_counter()
-    sc = scenario_from_params("warmup", validate_params("sim", {}), validate_params("controller", {}))
+    sim, ctl = validate_params("sim", {}), validate_params("controller", {})
+    if parts == "plant":
+        PlantRunner(sim).advance([0.0, 0.0])                       # plant.plant_period
+        return time.perf_counter() - t0
+    if parts == "controller":
+        ControllerRunner(ctl).compute(0.0, [0.0, 0.0], [0.0, 0.0])  # controllers.controller_compute
+        return time.perf_counter() - t0
+    sc = scenario_from_params("warmup", sim, ctl)
     loop = ClosedLoop(sc)
     loop.step()      # controllers.controller_compute and plant.plant_period, as the nodes call them
     loop.run(1)      # simulation.closed_loop, as simulate runs it

@@ -121,7 +121,7 @@ class ControllerNode(Node):
         self.done = False  # the controller runs until it is stopped
         self.executor_kind = self.options["executor"]
         self.runner = ControllerRunner(self.params)
-        warm_up()  # compile (or load) the kernel now, before the start handshake: no step pays for it
+        warm_up("controller")  # compile (or load) the kernel now, before the start handshake: no step pays for it
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
         self.dt = self.params["dt"]  # s

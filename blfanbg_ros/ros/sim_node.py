@@ -95,7 +95,7 @@ class SimNode(Node):
         self.done = False
         self.executor_kind = self.options["executor"]
         self.runner = PlantRunner(self.params)
-        warm_up()  # compile (or load) the kernel now, before the start handshake: no step pays for it
+        warm_up("plant")  # compile (or load) the kernel now, before the start handshake: no step pays for it
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
         self.dt = self.params["dt"]  # s
