@@ -3,13 +3,15 @@
 The machine is small and shared, so no figure stands alone: every row carries
 a ceiling and the ratio to it.
 
-* Offline (no ROS): microseconds per step of the controller, the plant RK4
-  step, the plant period and the whole closed loop, readable path and fast path
-  (fastpath_control.py) side by side.  The ceiling is the paper's sampling
-  period, 100 us; ratio = period / time, > 1 keeps up with real time.  Each row
-  also gives the time as a multiple of ``interface floor``: a step() that only
-  unpacks its inputs and builds the ControlOutput and Diagnostics, measured in
-  the same run, the least any controller behind this interface can cost here.
+* Offline (no ROS): microseconds per step of each controller as the node
+  calls it, the plant period, and the compiled closed loop for the paper arm
+  (n = 2), a planar chain (n = 6), UR5 (n = 6) and Panda (n = 7).  The ceiling
+  is the paper's sampling period, 100 us; ratio = period / time, > 1 keeps up
+  with real time.  For the URDF arms, our compiled M + RNEA + forward dynamics
+  sit beside Pinocchio's crba + rnea + aba for the same arm and states (both
+  called from Python; ratio = ours / Pinocchio).
+* Compile: the kernel's cold compile (empty cache) and cached load in a fresh
+  process, beside a bare ``import numba``.
 * ROS lockstep: steps/s of blfanbg_sim + blfanbg_controller beside a raw rclpy
   ping-pong with the same message types (JointState one way,
   Float64MultiArray back), the same QoS (ros_runtime.LATEST_RELIABLE) and the
@@ -253,6 +255,12 @@ def compile_rows(quick: bool) -> List[Row]:
     """Cold compile (empty cache) and cached load of the kernel in a fresh process: what a node pays at start."""
     code = ("import time; t0 = time.perf_counter(); from blfanbg_ros.core.warmup import warm_up; warm_up(); "
             "print(time.perf_counter() - t0)")
+    bare = subprocess.run([sys.executable, "-c", "import time; t0 = time.perf_counter(); import numba, numpy; "
+                           "print(time.perf_counter() - t0)"], capture_output=True, text=True, timeout=120)
+    try:
+        floor = float(bare.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        floor = None
     out = []
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
@@ -266,7 +274,9 @@ def compile_rows(quick: bool) -> List[Row]:
                 out.append(Row("compile", f"kernel {what}", None, "s", None, "", None, "", "kernel", "",
                                f"not available: {p.stderr.strip()[-200:]}", {}))
                 continue
-            out.append(Row("compile", f"kernel {what}", _sig(seconds), "s", None, "", None, "", "kernel", "",
+            out.append(Row("compile", f"kernel {what}", _sig(seconds), "s", _sig(floor) if floor else None,
+                           "import numba, numpy alone", _sig(seconds / floor) if floor else None,
+                           "time / bare import", "kernel", "",
                            "import + warm_up() in a fresh process" + ("" if what == "cached load" or quick
                                                                       else " with an empty NUMBA_CACHE_DIR"), {}))
     return out
@@ -824,9 +834,9 @@ def paper_rows(quick: bool, progress, loop_us: Optional[float]) -> List[Row]:
     ceiling = len(specs) * steps * loop_us * 1e-6 / jobs if loop_us else None
     return [Row("paper", f"blfanbg paper --duration {duration:g}", round(wall, 2), "s wall",
                 round(ceiling, 2) if ceiling else None,
-                "closed loops alone: runs x steps x shipped closed-loop time / jobs",
+                "closed loops alone: runs x steps x compiled closed-loop time / jobs",
                 round(ceiling / wall, 3) if ceiling else None, "ceiling / wall (1 = nothing but the closed loops)",
-                "shipped", "", ("--quick: 0.3 s per run instead of the paper's 10 s; " if quick else "")
+                "kernel", "", ("--quick: 0.3 s per run instead of the paper's 10 s; " if quick else "")
                 + f"{len(specs)} runs, {jobs} jobs, includes process start, metrics and figures",
                 {"runs": len(specs), "steps_per_run": steps, "jobs": jobs})]
 
@@ -843,16 +853,12 @@ def run_bench(quick: bool, sections: Sequence[str], executors: Sequence[str], pr
     if "recorder" in sections:
         rows += recorder_rows(quick, progress)
     if "paper" in sections:
-        loop = next((r.value for r in rows if r.section == "loop" and r.name == "closed loop blf_anbg step"
-                     and r.path == "shipped"), None)
+        loop = next((r.value for r in rows if r.section == "loop" and r.name == "closed loop blf_anbg paper n=2"
+                     and r.value), None)
         if loop is None:
-            from blfanbg_ros.core.simulation import ClosedLoop
-            sc = scenario_2dof("step")
-            step = ClosedLoop(sc).step
-            t1 = time.perf_counter()
-            for _ in range(1000):
-                step()
-            loop = (time.perf_counter() - t1) * 1e3
+            fn = _loop_calls(scenario_2dof("step"), "blf_anbg")
+            fn(10)
+            loop = _best_us(fn, 20000, 3)[0]
         rows += paper_rows(quick, progress, loop)
     progress.done()
     import platform

@@ -1,9 +1,10 @@
 """``blfanbg bench [--quick] [--json FILE]``: measure the hot paths against their ceilings.
 
-Offline controller, plant and closed-loop times (readable and fast path)
-against the paper's 100 us sampling period; ROS lockstep against a raw rclpy
+Offline controller, plant and closed-loop times of the compiled kernel (paper
+arm, planar chain, UR5, Panda) against the paper's 100 us sampling period and
+Pinocchio; the kernel's compile and cache-load time; ROS lockstep against a raw rclpy
 ping-pong; the bag writer against a raw mcap writer; ``blfanbg paper`` against
-the time its closed loops alone take.  See blfanbg_ros/bench.py and
+the time its closed loops alone take.  See blfanbg_ros/bench/bench.py and
 docs/performance.md.  ``--quick`` finishes in well under a minute.
 """
 
