@@ -106,9 +106,11 @@ class ControllerWorkspace(NamedTuple):
     dyn: P.Workspace   # the nominal model's scratch
 
 
-def controller_workspace(n: int, neurons: int) -> ControllerWorkspace:
-    return ControllerWorkspace(*(np.empty(n) for _ in range(8)), np.empty(2 * n), np.empty(neurons),
-                               P.workspace(n))
+@njit
+def controller_workspace(n, neurons):
+    """A ControllerWorkspace for n joints and K neurons (from Python or from compiled code)."""
+    return ControllerWorkspace(np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                               np.empty(n), np.empty(n), np.empty(2 * n), np.empty(neurons), P.workspace(n))
 
 
 @njit(inline="always")
@@ -305,10 +307,11 @@ def control_step(p, st, t, q, dq, sample, diag, w):
 
 
 @njit
-def controller_compute(p, st, traj, t, q, dq, sample, diag, w):
-    """Sample the reference and bounds at t into ``sample``, then :func:`control_step`."""
+def controller_compute(p, st, traj, t, q, dq, sample, diag):
+    """Sample the reference and bounds at t into ``sample``, then :func:`control_step`, as the controller node
+    calls it (its workspace is made here: cheaper than unboxing one from Python on every call)."""
     R.sample_trajectory(traj, t, sample)
-    return control_step(p, st, t, q, dq, sample, diag, w)
+    return control_step(p, st, t, q, dq, sample, diag, controller_workspace(q.shape[0], p.centers.shape[0]))
 
 
 # ---------------------------------------------------------------- the Python face

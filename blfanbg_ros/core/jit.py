@@ -72,3 +72,23 @@ def njit(fn=None, **kwargs):
     if fn is None:
         return lambda f: numba.njit(**options)(f)
     return numba.njit(**options)(fn)
+
+
+def bind(dispatcher, *example_args):
+    """The compiled entry point of ``dispatcher`` for the types of ``example_args``, to call without dispatch.
+
+    numba's dispatcher types every argument on every call; for NamedTuples of
+    many arrays that costs more than the kernel (measured ~15 us of a 24 us
+    controller call).  A runner whose argument types never change (it owns its
+    arrays) calls the overload's entry point directly.  Without the compiler,
+    or if numba's internals differ, the dispatcher itself is returned.
+    """
+    if JIT_DISABLED:
+        return dispatcher
+    dispatcher(*example_args)  # compile or load the overload for these types
+    try:
+        signature = tuple(numba.typeof(a) for a in example_args)
+        overload = dispatcher.overloads[signature]
+        return overload.entry_point
+    except (AttributeError, KeyError, TypeError):
+        return dispatcher

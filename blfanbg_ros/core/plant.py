@@ -442,11 +442,15 @@ def rk4_step(plant, t, x, u, dt):
 
 
 @njit
-def plant_period(plant, t, x, tau_cmd, dt, ws):
-    """One sampling period with a caller's workspace: (x_next, tau_s, f_ext), freshly allocated."""
+def plant_period(plant, t, x, tau_cmd, dt):
+    """One sampling period, as the sim node calls it: (x_next, tau_s, f_ext), freshly allocated.
+
+    The workspace is made here, not passed in: allocating its arrays costs less
+    than unboxing them from Python on every call.
+    """
     n = x.shape[0] // 2
     x_next, tau_s, f_ext = np.empty(2 * n), np.empty(n), np.empty(n)
-    plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext)
+    plant_period_into(plant, t, x, tau_cmd, dt, workspace(n), x_next, tau_s, f_ext)
     return x_next, tau_s, f_ext
 
 

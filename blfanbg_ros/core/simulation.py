@@ -23,7 +23,7 @@ from blfanbg_ros.core import controllers as C
 from blfanbg_ros.core import plant as P
 from blfanbg_ros.core import references as R
 from blfanbg_ros.core.controllers import Controller, make_controller
-from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.jit import bind, njit
 from blfanbg_ros.core.plant import PlantModel, plant_from_params
 from blfanbg_ros.core.references import Trajectory, split_sample, trajectory_from_params
 from blfanbg_ros.core.schema import ParameterError, load_params_file
@@ -139,7 +139,7 @@ class PlantRunner:
         self.k = 0
         self.state = np.array(list(sim_params["initial.position"]) + list(sim_params["initial.velocity"]),
                               dtype=np.float64)
-        self.work = P.workspace(self.n)
+        self._bound = None  # (plant, entry point of plant_period for this plant's types)
 
     @property
     def x(self) -> List[float]:
@@ -163,8 +163,10 @@ class PlantRunner:
 
     def advance(self, tau_cmd: Sequence[float]):
         """Apply sat(tau_cmd) (eq. 9) over [t, t + dt] with RK4; return (tau_s, f_ext at t) as lists."""
-        self.state, tau_s, f_ext = P.plant_period(self.plant, self.t, self.state,
-                                                  np.asarray(tau_cmd, dtype=np.float64), self.dt, self.work)
+        tau = np.asarray(tau_cmd, dtype=np.float64)
+        if self._bound is None or self._bound[0] is not self.plant:  # a new plant (a parameter change) rebinds
+            self._bound = (self.plant, bind(P.plant_period, self.plant, self.t, self.state, tau, self.dt))
+        self.state, tau_s, f_ext = self._bound[1](self.plant, self.t, self.state, tau, self.dt)
         self.k += 1
         return tau_s.tolist(), f_ext.tolist()
 
@@ -178,6 +180,10 @@ class ControllerRunner:
         self.controller = controller or make_controller(controller_params, controller_name)
         self.trajectory = trajectory_from_params(controller_params)
         self.sample = np.zeros((R.SAMPLE_ROWS, self.controller.n))
+        ctl, zeros = self.controller, np.zeros(self.controller.n)
+        # the compiled step for this controller's argument types, called without numba's per-call dispatch
+        self._compute = bind(C.controller_compute, ctl.kernel, C.initial_state(ctl.kernel), self.trajectory, 0.0,
+                             zeros, zeros, np.zeros_like(self.sample), np.zeros_like(ctl._diag))
 
     def compute(self, t: float, q: Sequence[float], dq: Sequence[float]):
         """Return (ref, bounds, ControlOutput) for the state measured at t."""
@@ -185,8 +191,8 @@ class ControllerRunner:
         qa = np.asarray(q, dtype=np.float64)
         dqa = np.asarray(dq, dtype=np.float64)
         try:
-            fault, breached = C.controller_compute(ctl.kernel, ctl.state, self.trajectory, float(t), qa, dqa,
-                                                   self.sample, ctl._diag, ctl.work)
+            fault, breached = self._compute(ctl.kernel, ctl.state, self.trajectory, float(t), qa, dqa,
+                                            self.sample, ctl._diag)
             out = C.diagnostics_of(ctl._diag, fault, breached)
         except (ArithmeticError, ValueError):  # only without the compiler (NUMBA_DISABLE_JIT=1)
             out = ctl._numeric_error(qa, self.sample)
@@ -270,7 +276,7 @@ class ClosedLoop:
             part = record[:, done:done + todo]
             block = np.empty((len(SERIES), todo, n))
             closed_loop(self.plant.plant, ctl.kernel, ctl.state, self.ctrl.trajectory, self.plant.state,
-                        self.plant.k, self.plant.dt, block, self.plant.work, ctl.work)
+                        self.plant.k, self.plant.dt, block, P.workspace(self.plant.n), ctl.work)
             part[...] = block
             self.plant.k += todo
             done += todo
