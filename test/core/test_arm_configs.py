@@ -48,3 +48,23 @@ def test_every_controller_runs_on_the_urdf_arm(name, controller):
     r = simulate(load_scenario(cfg(name)), controller, duration=0.05)
     assert np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.tau_sat))
     assert np.all(r.tau_sat <= r.tau_max + 1e-12) and np.all(r.tau_sat >= r.tau_min - 1e-12)
+
+
+def test_the_shipped_paper_urdf_is_eq51_with_table1():
+    """urdf/paper_2dof.urdf is what rigid_body.two_link_urdf writes from Table 1, and as a chain it is eq. 51."""
+    from blfanbg_ros.core import arm as A
+    from blfanbg_ros.core.rigid_body import two_link_urdf
+    from blfanbg_ros.core.urdf import load_chain
+    path = os.path.join(ROOT, "urdf", "paper_2dof.urdf")
+    with open(path, encoding="utf-8") as f:
+        assert f.read() == two_link_urdf([0.5, 0.5], [1.0, 1.0])
+    chain, names = load_chain(path)
+    assert names == ["joint1", "joint2"]
+    closed, urdf_arm = A.two_link_arm([0.5, 0.5], [1.0, 1.0], 9.81), A.chain_arm(chain)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q, dq = rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2)
+        np.testing.assert_allclose(A.mass_matrix(urdf_arm, q), A.mass_matrix(closed, q), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(A.coriolis_matrix(urdf_arm, q, dq), A.coriolis_matrix(closed, q, dq),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(A.gravity(urdf_arm, q), A.gravity(closed, q), rtol=1e-12, atol=1e-12)

@@ -19,7 +19,7 @@ from conftest import ROOT
 from ros_probe import stop, wait_exit
 
 COLCON = os.path.join(os.path.dirname(sys.executable), "colcon")
-PACKAGE_FILES = ("blfanbg_ros", "config", "launch", "resource", "package.xml", "setup.py", "setup.cfg", "README.md")
+PACKAGE_FILES = ("blfanbg_ros", "config", "launch", "urdf", "resource", "package.xml", "setup.py", "setup.cfg", "README.md")
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +56,7 @@ def test_install_layout(workspace):
     prefix = install / "blfanbg_ros"
     for rel in ("lib/blfanbg_ros/sim_node", "lib/blfanbg_ros/controller_node", "share/blfanbg_ros/package.xml",
                 "share/blfanbg_ros/config/step.yaml", "share/blfanbg_ros/launch/bringup.launch.py",
+                "share/blfanbg_ros/urdf/paper_2dof.urdf",
                 "share/ament_index/resource_index/packages/blfanbg_ros",
                 f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages/blfanbg_ros/core/"
                 "params_schema.yaml"):
