@@ -89,12 +89,18 @@ def arm_terms_into(arm, q, dq, m, c, cdq, g, work):
 
 
 @njit
-def mass_matrix(arm, q):
-    """M(q) of eq. 1 (kg*m^2)."""
+def arm_terms(arm, q, dq):
+    """(M(q), C(q, dq) dq, G(q)) of eq. 1, freshly allocated (kg*m^2, N*m, N*m)."""
     n = q.shape[0]
     m, c, cdq, g, w = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n), np.empty((n, rb.NW))
-    arm_terms_into(arm, q, np.zeros(n), m, c, cdq, g, w)
-    return m
+    arm_terms_into(arm, q, dq, m, c, cdq, g, w)
+    return m, cdq, g
+
+
+@njit
+def mass_matrix(arm, q):
+    """M(q) of eq. 1 (kg*m^2)."""
+    return arm_terms(arm, q, np.zeros(q.shape[0]))[0]
 
 
 @njit
@@ -111,19 +117,13 @@ def coriolis_matrix(arm, q, dq):
 @njit
 def gravity(arm, q):
     """G(q) of eq. 1 (N*m)."""
-    n = q.shape[0]
-    m, c, cdq, g, w = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n), np.empty((n, rb.NW))
-    arm_terms_into(arm, q, np.zeros(n), m, c, cdq, g, w)
-    return g
+    return arm_terms(arm, q, np.zeros(q.shape[0]))[2]
 
 
 @njit
 def coriolis_torque(arm, q, dq):
     """C(q, dq) dq (N*m): the closed form's matrix times dq, or RNEA without gravity for a chain."""
-    n = q.shape[0]
-    m, c, cdq, g, w = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(n), np.empty((n, rb.NW))
-    arm_terms_into(arm, q, dq, m, c, cdq, g, w)
-    return cdq
+    return arm_terms(arm, q, dq)[1]
 
 
 @njit
