@@ -218,7 +218,9 @@ class ControllerNode(Node):
         now = time.monotonic()
         last = self.timeline.last_k
         lasted = self.timeline.stale_lasted(now)  # s of old stamps before this one (for the re-base message)
-        decision = self.timeline.decide(k, now, self.answered is not None and self.answered == (k, q, dq))
+        # compared only for a stamp that is not new: a re-sent state (the per-step path skips the list compare)
+        repeats = last is not None and k <= last and self.answered is not None and self.answered == (k, q, dq)
+        decision = self.timeline.decide(k, now, repeats)
         if decision == TL.REPEAT:
             self.answer_again(k)
             return
