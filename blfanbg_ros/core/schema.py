@@ -453,42 +453,109 @@ def check_uniform_arrays(path: str, doc: Any) -> None:
                                       "point, 20.0 not 20)")
 
 
-def read_params_file(path: str) -> Dict[str, Dict[str, Any]]:
-    """Read a ROS 2 params file; return the raw flat parameters per node block.
+_NODE_KEY = re.compile(r"^/?(?:[A-Za-z0-9_]+|\*\*?)(?:/(?:[A-Za-z0-9_]+|\*\*?))*$")
 
-    Understands the forms rcl does: ``node_name:``, ``/node_name:`` and the
-    ``/**:`` wildcard, each holding ``ros__parameters:``.  Wildcard values come
-    first and node-specific ones override them.
+
+def node_fqn(node: str, namespace: str = "/") -> str:
+    """The fully qualified name of a node (``sim`` or ``controller``) in ``namespace``: ``/blfanbg_sim``."""
+    return namespace.rstrip("/") + "/" + NODE_NAMES[node]
+
+
+def block_matches(key: Any, fqn: str) -> bool:
+    """Whether a params-file block ``key`` applies to the node ``fqn``, as rcl decides it.
+
+    rclpy (``_populate_node_parameters_from_rcl_params``) puts a ``/`` in front of a
+    key without one, turns each ``/*`` into ``(/\\w+)`` (so ``/**`` becomes
+    ``(/\\w+)*``) and applies the block if the regex matches the whole name.
+    """
+    name = str(key)
+    if not name.startswith("/"):
+        name = "/" + name
+    return re.fullmatch(name.replace("/*", r"(/\w+)"), fqn) is not None
+
+
+def names_node(key: Any, fqn: str) -> bool:
+    """Whether a block ``key`` is the node's own block: it applies to ``fqn`` and ends in the node's name
+    (``blfanbg_sim``, ``/blfanbg_sim``, ``/**/blfanbg_sim``), not in a wildcard (``/**``, ``/*``)."""
+    return str(key).rstrip("/").split("/")[-1] == fqn.split("/")[-1] and block_matches(key, fqn)
+
+
+def missing_node_block(paths: Sequence[str], fqn: str) -> Optional[ConfigFileError]:
+    """The error for params files none of which has a block of the node ``fqn``'s own (None if one has)."""
+    blocks = [key for path in paths if read_yaml_file(path) is not None for key, _ in params_file_blocks(path)]
+    if any(names_node(key, fqn) for key in blocks):
+        return None
+    return ConfigFileError(f"{', '.join(paths)}: no {fqn.split('/')[-1]} block, rule: a params file names each node "
+                           "it configures (a wildcard block such as /** holds only what the nodes share); without "
+                           "one the node would run on its defaults")
+
+
+def params_file_blocks(path: str) -> List[Tuple[str, Dict[str, Any]]]:
+    """The blocks of a ROS 2 params file in file order: [(key, flat parameters)], each checked for form.
+
+    An empty file, a node key rcl would refuse, a block without ``ros__parameters`` or with one
+    that is empty or not a mapping is a one-line :class:`ConfigFileError`.
     """
     doc = read_yaml_file(path)
+    rule = f"a ROS 2 params file has a block for each node ({', '.join(NODE_NAMES.values())})"
+    if doc is None:
+        raise ConfigFileError(f"{path}: empty file, rule: {rule}")
     check_uniform_arrays(path, doc)
     if not isinstance(doc, dict):
         raise ConfigFileError(f"{path}: not a ROS 2 params file (expected a mapping of node names)")
-    blocks: Dict[str, Dict[str, Any]] = {"sim": {}, "controller": {}}
-    order = sorted(doc.keys(), key=lambda k: 0 if str(k).strip("/") == "**" else 1)
-    for key in order:
-        body = doc[key]
-        node_name = str(key).strip("/")
+    out = []
+    for key, body in doc.items():
+        if not _NODE_KEY.match(str(key)):
+            raise ConfigFileError(f"{path}: block {key!r} is not a node name, rule: names of letters, digits and "
+                                  "'_' separated by '/', or the wildcards * and **")
         if not isinstance(body, dict) or "ros__parameters" not in body:
             raise ConfigFileError(f"{path}: block {key!r} has no ros__parameters")
-        if not isinstance(body["ros__parameters"], (dict, type(None))):
+        if body["ros__parameters"] is None:
+            raise ConfigFileError(f"{path}: block {key!r}: ros__parameters is empty, rule: a mapping of parameter "
+                                  "names to values (rcl refuses an empty one)")
+        if not isinstance(body["ros__parameters"], dict):
             raise ConfigFileError(f"{path}: block {key!r}: ros__parameters is {body['ros__parameters']!r}, "
                                   f"rule: a mapping of parameter names to values")
         flat: Dict[str, Any] = {}
-        _flatten("", body["ros__parameters"] or {}, flat)
-        targets = [n for n, full in NODE_NAMES.items() if node_name in ("**", full)]
+        _flatten("", body["ros__parameters"], flat)
+        out.append((str(key), flat))
+    return out
+
+
+def read_params_file(path: str, namespace: str = "/") -> Dict[str, Dict[str, Any]]:
+    """Read a ROS 2 params file; return the raw flat parameters each node gets from it.
+
+    The merge is rclpy's: every block whose key matches the node's fully qualified
+    name (``blfanbg_sim``, ``/blfanbg_sim``, ``/**``, ``/*``, ``/**/blfanbg_sim``) is
+    applied in file order, a later value replacing an earlier one.  So a node block
+    written after ``/**:`` overrides it (the shipped configs' layout).
+
+    Every parameter a block gives a node must be one that node declares (the node
+    refuses any other at start-up), so a wildcard block holds only what both share.
+    """
+    blocks: Dict[str, Dict[str, Any]] = {"sim": {}, "controller": {}}
+    for key, flat in params_file_blocks(path):
+        targets = [n for n in NODE_NAMES if block_matches(key, node_fqn(n, namespace))]
         if not targets:
+            if key.rstrip("/").split("/")[-1] in (*NODE_NAMES.values(), "*", "**"):
+                continue  # one of our nodes in another namespace: rclpy leaves it out too
             raise ConfigFileError(f"{path}: unknown node block {key!r}; expected {', '.join(NODE_NAMES.values())} or /**")
         for target in targets:
+            known = params_for(target)
             for name, value in flat.items():
-                if node_name == "**" and name not in params_for(target):
-                    continue  # a wildcard value may be meant for the other node
+                if name not in known and len(targets) > 1:  # a node's own block: validate_block names the node
+                    raise ParameterError(f"{path}: {key}: {unknown_parameter(name, target)}, rule: a block that "
+                                         "matches both nodes holds only what both declare")
                 blocks[target][name] = value
     return blocks
 
 
 def load_params_file(path: str) -> Dict[str, Dict[str, Any]]:
-    """Read and validate both node blocks; return ``{"sim": {...}, "controller": {...}}``."""
+    """Read and validate both node blocks; return ``{"sim": {...}, "controller": {...}}``.
+
+    A file without a block of each node's own is refused (after the values are checked,
+    so a broken value is named first): that node would otherwise run on its defaults.
+    """
     blocks = read_params_file(path)
     out = {}
     for node, values in blocks.items():
@@ -496,6 +563,10 @@ def load_params_file(path: str) -> Dict[str, Dict[str, Any]]:
             out[node] = validate_params(node, values)
         except ParameterError as exc:
             raise ParameterError(f"{path}: {NODE_NAMES[node]}: {exc}") from None
+    for node in NODE_NAMES:
+        missing = missing_node_block([path], node_fqn(node))
+        if missing:
+            raise missing
     for name in ("joints", "dt"):
         if out["sim"][name] != out["controller"][name]:
             raise ParameterError(f"{path}: {name}: blfanbg_sim has {out['sim'][name]!r} but blfanbg_controller has "

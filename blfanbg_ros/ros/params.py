@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import array
 import math
+import sys
 from typing import Any, Dict, List, Mapping, Sequence, Tuple
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
@@ -152,13 +153,39 @@ def _is_builtin(name: str) -> bool:
     return name in _ROS_BUILTIN or name.startswith(_ROS_BUILTIN_PREFIXES)
 
 
-def declare_schema_parameters(node, block: str) -> Tuple[Dict[str, Any], Dict[str, Any]]:
+def params_files(argv: Sequence[str]) -> List[str]:
+    """The PATH of every ``--params-file PATH`` inside a ``--ros-args`` section of ``argv``."""
+    argv = list(argv)
+    files, in_ros_args = [], False
+    for i, arg in enumerate(argv[:-1]):
+        if arg in ("--ros-args", "--"):
+            in_ros_args = arg == "--ros-args"
+        elif in_ros_args and arg == "--params-file":
+            files.append(argv[i + 1])
+    return files
+
+
+def check_own_block(fqn: str, argv: Sequence[str] = None) -> None:
+    """A node given params files must find a block of its own in one (``blfanbg_sim:``, ``/**/blfanbg_sim:``);
+    rclpy would otherwise start it silently on the defaults.  Without a params file, defaults are what was asked."""
+    files = params_files(sys.argv if argv is None else argv)
+    try:
+        missing = schema.missing_node_block(files, fqn) if files else None
+    except schema.ConfigFileError as exc:  # the nodes end on a ParameterError with its one line
+        raise ParameterError(str(exc)) from None
+    if missing:
+        raise ParameterError(str(missing))
+
+
+def declare_schema_parameters(node, block: str, argv: Sequence[str] = None) -> Tuple[Dict[str, Any], Dict[str, Any]]:
     """Validate the overrides, then declare every parameter of ``block``; return (scenario values,
     node options), split by the schema's ``scope``.
 
     Raises :class:`ParameterError` with the schema's one-line message for any
-    unknown name, wrong type or broken rule (nothing is declared then).
+    unknown name, wrong type or broken rule, or when the params files (of ``argv``,
+    default ``sys.argv``) have no block of this node's own (nothing is declared then).
     """
+    check_own_block(node.get_fully_qualified_name(), argv)
     overrides = parameter_overrides(node)
     known = schema.params_for(block)
     given: Dict[str, Any] = {}

@@ -185,6 +185,23 @@ def test_unreadable_params_file_is_one_line_not_a_traceback(ros_env, tmp_path, m
     assert len(lines) == 1 and expected in lines[0] and str(path) in lines[0], err
 
 
+@pytest.mark.parametrize("module,node_name,text", [
+    ("blfanbg_ros.ros.controller_node", "blfanbg_controller", "blfanbg_sim:\n  ros__parameters:\n    dt: 0.0001\n"),
+    ("blfanbg_ros.ros.sim_node", "blfanbg_sim", "/**:\n  ros__parameters:\n    dt: 0.0001\n"),
+    ("blfanbg_ros.ros.sim_node", "blfanbg_sim", ""),
+])
+def test_a_params_file_without_the_nodes_block_is_refused(ros_env, tmp_path, module, node_name, text):
+    """rclpy would start the node on the defaults; the node exits 2 with one line instead."""
+    path = tmp_path / "other.yaml"
+    path.write_text(text, encoding="utf-8")
+    proc = ros_env.python(module, "--ros-args", "--params-file", str(path))
+    rc, _, err = wait_exit(proc, timeout=60)
+    assert rc == 2, err
+    lines = [line for line in err.splitlines() if ": error: " in line]
+    assert len(lines) == 1 and f"no {node_name} block, rule: a params file names each node" in lines[0], err
+    assert "Traceback" not in err
+
+
 @pytest.mark.parametrize("module", ["blfanbg_ros.ros.controller_node", "blfanbg_ros.ros.sim_node"])
 def test_an_output_file_that_cannot_be_written_is_refused_at_start(ros_env, module):
     proc = ros_env.python(module, *ros_args(config("step.yaml"), output__series="/nonexistent_blfanbg_dir/x.npz"))
@@ -214,10 +231,10 @@ def test_node_options_are_in_the_schema_and_its_docs():
 
 
 def test_offline_tools_validate_node_options_and_leave_them_out_of_the_scenario(tmp_path):
-    good = bad_config(tmp_path, "dt: 0.0001", "dt: 0.0001\n    timing:\n      mode: realtime")
+    good = bad_config(tmp_path, "    initial:\n", "    timing:\n      mode: realtime\n    initial:\n")  # sim block
     blocks = schema.load_params_file(good)
     assert "timing.mode" not in blocks["sim"]
     assert schema.validate_block("sim", schema.read_params_file(good)["sim"])[1]["timing.mode"] == "realtime"
-    wrong = bad_config(tmp_path, "dt: 0.0001", "dt: 0.0001\n    timing:\n      mode: fast")
+    wrong = bad_config(tmp_path, "    initial:\n", "    timing:\n      mode: fast\n    initial:\n")
     with pytest.raises(schema.ParameterError, match="timing.mode: value is 'fast', rule one_of"):
         schema.load_params_file(wrong)
