@@ -1,7 +1,10 @@
 # Section 5.3: unit step with Table 5's modelling errors and loads.
 # ROS 2 params file: ros2 run blfanbg_ros sim_node --ros-args --params-file config/step_table5.yaml
 # Offline: blfanbg simulate config/step_table5.yaml.  Every parameter is documented in docs/parameters.md.
-blfanbg_sim:
+# Both nodes read the /** block (what they share: joints, dt, and the arm, drive, friction and torque
+# models); rcl applies the blocks in file order, so a node's own block below overrides /** (put a
+# deliberate model mismatch, e.g. the controller's nominal model, there).
+/**:
   ros__parameters:
     joints: [joint1, joint2]
     dt: 0.0001
@@ -25,6 +28,8 @@ blfanbg_sim:
     torque:
       min: [-20.0, -20.0]
       max: [20.0, 20.0]
+blfanbg_sim:
+  ros__parameters:
     initial:
       position: [0.0, 0.0]
       velocity: [0.0, 0.0]
@@ -39,28 +44,6 @@ blfanbg_sim:
       phase: [0.0, 0.0]
 blfanbg_controller:
   ros__parameters:
-    joints: [joint1, joint2]
-    dt: 0.0001
-    arm:
-      model: two_link
-      urdf: ""
-      base_link: ""
-      tip_link: ""
-      link_masses: [0.5, 0.5]
-      link_lengths: [1.0, 1.0]
-      gravity: 9.81
-    drive:
-      gear_ratio: [0.01, 0.01]
-      rotor_inertia: [0.0025, 0.0025]
-      motor_damping: [6.0, 6.0]
-      reading: joint_side_damping
-    friction:
-      viscous: [5.0, 5.0]
-      coulomb: [3.0, 3.0]
-      sign_smoothing: 0.001
-    torque:
-      min: [-20.0, -20.0]
-      max: [20.0, 20.0]
     controller: {type: blf_anbg, e2_rate: backward_difference, x2d_rate: frozen_gain}
     reference:
       offset: [1.0, 1.0]
