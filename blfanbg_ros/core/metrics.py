@@ -104,12 +104,22 @@ def jitter(e: np.ndarray, window: int) -> float:
     return float(np.max(fast) - np.min(fast))
 
 
-def joint_metrics(name: str, t, q, q_d, y_min, y_max, tau, tau_sat, tau_min, tau_max, f_true, f_hat,
-                  steady_start: float, jitter_window: float, dt: float) -> JointMetrics:
-    e = q - q_d
+def steady_window(t: np.ndarray, steady_start: float) -> np.ndarray:
+    """The mask of the steady window, t >= steady_start; a run that ends before it, its second half.
+
+    Every "over the steady window" figure uses this, so none is a mean of nothing (a NaN and
+    a numpy RuntimeWarning) for a run shorter than ``steady_start``.
+    """
     steady = t >= steady_start
     if not np.any(steady):
         steady = t >= t[len(t) // 2]
+    return steady
+
+
+def joint_metrics(name: str, t, q, q_d, y_min, y_max, tau, tau_sat, tau_min, tau_max, f_true, f_hat,
+                  steady_start: float, jitter_window: float, dt: float) -> JointMetrics:
+    e = q - q_d
+    steady = steady_window(t, steady_start)
     es = e[steady]
     sat = (tau >= tau_max) | (tau <= tau_min)
     err_f = (f_true - f_hat)[steady]

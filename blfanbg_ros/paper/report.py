@@ -20,7 +20,7 @@ from typing import Dict, List, Tuple
 import numpy as np
 
 from blfanbg_ros import __version__
-from blfanbg_ros.core.metrics import run_metrics
+from blfanbg_ros.core.metrics import run_metrics, steady_window
 from blfanbg_ros.core.simulation import SERIES, load_scenario, simulate
 
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "config")
@@ -139,8 +139,8 @@ def run_spec(spec: RunSpec, duration: float, every: int = 10):
     r = simulate(sc, duration=duration)
     c = sc.controller
     m = run_metrics(r, c["metrics.steady_start"], c["metrics.jitter_window"]).as_dict()
-    m["network_f_rms_nm"] = [float(np.sqrt(np.mean(r.f_true[r.t >= c["metrics.steady_start"], j] ** 2)))
-                             for j in range(len(r.joints))]
+    steady = steady_window(r.t, c["metrics.steady_start"])
+    m["network_f_rms_nm"] = [float(np.sqrt(np.mean(r.f_true[steady, j] ** 2))) for j in range(len(r.joints))]
     d = Decimated(r.scenario, r.controller, r.joints, r.dt, r.t[::every], r.tau_min, r.tau_max, r.duration,
                   {k: getattr(r, k)[::every] for k in SERIES})
     return spec.key, m, d, time.perf_counter() - t0

@@ -82,3 +82,11 @@ def test_run_metrics_on_known_signal():
     assert j.network_error_rms_nm == pytest.approx(1.0)
     d = m.as_dict()
     assert set(d) == {"scenario", "controller", "duration_s", "dt_s", "constraint_violated", "joints"}
+
+
+def test_steady_window_falls_back_to_the_second_half():
+    from blfanbg_ros.core.metrics import steady_window
+    t = np.arange(10) * 0.1
+    assert steady_window(t, 0.5).tolist() == [False] * 5 + [True] * 5
+    assert steady_window(t, 5.0).tolist() == [False] * 5 + [True] * 5  # the run ends before 5 s
+    assert steady_window(t[:1], 5.0).tolist() == [True]
