@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 
 from blfanbg_ros.core.metrics import format_table, run_metrics
-from blfanbg_ros.core.schema import ParameterError
+from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.simulation import load_scenario, simulate
 
 
@@ -24,9 +25,41 @@ def add_arguments(p) -> None:
                    help="with --bag: chunk compression (default zstd)")
 
 
+def check_output_dir(name: str, path: str) -> None:
+    """A directory the run will create or fill (``--bag``): checked before the run, not found out after it."""
+    rule = "must be a new or empty directory that can be created"
+    path = os.path.abspath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ParameterError(f"{name}: {path} exists and is not a directory, rule: {rule}")
+    if os.path.isdir(path) and any(f == "metadata.yaml" or f.endswith(".mcap") for f in os.listdir(path)):
+        raise ParameterError(f"{name}: {path} already holds a bag, rule: {rule}")
+    parent = path
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise ParameterError(f"{name}: {parent} is not a directory, rule: {rule}")
+    try:
+        check_output_file(name, os.path.join(parent, "probe"))  # creates and removes a probe file there
+    except ParameterError:
+        raise ParameterError(f"{name}: directory {parent} is not writable, rule: {rule}") from None
+
+
+def check_outputs(args) -> None:
+    """Every output the run writes can be written: one line naming the option, before anything runs."""
+    for name, path in (("--json", args.json), ("--plot", args.plot)):
+        if path and os.path.isdir(path):
+            raise ParameterError(f"{name}: {path} is a directory, rule: must be a file in an existing, writable "
+                                 "directory")
+        if path:
+            check_output_file(name, path)
+    if args.bag:
+        check_output_dir("--bag", args.bag)
+
+
 def run(args) -> int:
     if args.bag_every < 1:
         raise ParameterError(f"--bag-every: {args.bag_every}, rule: must be >= 1")
+    check_outputs(args)
     overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
     scenario = load_scenario(args.config, overrides)
     t0 = time.perf_counter()

@@ -10,7 +10,8 @@ BLFANBG = [sys.executable, "-m", "blfanbg_ros.cli.main"]
 
 
 def run(*args, **kwargs):
-    return subprocess.run(BLFANBG + list(args), cwd=ROOT, capture_output=True, text=True, timeout=600, **kwargs)
+    kwargs.setdefault("timeout", 600)
+    return subprocess.run(BLFANBG + list(args), cwd=ROOT, capture_output=True, text=True, **kwargs)
 
 
 def test_simulate_prints_table_and_writes_json_and_plot(tmp_path):
@@ -69,3 +70,36 @@ def test_docs_command_matches_committed_reference():
     assert p.returncode == 0
     with open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8") as stream:
         assert p.stdout.rstrip("\n") == stream.read().rstrip("\n")
+
+
+def test_unwritable_outputs_fail_in_one_line_before_the_run(tmp_path):
+    """Checked before anything runs: --duration 1e6 is refused by the series limit, so only a check made first names the output."""
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    old_bag = tmp_path / "old"
+    old_bag.mkdir()
+    (old_bag / "metadata.yaml").write_text("x")
+    for args, needle in (
+            (["--json", "/nonexistent_blfanbg_dir/m.json"], "--json: directory /nonexistent_blfanbg_dir does not exist"),
+            (["--json", str(tmp_path)], f"--json: {tmp_path} is a directory"),
+            (["--plot", "/proc/run.png"], "--plot: directory /proc is not writable"),
+            (["--bag", str(a_file / "bag")], f"--bag: {a_file} is not a directory"),
+            (["--bag", str(a_file)], f"--bag: {a_file} exists and is not a directory"),
+            (["--bag", str(old_bag)], f"--bag: {old_bag} already holds a bag"),
+            (["--bag", "/proc/blfanbg_bag"], "--bag: directory /proc is not writable")):
+        p = run("simulate", "config/step.yaml", "--duration", "1e6", *args, timeout=60)
+        assert p.returncode == 2, (args, p.stderr)
+        assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1, (args, p.stderr)
+        assert "Traceback" not in p.stderr
+
+
+def test_a_duration_whose_series_cannot_fit_is_refused():
+    p = run("simulate", "config/step.yaml", "--duration", "1e300", timeout=60)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "rule: at most 8 GiB of series per run" in p.stderr
+
+
+def test_a_run_shorter_than_the_steady_window_prints_no_warning_and_no_nan():
+    p = run("simulate", "config/step.yaml", "--duration", "0.001", env={**os.environ, "PYTHONWARNINGS": "error"})
+    assert p.returncode == 0, p.stderr
+    assert "nan" not in p.stdout.lower() and "Warning" not in p.stderr, (p.stdout, p.stderr)
