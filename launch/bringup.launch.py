@@ -5,8 +5,8 @@
     ros2 launch blfanbg_ros bringup.launch.py duration:=2.0 record:=/tmp/run1   # also a rosbag2 (MCAP) bag
 
 The launch ends when the simulator exits (``duration`` > 0), as ``blfanbg bringup`` does; it does not
-print the metrics table: run ``blfanbg report DIR`` on a recorded bag for that.  Doubles must be written
-with a decimal point (``duration:=2.0``, not ``2``), as for any rclpy double parameter.
+print the metrics table: run ``blfanbg report DIR`` on a recorded bag for that.  ``duration`` is handed to
+the simulator as a double whatever its spelling (``duration:=2`` and ``duration:=2.0`` both work).
 
 Needs ``launch`` and ``launch_ros`` (a full Jazzy install); ``blfanbg bringup`` does the same without them.
 """
@@ -24,6 +24,9 @@ def generate_launch_description():
     mode = LaunchConfiguration('mode')
     duration = LaunchConfiguration('duration')
     record = LaunchConfiguration('record')
+    # launch_ros reads a substituted value as YAML, so duration:=2 would arrive as the integer 2, which the
+    # double parameter timing.duration refuses; float() makes it a double whatever the user typed
+    duration_s = PythonExpression(['float(', duration, ')'])
     recording = PythonExpression(["'", record, "' != ''"])
     # with a recorder, every recorded topic must be matched before the first message (as bringup --record)
     listeners = PythonExpression(["1 if '", record, "' else 0"])
@@ -47,7 +50,7 @@ def generate_launch_description():
             parameters=[params_file, {'timing.listeners': listeners}]),
         Node(
             package='blfanbg_ros', executable='sim_node', name='blfanbg_sim', output='screen',
-            parameters=[params_file, {'timing.mode': mode, 'timing.duration': duration,
+            parameters=[params_file, {'timing.mode': mode, 'timing.duration': duration_s,
                                       'timing.listeners': listeners}],
             on_exit=Shutdown(reason='the simulator finished')),
     ])

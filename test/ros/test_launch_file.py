@@ -2,7 +2,8 @@
 
 The file is read as Python source: every Node it starts must name an installed executable and the
 node's own name, and every parameter it sets must exist in the schema (or the recorder) for that node.
-It was not run under ``ros2 launch``; docs/ros.md says so.
+``generate_launch_description`` is also run against small stand-ins for the launch classes it uses, to
+see the values a launch argument becomes (launch_ros reads a substituted parameter value as YAML).
 """
 
 from __future__ import annotations
@@ -10,6 +11,11 @@ from __future__ import annotations
 import ast
 import os
 import re
+import sys
+import types
+
+import pytest
+import yaml
 
 from conftest import ROOT
 
@@ -61,3 +67,53 @@ def test_launch_file_is_installed_and_default_config_ships():
     assert "glob('launch/*.launch.py')" in setup
     assert os.path.exists(os.path.join(ROOT, "config", "step.yaml"))
     assert "'config', 'step.yaml'" in open(LAUNCH, encoding="utf-8").read()
+
+
+class _Recorded:
+    """A stand-in launch class: keeps its arguments."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+def _stand_ins(monkeypatch):
+    names = {"launch": ["LaunchDescription"], "launch.actions": ["DeclareLaunchArgument", "Shutdown"],
+             "launch.conditions": ["IfCondition"],
+             "launch.substitutions": ["LaunchConfiguration", "PathJoinSubstitution", "PythonExpression"],
+             "launch_ros.actions": ["Node"], "launch_ros.substitutions": ["FindPackageShare"]}
+    for module, classes in names.items():
+        m = types.ModuleType(module)
+        for c in classes:
+            setattr(m, c, type(c, (_Recorded,), {}))
+        monkeypatch.setitem(sys.modules, module, m)
+    monkeypatch.setitem(sys.modules, "launch_ros", types.ModuleType("launch_ros"))
+
+
+def _perform(value, arguments):
+    """What launch makes of a substitution, given the launch arguments (strings, as on the command line)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, list):
+        return "".join(_perform(v, arguments) for v in value)
+    kind = type(value).__name__
+    if kind == "LaunchConfiguration":
+        return arguments[value.args[0]]
+    if kind == "PythonExpression":
+        return str(eval(_perform(value.args[0], arguments)))  # noqa: S307 - what launch's PythonExpression does
+    raise AssertionError(f"no stand-in for {kind}")
+
+
+@pytest.mark.parametrize("duration", ["2", "2.0", "0", "1e1"])
+def test_duration_reaches_the_simulator_as_a_double(monkeypatch, duration):
+    """launch_ros YAML-reads a substituted value, so duration:=2 would be the integer 2 the schema refuses."""
+    _stand_ins(monkeypatch)
+    namespace = {}
+    exec(compile(open(LAUNCH, encoding="utf-8").read(), LAUNCH, "exec"), namespace)  # noqa: S102
+    description = namespace["generate_launch_description"]()
+    arguments = {"mode": "lockstep", "record": "", "duration": duration, "params_file": "step.yaml"}
+    sim = [a for a in description.args[0] if type(a).__name__ == "Node" and a.kwargs["name"] == "blfanbg_sim"][0]
+    given = {k: yaml.safe_load(_perform(v, arguments)) for d in sim.kwargs["parameters"] if isinstance(d, dict)
+             for k, v in d.items()}
+    assert type(given["timing.duration"]) is float and given["timing.duration"] == float(duration)
+    for name, value in given.items():
+        schema.validate_value(name, value, 2)
