@@ -1,4 +1,5 @@
-"""``blfanbg docs [--out FILE]``: the parameter reference generated from the schema."""
+"""``blfanbg docs [--out FILE]``: the parameter reference generated from the schema, on standard output or
+into FILE (``make docs`` writes docs/parameters.md)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ from blfanbg_ros.core.schema import render_docs
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--out", help="write here instead of standard output (e.g. docs/parameters.md)")
+    p.add_argument("--out", metavar="FILE", help="write it into FILE instead of printing it "
+                                                 "(make docs: --out docs/parameters.md)")
 
 
 def run(args) -> int:
@@ -14,6 +16,7 @@ def run(args) -> int:
     if args.out:
         with open(args.out, "w", encoding="utf-8") as stream:
             stream.write(text)
+        print(f"wrote {args.out}")
     else:
         print(text)
     return 0

@@ -19,7 +19,7 @@ from blfanbg_ros.core.schema import ConfigFileError, ParameterError
 SUBCOMMANDS = {
     "simulate": "run a params file offline (no ROS) and print per-joint metrics",
     "paper": "rerun the paper's Section 5 and write report.md, results.json and figures",
-    "docs": "write the parameter reference generated from the schema",
+    "docs": "print the parameter reference generated from the schema (--out FILE writes it)",
     "bringup": "start blfanbg_sim and blfanbg_controller as processes, run, stop, print metrics",
     "echo": "print a topic's messages as YAML, like ros2 topic echo",
     "replay": "republish a recorded bag",

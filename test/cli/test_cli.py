@@ -103,3 +103,16 @@ def test_a_run_shorter_than_the_steady_window_prints_no_warning_and_no_nan():
     p = run("simulate", "config/step.yaml", "--duration", "0.001", env={**os.environ, "PYTHONWARNINGS": "error"})
     assert p.returncode == 0, p.stderr
     assert "nan" not in p.stdout.lower() and "Warning" not in p.stderr, (p.stdout, p.stderr)
+
+
+def test_docs_prints_or_writes_and_says_which(tmp_path):
+    from blfanbg_ros.core.schema import render_docs
+    out = tmp_path / "parameters.md"
+    p = run("docs", "--out", str(out))
+    assert p.returncode == 0 and p.stdout.strip() == f"wrote {out}", p.stdout
+    assert out.read_text(encoding="utf-8") == render_docs()
+    p = run("docs")
+    assert p.returncode == 0 and p.stdout.startswith("# Parameters")
+    help_text = " ".join(run("--help").stdout.split())  # argparse wraps the line
+    assert "docs print the parameter reference generated from the schema (--out FILE writes it)" in help_text
+    assert "blfanbg docs --out docs/parameters.md" in open(os.path.join(ROOT, "Makefile"), encoding="utf-8").read()
