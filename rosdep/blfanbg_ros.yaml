@@ -1,5 +1,6 @@
-# rosdep keys of package.xml that rosdistro may not define: PyPI packages (the *-pip keys) and
-# Ubuntu packages.  On a full Jazzy install, register this file once, then install the dependencies:
+# The rosdep keys of package.xml that rosdistro does not define (checked against ros/rosdistro's
+# rosdep/python.yaml): PyPI packages (the *-pip keys) and Ubuntu packages.  Keys rosdistro has
+# (python3-numpy, python3-yaml, python3-matplotlib, python3-pytest, python3-hypothesis) are not repeated.  On a full Jazzy install, register this file once, then install the dependencies:
 #   echo "yaml file://$PWD/rosdep/blfanbg_ros.yaml" | sudo tee /etc/ros/rosdep/sources.list.d/50-blfanbg_ros.list
 #   rosdep update && rosdep install --from-paths src --ignore-src -y
 python3-mcap-pip:
@@ -29,9 +30,6 @@ python3-zstandard:
 python3-lz4:
   debian: [python3-lz4]
   ubuntu: [python3-lz4]
-python3-hypothesis:
-  debian: [python3-hypothesis]
-  ubuntu: [python3-hypothesis]
 python3-numba-pip:
   debian:
     pip:

@@ -15,7 +15,10 @@ KEYS = {"numpy": "python3-numpy", "PyYAML": "python3-yaml", "matplotlib": "pytho
         "colcon-common-extensions": None,
         "numba": "python3-numba-pip", "llvmlite": None,  # llvmlite comes with numba
         "example-robot-data": "example-robot-data", "pin": "pinocchio"}  # a build tool, not a dependency of the package
-STANDARD = {"python3-numpy", "python3-yaml", "python3-matplotlib", "python3-pytest"}  # in rosdistro
+# keys rosdistro defines (rosdep/python.yaml of ros/rosdistro, read at 000730dc): ours must not repeat them
+STANDARD = {"python3-numpy", "python3-yaml", "python3-matplotlib", "python3-pytest", "python3-hypothesis"}
+# ROS packages used only through the messages that carry them (header stamps are builtin_interfaces/Time)
+USED_THROUGH_MESSAGES = {"builtin_interfaces"}
 
 
 def pins(name):
@@ -40,7 +43,7 @@ def test_every_pinned_package_is_a_package_xml_dependency():
         if name.startswith("ros-jazzy-"):
             ros = name[len("ros-jazzy-"):].replace("-", "_")
             assert ros in deps["exec_depend"], name
-        elif name != "mcap-ros2-support" and KEYS[name] is not None:  # mcap-ros2-support: only the tests decode with it
+        elif KEYS[name] is not None:
             assert KEYS[name] in deps["exec_depend"], name
     for name in dev:
         if KEYS.get(name):
@@ -56,3 +59,42 @@ def test_keys_outside_rosdistro_are_defined_for_rosdep():
         assert set(rules) == {"debian", "ubuntu"}, key
         if key.endswith("-pip"):
             assert all(r["pip"]["packages"] for r in rules.values()), key
+
+
+def test_rosdep_file_defines_only_keys_rosdistro_lacks():
+    with open(os.path.join(ROOT, "rosdep", "blfanbg_ros.yaml"), encoding="utf-8") as f:
+        defined = set(yaml.safe_load(f))
+    assert not defined & STANDARD, defined & STANDARD
+
+
+def test_every_ros_exec_depend_is_imported():
+    """A declared ROS dependency the code never imports (trajectory_msgs was one) is a dependency to drop."""
+    sources = []
+    for folder in ("blfanbg_ros", "launch"):
+        for dirpath, _, files in os.walk(os.path.join(ROOT, folder)):
+            sources += [open(os.path.join(dirpath, f), encoding="utf-8").read() for f in files if f.endswith(".py")]
+    text = "\n".join(sources)
+    ros = {d for d in depends()["exec_depend"] if not d.startswith("python3-") and d != "example-robot-data"}
+    unused = {d for d in ros - USED_THROUGH_MESSAGES
+              if not re.search(rf"^\s*(from|import) {d}(\.|\s|$)", text, re.MULTILINE)}
+    assert not unused, unused
+    wheels = {n[len("ros-jazzy-"):].replace("-", "_") for n in pins("requirements.txt") if n.startswith("ros-jazzy-")}
+    assert wheels <= ros, wheels - ros
+
+
+def test_tests_only_packages_are_not_runtime_requirements():
+    assert "mcap-ros2-support" not in pins("requirements.txt") and "mcap-ros2-support" in pins("requirements-dev.txt")
+    assert "python3-mcap-ros2-support-pip" in depends()["test_depend"]
+    assert "python3-mcap-ros2-support-pip" not in depends()["exec_depend"]
+
+
+def test_setup_py_requires_the_runtime_pypi_packages_and_the_pythons_the_makefile_accepts():
+    import ast
+    tree = ast.parse(open(os.path.join(ROOT, "setup.py"), encoding="utf-8").read())
+    call = next(n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "setup")
+    kw = {k.arg: k.value for k in call.keywords}
+    requires = set(ast.literal_eval(kw["install_requires"])) - {"setuptools"}
+    apt_on_jazzy = {"example-robot-data", "llvmlite"}  # a ROS package on a full install; comes with numba
+    assert requires == {n for n in pins("requirements.txt") if not n.startswith("ros-jazzy-")} - apt_on_jazzy
+    assert ast.literal_eval(kw["python_requires"]) == ">=3.11, <3.14"
+    assert "(3, 11) <= v <= (3, 13)" in open(os.path.join(ROOT, "Makefile"), encoding="utf-8").read()
