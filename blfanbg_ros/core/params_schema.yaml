@@ -132,11 +132,11 @@ drive.motor_damping:
 drive.reading:
   type: string
   default_value: "joint_side_damping"
-  description: "joint_side_damping (default): Table 1's R_m is the motor damping reflected to the joint, so C_bar = mu*C + mu*R_m. literal: C_bar = mu*C + R_m/mu as printed in eq. 8 (600 N*m*s/rad; the arm cannot move under +-20 N*m)."
+  description: "joint_side_damping (default): Table 1's R_m is the motor damping reflected to the joint, so C_bar = mu*C + mu*R_m. literal: C_bar = mu*C + R_m/mu as printed in eq. 8 (600 N*m*s/rad; the arm cannot move under +-20 N*m). rm_joint_side: Table 1's R_m is the joint-side damping itself, C_bar = mu*C + R_m (6 N*m*s/rad; the same as joint_side_damping with motor_damping = R_m/mu)."
   nodes: [sim, controller]
   read_only: true
   validation:
-    one_of<>: [["joint_side_damping", "literal"]]
+    one_of<>: [["joint_side_damping", "literal", "rm_joint_side"]]
 
 friction.viscous:
   type: double_array

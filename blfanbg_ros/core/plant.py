@@ -32,7 +32,9 @@ from blfanbg_ros.core.jit import njit
 from blfanbg_ros.core import rigid_body as rb
 from blfanbg_ros.core.linalg import solve_into
 
-READINGS = {"joint_side_damping": 0, "literal": 1}
+# drive.reading -> coefficient on R_m in C_bar (eq. 8), as a function of mu
+READINGS = {"joint_side_damping": lambda mu: mu, "literal": lambda mu: 1.0 / mu,
+            "rm_joint_side": lambda mu: np.ones_like(mu)}
 
 
 class Drive(NamedTuple):
@@ -41,7 +43,7 @@ class Drive(NamedTuple):
     gear_ratio: np.ndarray      # (n,) mu, 1
     rotor_inertia: np.ndarray   # (n,) J_m, kg*m^2
     motor_damping: np.ndarray   # (n,) R_m, N*m*s/rad
-    damping_gain: np.ndarray    # (n,) coefficient on R_m in C_bar: mu (joint_side_damping) or 1/mu (literal)
+    damping_gain: np.ndarray    # (n,) coefficient on R_m in C_bar: mu, 1/mu or 1 (READINGS)
     viscous: np.ndarray         # (n,) R_f, N*m*s/rad
     coulomb: np.ndarray         # (n,) F_c, N*m
     sign_smoothing: float       # v_s, rad/s (0: the exact sign)
@@ -477,7 +479,7 @@ def drive_from_params(p, arm: Arm = None) -> Drive:
     """The nominal drive of a validated parameter block (either node)."""
     arm = arm if arm is not None else arms.arm_from_params(p)
     mu = _vec(p["drive.gear_ratio"])
-    gain = 1.0 / mu if p["drive.reading"] == "literal" else mu
+    gain = READINGS[p["drive.reading"]](mu)
     return Drive(arm, mu, _vec(p["drive.rotor_inertia"]), _vec(p["drive.motor_damping"]), _vec(gain),
                  _vec(p["friction.viscous"]), _vec(p["friction.coulomb"]), float(p["friction.sign_smoothing"]),
                  _vec(p["torque.min"]), _vec(p["torque.max"]))

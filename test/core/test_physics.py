@@ -123,7 +123,7 @@ def test_drive_matrices_eq8_readings():
     q = np.array([0.3, -0.2])
     arm = A.two_link_arm([0.5, 0.5], [1.0, 1.0], 9.81)
     m = A.mass_matrix(arm, q)
-    for reading, damping in (("joint_side_damping", 0.01 * 6.0), ("literal", 6.0 / 0.01)):
+    for reading, damping in (("joint_side_damping", 0.01 * 6.0), ("literal", 6.0 / 0.01), ("rm_joint_side", 6.0)):
         d = drive(reading)
         m_bar, _, g_bar, _ = P.drive_terms(d, q, np.zeros(2))
         assert m_bar[0][0] == pytest.approx(0.01 * m[0][0] + 0.0025 / 0.01)
@@ -187,3 +187,23 @@ def test_literal_reading_cannot_move_the_arm():
     assert np.max(r.q) < 0.05  # the unit step is nowhere near reached
     ok = simulate(load_scenario(config("step.yaml")), "blf_anbg", duration=1.0)
     assert np.max(ok.q) > 0.9  # the default reading reaches it
+
+
+def test_rm_joint_side_reading_equals_the_motor_damping_workaround():
+    """drive.reading rm_joint_side (C_bar = mu C + R_m) is the default reading with R_m / mu as motor_damping."""
+    named = {"drive.reading": "rm_joint_side"}
+    magic = {"drive.motor_damping": [6.0 / 0.01, 6.0 / 0.01]}
+    a, b = drive_of(named), drive_of(magic)
+    assert (a.damping_gain * a.motor_damping).tolist() == pytest.approx((b.damping_gain * b.motor_damping).tolist(),
+                                                                        rel=1e-15)
+    assert (a.damping_gain * a.motor_damping).tolist() == pytest.approx([6.0, 6.0], rel=1e-15)
+    runs = [simulate(load_scenario(config("step.yaml"), {"sim": o, "controller": o}), "blf_anbg", duration=0.1)
+            for o in (named, magic)]
+    for series in ("q", "dq", "tau_sat"):
+        np.testing.assert_allclose(getattr(runs[0], series), getattr(runs[1], series), rtol=1e-9, atol=1e-12)
+    default = simulate(load_scenario(config("step.yaml")), "blf_anbg", duration=0.1)
+    assert not np.allclose(default.q, runs[0].q)  # 100x the damping of the default reading: a different run
+
+
+def drive_of(values):
+    return plant_from_params(validate_params("sim", values)).drive
