@@ -24,6 +24,10 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-numba-pip</exec_depend>
+  <exec_depend>python3-pyarrow-pip</exec_depend>
+  <exec_depend>python3-tqdm-pip</exec_depend>
+  <exec_depend>python3-dask-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
   <exec_depend>example-robot-data</exec_depend>
 
   <!-- keys not in rosdistro are defined in rosdep/blfanbg_ros.yaml (see the README) -->

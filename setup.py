@@ -20,7 +20,8 @@ setup(
     # transitive package in constraints.txt); a colcon install takes rosdep's (package.xml).  Left out: the
     # ros-jazzy-* wheels and example-robot-data, which a full Jazzy install has as ROS packages from apt,
     # and llvmlite, which numba brings.
-    install_requires=['setuptools', 'numpy', 'PyYAML', 'matplotlib', 'mcap', 'zstandard', 'lz4', 'numba'],
+    install_requires=['setuptools', 'numpy', 'PyYAML', 'matplotlib', 'mcap', 'zstandard', 'lz4', 'numba',
+                      'pyarrow', 'tqdm', 'dask', 'distributed'],
     python_requires='>=3.11, <3.14',  # the pinned numpy 2.4, matplotlib 3.11 and hypothesis (Makefile)
     zip_safe=True,
     maintainer='blfanbg_ros maintainers',

@@ -37,3 +37,31 @@ python3-numba-pip:
   ubuntu:
     pip:
       packages: [numba]
+python3-pyarrow-pip:
+  debian:
+    pip:
+      packages: [pyarrow]
+  ubuntu:
+    pip:
+      packages: [pyarrow]
+python3-tqdm-pip:
+  debian:
+    pip:
+      packages: [tqdm]
+  ubuntu:
+    pip:
+      packages: [tqdm]
+python3-dask-pip:
+  debian:
+    pip:
+      packages: [dask]
+  ubuntu:
+    pip:
+      packages: [dask]
+python3-distributed-pip:
+  debian:
+    pip:
+      packages: [distributed]
+  ubuntu:
+    pip:
+      packages: [distributed]

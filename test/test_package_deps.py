@@ -14,6 +14,8 @@ KEYS = {"numpy": "python3-numpy", "PyYAML": "python3-yaml", "matplotlib": "pytho
         "hypothesis": "python3-hypothesis", "rosbags": "python3-rosbags-pip",
         "colcon-common-extensions": None,
         "numba": "python3-numba-pip", "llvmlite": None,  # llvmlite comes with numba
+        "pyarrow": "python3-pyarrow-pip", "tqdm": "python3-tqdm-pip", "dask": "python3-dask-pip",
+        "distributed": "python3-distributed-pip",
         "example-robot-data": "example-robot-data", "pin": "pinocchio"}  # a build tool, not a dependency of the package
 # keys rosdistro defines (rosdep/python.yaml of ros/rosdistro, read at 000730dc): ours must not repeat them
 STANDARD = {"python3-numpy", "python3-yaml", "python3-matplotlib", "python3-pytest", "python3-hypothesis"}
