@@ -15,6 +15,7 @@ import sys
 from typing import List, Optional
 
 from blfanbg_ros.core.schema import ConfigFileError, ParameterError
+from blfanbg_ros.study.errors import SweepError
 
 SUBCOMMANDS = {
     "simulate": "run a params file offline (no ROS) and print per-joint metrics",
@@ -26,6 +27,7 @@ SUBCOMMANDS = {
     "report": "recompute metrics and figures from a bag",
     "bag": "bag utilities (recover, info)",
     "bench": "measure the hot paths against their ceilings",
+    "sweep": "run a parameter sweep offline (local pool or Dask), or plot one (sweep plot)",
 }
 
 
@@ -50,7 +52,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except (ParameterError, ConfigFileError) as exc:
+    except (ParameterError, ConfigFileError, SweepError) as exc:
         print(f"blfanbg {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,77 @@
+"""``blfanbg sweep SPEC.yaml --out RESULTS`` runs a parameter sweep; ``blfanbg sweep plot RESULTS ...`` draws one.
+
+docs/sweep.md has the spec format, the backends, what a rerun does and the results' columns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from blfanbg_ros.study.errors import ResultsError
+
+
+def run_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="blfanbg sweep", description="run every point of a sweep spec offline; a "
+                                "rerun with the same spec and --out runs only the points not recorded yet")
+    p.add_argument("spec", metavar="SPEC.yaml", help="sweep spec (config/sweeps/*.yaml, docs/sweep.md)")
+    p.add_argument("--out", required=True, metavar="RESULTS", help="results directory (Parquet parts)")
+    p.add_argument("--backend", choices=("local", "dask"), default="local",
+                   help="local process pool (default) or a Dask distributed scheduler")
+    p.add_argument("--workers", type=int, metavar="N", help="local: worker processes (default: every core)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="dask: the scheduler's address, tcp://host:port")
+    return p
+
+
+def plot_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="blfanbg sweep plot", description="heat map (--x and --y) or line plot "
+                                "(--x) of a metric, with the boundary where the constraints stop holding")
+    p.add_argument("results", metavar="RESULTS", help="a directory written by blfanbg sweep")
+    p.add_argument("--x", required=True, metavar="AXIS", help="axis on x (axis label, e.g. drive.motor_damping)")
+    p.add_argument("--y", metavar="AXIS", help="axis on y: a heat map (without: a line per controller)")
+    p.add_argument("--metric", required=True, metavar="M", help="metric column, e.g. overshoot_rad")
+    p.add_argument("--out", required=True, metavar="FILE.png", help="figure file")
+    p.add_argument("--controller", help="the controller to draw (needed for a heat map of several)")
+    p.add_argument("--joint", help="one joint (default: all joints, reduced by --reduce)")
+    p.add_argument("--reduce", choices=("max", "min", "mean"), default="max",
+                   help="how joints combine into one value per point (default max)")
+    p.add_argument("--where", action="append", default=[], metavar="AXIS=VALUE",
+                   help="hold another swept axis at one value (repeatable)")
+    return p
+
+
+def add_arguments(p) -> None:
+    p.add_argument("args", nargs=argparse.REMAINDER, metavar="SPEC.yaml --out RESULTS | plot RESULTS ...",
+                   help="a sweep (see blfanbg sweep SPEC -h) or plot (see blfanbg sweep plot -h)")
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = run_parser().format_help() + "\n" + plot_parser().format_help()
+
+
+def run(args) -> int:
+    argv = list(args.args)
+    if argv[:1] == ["plot"]:
+        return plot(plot_parser().parse_args(argv[1:]))
+    return sweep(run_parser().parse_args(argv))
+
+
+def sweep(a) -> int:
+    from blfanbg_ros.study.backends import make_backend
+    from blfanbg_ros.study.sweep import run_sweep
+    s = run_sweep(a.spec, a.out, make_backend(a.backend, a.scheduler, a.workers))
+    print(f"{s.out}: {s.points} points ({s.skipped} were there, {s.ran} run now: {s.errors} with an error, "
+          f"{s.nonfinite} non-finite)")
+    return 0
+
+
+def plot(a) -> int:
+    from blfanbg_ros.study.plot import plot_results
+    where = {}
+    for item in a.where:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ResultsError(f"--where: {item!r}, rule: AXIS=VALUE")
+        where[name] = value
+    drawn = plot_results(a.results, a.x, a.metric, a.out, y=a.y, controller=a.controller, joint=a.joint,
+                        reduce=a.reduce, where=where)
+    print(f"wrote {drawn.path}", file=sys.stderr)
+    return 0

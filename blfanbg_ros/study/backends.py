@@ -1,0 +1,93 @@
+"""Where points run: a local process pool (default, every core) or a Dask distributed cluster.
+
+Both take the same :class:`~blfanbg_ros.study.run.PointTask` objects to the same
+:func:`~blfanbg_ros.study.run.run_point`, so a point's result does not depend on the backend.
+Dask rather than Ray: it is pure Python (pip installs it on any machine the package runs on), and a
+``LocalCluster`` is a few ordinary processes, with no object store in /dev/shm to size or clean up.
+Each backend's :meth:`run` yields the outcomes in batches as they finish, in any order.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Iterator, List, Optional, Sequence
+
+from blfanbg_ros.study.errors import BackendError, SweepError
+from blfanbg_ros.study.run import PointOutcome, PointTask, run_point
+
+RERUN = "rule: points that did not finish are run by the next sweep with the same spec and --out"
+
+
+class LocalBackend:
+    """A pool of ``workers`` processes (default: every core), started by spawn (no inherited threads)."""
+    name = "local"
+
+    def __init__(self, workers: Optional[int] = None) -> None:
+        self.workers = workers or os.cpu_count() or 1
+
+    def describe(self) -> str:
+        return f"local process pool, {self.workers} worker{'s' * (self.workers != 1)}"
+
+    def run(self, tasks: Sequence[PointTask]) -> Iterator[List[PointOutcome]]:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(tasks))), mp_context=ctx) as pool:
+            pending = {pool.submit(run_point, t) for t in tasks}
+            try:
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    yield [_result(f) for f in done]
+            finally:
+                for f in pending:
+                    f.cancel()
+
+
+class DaskBackend:
+    """The workers of a Dask distributed scheduler at ``address`` (tcp://host:port); they need this package."""
+    name = "dask"
+
+    def __init__(self, address: str) -> None:
+        self.address = address
+
+    def describe(self) -> str:
+        return f"dask scheduler {self.address}"
+
+    def run(self, tasks: Sequence[PointTask]) -> Iterator[List[PointOutcome]]:
+        from distributed import Client, as_completed
+        try:
+            client = Client(self.address, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise BackendError(f"--scheduler: cannot reach {self.address} ({' '.join(str(exc).split())}), "
+                               "rule: the address of a running Dask scheduler, tcp://host:port") from None
+        with client:
+            futures = client.map(run_point, list(tasks), key=[f"blfanbg-point-{t.key}" for t in tasks], pure=False)
+            try:
+                for batch in as_completed(futures).batches():
+                    yield [_result(f) for f in batch]
+            finally:
+                client.cancel([f for f in futures if not f.done()])
+
+
+def _result(future) -> PointOutcome:
+    try:
+        return future.result()
+    except Exception as exc:  # noqa: BLE001 - the backend's failure, not the point's (run_point catches those)
+        raise BackendError(f"backend lost a point ({type(exc).__name__}: {' '.join(str(exc).split())}), "
+                           f"{RERUN}") from None
+
+
+def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[int] = None):
+    if name == "local":
+        if scheduler:
+            raise SweepError("--scheduler: goes with --backend dask, rule: the local backend has no scheduler")
+        if workers is not None and workers < 1:
+            raise SweepError(f"--workers: {workers}, rule: >= 1")
+        return LocalBackend(workers)
+    if name == "dask":
+        if not scheduler:
+            raise SweepError("--scheduler: missing, rule: --backend dask needs the scheduler's address (tcp://host:port)")
+        if workers is not None:
+            raise SweepError("--workers: goes with --backend local, rule: a Dask cluster has its own workers")
+        return DaskBackend(scheduler)
+    raise SweepError(f"--backend: {name!r}, rule: one of local, dask")

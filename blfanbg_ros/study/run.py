@@ -1,0 +1,59 @@
+"""One point, run where a backend puts it: an offline run (core.simulation) and its metrics (core.metrics).
+
+:func:`run_point` never raises for the point's own failure: an exception, or a run whose state or
+torque goes non-finite, comes back as a :class:`PointOutcome` with its status and error, so the
+sweep records it and goes on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Dict, List, Optional, Tuple
+
+import numpy as np
+
+OK, ERROR, NONFINITE = "ok", "error", "nonfinite"
+
+
+@dataclass(frozen=True)
+class PointTask:
+    """What a worker needs to run one point (picklable, small)."""
+    key: str
+    sim: Dict[str, Any]
+    ctl: Dict[str, Any]
+    duration: float               # s
+    metrics: Tuple[str, ...]      # JointMetrics fields to return
+
+
+@dataclass(frozen=True)
+class PointOutcome:
+    key: str
+    status: str                   # ok, error or nonfinite
+    error: Optional[str]          # one line; None when ok
+    joints: List[Dict[str, Any]]  # per joint: the kept metrics (empty when the run raised)
+
+
+def _first_nonfinite(result) -> Optional[str]:
+    for name in ("q", "dq", "tau_sat"):
+        bad = ~np.isfinite(getattr(result, name))
+        if bad.any():
+            step = int(np.flatnonzero(bad.any(axis=1))[0])
+            return f"{name} is non-finite from t = {result.t[step]:.6g} s"
+    return None
+
+
+def run_point(task: PointTask) -> PointOutcome:
+    """Simulate one point and measure it; failures are returned, not raised."""
+    from blfanbg_ros.core.metrics import run_metrics
+    from blfanbg_ros.core.simulation import scenario_from_params, simulate
+    try:
+        sc = scenario_from_params("sweep", task.sim, task.ctl)
+        result = simulate(sc, duration=task.duration)
+        with np.errstate(all="ignore"):  # a non-finite run gives NaN metrics; it is reported as such
+            m = run_metrics(result, task.ctl["metrics.steady_start"], task.ctl["metrics.jitter_window"])
+    except Exception as exc:  # noqa: BLE001 - any failure of the point is the point's result
+        text = " ".join(str(exc).split()) or "(no message)"
+        return PointOutcome(task.key, ERROR, f"{type(exc).__name__}: {text}", [])
+    joints = [{k: getattr(j, k) for k in task.metrics} | {"min_margin_rad": j.min_margin_rad} for j in m.joints]
+    bad = _first_nonfinite(result)
+    return PointOutcome(task.key, NONFINITE if bad else OK, bad, joints)

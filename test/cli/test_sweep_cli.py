@@ -1,0 +1,78 @@
+"""blfanbg sweep as a user runs it: one-line errors, plot, and a SIGKILL halfway that a rerun completes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from blfanbg_ros.study.store import BOOKKEEPING, parts, read_results
+
+from conftest import config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+BLFANBG = [sys.executable, "-m", "blfanbg_ros.cli.main"]
+
+
+def data_columns(table):
+    return table.drop_columns(list(BOOKKEEPING))
+
+
+def run(*args):
+    return subprocess.run(BLFANBG + list(args), cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def spec(tmp_path, values, duration):
+    path = tmp_path / "s.yaml"
+    path.write_text(f"base: {config('step.yaml')}\ncontrollers: [blf_anbg]\nduration: {duration}\n"
+                    f"axes:\n  - param: drive.motor_damping\n    values: [{', '.join(map(str, values))}]\n")
+    return str(path)
+
+
+def test_a_bad_spec_is_one_line_and_exit_2(tmp_path):
+    p = run("sweep", spec(tmp_path, [6.0, -1.0], 0.05), "--out", str(tmp_path / "r"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().splitlines() == [
+        f"blfanbg sweep: error: {tmp_path / 's.yaml'}: point 1 (controller=blf_anbg, drive.motor_damping=-1.0): "
+        "blfanbg_sim: drive.motor_damping: element 0 is -1.0, rule element_gt_eq<>: must be >= 0.0"]
+    p = run("sweep", spec(tmp_path, [6.0], 0.05), "--out", str(tmp_path / "r"), "--backend", "dask")
+    assert p.returncode == 2 and "--scheduler: missing, rule: --backend dask needs" in p.stderr
+
+
+def test_sweep_then_plot(tmp_path):
+    out = str(tmp_path / "r")
+    p = run("sweep", spec(tmp_path, [6.0, 0.5], 0.05), "--out", out, "--workers", "1")
+    assert p.returncode == 0, p.stderr
+    assert "2 points (0 were there, 2 run now: 0 with an error, 0 non-finite)" in p.stdout
+    assert "sweep:" in p.stderr and "it/s" not in p.stderr and "pt/s" not in p.stderr  # no bar without a terminal
+    png = tmp_path / "p.png"
+    p = run("sweep", "plot", out, "--x", "drive.motor_damping", "--metric", "overshoot_rad", "--out", str(png))
+    assert p.returncode == 0, p.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sigkill_halfway_then_rerun_loses_nothing_and_repeats_nothing(tmp_path):
+    values = [round(0.5 + 0.25 * i, 2) for i in range(12)]
+    path, out, whole = spec(tmp_path, values, 0.5), str(tmp_path / "killed"), str(tmp_path / "whole")
+    proc = subprocess.Popen(BLFANBG + ["sweep", path, "--out", out, "--workers", "1"], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while len(parts(out)) < 3 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers
+        proc.wait()
+    survived = read_results(out)
+    held = len(set(survived.column("key").to_pylist()))
+    assert 3 <= held < len(values), held  # killed halfway: some points recorded, not all
+    p = run("sweep", path, "--out", out, "--workers", "1")
+    assert p.returncode == 0, p.stderr
+    assert f"{len(values)} points ({held} were there, {len(values) - held} run now" in p.stdout
+    assert run("sweep", path, "--out", whole, "--workers", "2").returncode == 0
+    resumed, uninterrupted = read_results(out), read_results(whole)
+    assert resumed.num_rows == uninterrupted.num_rows == 2 * len(values)
+    assert data_columns(resumed).equals(data_columns(uninterrupted))
+    before = {(r["key"], r["joint"]): r["sweep_run"] for r in survived.to_pylist()}
+    assert all(r["sweep_run"] == before[(r["key"], r["joint"])]
+               for r in resumed.to_pylist() if (r["key"], r["joint"]) in before)  # finished points not run again

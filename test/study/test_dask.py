@@ -1,0 +1,48 @@
+"""The Dask backend on a LocalCluster of 2 worker processes: the same table as the local pool, bit for bit."""
+
+import psutil
+import pytest
+
+from blfanbg_ros.study.backends import DaskBackend, LocalBackend
+from blfanbg_ros.study.errors import BackendError
+from blfanbg_ros.study.store import read_results
+from blfanbg_ros.study.sweep import run_sweep
+
+from .helpers import data_columns, tiny_spec
+
+
+def children():
+    """This process's descendants, less multiprocessing's resource tracker (one per interpreter, started by the
+    first spawn context and ended with its parent: not something a sweep leaves behind)."""
+    out = set()
+    for p in psutil.Process().children(recursive=True):
+        try:
+            if "multiprocessing.resource_tracker" not in " ".join(p.cmdline()):
+                out.add(p.pid)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def test_dask_local_cluster_equals_the_local_backend_and_leaves_no_process(tmp_path):
+    from distributed import LocalCluster
+    path = tiny_spec(tmp_path)
+    before = children()
+    run_sweep(path, str(tmp_path / "local"), LocalBackend(2), progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      host="127.0.0.1") as cluster:
+        assert len(cluster.workers) == 2
+        s = run_sweep(path, str(tmp_path / "dask"), DaskBackend(cluster.scheduler_address), progress=False)
+    assert (s.points, s.ran, s.errors) == (4, 4, 0)
+    local, dask = read_results(str(tmp_path / "local")), read_results(str(tmp_path / "dask"))
+    assert local.num_rows == 8 and data_columns(local).equals(data_columns(dask))
+    psutil.wait_procs([psutil.Process(p) for p in children() - before if psutil.pid_exists(p)], timeout=10)
+    left = [psutil.Process(p).cmdline() for p in children() - before]
+    assert left == [], left
+
+
+def test_an_unreachable_scheduler_is_one_line(tmp_path):
+    with pytest.raises(BackendError, match=r"--scheduler: cannot reach tcp://127.0.0.1:9 .*rule: the address of a "
+                                           r"running Dask scheduler"):
+        run_sweep(tiny_spec(tmp_path), str(tmp_path / "r"), DaskBackend("tcp://127.0.0.1:9"), progress=False)
+    assert not (tmp_path / "r").exists()
