@@ -36,7 +36,7 @@ from blfanbg_ros.core import plant as P
 from blfanbg_ros.core import rbf
 from blfanbg_ros.core import references as R
 from blfanbg_ros.core.barrier import barrier_terms
-from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.jit import njit, njit_noalloc
 from blfanbg_ros.core.references import BoundsSample, RefSample
 
 BLF, BACKSTEPPING, SMC, PD = range(4)
@@ -122,7 +122,7 @@ def margins(q, sample, out):
 
 @njit(inline="always")
 def _all_finite(a):
-    for v in a.ravel():
+    for v in a.flat:
         if not math.isfinite(v):
             return False
     return True
@@ -261,7 +261,7 @@ def pd_command(p, q, dq, sample, diag, w):
         diag[E1, i], diag[DE1, i] = e1, de1
 
 
-@njit
+@njit_noalloc
 def control_step(p, st, t, q, dq, sample, diag, w):
     """One control period for the state (q, dq) measured at t and the (7, n) trajectory sample.
 

@@ -63,15 +63,34 @@ if not JIT_DISABLED:
 def njit(fn=None, **kwargs):
     """``numba.njit`` with the package's options (see the module docstring).
 
-    Hot helpers are declared ``@njit(inline="always")``: a call that is not
-    inlined costs a reference-count pair per array held in its NamedTuple
-    arguments (measured here ~40 ns an array), more than the arithmetic.
+    Hot helpers are declared ``@njit(inline="always")`` so that they compile
+    into their caller's loop.
     """
     options = {"cache": True, "error_model": "numpy"}
     options.update(kwargs)
     if fn is None:
         return lambda f: numba.njit(**options)(f)
     return numba.njit(**options)(fn)
+
+
+def njit_noalloc(fn=None, **kwargs):
+    """:func:`njit` for a kernel that allocates nothing: compiled without numba's reference counting.
+
+    numba counts references to every array a function touches: each argument
+    (every array inside a NamedTuple argument), each view (``sample[X_D]``) and
+    each tuple field read is an atomic increment and decrement of the array's
+    count.  Profiled with ``perf`` (docs/performance.md), those two atomic
+    instructions took more than a third of the closed loop's time.  A kernel
+    that only reads and writes arrays its caller owns needs no counting, so it
+    is compiled with numba's ``_nrt=False`` (its NRT switch; a leading
+    underscore, but part of numba's target options since 0.4x).  The compiler
+    refuses any allocation in such a kernel (``np.empty``, an array-valued
+    slice assignment, ``ravel`` of a view) at compile time, so the promise
+    "allocates nothing" is checked, not assumed.  Functions it inlines are
+    compiled under the same rule; functions it calls count references as usual.
+    """
+    kwargs.setdefault("_nrt", False)
+    return njit(fn, **kwargs)
 
 
 def bind(dispatcher, *example_args):

@@ -28,7 +28,7 @@ import numpy as np
 
 from blfanbg_ros.core import arm as arms
 from blfanbg_ros.core.arm import Arm
-from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.jit import njit, njit_noalloc
 from blfanbg_ros.core import rigid_body as rb
 from blfanbg_ros.core.linalg import solve_into
 
@@ -307,11 +307,12 @@ def external_disturbance_into(plant, t, q, dq, ddq, ws, out):
 def plant_dynamics_into(t, x, u, plant, ws, out):
     """dx/dt = f(t, x, u) with x = [q; dq] and u = tau_s (eqs 12-13), into out."""
     n = x.shape[0] // 2
-    out[:n] = x[n:]
+    for i in range(n):
+        out[i] = x[n + i]  # d(q)/dt = dq (an element loop: an array slice assignment would allocate)
     plant_acceleration_into(plant, t, x[:n], x[n:], u, ws, out[n:])
 
 
-@njit
+@njit_noalloc
 def rk4_step_into(plant, t, x, u, dt, ws, x_next):
     """One classical Runge-Kutta step of :func:`plant_dynamics_into`, u held over [t, t + dt] (zero-order hold).
 
@@ -338,7 +339,7 @@ def rk4_step_into(plant, t, x, u, dt, ws, x_next):
         x_next[i] = x[i] + s * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit
+@njit_noalloc
 def plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext):
     """One sampling period: apply sat(tau_cmd) (eq. 9) over [t, t + dt]; x_next, tau_s and f_ext at t."""
     n = x.shape[0] // 2

@@ -43,7 +43,7 @@ import math
 import typing
 
 import numpy as np
-from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.jit import njit, njit_noalloc
 
 __all__ = [
     "SerialChain",
@@ -160,7 +160,7 @@ def workspace(n):
     return np.empty((n, NW), dtype=np.float64)
 
 
-@njit
+@njit_noalloc
 def _imul(W, i, wx, wy, wz, vx, vy, vz):
     """Spatial inertia in row i of W times motion (w, v) -> momentum (n, f)."""
     m = W[i, _M]
@@ -182,7 +182,7 @@ def _imul(W, i, wx, wy, wz, vx, vy, vz):
     return nx, ny, nz, fx, fy, fz
 
 
-@njit
+@njit_noalloc
 def _forward_kinematics(model, q, W):
     """Fill rows of W with world pose, twist and world spatial inertia of each body."""
     n = q.shape[0]
@@ -283,7 +283,7 @@ def _forward_kinematics(model, q, W):
         W[i, _I + 5] = T10 * R20 + T11 * R21 + T12 * R22 - m * cy * cz
 
 
-@njit
+@njit_noalloc
 def _rnea_pass(model, dq, ddq, use_ddq, gscale, W, tau):
     """RNEA on body inertias in W (call before _composite). Writes tau."""
     n = W.shape[0]
@@ -346,7 +346,7 @@ def _rnea_pass(model, dq, ddq, use_ddq, gscale, W, tau):
                   + W[i, _U] * W[i, _F + 3] + W[i, _U + 1] * W[i, _F + 4] + W[i, _U + 2] * W[i, _F + 5])
 
 
-@njit
+@njit_noalloc
 def _composite(W):
     """Turn body inertias into composite inertias (sum over b >= i), in place."""
     n = W.shape[0]
@@ -355,7 +355,7 @@ def _composite(W):
             W[i, k] += W[i + 1, k]
 
 
-@njit
+@njit_noalloc
 def _crba_fill(W, M):
     """Joint-space inertia matrix from composite inertias in W."""
     n = W.shape[0]
@@ -371,7 +371,7 @@ def _crba_fill(W, M):
             M[j, i] = val
 
 
-@njit
+@njit_noalloc
 def _gravity_fill(model, W, tau):
     """G(q) from composite inertias in W: G_i = S_i . (I^c_i (0, -g))."""
     n = W.shape[0]
@@ -392,7 +392,7 @@ def _gravity_fill(model, W, tau):
                   + m * (W[i, _U] * a0 + W[i, _U + 1] * a1 + W[i, _U + 2] * a2))
 
 
-@njit
+@njit_noalloc
 def cholesky_solve_into(M, b, out):
     """Solve M x = b for symmetric positive definite M; M is overwritten by its
     Cholesky factor (lower triangle). Raises ValueError if M is not SPD."""
@@ -485,7 +485,7 @@ def bias_torque(model, q, dq):
     return tau
 
 
-@njit
+@njit_noalloc
 def mass_matrix_and_bias_into(model, q, dq, W, M, b):
     """M(q) into M and C dq + G into b, sharing one kinematics pass; no allocation."""
     _forward_kinematics(model, q, W)
@@ -494,7 +494,7 @@ def mass_matrix_and_bias_into(model, q, dq, W, M, b):
     _crba_fill(W, M)
 
 
-@njit
+@njit_noalloc
 def dynamics_terms_into(model, q, dq, W, M, cdq, g):
     """M(q) into M, C(q,dq) dq into cdq and G(q) into g, sharing one kinematics pass; no allocation."""
     _forward_kinematics(model, q, W)
@@ -517,7 +517,7 @@ def mass_matrix_and_bias(model, q, dq):
     return M, b
 
 
-@njit
+@njit_noalloc
 def forward_dynamics_into(model, q, dq, tau, W, M, out):
     """ddq = M^-1 (tau - C dq - G) into out (rad/s²); W, M are scratch; no allocation."""
     mass_matrix_and_bias_into(model, q, dq, W, M, out)

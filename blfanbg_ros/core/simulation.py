@@ -23,7 +23,7 @@ from blfanbg_ros.core import controllers as C
 from blfanbg_ros.core import plant as P
 from blfanbg_ros.core import references as R
 from blfanbg_ros.core.controllers import Controller, make_controller
-from blfanbg_ros.core.jit import bind, njit
+from blfanbg_ros.core.jit import bind, njit, njit_noalloc
 from blfanbg_ros.core.plant import PlantModel, plant_from_params
 from blfanbg_ros.core.references import Trajectory, split_sample, trajectory_from_params
 from blfanbg_ros.core.schema import ParameterError, load_params_file
@@ -208,16 +208,29 @@ _SAMPLE_SERIES = ((2, R.X_D), (3, R.DX_D), (4, R.Y_MIN), (5, R.Y_MAX), (14, R.DD
                   (16, R.DY_MAX))
 
 
+# rows of the closed loop's scratch after the diagnostics and the trajectory sample
+_Q, _DQ, _TAU_CMD, _TAU_S, _F_EXT, _F_TRUE, _TAU = range(7)
+
+
 @njit
 def closed_loop(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work):
     """Run record.shape[1] periods from step k0 and state x (updated in place): control at t_k, then the
     plant over [t_k, t_k+1].  record[s, j] gets series SERIES[s] at step j.  Returns the faults seen."""
     n = x.shape[0] // 2
-    sample = np.empty((R.SAMPLE_ROWS, n))
-    diag = np.empty((C.DIAG_ROWS, n))
-    q, dq, tau_cmd = np.empty(n), np.empty(n), np.empty(n)
-    x_next, tau_s, f_ext, f_true = np.empty(2 * n), np.empty(n), np.empty(n), np.empty(n)
-    tau = np.empty(n)
+    scratch = np.empty((C.DIAG_ROWS + R.SAMPLE_ROWS + 7, n))
+    return closed_loop_into(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work, scratch,
+                            np.empty(2 * n))
+
+
+@njit_noalloc
+def closed_loop_into(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work, scratch, x_next):
+    """:func:`closed_loop` with its scratch passed in: (DIAG_ROWS + SAMPLE_ROWS + 7, n) rows and x_next (2n,)."""
+    n = x.shape[0] // 2
+    diag = scratch[:C.DIAG_ROWS]
+    sample = scratch[C.DIAG_ROWS:C.DIAG_ROWS + R.SAMPLE_ROWS]
+    rows = scratch[C.DIAG_ROWS + R.SAMPLE_ROWS:]
+    q, dq, tau_cmd, tau_s = rows[_Q], rows[_DQ], rows[_TAU_CMD], rows[_TAU_S]
+    f_ext, f_true, tau = rows[_F_EXT], rows[_F_TRUE], rows[_TAU]
     faults = 0
     for j in range(record.shape[1]):
         t = (k0 + j) * dt
