@@ -32,16 +32,18 @@ empty float64 arrays leaves up to 8 trailing bytes of uninitialised memory;
 The package is split by job; this module re-exports the public API so
 ``from blfanbg_ros import bag as B`` and ``B.<name>`` keep working:
 
-    errors      BagError (the bottom module)
+    errors      BagError, BagDamagedError, OutputPathError, MessageTypeError (the bottom module)
+    integrity   check_file, check_bag: every byte of a bag checked (magic, CRCs, counts)
+    outputs     safe output names and paths for commands that read bags
     qos         offered QoS profiles (rosbag2 v9 form)
-    msgdefs     message definitions (schemas) and type hashes
+    msgdefs     message definitions (schemas) and type hashes; the types replay may import
     cdr         CDR encode, batch encode, parse, trim, decode
     manifest    the blfanbg_manifest record and the parameter hash
     metadata    metadata.yaml (rosbag2_bagfile_information)
     writer      BagWriter, ThreadedBagWriter
     reader      files, raw and decoded messages, manifest, result_from_bag
     info        bag_info, format_info (``ros2 bag info``)
-    recovery    recover: crash recovery of an unfinished MCAP
+    recovery    recover: an unfinished or damaged MCAP rebuilt (front to back, or through its index)
     offline     write_result_bag: a SimResult as the bag a ROS run records
 """
 
@@ -50,29 +52,38 @@ from __future__ import annotations
 from blfanbg_ros import __version__
 from blfanbg_ros.bag.cdr import (_STAMPED, CdrBuilder, CdrTrimmer, cdr_end, encode_clock, encode_float64_multi_array,
                                  encode_joint_state, stamp_ns_of)
-from blfanbg_ros.bag.errors import BagError
+from blfanbg_ros.bag.errors import BagDamagedError, BagError, MessageTypeError, OutputPathError
 from blfanbg_ros.bag.info import bag_info, format_info
+from blfanbg_ros.bag.integrity import FileCheck, check_bag, check_file
 from blfanbg_ros.bag.manifest import MANIFEST_NAME, build_manifest, canonical_json, params_hash
 from blfanbg_ros.bag.metadata import (METADATA_VERSION, ROS_DISTRO, bag_metadata, read_metadata_yaml,
                                       write_metadata_yaml)
-from blfanbg_ros.bag.msgdefs import _msg_text, message_definition, share_dirs, type_description_hash
+from blfanbg_ros.bag.msgdefs import (REPLAY_PACKAGES, _msg_text, check_replay_types, message_definition,
+                                     replayable_type, share_dirs, type_description_hash)
+from blfanbg_ros.bag.outputs import confined_path, prepare_output_dir, safe_name
 from blfanbg_ros.bag.offline import manifest_for, result_messages, write_result_bag
 from blfanbg_ros.bag.qos import INFINITE, default_offered_qos, qos_from_rclpy, qos_profile
-from blfanbg_ros.bag.reader import _reader, find_mcap_files, iter_raw, read_bag, read_manifest, result_from_bag
+from blfanbg_ros.bag.reader import (find_mcap_files, iter_in_log_time_order, iter_raw, read_bag,
+                                    read_manifest, result_from_bag, verify_bag)
 from blfanbg_ros.bag.recovery import RecoverReport, recover
 from blfanbg_ros.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, LIBRARY, MCAP_MAGIC, BagWriter,
                                     ThreadedBagWriter)
 
 # Not in __all__, but reached as B.<name> from outside the bag layer, so kept importable here:
-# __version__ and _STAMPED (ros/recorder_node.py), _reader (ros/replay_node.py), _msg_text (test/bag/test_msgdefs.py).
+# __version__ and _STAMPED (ros/recorder_node.py), _msg_text (test/bag/test_msgdefs.py).
 
 __all__ = [
     # errors
-    "BagError",
+    "BagError", "BagDamagedError", "OutputPathError", "MessageTypeError",
     # qos
     "INFINITE", "qos_profile", "default_offered_qos", "qos_from_rclpy",
     # msgdefs
-    "share_dirs", "message_definition", "type_description_hash",
+    "share_dirs", "message_definition", "type_description_hash", "REPLAY_PACKAGES", "replayable_type",
+    "check_replay_types",
+    # integrity
+    "FileCheck", "check_file", "check_bag",
+    # outputs
+    "safe_name", "prepare_output_dir", "confined_path",
     # cdr
     "CdrBuilder", "encode_joint_state", "encode_clock", "encode_float64_multi_array", "cdr_end", "CdrTrimmer",
     "stamp_ns_of",
@@ -83,7 +94,8 @@ __all__ = [
     # writer
     "MCAP_MAGIC", "LIBRARY", "DEFAULT_CHUNK_SIZE", "COMPRESSIONS", "BagWriter", "ThreadedBagWriter",
     # reader
-    "find_mcap_files", "read_manifest", "iter_raw", "read_bag", "result_from_bag",
+    "find_mcap_files", "read_manifest", "iter_raw", "read_bag", "result_from_bag", "verify_bag",
+    "iter_in_log_time_order",
     # info
     "bag_info", "format_info",
     # recovery

@@ -9,13 +9,20 @@ from typing import Dict
 import yaml
 
 from blfanbg_ros.bag.errors import BagError
+from blfanbg_ros.bag.integrity import check_bag
 from blfanbg_ros.bag.metadata import bag_metadata, read_metadata_yaml
 from blfanbg_ros.bag.reader import _reader, find_mcap_files
 
 
-def bag_info(path: str) -> Dict:
-    """Summary like ``ros2 bag info``: metadata.yaml when present, else the MCAP summary."""
+def bag_info(path: str, verify: bool = True) -> Dict:
+    """Summary like ``ros2 bag info``: metadata.yaml when present, else the MCAP summary.
+
+    With ``verify`` (the default) every file is checked first (magic, footer, summary and data CRCs, every
+    chunk's CRC, message counts against the statistics and metadata.yaml): BagDamagedError names the fault.
+    """
     files = find_mcap_files(path)
+    if verify:
+        check_bag(path, files)
     size = sum(os.path.getsize(f) for f in files)
     if os.path.isdir(path) and os.path.isfile(os.path.join(path, "metadata.yaml")):
         meta = read_metadata_yaml(path)
@@ -31,8 +38,9 @@ def _metadata_from_mcap(file_path: str) -> Dict:
     with open(file_path, "rb") as stream:
         try:
             summary = _reader(stream).get_summary()
-        except Exception as exc:  # noqa: BLE001
-            raise BagError(f"{file_path}: no readable summary ({exc}); run `blfanbg bag recover`") from None
+        except Exception as exc:  # noqa: BLE001 - the mcap library raises assorted types on a damaged file
+            raise BagError(f"{file_path}: no readable summary ({type(exc).__name__}); "
+                           "run `blfanbg bag recover`") from None
     if summary is None or summary.statistics is None:
         raise BagError(f"{file_path}: no summary (recording was not finished); run `blfanbg bag recover`")
     st = summary.statistics

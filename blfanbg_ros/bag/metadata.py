@@ -10,6 +10,7 @@ import yaml
 from blfanbg_ros.bag.errors import BagError
 
 ROS_DISTRO = "jazzy"
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's: some 10x faster on a bag's metadata
 METADATA_VERSION = 9
 
 
@@ -51,7 +52,7 @@ def read_metadata_yaml(path: str) -> Dict:
     meta_path = os.path.join(path, "metadata.yaml")
     try:
         with open(meta_path, "r", encoding="utf-8") as stream:
-            doc = yaml.safe_load(stream)
+            doc = yaml.load(stream, Loader=_SAFE_LOADER)
     except OSError as exc:
         raise BagError(f"cannot read {meta_path}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:

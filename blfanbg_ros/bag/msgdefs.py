@@ -7,9 +7,10 @@ import os
 import re
 import sys
 from functools import lru_cache
-from typing import List, Tuple
+from typing import Dict, Iterable, List, Optional, Tuple
 
-from blfanbg_ros.bag.errors import BagError
+from blfanbg_ros.bag.errors import BagError, MessageTypeError
+from blfanbg_ros.core import topics as T
 
 # rosbag2_cpp LocalMessageDefinitionSource: field types in a .msg ("foo_msgs/Bar" in "foo_msgs/Bar[] bar")
 _MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
@@ -102,3 +103,45 @@ def type_description_hash(msgtype: str) -> str:
         if entry.get("type_name") == msgtype:
             return entry.get("hash_string", "")
     return ""
+
+
+# Message packages replay may import: those of the package's topics (topics.TYPES) and what they build on.
+REPLAY_PACKAGES = frozenset({t.split("/")[0] for t in T.TYPES.values()} | {"builtin_interfaces", "geometry_msgs"})
+_MESSAGE_TYPE = re.compile(r"([a-z][a-z0-9_]*)/msg/([A-Z][A-Za-z0-9]*)")
+
+
+def replayable_type(msgtype: str) -> str:
+    """``msgtype`` if replay may import it, else MessageTypeError.
+
+    It must be ``pkg/msg/Type`` with ``pkg`` in :data:`REPLAY_PACKAGES`, and the
+    ROS index (``share/ament_index/resource_index/rosidl_interfaces/<pkg>``)
+    must list ``msg/Type.msg``: a type named by a bag is never a module path.
+    """
+    m = _MESSAGE_TYPE.fullmatch(msgtype) if isinstance(msgtype, str) else None
+    if m is None:
+        raise MessageTypeError(f"message type {msgtype!r}: not pkg/msg/Type")
+    pkg, name = m.groups()
+    if pkg not in REPLAY_PACKAGES:
+        raise MessageTypeError(f"message type {msgtype}: package {pkg} is not one replay uses "
+                               f"({', '.join(sorted(REPLAY_PACKAGES))})")
+    for share in share_dirs():
+        index = os.path.join(share, "ament_index", "resource_index", "rosidl_interfaces", pkg)
+        try:
+            with open(index, "r", encoding="utf-8") as stream:
+                if f"msg/{name}.msg" in stream.read().split():
+                    return msgtype
+        except OSError:
+            continue
+    raise MessageTypeError(f"message type {msgtype}: not in the ROS index (rosidl_interfaces/{pkg} under "
+                           f"{', '.join(share_dirs())})")
+
+
+def check_replay_types(meta: Dict, topics: Optional[Iterable[str]] = None) -> Dict[str, str]:
+    """{topic: type} of the bag's topics (only ``topics`` if given), each passed through :func:`replayable_type`."""
+    want = set(topics) if topics else None
+    out = {}
+    for t in meta.get("topics_with_message_count") or []:
+        md = t["topic_metadata"]
+        if want is None or md["name"] in want:
+            out[md["name"]] = replayable_type(md["type"])
+    return out

@@ -10,6 +10,8 @@ import numpy as np
 
 from blfanbg_ros.bag.cdr import _decode_joint_states
 from blfanbg_ros.bag.errors import BagError
+from blfanbg_ros.bag.integrity import (OP_CHUNK, OP_MESSAGE, FileCheck, RecordOverrun, check_bag, iter_records,
+                                      open_chunk, parse_chunk_head)
 from blfanbg_ros.bag.manifest import MANIFEST_NAME, _params_from_manifest
 from blfanbg_ros.bag.metadata import read_metadata_yaml
 from blfanbg_ros.core import topics as T
@@ -51,18 +53,6 @@ def read_manifest(path: str) -> Dict[str, str]:
     return {}
 
 
-def _decompress(kind: str, data: bytes, size: int) -> bytes:
-    if kind == "":
-        return data
-    if kind == "zstd":
-        import zstandard
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if kind == "lz4":
-        import lz4.frame
-        return lz4.frame.decompress(data)
-    raise BagError(f"unsupported chunk compression {kind!r}")
-
-
 def _iter_chunks_fast(stream, summary, want_ids):
     """Messages of an indexed file, chunk by chunk in file order, parsed with struct (no per-record objects)."""
     hdr = struct.Struct("<HIQQ")
@@ -71,30 +61,35 @@ def _iter_chunks_fast(stream, summary, want_ids):
             continue
         stream.seek(ci.chunk_start_offset)
         rec = stream.read(ci.chunk_length)
-        if len(rec) != ci.chunk_length or rec[0] != 0x06:
+        if len(rec) != ci.chunk_length or rec[0] != OP_CHUNK:
             raise BagError("chunk index points at no chunk; the file is damaged (try `blfanbg bag recover`)")
-        pos = 9 + 8 + 8
-        usize, _crc, clen = struct.unpack_from("<QII", rec, pos)
-        pos += 16
-        comp = rec[pos:pos + clen].decode()
-        pos += clen
-        (rlen,) = struct.unpack_from("<Q", rec, pos)
-        pos += 8
-        buf = _decompress(comp, rec[pos:pos + rlen], usize)
-        p, end = 0, len(buf)
-        unpack_q = struct.Struct("<BQ").unpack_from
-        while p < end:
-            op, length = unpack_q(buf, p)
-            if op == 0x05:
-                cid, seq, log, pub = hdr.unpack_from(buf, p + 9)
-                if want_ids is None or cid in want_ids:
-                    yield cid, log, pub, buf[p + 31:p + 9 + length]
-            p += 9 + length
+        try:
+            buf = open_chunk(rec, parse_chunk_head(rec, 9, len(rec)))
+            for op, body, stop in iter_records(buf, 0, len(buf)):
+                if op == OP_MESSAGE:
+                    cid, seq, log, pub = hdr.unpack_from(buf, body)
+                    if want_ids is None or cid in want_ids:
+                        yield cid, log, pub, buf[body + 22:stop]
+        except (ValueError, struct.error, RecordOverrun) as exc:
+            raise BagError(f"the chunk at byte {ci.chunk_start_offset} is damaged ({exc or type(exc).__name__}); "
+                           "run `blfanbg bag recover`") from None
 
 
-def iter_raw(path: str, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, str, int, int, bytes]]:
-    """(topic, type, log_time, publish_time, cdr bytes) in file order."""
+def verify_bag(path: str) -> List[FileCheck]:
+    """:func:`~blfanbg_ros.bag.integrity.check_bag` on the bag's files: BagDamagedError on any damage."""
+    return check_bag(path, find_mcap_files(path))
+
+
+def iter_raw(path: str, topics: Optional[Iterable[str]] = None,
+             verify: bool = True) -> Iterator[Tuple[str, str, int, int, bytes]]:
+    """(topic, type, log_time, publish_time, cdr bytes) in file order.
+
+    With ``verify`` (the default) the bag is checked first (:func:`verify_bag`): a damaged bag raises
+    BagDamagedError before any message is yielded, never a raw ``mcap`` exception.
+    """
     want = set(topics) if topics else None
+    if verify:
+        verify_bag(path)
     for f in find_mcap_files(path):
         with open(f, "rb") as stream:
             reader = _reader(stream)
@@ -111,10 +106,27 @@ def iter_raw(path: str, topics: Optional[Iterable[str]] = None) -> Iterator[Tupl
                     yield topic, typ, log, pub, data
                 continue
             stream.seek(0)
-            reader = _reader(stream)
-            for schema, channel, message in reader.iter_messages(topics=list(want) if want else None,
-                                                                 log_time_order=False):
+            for schema, channel, message in _library_messages(stream, f, want, log_time_order=False):
                 yield channel.topic, schema.name if schema else "", message.log_time, message.publish_time, message.data
+
+
+def _library_messages(stream, file_path: str, topics: Optional[Iterable[str]], log_time_order: bool):
+    """(schema, channel, message) from the mcap library's reader; its exceptions become one-line BagErrors."""
+    from mcap.exceptions import McapError
+    try:
+        yield from _reader(stream).iter_messages(topics=list(topics) if topics else None,
+                                                 log_time_order=log_time_order)
+    except (McapError, ValueError, struct.error, EOFError, OverflowError, KeyError, IndexError) as exc:
+        raise BagError(f"{file_path}: cannot read messages ({type(exc).__name__}); the bag is damaged: "
+                       f"run `blfanbg bag recover {os.path.dirname(file_path) or '.'}`") from None
+
+
+def iter_in_log_time_order(path: str, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, int, bytes]]:
+    """(topic, log_time, cdr bytes) of each file of a bag in log_time order (check it first: verify_bag)."""
+    for f in find_mcap_files(path):
+        with open(f, "rb") as stream:
+            for _, channel, message in _library_messages(stream, f, topics, log_time_order=True):
+                yield channel.topic, message.log_time, message.data
 
 
 def read_bag(path: str, topics: Optional[Iterable[str]] = None) -> Dict[str, List[Tuple[int, object]]]:
@@ -122,6 +134,7 @@ def read_bag(path: str, topics: Optional[Iterable[str]] = None) -> Dict[str, Lis
     from mcap_ros2.decoder import DecoderFactory
     want = list(topics) if topics else None
     out: Dict[str, List[Tuple[int, object]]] = {}
+    verify_bag(path)
     for f in find_mcap_files(path):
         with open(f, "rb") as stream:
             from mcap.reader import make_reader

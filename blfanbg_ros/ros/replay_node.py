@@ -76,18 +76,17 @@ class ReplayNode(Node):
             raise B.BagError(f"rate: {self.rate} must be > 0")
         if not self.wait_acked >= 0:
             raise B.BagError(f"wait_acked: {self.wait_acked} must be >= 0")
-        meta = B.bag_info(self.bag)
+        meta = B.bag_info(self.bag)  # checks the whole bag: a damaged one is refused here, before playing
+        types = B.check_replay_types(meta, want)  # only message types of the ROS index are ever imported
         self.topics: Dict[str, str] = {}
         self.pubs = {}
         for t in meta["topics_with_message_count"]:
             md = t["topic_metadata"]
             name = md["name"]
-            if want and name not in want:
+            if name not in types or (self.clock_hz > 0 and name == T.CLOCK):
                 continue
-            if self.clock_hz > 0 and name == T.CLOCK:
-                continue
-            self.topics[name] = md["type"]
-            self.pubs[name] = self.create_publisher(message_class(md["type"]), name,
+            self.topics[name] = types[name]
+            self.pubs[name] = self.create_publisher(message_class(types[name]), name,
                                                     publisher_qos(md.get("offered_qos_profiles") or []))
         missing = [t for t in want if t not in self.topics and not (t == T.CLOCK and self.clock_hz > 0)]
         if missing:
@@ -115,32 +114,29 @@ class ReplayNode(Node):
         next_clock = 0.0
         period = 1.0 / self.clock_hz if self.clock_hz > 0 else None
         count = 0
-        for f in B.find_mcap_files(self.bag):
-            with open(f, "rb") as stream:
-                reader = B._reader(stream)
-                for _, channel, message in reader.iter_messages(topics=names, log_time_order=True):
-                    if first is None:
-                        first = message.log_time
-                        start_wall = time.monotonic()
-                    target = start_wall + (message.log_time - first) / 1e9 / self.rate
-                    while True:
-                        if should_stop() or not rclpy.ok():
-                            return count
-                        now = time.monotonic()
-                        if period is not None and now >= next_clock:
-                            pos = first + int((now - start_wall) * self.rate * 1e9)
-                            self._publish_clock(min(pos, message.log_time))
-                            next_clock = now + period
-                        if now >= target:
-                            break
-                        wait = target - now
-                        if period is not None:
-                            wait = min(wait, max(0.0, next_clock - now))
-                        if wait > 0:
-                            time.sleep(wait)
-                    self.pubs[channel.topic].publish(bytes(message.data))
-                    self.published[channel.topic] += 1
-                    count += 1
+        for topic, log_time, data in B.iter_in_log_time_order(self.bag, names):
+            if first is None:
+                first = log_time
+                start_wall = time.monotonic()
+            target = start_wall + (log_time - first) / 1e9 / self.rate
+            while True:
+                if should_stop() or not rclpy.ok():
+                    return count
+                now = time.monotonic()
+                if period is not None and now >= next_clock:
+                    pos = first + int((now - start_wall) * self.rate * 1e9)
+                    self._publish_clock(min(pos, log_time))
+                    next_clock = now + period
+                if now >= target:
+                    break
+                wait = target - now
+                if period is not None:
+                    wait = min(wait, max(0.0, next_clock - now))
+                if wait > 0:
+                    time.sleep(wait)
+            self.pubs[topic].publish(bytes(data))
+            self.published[topic] += 1
+            count += 1
         if self.clock_pub is not None and first is not None:
             self._publish_clock(first + int((time.monotonic() - start_wall) * self.rate * 1e9))
         return count

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 
+import numpy as np
 import pytest
 
 from blfanbg_ros import bag as B
@@ -61,3 +62,51 @@ def test_cli_bag_info_and_recover(offline, tmp_path, capsys):
     assert cli.main(["bag", "recover", str(copy), "--no-backup"]) == 0
     assert B.read_metadata_yaml(str(copy))["message_count"] == meta["message_count"]
     assert cli.main(["bag", "info", str(tmp_path / "nothing")]) == 2
+
+
+def _chunk_messages(path):
+    """Messages per chunk, in file order, read with the mcap library from an intact file."""
+    from mcap.stream_reader import StreamReader, breakup_chunk
+    with open(path, "rb") as f:
+        return [sum(1 for r in breakup_chunk(rec) if type(r).__name__ == "Message")
+                for rec in StreamReader(f, emit_chunks=True).records if type(rec).__name__ == "Chunk"]
+
+
+def test_recover_reads_through_the_index_when_the_head_is_damaged(run, offline, tmp_path):
+    """64 bytes after the magic smashed: the summary still reaches every chunk and the manifest."""
+    sc, result = run
+    d, meta = offline
+    bad = tmp_path / "step"
+    shutil.copytree(d, bad)
+    path = mcap_path(str(bad))
+    with open(path, "r+b") as f:
+        f.seek(8)
+        f.write(b"\xa5" * 64)
+    with pytest.raises(B.BagDamagedError):
+        B.bag_info(str(bad))
+    rep = B.recover(str(bad))
+    assert rep.had_summary and rep.messages == meta["message_count"] and "index" in rep.note, rep
+    B.verify_bag(str(bad))  # healthy now
+    assert B.read_manifest(str(bad))["controller"] == "blf_anbg"
+    r2 = B.result_from_bag(str(bad))
+    np.testing.assert_array_equal(r2.q, result.q)
+    np.testing.assert_array_equal(r2.tau, result.tau)
+
+
+def test_recover_through_the_index_skips_only_the_damaged_chunk(offline, tmp_path):
+    d, meta = offline
+    per_chunk = _chunk_messages(mcap_path(d))
+    assert len(per_chunk) >= 3
+    bad = tmp_path / "step"
+    shutil.copytree(d, bad)
+    (check,) = B.verify_bag(str(bad))
+    offset, length = sorted(check.summary.chunks)[1]
+    path = mcap_path(str(bad))
+    with open(path, "r+b") as f:
+        f.seek(offset + length // 2)
+        f.write(b"\x00" * 16)
+    rep = B.recover(str(bad))
+    assert rep.messages == meta["message_count"] - per_chunk[1], rep
+    assert rep.chunks == len(per_chunk) - 1 and "chunk 2" in rep.note
+    B.verify_bag(str(bad))
+    assert B.read_metadata_yaml(str(bad))["message_count"] == rep.messages
