@@ -31,7 +31,8 @@ def run(args) -> int:
         print(f"blfanbg replay: error: --wait-for-all-acked {args.wait_for_all_acked} must be >= 0", file=sys.stderr)
         return 2
     try:
-        B.bag_info(args.bag)
+        # the whole bag checked (CRCs, counts) and every type to replay allowed, before ROS starts
+        B.check_replay_types(B.bag_info(args.bag), args.topics)
     except B.BagError as exc:
         print(f"blfanbg replay: error: {exc}", file=sys.stderr)
         return 2

@@ -1,10 +1,14 @@
-"""``blfanbg report DIR [--out OUT]``: the metrics table (and figures) recomputed from a bag alone."""
+"""``blfanbg report DIR [--out OUT]``: the metrics table (and figures) recomputed from a bag alone.
+
+The output directory is created and proven writable before the bag is read; the bag is checked
+(CRCs, counts) before it is used; the figure's name, taken from the bag's manifest, is made safe and
+kept inside ``--out`` (``bag/outputs.py``).
+"""
 
 from __future__ import annotations
 
 import importlib
 import json
-import os
 import sys
 
 
@@ -15,10 +19,19 @@ def add_arguments(p) -> None:
     p.add_argument("--jitter-window", type=float, help="override metrics.jitter_window (s)")
 
 
+def figure_name(result) -> str:
+    """``<scenario>_<controller>.png``, each part reduced to a safe file name (they come from the bag)."""
+    from blfanbg_ros.bag.outputs import safe_name
+    return f"{safe_name(result.scenario, 'run')}_{safe_name(result.controller, 'controller')}.png"
+
+
 def run(args) -> int:
     from blfanbg_ros import bag as B
+    from blfanbg_ros.bag.outputs import confined_path, prepare_output_dir
     from blfanbg_ros.core.metrics import format_table, run_metrics
     try:
+        if args.out is not None:
+            prepare_output_dir(args.out)
         result = B.result_from_bag(args.bag)
     except B.BagError as exc:
         print(f"blfanbg report: error: {exc}", file=sys.stderr)
@@ -31,21 +44,25 @@ def run(args) -> int:
               "(saturated fraction is 0)", file=sys.stderr)
     metrics = run_metrics(result, steady, window)
     print(format_table(metrics))
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        path = os.path.join(args.out, "metrics.json")
+    if args.out is None:
+        return 0
+    try:
+        path = confined_path(args.out, "metrics.json")
+        png = confined_path(args.out, figure_name(result))
         with open(path, "w", encoding="utf-8") as stream:
             json.dump(metrics.as_dict(), stream, indent=2)
-        print(f"wrote {path}", file=sys.stderr)
-        try:
-            plotting = importlib.import_module("blfanbg_ros.paper.plotting")
-        except ModuleNotFoundError as exc:
-            if exc.name != "blfanbg_ros.paper.plotting":
-                raise
-            print("blfanbg report: note: figures skipped (blfanbg_ros.paper.plotting is not available yet)",
-                  file=sys.stderr)
-        else:
-            png = os.path.join(args.out, f"{result.scenario}_{result.controller}.png")
-            plotting.plot_run(result, png)
-            print(f"wrote {png}", file=sys.stderr)
+    except (B.BagError, OSError) as exc:
+        print(f"blfanbg report: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}", file=sys.stderr)
+    try:
+        plotting = importlib.import_module("blfanbg_ros.paper.plotting")
+    except ModuleNotFoundError as exc:
+        if exc.name != "blfanbg_ros.paper.plotting":
+            raise
+        print("blfanbg report: note: figures skipped (blfanbg_ros.paper.plotting is not available yet)",
+              file=sys.stderr)
+        return 0
+    plotting.plot_run(result, png)
+    print(f"wrote {png}", file=sys.stderr)
     return 0
