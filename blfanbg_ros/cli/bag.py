@@ -30,7 +30,7 @@ def run(args) -> int:
                     print(f"manifest {k}: {v if len(v) < 200 else v[:200] + '...'}")
             return 0
         report = B.recover(args.bag, keep_backup=not args.no_backup)
-        state = "had a summary (rewritten)" if report.had_summary else \
+        state = "had an intact summary (rewritten)" if report.had_summary else \
             f"was unfinished; {report.lost_bytes} bytes at the end could not be used"
         print(f"recovered {report.file}: {report.messages} messages in {report.chunks} chunks; the file {state}"
               + (f"; {report.note}" if report.note else "")
