@@ -3,6 +3,7 @@
     ros2 launch blfanbg_ros bringup.launch.py
     ros2 launch blfanbg_ros bringup.launch.py params_file:=/path/to/my.yaml mode:=realtime duration:=5.0
     ros2 launch blfanbg_ros bringup.launch.py duration:=2.0 record:=/tmp/run1   # also a rosbag2 (MCAP) bag
+    ros2 launch blfanbg_ros bringup.launch.py namespace:=/arm1    # topics under /arm1 (a second arm beside it)
 
 The launch ends when the simulator exits (``duration`` > 0), as ``blfanbg bringup`` does; it does not
 print the metrics table: run ``blfanbg report DIR`` on a recorded bag for that.  Doubles must be written
@@ -24,6 +25,7 @@ def generate_launch_description():
     mode = LaunchConfiguration('mode')
     duration = LaunchConfiguration('duration')
     record = LaunchConfiguration('record')
+    namespace = LaunchConfiguration('namespace')
     recording = PythonExpression(["'", record, "' != ''"])
     # with a recorder, every recorded topic must be matched before the first message (as bringup --record)
     listeners = PythonExpression(["1 if '", record, "' else 0"])
@@ -38,15 +40,21 @@ def generate_launch_description():
                               description='timing.duration of the simulator in s (0.0 runs until stopped)'),
         DeclareLaunchArgument('record', default_value='',
                               description='if set, a bag directory the recorder writes (rosbag2 layout, MCAP)'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of every node, e.g. /arm1: topics under it (/clock and '
+                                          '/diagnostics stay global); empty = the root'),
         Node(
             package='blfanbg_ros', executable='recorder_node', name='blfanbg_recorder', output='screen',
+            namespace=namespace,
             parameters=[{'output': record, 'params_file': params_file}],
             condition=IfCondition(recording)),
         Node(
             package='blfanbg_ros', executable='controller_node', name='blfanbg_controller', output='screen',
+            namespace=namespace,
             parameters=[params_file, {'timing.listeners': listeners}]),
         Node(
             package='blfanbg_ros', executable='sim_node', name='blfanbg_sim', output='screen',
+            namespace=namespace,
             parameters=[params_file, {'timing.mode': mode, 'timing.duration': duration,
                                       'timing.listeners': listeners}],
             on_exit=Shutdown(reason='the simulator finished')),

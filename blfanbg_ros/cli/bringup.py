@@ -12,6 +12,10 @@ The metrics come from per-step series the two nodes write at exit
 they exchanged and computed.  In lockstep mode the table is identical to
 ``blfanbg simulate CONFIG --duration D``.
 
+``--namespace NS`` starts every node with ``-r __ns:=NS``: their topics
+move to ``NS/joint_states`` and so on (``/clock`` and ``/diagnostics`` stay
+global), so several bringups can share one ROS domain.
+
 On a terminal the nodes' log lines (including the simulator's progress line
 every simulated second) stream to stderr; otherwise they go to log files that
 are printed only when something fails.
@@ -34,6 +38,7 @@ from blfanbg_ros.core.metrics import format_table, run_metrics
 from blfanbg_ros.core.run_series import SeriesError, load_series, merge_series
 from blfanbg_ros.core.schema import ParameterError
 from blfanbg_ros.core.simulation import load_scenario
+from blfanbg_ros.core.topics import check_namespace, resolve
 
 GRACE_S = 5.0        # s, after SIGINT before SIGTERM
 TERM_GRACE_S = 2.0   # s, after SIGTERM before SIGKILL
@@ -53,6 +58,8 @@ def add_arguments(p) -> None:
     p.add_argument("--controller", help="override controller.type for this run")
     p.add_argument("--record", metavar="DIR", help="also record the run's topics into DIR (blfanbg_ros.ros.recorder_node)")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--namespace", metavar="NS", default="/",
+                   help="run the nodes in namespace NS (-r __ns:=NS; default /), e.g. /arm1 beside /arm2")
 
 
 def _ros_double(value: float) -> str:
@@ -115,7 +122,7 @@ class NodeProcess:
             return "".join(stream.readlines()[-lines:])
 
 
-def _wait_for_recorder(recorder: NodeProcess, topics_to_record) -> None:
+def _wait_for_recorder(recorder: NodeProcess, topics_to_record, namespace: str = "/") -> None:
     """Block until the recorder subscribes to every recorded topic (graph check), or give up."""
     import rclpy
     from rclpy.context import Context
@@ -128,7 +135,7 @@ def _wait_for_recorder(recorder: NodeProcess, topics_to_record) -> None:
                                  enable_rosout=False)
         deadline = time.monotonic() + RECORDER_READY_S
         while time.monotonic() < deadline and recorder.running():
-            if all(node.count_subscribers(t) > 0 for t in topics_to_record):
+            if all(node.count_subscribers(resolve(t, namespace)) > 0 for t in topics_to_record):
                 break
             time.sleep(0.05)
         node.destroy_node()
@@ -148,6 +155,10 @@ def run(args) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
     scenario = load_scenario(args.config, overrides)  # validates both blocks before anything starts
+    try:
+        namespace = check_namespace(args.namespace, "--namespace")
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
     if args.duration < 0 or (0 < args.duration < scenario.dt):
         raise ParameterError(f"--duration: {args.duration} s, rule: 0 (until Ctrl-C) or >= dt = {scenario.dt} s")
     config = os.path.abspath(args.config)
@@ -163,7 +174,8 @@ def run(args) -> int:
         return None if show else os.path.join(workdir, f"{name}.log")
 
     def python(module: str, *ros_args: str) -> List[str]:
-        return [sys.executable, "-m", module, "--ros-args", *ros_args]
+        ns = [] if namespace == "/" else ["-r", f"__ns:={namespace}"]
+        return [sys.executable, "-m", module, "--ros-args", *ns, *ros_args]
 
     record = None
     if args.record:
@@ -197,7 +209,7 @@ def run(args) -> int:
             processes["recorder"] = NodeProcess(
                 "recorder", python("blfanbg_ros.ros.recorder_node", "-p", f"output:={record}", "-p", f"scenario:={scenario.name}",
                        "-p", f"params_file:={config}"), log_file("recorder"), env)
-            _wait_for_recorder(processes["recorder"], RECORDED)
+            _wait_for_recorder(processes["recorder"], RECORDED, namespace)
         processes["controller"] = NodeProcess("controller", python("blfanbg_ros.ros.controller_node", *controller_args),
                                               log_file("controller"), env)
         processes["sim"] = NodeProcess("sim", python("blfanbg_ros.ros.sim_node", *sim_args), log_file("sim"), env)

@@ -7,6 +7,9 @@ fields in declaration order, block-style YAML (one ``- value`` line per array
 element), strings and arrays longer than ``--truncate-length`` (128) cut with
 ``...``, and ``---`` after every message.  The subscription's QoS follows the
 publishers' (reliable / transient-local only if every publisher offers it).
+A relative TOPIC is resolved in ``--namespace`` (``blfanbg echo joint_states
+--namespace /arm`` reads ``/arm/joint_states``), as a node in that namespace
+would resolve it; an absolute one is read as given.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ def add_arguments(p) -> None:
     p.add_argument("topic", help="topic name, e.g. /joint_states")
     p.add_argument("--type", dest="msg_type", metavar="pkg/msg/Type",
                    help="message type (default: discovered from the ROS graph)")
+    p.add_argument("--namespace", metavar="NS", default="/",
+                   help="resolve a relative TOPIC in namespace NS (default /), like a node run with -r __ns:=NS")
     p.add_argument("--once", action="store_true", help="print one message and exit")
     p.add_argument("--count", type=int, metavar="N", help="print N messages and exit")
     p.add_argument("--wait", type=float, default=10.0, metavar="S",
@@ -165,13 +170,26 @@ def _qos_for(node, topic: str):
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
+def full_topic_name(topic: str, namespace: str = "/") -> str:
+    """``topic`` as given if absolute, else under ``namespace`` (the ROS name resolution rule)."""
+    from blfanbg_ros.core.topics import check_namespace
+    ns = check_namespace(namespace, "--namespace")
+    if topic.startswith("/"):
+        return topic
+    return ("" if ns == "/" else ns) + "/" + topic
+
+
 def run(args) -> int:
     limit = 1 if args.once else args.count
     if limit is not None and limit < 1:
         print(f"blfanbg echo: error: --count: {limit}, rule: must be >= 1", file=sys.stderr)
         return 2
     truncate = None if args.full_length else args.truncate_length
-    topic = args.topic if args.topic.startswith("/") else "/" + args.topic
+    try:
+        topic = full_topic_name(args.topic, args.namespace)
+    except ValueError as exc:
+        print(f"blfanbg echo: error: {exc}", file=sys.stderr)
+        return 2
 
     import rclpy
     from rclpy.context import Context

@@ -17,6 +17,8 @@ def add_arguments(p) -> None:
                    help="wait SEC seconds before playing, so subscribers can match")
     p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                    help="first wait (up to 60 s) until every replayed topic has N subscriptions")
+    p.add_argument("--namespace", metavar="NS", default="",
+                   help="publish the run's topics under NS (default: the namespace the bag was recorded in)")
     p.add_argument("--wait-for-all-acked", type=float, default=2.0, metavar="SEC",
                    help="at the end, wait up to SEC seconds until reliable subscribers have acknowledged "
                         "every message (default 2; 0 = exit at once)")
@@ -44,7 +46,7 @@ def run(args) -> int:
     try:
         node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock, loop=args.loop, topics=args.topics,
                           delay=args.delay, wait_subscribers=args.wait_for_subscribers,
-                          wait_acked=args.wait_for_all_acked)
+                          wait_acked=args.wait_for_all_acked, namespace=args.namespace)
         n = node.play()
         print(f"published {n} messages", file=sys.stderr)
         return 0

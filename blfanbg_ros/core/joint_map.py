@@ -74,3 +74,40 @@ class JointMap:
         unknown = [j for j in names if j not in self._known]
         reordered = [j for j in names if j in self._known] != self.joints
         return q, dq, unknown, reordered
+
+
+class JointMismatch:
+    """How long the states have named other joints than ours, and when to give up (no ROS).
+
+    A simulator and a controller started with different ``joints`` would wait
+    for each other for ever: every state is dropped (``missing_joint``), so no
+    command goes out, so the simulator never steps.  :meth:`rejected` is fed
+    each such state and says what to do; any valid state (:meth:`valid`) ends
+    the mismatch, so a stray publisher of other joints beside a working
+    simulator never trips it.  ``timeout`` 0 waits for ever.
+    """
+
+    def __init__(self, joints: Sequence[str], timeout: float) -> None:
+        self.joints = list(joints)
+        self.timeout = timeout               # s (wall), 0 = never give up
+        self.since = None                    # monotonic s of the first mismatched state since a valid one
+        self.names: list = []                # the joints the latest mismatched state named
+
+    def valid(self) -> None:
+        self.since = None
+
+    def lasted(self, now: float) -> float:
+        return 0.0 if self.since is None else now - self.since
+
+    def rejected(self, names: Sequence[str], now: float) -> bool:
+        """A state lacking our joints arrived at ``now``; True once the mismatch has lasted ``timeout``."""
+        if self.since is None:
+            self.since = now
+        self.names = list(names)
+        return self.timeout > 0.0 and now - self.since >= self.timeout
+
+    def describe(self, topic: str, now: float) -> str:
+        missing = [j for j in self.joints if j not in self.names]
+        return (f"joints: {topic} names {self.names}, this controller controls {self.joints} "
+                f"(missing {missing}) for {self.lasted(now):.1f} s; rule: the simulator's and the controller's "
+                "joints must match")

@@ -906,6 +906,16 @@ stamp_rebase_timeout:
   validation:
     gt_eq<>: [0.0]
 
+joint_mismatch_timeout:
+  type: double
+  default_value: 10.0
+  unit: s
+  description: "Wall time during which every /joint_states names other joints than the controller's (none of a state valid; typically a simulator started with other joints) after which the controller exits with status 1 and a one-line error; until then it logs that error every second. Any valid state ends the count. 0 keeps waiting (and logging) for ever."
+  nodes: [controller]
+  scope: node
+  validation:
+    gt_eq<>: [0.0]
+
 state_timeout_action:
   type: string
   default_value: "zero"

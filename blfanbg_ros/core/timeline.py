@@ -18,6 +18,13 @@ time ``now`` (monotonic s) and whether it repeats the state answered last:
 
 "Unbroken" stream of stale states: no gap longer than half the timeout
 between two of them, so two stray messages far apart never add up to a re-base.
+A state of the last step itself that is not the one answered (a repeated
+stamp with other values: a second publisher, or a stray state that took
+the real one's step) re-bases at most once per step: the stream must last
+the timeout, it is then answered once (so a simulator whose real state lost
+its step to a stray one is not stalled for good), and every later copy is
+``STALE`` until time moves on, so a repeated stamp cannot buy a control step
+every ``rebase_timeout``.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ class StampTimeline:
         self.stale_since: Optional[float] = None  # monotonic s of the first of the current run of stale states
         self.stale_last = 0.0                  # monotonic s of the latest of them
         self.stale_first_k = 0                 # the step of the first of them
+        self.followed_repeat = False           # the last step was taken on a repeat of its stamp (re-based)
 
     def stale_lasted(self, now: float) -> float:
         """Seconds the current unbroken run of stale states has lasted (0 without one)."""
@@ -55,12 +63,15 @@ class StampTimeline:
                 return REPEAT
             if k == 0 and self.simulator_left:
                 decision = NEW_RUN
+            elif k == self.last_k and self.followed_repeat:
+                return STALE  # this step was already followed once
             elif self._stale_for_too_long(k, now):
                 decision = REBASE_NEW_RUN if self.stale_first_k == 0 else REBASE
             else:
                 return STALE
         else:
             decision = STEP
+        self.followed_repeat = decision in (REBASE, REBASE_NEW_RUN) and k == self.last_k
         self.stale_since = None
         self.simulator_left = False
         self.last_k = k

@@ -3,10 +3,23 @@
 Every per-joint signal travels as a stamped ``sensor_msgs/msg/JointState``
 whose ``name`` holds the joint names, so recordings index by name and open in
 Foxglove's plot panel.  ``FIELDS`` says which JointState array carries what.
-Relative names are resolved under the publishing node (``~/`` in rclpy).
+
+Namespaces: the constants below are the names in the root namespace, the
+names a bag stores.  The nodes use them *relative* (:func:`relative`:
+``joint_states``, ``blfanbg_sim/disturbance``), so ``-r __ns:=/arm`` moves a
+node's topics to ``/arm/joint_states`` and so on, and two arms can share one
+ROS domain.  ``GLOBAL`` topics stay absolute, as ROS has them: ``/clock``
+(rclpy's time source subscribes ``/clock`` whatever the namespace) and
+``/diagnostics`` (the diagnostic_aggregator convention; a status names its
+node, namespace included).  The node-private topics are written with the
+node's name (``blfanbg_sim/disturbance``, not ``~/disturbance``), so a
+recorder in the same namespace can name them without knowing how the node
+was renamed.
 """
 
 from __future__ import annotations
+
+import re
 
 JOINT_STATES = "/joint_states"                      # sensor_msgs/msg/JointState, from blfanbg_sim
 CLOCK = "/clock"                                    # rosgraph_msgs/msg/Clock, from blfanbg_sim
@@ -53,3 +66,49 @@ FIELDS = {
 # What a run records (blfanbg bringup --record, blfanbg simulate --bag).
 RECORDED = (JOINT_STATES, CLOCK, COMMANDS, DISTURBANCE, REFERENCE, BOUNDS_LOWER, BOUNDS_UPPER, ERROR, GAINS,
             NETWORK, TORQUE)
+
+# header.frame_id of the simulator's final /joint_states of a run (timing.duration): the run ends here, so
+# the controller's state watchdog goes idle at once (the graph shows a peer leave only ~1 s later).
+END_OF_RUN = "blfanbg_sim/end_of_run"
+
+# Topics that keep their absolute name in any namespace (ROS conventions, see above).
+GLOBAL = (CLOCK, DIAGNOSTICS)
+
+_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def relative(name: str) -> str:
+    """The name a node creates its endpoint with: relative (remappable, namespaced) unless ``GLOBAL``."""
+    return name if name in GLOBAL else name.lstrip("/")
+
+
+def check_namespace(namespace: str, field: str = "namespace") -> str:
+    """``namespace`` as ROS writes it: ``/`` for the root, else ``/a/b`` (a leading ``/`` is added);
+    a ValueError names the field and the rule otherwise."""
+    ns = (namespace or "").strip()
+    if ns in ("", "/"):
+        return "/"
+    tokens = (ns[1:] if ns.startswith("/") else ns).split("/")
+    if not all(_TOKEN.match(t) for t in tokens):
+        raise ValueError(f"{field}: {namespace!r}, rule: /name[/name...], each name letters, digits and _, not "
+                         "starting with a digit, no trailing /")
+    return "/" + "/".join(tokens)
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """The full name of contract topic ``name`` (a constant above) for nodes in ``namespace``."""
+    if name in GLOBAL:
+        return name
+    ns = check_namespace(namespace)
+    return (ns.rstrip("/") + "/" + relative(name)) if ns != "/" else "/" + relative(name)
+
+
+def unresolve(full_name: str, namespace: str = "/") -> str:
+    """The contract name (root namespace) of a full topic name seen in ``namespace``: ``resolve``'s inverse."""
+    if full_name in GLOBAL:
+        return full_name
+    ns = check_namespace(namespace)
+    prefix = "" if ns == "/" else ns
+    if not full_name.startswith(prefix + "/"):
+        raise ValueError(f"topic: {full_name!r} is not in namespace {ns!r}")
+    return full_name[len(prefix):]

@@ -39,6 +39,11 @@ class StateWatchdog:
         was_out, self.timed_out = self.timed_out, False
         return was_out
 
+    def run_ended(self) -> None:
+        """The simulator said its run ended (its final state): no fallback until the next state."""
+        self.awaiting_new_run = True
+        self.timed_out = False
+
     def check(self, now: float, subscriber_present: bool) -> str:
         if self.timeout <= 0.0 or self.last_state is None or self.awaiting_new_run:
             return QUIET
@@ -52,3 +57,14 @@ class StateWatchdog:
             self.timeouts += 1
             return START
         return CONTINUE
+
+
+def simulator_present(state_publishers: int, command_subscriptions: int, listeners: int) -> bool:
+    """Is a simulator there to act on, judged from the graph?
+
+    It publishes the joint states and subscribes the commands, beside the
+    ``timing.listeners`` (a recorder) that subscribe the commands too: a
+    recorder alone is no simulator, so once the simulator has left, the
+    watchdog's fallback torques would only end up in the bag.
+    """
+    return state_publishers > 0 and command_subscriptions > listeners

@@ -69,12 +69,13 @@ from std_srvs.srv import Trigger
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.controllers import Controller
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters, parameter_overrides
-from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, step_of_stamp
+from blfanbg_ros.ros.runtime import (LATEST, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
+                                     run_node, step_of_stamp)
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core import timeline as TL
 from blfanbg_ros.core import watchdog as WD
-from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointStateRejected
+from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointMismatch, JointStateRejected
 from blfanbg_ros.core.timeline import StampTimeline
 from blfanbg_ros.core.watchdog import StateWatchdog
 from blfanbg_ros.core.warmup import warm_up
@@ -109,6 +110,8 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        self.shown = contract_names(self)  # full topic names (namespace, remaps) for log lines
+        self.label = node_label(self)      # the node on /diagnostics (global): arm/blfanbg_sim in /arm
         try:
             self.params, self.options = declare_schema_parameters(self, "controller")
         except ParameterError:
@@ -137,14 +140,17 @@ class ControllerNode(Node):
         self.command_msg.layout.dim = [self.command_dim]
         self.answered: Optional[Tuple[int, List[float], List[float]]] = None  # (k, q, dq) of the last command sent
         self.repeated_states = 0        # re-sent states answered again
-        self.outputs = {name: StampedJointState(self.create_publisher(JointState, name, PUBLISHED), self.joints)
+        self.outputs = {name: StampedJointState(self.create_publisher(JointState, topics.relative(name), PUBLISHED),
+                                                  self.joints)
                         for name in (topics.REFERENCE, topics.BOUNDS_LOWER, topics.BOUNDS_UPPER, topics.ERROR,
                                      topics.GAINS, topics.NETWORK, topics.TORQUE)}
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, PUBLISHED)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.relative(topics.DIAGNOSTICS), PUBLISHED)
         check_output_file("output.series", self.options["output.series"])  # fail at start, not at exit
         self.series = SeriesBuffer(CONTROLLER_COLUMNS, self.n) if self.options["output.series"] else None
 
         self.joint_map = JointMap(self.joints)
+        self.mismatch = JointMismatch(self.joints, self.options["joint_mismatch_timeout"])
+        self.fatal: Optional[str] = None  # why the node ended itself (one line, printed by run_node)
         self.reported_order = False
         self.timeline = StampTimeline(self.options["stamp_rebase_timeout"])
         self.computed = 0
@@ -169,7 +175,7 @@ class ControllerNode(Node):
         self.checked_start = False
         self.network_resets = 0
 
-        self.state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST)
+        self.state_sub = self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self.on_state, LATEST)
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -181,7 +187,7 @@ class ControllerNode(Node):
         self.reset_service = self.create_service(Trigger, "~/reset_network", self.on_reset_network)
         self.get_logger().info(
             f"{self.runner.controller.name} for {self.n} joints {self.joints}, dt = {self.dt:g} s; "
-            f"waiting for {topics.JOINT_STATES}")
+            f"waiting for {self.shown[topics.JOINT_STATES]}")
 
     # ------------------------------------------------------------------ input
 
@@ -191,28 +197,45 @@ class ControllerNode(Node):
         if unknown:
             self.input_faults["unknown_joint"] += 1
             if self.log_throttle.due("unknown_joint", 1.0):
-                self.get_logger().warning(f"{topics.JOINT_STATES}: ignoring joint(s) {unknown} (not in {self.joints})")
+                self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: ignoring joint(s) {unknown} (not in {self.joints})")
         if reordered:
             self.input_faults["reordered"] += 1
             if not self.reported_order:  # a normal joint_state_broadcaster order: say it once, quietly
                 self.reported_order = True
-                self.get_logger().info(f"{topics.JOINT_STATES}: joints {list(msg.name)} matched by name to "
+                self.get_logger().info(f"{self.shown[topics.JOINT_STATES]}: joints {list(msg.name)} matched by name to "
                                        f"{self.joints}")
         return q, dq
+
+    def joint_mismatch(self, names) -> None:
+        """A state without our joints: a periodic error, and after joint_mismatch_timeout the end (core.joint_map)."""
+        now = time.monotonic()
+        expired = self.mismatch.rejected(names, now)
+        what = self.mismatch.describe(self.shown[topics.JOINT_STATES], now)
+        if expired:
+            self.fatal = f"{what}; stopped after joint_mismatch_timeout = {self.mismatch.timeout:g} s"
+            self.exit_code = 1
+            self.done = True  # the spin loop ends after this callback; run_node prints self.fatal
+        elif self.log_throttle.due("joint_mismatch", 1.0):
+            after = (f"exiting after joint_mismatch_timeout = {self.mismatch.timeout:g} s" if self.mismatch.timeout
+                     else "waiting (joint_mismatch_timeout = 0)")
+            self.get_logger().error(f"{what}; no command can be sent; {after}")
 
     def reject(self, kind: str, text: str) -> None:
         self.dropped_states += 1
         self.input_faults[kind] += 1
         if self.log_throttle.due(kind, 1.0):  # per kind
-            self.get_logger().warning(f"{topics.JOINT_STATES}: dropped a state ({kind}): {text} "
+            self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: dropped a state ({kind}): {text} "
                                       f"({self.input_faults[kind]} so far)")
 
     def on_state(self, msg: JointState) -> None:
         try:
             q, dq = self.measured_state(msg)
         except JointStateRejected as exc:
+            if exc.kind == "missing_joint":
+                self.joint_mismatch(msg.name)
             self.reject(exc.kind, str(exc))
             return
+        self.mismatch.valid()
         stamp = msg.header.stamp
         k = step_of_stamp(stamp.sec, stamp.nanosec, self.dt)
         now = time.monotonic()
@@ -225,7 +248,8 @@ class ControllerNode(Node):
             self.answer_again(k)
             return
         if decision == TL.STALE:
-            self.reject("stale_stamp", f"stamp of step {k} after step {last}")
+            self.reject("stale_stamp", f"stamp of step {k} after step {last}" if k < last else
+                        f"stamp of step {k} again, with other values than the state answered")
             return
         if decision == TL.NEW_RUN:
             self.new_runs += 1
@@ -235,9 +259,13 @@ class ControllerNode(Node):
             if decision == TL.REBASE_NEW_RUN:  # the stale states began at step 0: a simulator restarted
                 self.start_new_run(f"every state for {lasted:.2f} s was older than step {last}, from "
                                    f"step 0 on (stamp_rebase_timeout); a new run")
+            elif k == last:
+                self.get_logger().error(f"{self.shown[topics.JOINT_STATES]}: states of step {k} other than the one "
+                                        f"answered came for {lasted:.2f} s (a second publisher, or a stray state "
+                                        f"took this step?); answering one once, the controller's state kept")
             else:
-                self.get_logger().error(f"{topics.JOINT_STATES}: every state for {lasted:.2f} s was older than "
-                                        f"step {last} (a stray future stamp?); following the states' "
+                self.get_logger().error(f"{self.shown[topics.JOINT_STATES]}: every state for {lasted:.2f} s was older "
+                                        f"than step {last} (a stray future stamp?); following the states' "
                                         f"time line from step {k}, the controller's state kept")
         if self.watchdog.feed(now):
             self.resume_after_outage()
@@ -256,6 +284,9 @@ class ControllerNode(Node):
         self.command_dim.label = f"step:{k}"
         self.publish_command(tau_sat)
         self.answered = (k, q, dq)
+        if msg.header.frame_id == topics.END_OF_RUN:  # the simulator's final state: it is leaving
+            self.watchdog.run_ended()
+            self.timeline.simulator_left = True
         self.last_compute_wall = time.monotonic()
         if self.wall_start is None:
             self.wall_start = time.monotonic()
@@ -294,11 +325,25 @@ class ControllerNode(Node):
     def start_new_run(self, why: str) -> None:
         """Time starts again at step 0: reset the controller's state (network weights included)."""
         if self.log_throttle.due("new_run", 1.0):
-            self.get_logger().warning(f"{topics.JOINT_STATES}: {why}: resetting the controller's state")
+            self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: {why}: resetting the controller's state")
         self.runner.controller.reset()
+        self.reset_run_counters()
         self.checked_start = False
         self.command_matched = False  # a new simulator: hold the first command until it is matched
         self.flush_timer.reset()
+
+    def reset_run_counters(self) -> None:
+        """A new run: its counters start at 0 (commands, drops, breaches, ...: the summary and /diagnostics
+        describe this run); what describes the node (new runs, re-bases, network resets, watchdog outages) is kept."""
+        self.computed = 0
+        self.dropped_states = 0
+        self.non_finite_outputs = 0
+        self.breached_steps = 0
+        self.repeated_states = 0
+        self.input_faults = dict.fromkeys(INPUT_FAULTS, 0)
+        self.outside_start = None
+        self.wall_start = None
+        self.last_compute_wall = 0.0
 
     def watch_simulator(self) -> None:
         """Wall timer: note when no simulator is there (no state publisher, or no command subscriber).
@@ -306,8 +351,9 @@ class ControllerNode(Node):
         Only after that is a state of step 0 a new run at once; from a simulator
         still there, it is a stray stamp and is dropped.
         """
-        if self.state_sub.get_publisher_count() == 0 or (
-                self.command_pub is not None and self.command_pub.get_subscription_count() == 0):
+        listeners = self.options["timing.listeners"]
+        subscriptions = self.command_pub.get_subscription_count() if self.command_pub is not None else 1 + listeners
+        if not WD.simulator_present(self.state_sub.get_publisher_count(), subscriptions, listeners):
             self.timeline.simulator_left = True
 
     def answer_again(self, k: int) -> None:
@@ -316,7 +362,7 @@ class ControllerNode(Node):
         if self.watchdog.feed(time.monotonic()):
             self.resume_after_outage()
         if self.log_throttle.due("repeated_state", 1.0):
-            self.get_logger().warning(f"{topics.JOINT_STATES}: state of step {k} came again (the simulator did not "
+            self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: state of step {k} came again (the simulator did not "
                                       f"get our command); sending it again ({self.repeated_states} so far)")
         if self.command_matched:  # else the first command is still pending and goes out once matched
             self.command_pub.publish(self.command_msg)
@@ -326,7 +372,7 @@ class ControllerNode(Node):
     def advertise_commands(self) -> None:
         """Create the command publisher once /joint_states has a matched publisher (the start handshake)."""
         if self.command_pub is None and self.state_sub.get_publisher_count() > 0:
-            self.command_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, PUBLISHED)
+            self.command_pub = self.create_publisher(Float64MultiArray, topics.relative(topics.COMMANDS), PUBLISHED)
         if self.command_pub is not None:
             self.advertise_timer.cancel()
 
@@ -407,7 +453,7 @@ class ControllerNode(Node):
     def safety_statuses(self) -> List[DiagnosticStatus]:
         """The input, watchdog and barrier statuses (one DiagnosticStatus each)."""
         def status(what, level, message, values):
-            return DiagnosticStatus(level=level, name=f"{NODE_NAME}: {what}", message=message, hardware_id=NODE_NAME,
+            return DiagnosticStatus(level=level, name=f"{self.label}: {what}", message=message, hardware_id=self.label,
                                     values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         faults = self.input_faults
         bad = sum(faults[k] for k in INPUT_FAULTS if k not in ("reordered", "unknown_joint"))
@@ -418,7 +464,7 @@ class ControllerNode(Node):
         if wdog.timed_out:
             silent = wdog.silent_for(time.monotonic())
             wd = status("watchdog", DiagnosticStatus.ERROR,
-                        f"no valid {topics.JOINT_STATES} for {silent:.2f} s; publishing "
+                        f"no valid {self.shown[topics.JOINT_STATES]} for {silent:.2f} s; publishing "
                         f"{self.options['state_timeout_action']} torque", {})
         else:
             wd = status("watchdog", DiagnosticStatus.OK, "ok" if wdog.timeout > 0 else "disabled", {})
@@ -446,8 +492,8 @@ class ControllerNode(Node):
             message = f"{self.dropped_states} states dropped, {self.non_finite_outputs} non-finite torques withheld"
         if self.watchdog.timed_out or self.outside_start:
             level = DiagnosticStatus.ERROR
-            message = self.outside_start or f"no valid {topics.JOINT_STATES}: state watchdog active"
-        status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: control", message=message, hardware_id=NODE_NAME,
+            message = self.outside_start or f"no valid {self.shown[topics.JOINT_STATES]}: state watchdog active"
+        status = DiagnosticStatus(level=level, name=f"{self.label}: control", message=message, hardware_id=self.label,
                                   values=[KeyValue(key=k, value=v) for k, v in self.status().items()])
         msg = DiagnosticArray(status=[status] + self.safety_statuses())
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -476,7 +522,9 @@ class ControllerNode(Node):
     def check_state_timeout(self) -> None:
         """Wall timer: no valid state for state_timeout s after the first one -> the fallback torque (core.watchdog)."""
         wdog = self.watchdog
-        present = self.command_pub is not None and self.command_pub.get_subscription_count() > 0
+        present = self.command_pub is not None and WD.simulator_present(
+            self.state_sub.get_publisher_count(), self.command_pub.get_subscription_count(),
+            self.options["timing.listeners"])
         was_out = wdog.timed_out
         action = wdog.check(time.monotonic(), present)
         if action == WD.IDLE:
@@ -488,9 +536,9 @@ class ControllerNode(Node):
             return
         if action == WD.START:
             self.get_logger().warning(
-                f"no valid {topics.JOINT_STATES} for {wdog.silent_for(time.monotonic()):.2f} s (state_timeout = "
+                f"no valid {self.shown[topics.JOINT_STATES]} for {wdog.silent_for(time.monotonic()):.2f} s (state_timeout = "
                 f"{wdog.timeout:g} s); publishing {self.options['state_timeout_action']} torque "
-                f"{self.fallback_torque()} on {topics.COMMANDS} every {wdog.period:g} s")
+                f"{self.fallback_torque()} on {self.shown[topics.COMMANDS]} every {wdog.period:g} s")
             self.publish_diagnostics()
         self.fallback_msg.data = self.fallback_torque()
         self.command_pub.publish(self.fallback_msg)
@@ -500,7 +548,7 @@ class ControllerNode(Node):
         """States are back: forget the difference quotients' previous values (their period is gone); the network
         weights are kept as they were."""
         self.runner.controller.forget_rates()
-        self.get_logger().info(f"{topics.JOINT_STATES} back at step {self.timeline.last_k}; control resumed")
+        self.get_logger().info(f"{self.shown[topics.JOINT_STATES]} back at step {self.timeline.last_k}; control resumed")
 
     def on_reset_network(self, request, response):
         reset = getattr(self.runner.controller, "reset_network", None)
@@ -532,6 +580,8 @@ class ControllerNode(Node):
             if name in extras:
                 self.options[name] = extras[name]
         self.timeline.rebase_timeout = self.options["stamp_rebase_timeout"]
+        if "joint_mismatch_timeout" in extras:
+            self.mismatch.timeout = self.options["joint_mismatch_timeout"] = extras["joint_mismatch_timeout"]
         if "output.diagnostic_topics" in extras:
             self.diagnostic_topics = extras["output.diagnostic_topics"]
             self.options["output.diagnostic_topics"] = self.diagnostic_topics

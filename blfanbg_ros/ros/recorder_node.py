@@ -21,6 +21,14 @@ Parameters
   manifest at once; without it the recorder asks ``/blfanbg_sim`` and
   ``/blfanbg_controller`` for their parameters when they appear.
 
+Namespaces: the recorder subscribes to the contract's topics in its own
+namespace (``-r __ns:=/arm``: ``/arm/joint_states``, ``/arm/blfanbg_sim/...``;
+``/clock`` and ``/diagnostics`` are global) and stores them under their
+contract names (``/joint_states``, ...), so ``blfanbg report`` reads any
+run's bag alike; the namespace is kept in the bag's custom data
+(``blfanbg.namespace``) and ``blfanbg replay`` puts the topics back into it.
+The manifest parameters are asked of the nodes in the same namespace.
+
 Subscriptions are raw (serialized CDR is written unchanged) and made at start
 for every topic, whether or not it is published yet; the types come from
 ``topics.TYPES``.  The bag writer runs on its own thread behind a queue, so a
@@ -88,6 +96,9 @@ class RecorderNode(Node):
         if unknown:
             raise B.BagError(f"topics: {', '.join(unknown)} not in the topic contract (topics.TYPES)")
 
+        self.namespace = self.get_namespace()
+        # contract name (what the bag stores) -> full name subscribed here (what the nodes in our namespace use)
+        self.full_name = {t: T.resolve(t, self.namespace) for t in self.topic_names}
         self._manifest: Optional[Dict[str, str]] = None
         params_file = self.get_parameter("params_file").value
         if params_file:
@@ -100,7 +111,8 @@ class RecorderNode(Node):
         writer = B.BagWriter(self.output, compression=compression, chunk_interval=1.0,
                              chunk_size=int(self.get_parameter("chunk_size").value),
                              manifest=self._manifest, on_error=self._on_writer_error,
-                             custom_data={"blfanbg.version": B.__version__, "blfanbg.log_time": self.log_time_mode})
+                             custom_data={"blfanbg.version": B.__version__, "blfanbg.log_time": self.log_time_mode,
+                                          "blfanbg.namespace": self.namespace})
         self.bag_dir = writer.path
         self.received: Dict[str, int] = {t: 0 for t in self.topic_names}
         self._qos_known = set()
@@ -138,7 +150,8 @@ class RecorderNode(Node):
                 counts[topic] += 1
 
             self._callbacks[topic] = cb
-            sub = self.create_subscription(message_class(msgtype), topic, cb, subscription_qos(depth), raw=True)
+            sub = self.create_subscription(message_class(msgtype), self.full_name[topic], cb, subscription_qos(depth),
+                                           raw=True)
             self._subs.append(sub)
             self._sub_of[topic] = sub
         self._param_clients = {}
@@ -146,7 +159,8 @@ class RecorderNode(Node):
         self._pending = {}
         self._discovery = self.create_timer(0.5, self._discover)
         self._discover()  # publishers already there (a recorder started late) give their QoS before any message
-        self.get_logger().info(f"recording {len(self.topic_names)} topics to {self.bag_dir} "
+        where = "" if self.namespace == "/" else f" of namespace {self.namespace}"
+        self.get_logger().info(f"recording {len(self.topic_names)} topics{where} to {self.bag_dir} "
                                f"({compression}, log_time={self.log_time_mode})")
 
     # -- discovery: offered QoS for metadata, parameters for the manifest
@@ -155,7 +169,7 @@ class RecorderNode(Node):
         for topic in self.topic_names:
             if topic in self._qos_known:
                 continue
-            infos = [i for i in self.get_publishers_info_by_topic(topic) if i.node_name != NODE_NAME]
+            infos = [i for i in self.get_publishers_info_by_topic(self.full_name[topic]) if i.node_name != NODE_NAME]
             if infos:
                 profiles = [B.qos_from_rclpy(i.qos_profile) for i in infos]
                 self.writer.call(self._set_offered_qos, topic, profiles)
@@ -175,7 +189,7 @@ class RecorderNode(Node):
         """Like rosbag2: a reliable reader would not match a best-effort writer, so read best effort."""
         old = self._sub_of[topic]
         self.drain()
-        new = self.create_subscription(message_class(T.TYPES[topic]), topic, self._callbacks[topic],
+        new = self.create_subscription(message_class(T.TYPES[topic]), self.full_name[topic], self._callbacks[topic],
                                        subscription_qos(self._depth, reliable), raw=True)
         self._subs[self._subs.index(old)] = new
         self._sub_of[topic] = new
@@ -185,7 +199,7 @@ class RecorderNode(Node):
     def _fetch_params(self) -> None:
         from rclpy.parameter import parameter_value_to_python
         from rclpy.parameter_client import AsyncParameterClient
-        names = {n for n, _ in self.get_node_names_and_namespaces()}
+        names = {n for n, ns in self.get_node_names_and_namespaces() if ns == self.namespace}  # the nodes beside us
         for node in PARAM_NODES:
             if node in self._param_results or node not in names:
                 continue
@@ -271,8 +285,10 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     """Exit status: 0, 2 for a start-up error (one line), 1 if the bag could not be written in full."""
-    from blfanbg_ros.ros.runtime import init_rclpy, shutdown_executor
+    from blfanbg_ros.ros.runtime import init_rclpy, print_usage_if_asked, shutdown_executor
     from blfanbg_ros.core.schema import ConfigFileError, ParameterError
+    if print_usage_if_asked(NODE_NAME, __doc__, args):
+        return 0
     if not init_rclpy(NODE_NAME, args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
         return 2
     stop = threading.Event()

@@ -14,7 +14,13 @@ Parameters (``replay_node --ros-args -p bag:=DIR ...``): ``bag`` (string),
 so subscribers can match first), ``wait_subscribers`` (integer: first wait,
 up to 60 s, until every publisher has this many subscriptions),
 ``wait_acked`` (double s, 2.0: at the end, wait up to this long until every
-reliable subscriber has acknowledged what was published; 0 = do not wait).
+reliable subscriber has acknowledged what was published; 0 = do not wait),
+``namespace`` (string, "" = where the bag was recorded: its custom data
+``blfanbg.namespace``, the root for a bag without it).  The contract's
+topics go back into that namespace (``/joint_states`` of a bag recorded in
+``/arm`` is published on ``/arm/joint_states``; ``/clock`` and
+``/diagnostics`` stay global); ``-r __ns:=/other`` on the node, or
+``namespace``, moves them elsewhere.  Other topics keep their recorded name.
 
 Why ``wait_acked``: a process that exits right after its last publish can
 take unsent samples with it, so a subscriber would miss the bag's tail.
@@ -52,7 +58,8 @@ def publisher_qos(offered: List[Dict]) -> QoSProfile:
 class ReplayNode(Node):
     def __init__(self, bag: Optional[str] = None, rate: Optional[float] = None, clock: Optional[float] = None,
                  loop: Optional[bool] = None, topics: Optional[Sequence[str]] = None, delay: Optional[float] = None,
-                 wait_subscribers: Optional[int] = None, wait_acked: Optional[float] = None, **kwargs) -> None:
+                 wait_subscribers: Optional[int] = None, wait_acked: Optional[float] = None,
+                 namespace: Optional[str] = None, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameter("bag", bag or "")
         self.declare_parameter("rate", 1.0 if rate is None else float(rate))
@@ -65,6 +72,7 @@ class ReplayNode(Node):
         self.wait_subscribers = int(self.get_parameter("wait_subscribers").value)
         self.declare_parameter("wait_acked", 2.0 if wait_acked is None else float(wait_acked))
         self.wait_acked = float(self.get_parameter("wait_acked").value)
+        self.declare_parameter("namespace", namespace or "")
         self.bag = self.get_parameter("bag").value
         self.rate = float(self.get_parameter("rate").value)
         self.clock_hz = float(self.get_parameter("clock").value)
@@ -77,6 +85,7 @@ class ReplayNode(Node):
         if not self.wait_acked >= 0:
             raise B.BagError(f"wait_acked: {self.wait_acked} must be >= 0")
         meta = B.bag_info(self.bag)
+        self.namespace = self.target_namespace(meta)
         self.topics: Dict[str, str] = {}
         self.pubs = {}
         for t in meta["topics_with_message_count"]:
@@ -87,7 +96,7 @@ class ReplayNode(Node):
             if self.clock_hz > 0 and name == T.CLOCK:
                 continue
             self.topics[name] = md["type"]
-            self.pubs[name] = self.create_publisher(message_class(md["type"]), name,
+            self.pubs[name] = self.create_publisher(message_class(md["type"]), self.published_name(name),
                                                     publisher_qos(md.get("offered_qos_profiles") or []))
         missing = [t for t in want if t not in self.topics and not (t == T.CLOCK and self.clock_hz > 0)]
         if missing:
@@ -100,7 +109,24 @@ class ReplayNode(Node):
         self.published = {t: 0 for t in self.topics}
         self.get_logger().info(f"replaying {self.bag} ({len(self.topics)} topics) at rate {self.rate:g}"
                                + (f", /clock at {self.clock_hz:g} Hz" if self.clock_pub else "")
-                               + (", looping" if self.loop else ""))
+                               + (", looping" if self.loop else "")
+                               + ("" if self.namespace == "/" else f", into namespace {self.namespace}"))
+
+    def target_namespace(self, meta: Dict) -> str:
+        """The ``namespace`` parameter, else the node's own (``-r __ns:=``), else the bag's (see the module doc)."""
+        chosen = self.get_parameter("namespace").value or ""
+        if not chosen and self.get_namespace() != "/":
+            chosen = self.get_namespace()
+        if not chosen:
+            chosen = (meta.get("custom_data") or {}).get("blfanbg.namespace", "/")
+        try:
+            return T.check_namespace(chosen)
+        except ValueError as exc:
+            raise B.BagError(str(exc)) from None
+
+    def published_name(self, name: str) -> str:
+        """Where a recorded topic goes: a contract topic into our namespace, any other as recorded."""
+        return T.resolve(name, self.namespace) if name in T.TYPES else name
 
     def _publish_clock(self, bag_ns: int) -> None:
         m = self._Clock()
@@ -189,6 +215,9 @@ class ReplayNode(Node):
 
 
 def main(args=None) -> None:
+    from blfanbg_ros.ros.runtime import print_usage_if_asked
+    if print_usage_if_asked(NODE_NAME, __doc__, args):
+        return
     rclpy.init(args=args)
     node = None
     try:

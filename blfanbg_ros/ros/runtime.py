@@ -12,11 +12,13 @@ import math
 import re
 import signal
 import time
-from typing import Iterable, Sequence, Tuple
+from typing import Dict, Iterable, Sequence, Tuple
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+
+from blfanbg_ros.core import topics
 
 EXECUTORS = ("events", "single_threaded")
 
@@ -34,6 +36,17 @@ PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
                        durability=DurabilityPolicy.VOLATILE)
 
 _NS_PER_S = 1_000_000_000
+
+
+def contract_names(node) -> Dict[str, str]:
+    """{contract topic: the full name ``node`` uses for it}, namespace and remaps applied (for log lines)."""
+    return {name: node.resolve_topic_name(topics.relative(name)) for name in topics.TYPES}
+
+
+def node_label(node) -> str:
+    """The node's name for /diagnostics (a global topic): ``blfanbg_sim`` in the root namespace,
+    ``arm/blfanbg_sim`` in ``/arm``, so the statuses of two arms can be told apart."""
+    return node.get_fully_qualified_name().lstrip("/")
 
 
 def make_executor(kind: str):
@@ -124,6 +137,8 @@ def run_node(node_class, node_name: str, args=None) -> int:
 
     from blfanbg_ros.core.schema import ParameterError
 
+    if print_usage_if_asked(node_name, sys.modules[node_class.__module__].__doc__, args):
+        return 0
     if not init_rclpy(node_name, args, signal_handler_options=SignalHandlerOptions.NO):
         return 2
     stop = StopSignal().install()
@@ -152,21 +167,52 @@ def run_node(node_class, node_name: str, args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if getattr(node, "fatal", None):  # the node ended itself on an error it explains in one line, the last
+        print(f"{node_name}: error: {node.fatal}", file=sys.stderr)
     if exit_code:
         return exit_code
     return node.exit_code if node is not None else 0
 
 
+def print_usage_if_asked(node_name: str, doc: str, args=None) -> bool:
+    """``-h`` / ``--help`` before any ``--ros-args``: print the node's usage to stdout and return True
+    (the caller exits 0 without starting anything); False otherwise.  rcl would ignore the flag and run."""
+    import os
+    import sys
+
+    argv = list(sys.argv if args is None else args)
+    user_args = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if not any(a in ("-h", "--help") for a in user_args):
+        return False
+    program = os.path.splitext(os.path.basename(argv[0]))[0] if argv else node_name
+    summary = (doc or "").strip().split("\n\n")[0]
+    text = (f"usage: {program} [-h] [--ros-args [--params-file FILE] [-p NAME:=VALUE ...] [-r __ns:=/NAMESPACE] ...]\n\n"
+          f"{summary}\n\n"
+          "Parameters: docs/parameters.md (blfanbg docs); topics, namespaces and timing: docs/ros.md.\n"
+          "-h, --help  print this and exit")
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:  # `sim_node --help | head`
+        pass
+    return True
+
+
 def init_rclpy(node_name: str, args=None, **init_kwargs) -> bool:
-    """``rclpy.init`` after :func:`check_params_files`; False (and one line on stderr) if either refuses."""
+    """``rclpy.init`` after :func:`check_params_files`; False (and one line on stderr) if either refuses.
+
+    In a namespace (``-r __ns:=/arm``) the params files are first given to rcl
+    with their node blocks keyed in that namespace (:func:`namespaced_params_args`).
+    """
     import sys
 
     import rclpy
 
     from blfanbg_ros.core.schema import ConfigFileError
+    argv = list(sys.argv if args is None else args)
     try:
-        check_params_files(sys.argv if args is None else args)
-        rclpy.init(args=args, **init_kwargs)
+        check_params_files(argv)
+        rclpy.init(args=namespaced_params_args(argv), **init_kwargs)
     except (ConfigFileError, RuntimeError) as exc:  # rclpy's RCLError is a RuntimeError
         print(f"{node_name}: error: {rcl_error_line(exc)}", file=sys.stderr)
         return False
@@ -182,6 +228,12 @@ def check_params_files(argv: Sequence[str]) -> None:
     per node, against the schema.
     """
     from blfanbg_ros.core.schema import check_uniform_arrays, read_yaml_file
+    for _, path in ros_arg_values(argv, ("--params-file",)):
+        check_uniform_arrays(path, read_yaml_file(path))
+
+
+def ros_arg_values(argv: Sequence[str], flags: Sequence[str]):
+    """(index of the value, value) of every ``FLAG VALUE`` inside ``--ros-args`` ... (``--``) in ``argv``."""
     argv = list(argv)
     in_ros_args = False
     for i, arg in enumerate(argv):
@@ -189,8 +241,63 @@ def check_params_files(argv: Sequence[str]) -> None:
             in_ros_args = True
         elif arg == "--":
             in_ros_args = False
-        elif in_ros_args and arg == "--params-file" and i + 1 < len(argv):
-            check_uniform_arrays(argv[i + 1], read_yaml_file(argv[i + 1]))
+        elif in_ros_args and arg in flags and i + 1 < len(argv):
+            yield i + 1, argv[i + 1]
+
+
+def namespace_of_args(argv: Sequence[str]) -> str:
+    """The namespace a ``-r __ns:=NS`` (or ``--remap``, or ``<node>:__ns:=NS``) after ``--ros-args`` sets; "/" without."""
+    namespace = "/"
+    for _, rule in ros_arg_values(argv, ("-r", "--remap")):
+        head, sep, value = rule.partition("__ns:=")
+        if sep and (head == "" or (head.endswith(":") and "/" not in head)):
+            namespace = value
+    return namespace
+
+
+def namespaced_block_keys(document, namespace: str):
+    """A params document whose bare node keys (``blfanbg_sim``) are put in ``namespace`` (``/arm/blfanbg_sim``).
+
+    rcl matches a block's key against the node's fully qualified name, so the
+    ``blfanbg_sim:`` block of ``config/*.yaml`` would not reach ``/arm/blfanbg_sim``
+    and the node would run on defaults.  Keys that already say where they
+    apply (``/...``, wildcards such as ``/**``, ``ns/node``) are kept.
+    """
+    ns = topics.check_namespace(namespace)
+    if ns == "/" or not isinstance(document, dict):
+        return document
+    return {(f"{ns}/{key}" if isinstance(key, str) and "/" not in key and "*" not in key else key): value
+            for key, value in document.items()}
+
+
+def namespaced_params_args(argv: Sequence[str]) -> list:
+    """``argv`` with each ``--params-file PATH`` replaced, in a namespace, by a copy keyed by
+    :func:`namespaced_block_keys` (a temporary file removed at exit); unchanged in the root namespace."""
+    import atexit
+    import os
+    import shutil
+    import tempfile
+
+    import yaml
+
+    from blfanbg_ros.core.schema import read_yaml_file
+    argv = list(argv)
+    namespace = namespace_of_args(argv)
+    try:
+        if topics.check_namespace(namespace) == "/":
+            return argv
+    except ValueError:
+        return argv  # rcl refuses the namespace itself, with its own message
+    tmpdir = None
+    for i, original in list(ros_arg_values(argv, ("--params-file",))):
+        if tmpdir is None:
+            tmpdir = tempfile.mkdtemp(prefix="blfanbg_params_")
+            atexit.register(shutil.rmtree, tmpdir, True)
+        path = os.path.join(tmpdir, f"{i}_{os.path.basename(original)}")
+        with open(path, "w", encoding="utf-8") as stream:
+            yaml.safe_dump(namespaced_block_keys(read_yaml_file(original), namespace), stream, sort_keys=False)
+        argv[i] = path
+    return argv
 
 
 def rcl_error_line(exc: BaseException) -> str:

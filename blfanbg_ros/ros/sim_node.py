@@ -4,6 +4,8 @@ Publishes, for every step k (t_k = k * dt):
 
 * ``/joint_states`` (sensor_msgs/JointState): stamp t_k, q, dq and, as effort,
   the torque tau_s applied over the period that ended at t_k (zeros for k = 0);
+  the final state of a run with ``timing.duration`` has ``header.frame_id``
+  ``topics.END_OF_RUN``, so the controller knows at once that the run ended;
 * ``/blfanbg_sim/disturbance`` (JointState): stamp t_k, effort = f_ext at t_k;
 * ``/clock`` (rosgraph_msgs/Clock): t_k, every ``timing.clock_period`` of sim time;
 * ``/diagnostics`` once a wall second: mode, step, rate, missed/rejected commands.
@@ -69,7 +71,8 @@ from std_msgs.msg import Float64MultiArray
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.plant import plant_from_params
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import LATEST, PUBLISHED, LogThrottle, StampedJointState, run_node, stamp_of_step
+from blfanbg_ros.ros.runtime import (LATEST, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
+                                     run_node, stamp_of_step)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.pacing import CommandTimeout, RealtimePacer
@@ -85,6 +88,8 @@ class SimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        self.shown = contract_names(self)  # full topic names (namespace, remaps) for log lines
+        self.label = node_label(self)      # the node on /diagnostics (global): arm/blfanbg_sim in /arm
         try:
             self.params, self.options = declare_schema_parameters(self, "sim")
         except ParameterError:
@@ -122,13 +127,13 @@ class SimNode(Node):
         self.stale_commands = 0         # lockstep: labelled answers to a state no longer pending
 
         # outputs
-        self.state_out = StampedJointState(self.create_publisher(JointState, topics.JOINT_STATES, PUBLISHED),
+        self.state_out = StampedJointState(self.create_publisher(JointState, topics.relative(topics.JOINT_STATES), PUBLISHED),
                                            self.joints)
-        self.disturbance_out = StampedJointState(self.create_publisher(JointState, topics.DISTURBANCE, PUBLISHED),
+        self.disturbance_out = StampedJointState(self.create_publisher(JointState, topics.relative(topics.DISTURBANCE), PUBLISHED),
                                                  self.joints)
-        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, PUBLISHED)
+        self.clock_pub = self.create_publisher(ClockMsg, topics.relative(topics.CLOCK), PUBLISHED)
         self.clock_msg = ClockMsg()
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, PUBLISHED)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.relative(topics.DIAGNOSTICS), PUBLISHED)
         check_output_file("output.series", self.options["output.series"])  # fail at start, not at exit
         self.series = SeriesBuffer(SIM_COLUMNS, self.n) if self.options["output.series"] else None
 
@@ -152,7 +157,7 @@ class SimNode(Node):
         self.listeners_ready_since: Optional[float] = None
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
 
-        self.command_sub = self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, LATEST)
+        self.command_sub = self.create_subscription(Float64MultiArray, topics.relative(topics.COMMANDS), self.on_command, LATEST)
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self.start_timer = self.create_timer(0.02, self.try_start, clock=self.wall)
@@ -167,7 +172,7 @@ class SimNode(Node):
         self.get_logger().info(
             f"{self.options['timing.mode']} mode, {self.n} joints {self.joints}, dt = {self.dt:g} s, "
             + (f"{self.total_steps} steps ({duration:g} s)" if self.total_steps else "no duration limit")
-            + f"; waiting for the controller on {topics.JOINT_STATES} and {topics.COMMANDS}"
+            + f"; waiting for the controller on {self.shown[topics.JOINT_STATES]} and {self.shown[topics.COMMANDS]}"
             + (f" and {self.listeners} listener(s) on every published topic" if self.listeners else ""))
 
     # ------------------------------------------------------------------ start
@@ -212,14 +217,14 @@ class SimNode(Node):
             self.rejected_commands += 1
             if self.log_throttle.due("size_mismatch", 1.0):
                 self.get_logger().error(
-                    f"{topics.COMMANDS}: rejected a command with {len(data)} values; expected {self.n}, one per "
+                    f"{self.shown[topics.COMMANDS]}: rejected a command with {len(data)} values; expected {self.n}, one per "
                     f"joint in the order {self.joints}")
             return
         tau = data.tolist()
         if not all(map(math.isfinite, tau)):
             self.dropped_commands += 1
             if self.log_throttle.due("non_finite", 1.0):
-                self.get_logger().warning(f"{topics.COMMANDS}: dropped a command with a non-finite value {tau}")
+                self.get_logger().warning(f"{self.shown[topics.COMMANDS]}: dropped a command with a non-finite value {tau}")
             return
         label = msg.layout.dim[0].label if msg.layout.dim else ""
         if label == "watchdog" and self.lockstep:
@@ -232,7 +237,7 @@ class SimNode(Node):
                 return
         elif self.lockstep and self.resent_states and not self.labelled_answers and not self.warned_unlabelled:
             self.warned_unlabelled = True
-            self.get_logger().warning(f"{topics.COMMANDS}: unlabelled commands after state 0 was re-sent: if the "
+            self.get_logger().warning(f"{self.shown[topics.COMMANDS]}: unlabelled commands after state 0 was re-sent: if the "
                                       "controller answered both copies, the plant took one step too many (label "
                                       "commands 'step:<k>' in layout.dim[0].label, or set timing.resend_period 0)")
         back = self.commands.command(time.monotonic())
@@ -240,7 +245,7 @@ class SimNode(Node):
             self.held = tau
             self.fresh = True
             if back:
-                self.get_logger().info(f"{topics.COMMANDS}: commands are back at t = {self.runner.t:.6g} s")
+                self.get_logger().info(f"{self.shown[topics.COMMANDS]}: commands are back at t = {self.runner.t:.6g} s")
             return
         if not self.started or self.finished:
             self.unexpected_commands += 1
@@ -282,6 +287,8 @@ class SimNode(Node):
             stamp.nanosec = nanosec
             self.clock_pub.publish(self.clock_msg)
         x = runner.x
+        if self.total_steps is not None and k >= self.total_steps:  # the final state says so (topics.END_OF_RUN)
+            self.state_out.msg.header.frame_id = topics.END_OF_RUN
         self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
         if self.lockstep:
             self.pending_label = f"step:{k}"
@@ -315,7 +322,7 @@ class SimNode(Node):
         todo = pacer.steps_due(wall, self.runner.k)
         if self.commands.expires(time.monotonic()):
             self.held = self.zero_torque
-            self.get_logger().warning(f"no command on {topics.COMMANDS} for {self.commands.timeout:g} s "
+            self.get_logger().warning(f"no command on {self.shown[topics.COMMANDS]} for {self.commands.timeout:g} s "
                                       f"(timing.command_timeout); applying zero torque from t = {self.runner.t:.6g} s")
         for _ in range(todo):
             if self.fresh:
@@ -335,7 +342,7 @@ class SimNode(Node):
         publishers = self.command_sub.get_publisher_count()
         if self.lockstep and publishers > 1 and not self.warned_publishers:
             self.warned_publishers = True
-            self.get_logger().warning(f"{publishers} publishers on {topics.COMMANDS}: lockstep advances one step per "
+            self.get_logger().warning(f"{publishers} publishers on {self.shown[topics.COMMANDS]}: lockstep advances one step per "
                                       "command, so every extra command source makes the run wrong")
         now = time.monotonic()
         silent = self.commands.silent_for(now)
@@ -344,7 +351,7 @@ class SimNode(Node):
             self.last_timeout_warning = now
             what = (f"waiting for the command for t = {self.runner.t:.6g} s" if self.lockstep
                     else "applying zero torque")
-            self.get_logger().warning(f"no command on {topics.COMMANDS} for {silent:.1f} s; {what}")
+            self.get_logger().warning(f"no command on {self.shown[topics.COMMANDS]} for {silent:.1f} s; {what}")
 
     def status(self) -> Dict[str, str]:
         wall = (time.monotonic() - self.wall_start) if self.started else 0.0
@@ -379,7 +386,7 @@ class SimNode(Node):
                        f"{self.dropped_commands} dropped commands")
         if self.commands.timed_out:
             level, message = DiagnosticStatus.ERROR, "command watchdog: no command, applying zero torque"
-        status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: timing", message=message, hardware_id=NODE_NAME,
+        status = DiagnosticStatus(level=level, name=f"{self.label}: timing", message=message, hardware_id=self.label,
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         array_msg = DiagnosticArray(status=[status])
         array_msg.header.stamp = self.get_clock().now().to_msg()
@@ -426,7 +433,7 @@ class SimNode(Node):
     # ------------------------------------------------------------------ end
 
     def finish(self) -> None:
-        """Duration reached: stop stepping, flush, write the series and end the spin loop."""
+        """Duration reached: stop stepping and end the spin loop (``close`` then flushes and writes the series)."""
         if self.finished:
             return
         self.finished = True
@@ -434,10 +441,17 @@ class SimNode(Node):
             self.step_timer.cancel()
         self.publish_diagnostics()
         self.get_logger().info("finished: " + self.summary())
+        self.done = True  # the spin loop ends after this callback
+
+    def leave(self) -> None:
+        """After the last step, outside the executor: first stop taking commands, so the controller sees at
+        once that the simulator is gone (a recorder alone keeps the topic: the state watchdog must not
+        take it for us, core.watchdog.simulator_present), then let the subscribers acknowledge the final
+        state (up to 1 s each) and write the series."""
+        self.destroy_subscription(self.command_sub)
         for publisher in (self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub):
             publisher.wait_for_all_acked(Duration(seconds=1.0))
         self.save_series()
-        self.done = True  # the spin loop ends after this callback
 
     def save_series(self) -> None:
         path = self.options["output.series"]
@@ -453,9 +467,10 @@ class SimNode(Node):
 
     def close(self) -> Optional[str]:
         """Called once before destroy_node, however the run ended; returns the line to log."""
-        self.save_series()
         if self.finished:
+            self.leave()
             return None  # finish() logged the summary
+        self.save_series()
         return ("stopped: " + self.summary()) if self.started else "stopped before the controller was matched"
 
 

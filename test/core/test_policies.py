@@ -146,3 +146,90 @@ def test_command_timeout_fires_once_and_clears_on_a_command():
     assert not ct.expires(2.0)  # once per outage
     assert ct.command(2.1) is True and not ct.timed_out
     assert not CommandTimeout(0.0).expires(1e9)
+
+
+# ---------------------------------------------------------------- issue 12: repeated stamps, joint mismatch, presence
+
+def test_a_repeated_stamp_buys_at_most_one_control_step():
+    """A stamp of the last step with other values, repeated for 5 s: the old time line took a new
+    control step every rebase_timeout (about every 1.06 s); it may be followed once, never again."""
+    tl = StampTimeline(rebase_timeout=1.0)
+    for k in range(6):
+        assert tl.decide(k, 0.0, False) == TL.STEP
+    out = [tl.decide(5, 0.01 * i, False) for i in range(1, 501)]  # 5 s of step 5, every 10 ms
+    assert out.count(TL.REBASE) == 1 and out.count(TL.STEP) == 0
+    assert set(out) == {TL.STALE, TL.REBASE}
+    assert tl.decide(6, 5.1, False) == TL.STEP  # time moves on: the next step is a step
+    assert [tl.decide(6, 5.1 + 0.01 * i, False) for i in range(1, 200)].count(TL.REBASE) == 1
+
+
+def test_an_old_stamp_stream_still_rebases_after_a_repeated_one_was_followed():
+    tl = StampTimeline(rebase_timeout=1.0)
+    for k in range(6):
+        tl.decide(k, 0.0, False)
+    assert [tl.decide(5, 0.1 * i, False) for i in range(1, 12)][-1] == TL.REBASE
+    tl.decide(10 ** 9, 2.0, False)  # a far-future stamp, then the real stream: followed again
+    assert TL.REBASE in [tl.decide(6 + i, 2.0 + 0.1 * i, False) for i in range(1, 13)]
+
+
+from blfanbg_ros.core.joint_map import JointMismatch  # noqa: E402
+
+
+def test_joint_mismatch_gives_up_after_its_timeout_and_a_valid_state_ends_it():
+    jm = JointMismatch(J, timeout=2.0)
+    assert not jm.rejected(["a", "b"], 10.0)
+    assert not jm.rejected(["a", "b"], 11.9)
+    text = jm.describe("/arm/joint_states", 11.9)
+    assert text.startswith("joints: /arm/joint_states names ['a', 'b'], this controller controls "
+                           "['shoulder', 'elbow'] (missing ['shoulder', 'elbow']) for 1.9 s")
+    jm.valid()  # a valid state between: the count starts again
+    assert not jm.rejected(["a", "b"], 12.0) and not jm.rejected(["a", "b"], 13.9)
+    assert jm.rejected(["a", "b"], 14.0)
+    never = JointMismatch(J, timeout=0.0)
+    assert not never.rejected(["a"], 0.0) and not never.rejected(["a"], 1e9)
+
+
+def test_a_recorder_alone_is_no_simulator():
+    assert WD.simulator_present(state_publishers=1, command_subscriptions=1, listeners=0)
+    assert WD.simulator_present(1, 2, 1)
+    assert not WD.simulator_present(1, 1, 1)   # only the recorder subscribes the commands: the simulator left
+    assert not WD.simulator_present(0, 2, 1)   # nobody publishes the states
+    assert not WD.simulator_present(1, 0, 0)
+
+
+# ---------------------------------------------------------------- topic names in a namespace
+
+from blfanbg_ros.core import topics as T  # noqa: E402
+
+
+def test_contract_topics_are_relative_except_clock_and_diagnostics():
+    assert T.relative(T.JOINT_STATES) == "joint_states"
+    assert T.relative(T.COMMANDS) == "effort_controller/commands"
+    assert T.relative(T.DISTURBANCE) == "blfanbg_sim/disturbance"
+    assert T.relative(T.CLOCK) == "/clock" and T.relative(T.DIAGNOSTICS) == "/diagnostics"
+    assert all(not T.relative(t).startswith("/") for t in T.TYPES if t not in T.GLOBAL)
+
+
+@pytest.mark.parametrize("ns", ["", "/", "arm", "/arm", "/robots/arm_2"])
+def test_resolve_and_unresolve_are_inverse(ns):
+    prefix = "" if ns in ("", "/") else "/" + ns.lstrip("/")
+    for t in T.TYPES:
+        full = T.resolve(t, ns)
+        assert full == (t if t in T.GLOBAL else prefix + t)
+        assert T.unresolve(full, ns) == t
+
+
+@pytest.mark.parametrize("bad", ["/arm/", "//arm", "/1arm", "/arm-1", "a//b", "/a b"])
+def test_bad_namespaces_are_refused_with_the_rule(bad):
+    with pytest.raises(ValueError) as e:
+        T.check_namespace(bad, "--namespace")
+    assert str(e.value).startswith(f"--namespace: {bad!r}, rule: /name[/name...]")
+
+
+def test_watchdog_is_idle_after_the_run_ended_until_the_next_state():
+    wd = StateWatchdog(timeout=0.5)
+    wd.feed(0.0)
+    wd.run_ended()  # the simulator's final state
+    assert wd.check(5.0, True) == WD.QUIET  # a recorder still on the topic is no reason to act
+    wd.feed(6.0)
+    assert wd.check(6.6, True) == WD.START
