@@ -188,6 +188,24 @@ torque.max:
   validation:
     size_of_joints<>: []
 
+plant.backend:
+  type: string
+  default_value: "builtin"
+  description: "Who integrates the arm. builtin: this package's eq. 8 with RK4 (blfanbg_ros/core/plant.py). mujoco: the same arm's URDF compiled and integrated by MuJoCo (RK4), with the drive (J_m/mu^2 as dof_armature, damping), eq. 2 friction and the eq. 9 saturated torque applied as joint torques; an independent check of our dynamics. Needs the optional mujoco package (the blfanbg_ros[mujoco] extra); without it this value is refused. Table 5 effects are refused with mujoco (blfanbg_ros/plants/mujoco_plant.py)."
+  nodes: [sim]
+  read_only: true
+  validation:
+    one_of<>: [["builtin", "mujoco"]]
+
+plant.mujoco_substeps:
+  type: integer
+  default_value: 1
+  description: "With plant.backend mujoco: MuJoCo steps per period, timestep = dt / substeps, RK4 each, the torque held over the period. 1 (default) is the builtin plant's own scheme, so the two agree to rounding; more substeps cut MuJoCo's truncation error by substeps^4."
+  nodes: [sim]
+  read_only: true
+  validation:
+    gt_eq<>: [1]
+
 initial.position:
   type: double_array
   default_value: [0.0, 0.0]
