@@ -21,6 +21,8 @@ setup(
     # ros-jazzy-* wheels and example-robot-data, which a full Jazzy install has as ROS packages from apt,
     # and llvmlite, which numba brings.
     install_requires=['setuptools', 'numpy', 'PyYAML', 'matplotlib', 'mcap', 'zstandard', 'lz4', 'numba'],
+    # plant.backend: mujoco (blfanbg_ros/plants/mujoco_plant.py) is optional: pip install blfanbg_ros[mujoco]
+    extras_require={'mujoco': ['mujoco==4.1.0']},
     python_requires='>=3.11, <3.14',  # the pinned numpy 2.4, matplotlib 3.11 and hypothesis (Makefile)
     zip_safe=True,
     maintainer='blfanbg_ros maintainers',

@@ -37,3 +37,10 @@ python3-numba-pip:
   ubuntu:
     pip:
       packages: [numba]
+python3-mujoco-pip:
+  debian:
+    pip:
+      packages: [mujoco]
+  ubuntu:
+    pip:
+      packages: [mujoco]

@@ -14,7 +14,8 @@ KEYS = {"numpy": "python3-numpy", "PyYAML": "python3-yaml", "matplotlib": "pytho
         "hypothesis": "python3-hypothesis", "rosbags": "python3-rosbags-pip",
         "colcon-common-extensions": None,
         "numba": "python3-numba-pip", "llvmlite": None,  # llvmlite comes with numba
-        "example-robot-data": "example-robot-data", "pin": "pinocchio"}  # a build tool, not a dependency of the package
+        "example-robot-data": "example-robot-data", "pin": "pinocchio",
+        "mujoco": "python3-mujoco-pip"}  # plant.backend mujoco: a test dependency, an optional extra at runtime  # a build tool, not a dependency of the package
 # keys rosdistro defines (rosdep/python.yaml of ros/rosdistro, read at 000730dc): ours must not repeat them
 STANDARD = {"python3-numpy", "python3-yaml", "python3-matplotlib", "python3-pytest", "python3-hypothesis"}
 # ROS packages used only through the messages that carry them (header stamps are builtin_interfaces/Time)
@@ -98,3 +99,13 @@ def test_setup_py_requires_the_runtime_pypi_packages_and_the_pythons_the_makefil
     assert requires == {n for n in pins("requirements.txt") if not n.startswith("ros-jazzy-")} - apt_on_jazzy
     assert ast.literal_eval(kw["python_requires"]) == ">=3.11, <3.14"
     assert "(3, 11) <= v <= (3, 13)" in open(os.path.join(ROOT, "Makefile"), encoding="utf-8").read()
+
+
+def test_mujoco_is_a_test_dependency_and_an_optional_extra_not_a_runtime_requirement():
+    import ast
+    assert "mujoco" in pins("requirements-dev.txt") and "mujoco" not in pins("requirements.txt")
+    assert "python3-mujoco-pip" in depends()["test_depend"] and "python3-mujoco-pip" not in depends()["exec_depend"]
+    tree = ast.parse(open(os.path.join(ROOT, "setup.py"), encoding="utf-8").read())
+    call = next(n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "setup")
+    kw = {k.arg: k.value for k in call.keywords}
+    assert ast.literal_eval(kw["extras_require"]) == {"mujoco": [pins("requirements-dev.txt")["mujoco"]]}
