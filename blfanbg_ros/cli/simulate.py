@@ -63,7 +63,11 @@ def run(args) -> int:
     overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
     scenario = load_scenario(args.config, overrides)
     t0 = time.perf_counter()
-    result = simulate(scenario, duration=args.duration, progress=True)
+    if scenario.sim["plant.backend"] == "builtin":
+        result = simulate(scenario, duration=args.duration, progress=True)
+    else:  # a plant outside the compiled loop (MuJoCo): the same closed loop, one period at a time
+        from blfanbg_ros.plants.closed_loop import simulate_stepwise
+        result = simulate_stepwise(scenario, duration=args.duration)
     wall = time.perf_counter() - t0
     c = scenario.controller
     metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
