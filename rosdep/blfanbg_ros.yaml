@@ -65,3 +65,10 @@ python3-distributed-pip:
   ubuntu:
     pip:
       packages: [distributed]
+python3-mujoco-pip:
+  debian:
+    pip:
+      packages: [mujoco]
+  ubuntu:
+    pip:
+      packages: [mujoco]

@@ -130,8 +130,16 @@ def iter_in_log_time_order(path: str, topics: Optional[Iterable[str]] = None) ->
 
 
 def read_bag(path: str, topics: Optional[Iterable[str]] = None) -> Dict[str, List[Tuple[int, object]]]:
-    """{topic: [(log_time, decoded message), ...]} decoded by mcap_ros2 from the bag's own schemas."""
-    from mcap_ros2.decoder import DecoderFactory
+    """{topic: [(log_time, decoded message), ...]} decoded by mcap_ros2 from the bag's own schemas.
+
+    An independent decoder for checking our own CDR, so it needs the test requirements (mcap-ros2-support).
+    """
+    try:
+        from mcap_ros2.decoder import DecoderFactory
+    except ImportError:
+        raise BagError("read_bag: needs mcap-ros2-support (requirements-dev.txt), rule: an independent "
+                       "decoder is a test dependency; the package's own readers are iter_raw and "
+                       "result_from_bag") from None
     want = list(topics) if topics else None
     out: Dict[str, List[Tuple[int, object]]] = {}
     verify_bag(path)

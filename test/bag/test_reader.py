@@ -55,3 +55,13 @@ def test_result_from_bag_and_report_equal_the_simulation(run, offline, tmp_path)
     assert cli.main(["report", d, "--out", str(out)]) == 0
     got = json.loads((out / "metrics.json").read_text())
     assert got == json.loads(json.dumps(expected))
+
+
+def test_read_bag_without_the_test_decoder_says_what_it_needs(offline, monkeypatch):
+    import sys
+    import pytest
+    d, _ = offline
+    monkeypatch.setitem(sys.modules, "mcap_ros2.decoder", None)  # as if mcap-ros2-support were not installed
+    with pytest.raises(B.BagError, match=r"^read_bag: needs mcap-ros2-support") as info:
+        B.read_bag(d)
+    assert "\n" not in str(info.value)
