@@ -9,14 +9,21 @@ import time
 def add_arguments(p) -> None:
     p.add_argument("--out", default="paper_out", help="output directory (default paper_out)")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    p.add_argument("--format", choices=("png", "pdf"), default="png", dest="fig_format",
+                   help="figure format: png (raster at --dpi) or pdf (vector); default png")
+    p.add_argument("--dpi", type=int, default=300, help="PNG resolution in dots per inch (default 300)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
 
 
 def run(args) -> int:
+    from blfanbg_ros.core.schema import ParameterError
     from blfanbg_ros.paper.report import run_all, write_report
+    if not 10 <= args.dpi <= 2400:
+        raise ParameterError(f"--dpi: {args.dpi}, rule: must be in [10, 2400]")
     t0 = time.perf_counter()
     specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True)
     wall = time.perf_counter() - t0
-    path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs)
+    path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
+                        fmt=args.fig_format, dpi=args.dpi)
     print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es))")
     return 0

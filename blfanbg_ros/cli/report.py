@@ -15,20 +15,26 @@ import sys
 def add_arguments(p) -> None:
     p.add_argument("bag", help="bag directory (recorded by blfanbg bringup --record or simulate --bag)")
     p.add_argument("--out", metavar="DIR", help="write DIR/metrics.json and the figure there")
+    p.add_argument("--format", choices=("png", "pdf"), default="png", dest="fig_format",
+                   help="with --out: figure format, png (at --dpi) or pdf (default png)")
+    p.add_argument("--dpi", type=int, default=300, help="with --out: PNG resolution (default 300)")
     p.add_argument("--steady-start", type=float, help="override metrics.steady_start (s)")
     p.add_argument("--jitter-window", type=float, help="override metrics.jitter_window (s)")
 
 
-def figure_name(result) -> str:
-    """``<scenario>_<controller>.png``, each part reduced to a safe file name (they come from the bag)."""
+def figure_name(result, fmt: str = "png") -> str:
+    """``<scenario>_<controller>.<fmt>``, each part reduced to a safe file name (they come from the bag)."""
     from blfanbg_ros.bag.outputs import safe_name
-    return f"{safe_name(result.scenario, 'run')}_{safe_name(result.controller, 'controller')}.png"
+    return f"{safe_name(result.scenario, 'run')}_{safe_name(result.controller, 'controller')}.{fmt}"
 
 
 def run(args) -> int:
     from blfanbg_ros import bag as B
     from blfanbg_ros.bag.outputs import confined_path, prepare_output_dir
     from blfanbg_ros.core.metrics import format_table, run_metrics
+    if not 10 <= args.dpi <= 2400:
+        print(f"blfanbg report: error: --dpi: {args.dpi}, rule: must be in [10, 2400]", file=sys.stderr)
+        return 2
     try:
         if args.out is not None:
             prepare_output_dir(args.out)
@@ -48,7 +54,7 @@ def run(args) -> int:
         return 0
     try:
         path = confined_path(args.out, "metrics.json")
-        png = confined_path(args.out, figure_name(result))
+        png = confined_path(args.out, figure_name(result, args.fig_format))
         with open(path, "w", encoding="utf-8") as stream:
             json.dump(metrics.as_dict(), stream, indent=2)
     except (B.BagError, OSError) as exc:
@@ -63,6 +69,6 @@ def run(args) -> int:
         print("blfanbg report: note: figures skipped (blfanbg_ros.paper.plotting is not available yet)",
               file=sys.stderr)
         return 0
-    plotting.plot_run(result, png)
+    plotting.plot_run(result, png, fmt=args.fig_format, dpi=args.dpi)
     print(f"wrote {png}", file=sys.stderr)
     return 0

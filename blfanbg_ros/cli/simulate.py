@@ -17,7 +17,10 @@ def add_arguments(p) -> None:
                                         "blf_rate_gain, backstepping, smc, pd_gravity)")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="write tracking/error/torque figure")
+    p.add_argument("--plot", metavar="FILE", help="write the tracking/error/torque figure (.png or .pdf)")
+    p.add_argument("--format", choices=("png", "pdf"), dest="fig_format",
+                   help="with --plot: figure format (default: from FILE's extension, else png)")
+    p.add_argument("--dpi", type=int, default=300, help="with --plot: PNG resolution (default 300)")
     p.add_argument("--bag", metavar="DIR", help="write the run as a rosbag2 MCAP bag (same topics as a ROS run)")
     p.add_argument("--bag-every", type=int, default=1, metavar="N",
                    help="with --bag: record every N-th period (default 1, every period)")
@@ -44,6 +47,15 @@ def check_output_dir(name: str, path: str) -> None:
         raise ParameterError(f"{name}: directory {parent} is not writable, rule: {rule}") from None
 
 
+def check_figure_options(path, fmt, dpi) -> None:
+    """--format agrees with the figure file's extension, and --dpi is sane: one line, before the run."""
+    ext = os.path.splitext(path or "")[1].lower().lstrip(".")
+    if path and fmt and ext in ("png", "pdf") and ext != fmt:
+        raise ParameterError(f"--format: {fmt} but --plot {path} is .{ext}, rule: must agree with the extension")
+    if not 10 <= dpi <= 2400:
+        raise ParameterError(f"--dpi: {dpi}, rule: must be in [10, 2400]")
+
+
 def check_outputs(args) -> None:
     """Every output the run writes can be written: one line naming the option, before anything runs."""
     for name, path in (("--json", args.json), ("--plot", args.plot)):
@@ -52,6 +64,7 @@ def check_outputs(args) -> None:
                                  "directory")
         if path:
             check_output_file(name, path)
+    check_figure_options(args.plot, getattr(args, "fig_format", None), getattr(args, "dpi", 300))
     if args.bag:
         check_output_dir("--bag", args.bag)
 
@@ -76,7 +89,7 @@ def run(args) -> int:
             json.dump(metrics.as_dict(), stream, indent=2)
     if args.plot:
         from blfanbg_ros.paper.plotting import plot_run
-        plot_run(result, args.plot)
+        plot_run(result, args.plot, fmt=args.fig_format, dpi=args.dpi)
     if args.bag:
         from blfanbg_ros.bag import write_result_bag
         write_result_bag(result, scenario, args.bag, compression=args.bag_compression, every=args.bag_every)

@@ -361,36 +361,38 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
     return out
 
 
-def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int) -> str:
+def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
+                 fmt: str = "png", dpi: int = 300) -> str:
+    """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``."""
     from blfanbg_ros.paper.plotting import plot_compare, plot_network
     os.makedirs(out_dir, exist_ok=True)
     figs = []
 
-    def fig(name, keys, title, labels=None, zoom=None):
-        path = os.path.join(out_dir, name)
-        plot_compare([series[k] for k in keys], path, title, labels, zoom)
+    def fig(stem, keys, title, labels=None, zoom=None):
+        name = f"{stem}.{fmt}"
+        plot_compare([series[k] for k in keys], os.path.join(out_dir, name), title, labels, zoom, fmt=fmt, dpi=dpi)
         figs.append((name, title))
 
     lab = lambda keys: [LABELS.get(k.split("/")[1], k.split("/")[1]) for k in keys]  # noqa: E731
     k51 = [s.key for s in SECTION_5_1]
-    fig("fig4_switching_step.png", k51, "Fig. 4: unit step, smooth switching vs single gain functions", lab(k51))
+    fig("fig4_switching_step", k51, "Fig. 4: unit step, smooth switching vs single gain functions", lab(k51))
     for sig, num in (("step", 5), ("periodic", 6)):
         keys = [f"{sig}/blf_anbg", f"{sig}/backstepping_big", f"{sig}/backstepping_small"]
-        fig(f"fig{num}_{sig}_backstepping.png", keys, f"Fig. {num}: {sig}, BLF-ANBG vs fixed-gain backstepping",
+        fig(f"fig{num}_{sig}_backstepping", keys, f"Fig. {num}: {sig}, BLF-ANBG vs fixed-gain backstepping",
             lab(keys))
     for sig, num in (("step", 7), ("periodic", 8)):
         keys = [f"{sig}/blf_anbg", f"{sig}/smc", f"{sig}/pd_gravity"]
-        fig(f"fig{num}_{sig}_smc_pd.png", keys, f"Fig. {num}: {sig}, BLF-ANBG vs SMC and PD", lab(keys))
+        fig(f"fig{num}_{sig}_smc_pd", keys, f"Fig. {num}: {sig}, BLF-ANBG vs SMC and PD", lab(keys))
     for sig, num in (("step", 10), ("periodic", 11)):
         keys = [f"{sig}_table5/{c}" for c in ("blf_anbg", "blf_gss", "smc", "pd_gravity")]
-        fig(f"fig{num}_{sig}_table5.png", keys, f"Fig. {num}: {sig} with Table 5 errors and loads", lab(keys))
+        fig(f"fig{num}_{sig}_table5", keys, f"Fig. {num}: {sig} with Table 5 errors and loads", lab(keys))
     plot_network([series["step_table5/blf_anbg"], series["periodic_table5/blf_anbg"]],
-                 os.path.join(out_dir, "fig9_network.png"), "Fig. 9: network estimate vs true f (Table 5)",
-                 ["step", "periodic"])
-    figs.append(("fig9_network.png", "Fig. 9: network estimate vs true f"))
+                 os.path.join(out_dir, f"fig9_network.{fmt}"), "Fig. 9: network estimate vs true f (Table 5)",
+                 ["step", "periodic"], fmt=fmt, dpi=dpi)
+    figs.append((f"fig9_network.{fmt}", "Fig. 9: network estimate vs true f"))
     keys = ["step/blf_anbg", "step/blf_anbg/unsaturated", "step/blf_anbg/literal"]
-    fig("conditions_step.png", keys, "Conditions: ±20 N*m (default reading), unsaturated, literal eq. 8",
-        ["±20 N*m", "unsaturated", "literal eq. 8"])
+    fig("conditions_step", keys, "Conditions: ±20 N·m (default reading), unsaturated, literal eq. 8",
+        ["±20 N·m", "unsaturated", "literal eq. 8"])
 
     lines = ["# BLF-ANBG, Section 5 rerun", "",
              f"blfanbg_ros {__version__}; {duration:g} s per run at dt = 1e-4 s, RK4, zero-order-hold torque; "

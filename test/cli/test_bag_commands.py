@@ -116,7 +116,7 @@ def no_plot(monkeypatch):
     import blfanbg_ros.paper.plotting as plotting
     written = []
 
-    def plot_run(result, path):
+    def plot_run(result, path, **options):
         with open(path, "wb") as f:
             f.write(b"png")
         written.append(path)

@@ -61,8 +61,21 @@ def test_paper_writes_report_results_and_figures(tmp_path):
     for name in ("fig4_switching_step.png", "fig5_step_backstepping.png", "fig6_periodic_backstepping.png",
                  "fig7_step_smc_pd.png", "fig8_periodic_smc_pd.png", "fig9_network.png", "fig10_step_table5.png",
                  "fig11_periodic_table5.png"):
-        assert (out / name).read_bytes()[:4] == b"\x89PNG", name
+        data = (out / name).read_bytes()
+        assert data[:4] == b"\x89PNG", name
+        assert data[data.index(b"pHYs") + 4:][:9] == b"\x00\x00\x2e\x23" * 2 + b"\x01", name  # 300 dpi
         assert f"]({name})" in report
+
+
+def test_simulate_writes_pdf_figures_and_refuses_a_format_its_file_name_contradicts(tmp_path):
+    for args, name in ((["--plot", str(tmp_path / "a.pdf")], "a.pdf"),
+                       (["--plot", str(tmp_path / "b"), "--format", "pdf"], "b")):
+        p = run("simulate", "config/step.yaml", "--controller", "smc", "--duration", "0.2", *args)
+        assert p.returncode == 0, p.stderr
+        assert (tmp_path / name).read_bytes()[:5] == b"%PDF-"
+    p = run("simulate", "config/step.yaml", "--duration", "1e6", "--plot", str(tmp_path / "c.png"), "--format", "pdf")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().endswith(f"--format: pdf but --plot {tmp_path / 'c.png'} is .png, rule: must agree with the extension")
 
 
 def test_docs_command_matches_committed_reference():
