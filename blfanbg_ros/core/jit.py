@@ -93,6 +93,15 @@ def njit_noalloc(fn=None, **kwargs):
     return njit(fn, **kwargs)
 
 
+def filled(kernel_into, shape, *args):
+    """``kernel_into(*args, out)`` on a new float64 array ``out`` of ``shape``, returned: the allocating form of
+    an ``_into`` kernel, for Python callers and tests (compiled loops pass their own scratch)."""
+    import numpy as np
+    out = np.empty(shape)
+    kernel_into(*args, out)
+    return out
+
+
 def bind(dispatcher, *example_args):
     """The compiled entry point of ``dispatcher`` for the types of ``example_args``, to call without dispatch.
 

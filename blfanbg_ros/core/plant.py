@@ -28,7 +28,7 @@ import numpy as np
 
 from blfanbg_ros.core import arm as arms
 from blfanbg_ros.core.arm import Arm
-from blfanbg_ros.core.jit import njit, njit_noalloc
+from blfanbg_ros.core.jit import filled, njit, njit_noalloc
 from blfanbg_ros.core import rigid_body as rb
 from blfanbg_ros.core.linalg import solve_into
 
@@ -350,25 +350,19 @@ def plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext):
 
 # ---------------------------------------------------------------- allocating forms (tests, callers outside loops)
 
-@njit
 def friction(drive, dq):
-    out = np.empty(dq.shape[0])
-    friction_into(drive, dq, out)
-    return out
+    """Eq. 2's tau_f at dq (N*m), a new array."""
+    return filled(friction_into, len(dq), drive, np.asarray(dq, dtype=np.float64))
 
 
-@njit
 def saturate(drive, tau):
-    out = np.empty(tau.shape[0])
-    saturate_into(drive, tau, out)
-    return out
+    """Eq. 9's tau_s for tau (N*m), a new array."""
+    return filled(saturate_into, len(tau), drive, np.asarray(tau, dtype=np.float64))
 
 
-@njit
 def safe_torque(drive):
-    out = np.empty(drive.tau_min.shape[0])
-    safe_torque_into(drive, out)
-    return out
+    """The fallback command (N*m), a new array."""
+    return filled(safe_torque_into, drive.tau_min.shape[0], drive)
 
 
 @njit

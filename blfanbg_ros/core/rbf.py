@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.jit import filled, njit
 
 
 @njit(inline="always")
@@ -62,18 +62,14 @@ def lyapunov_2x2(a, b, q1, q2):
     return p11, p12, p22
 
 
-@njit
 def activations(z, centers, widths):
-    out = np.empty(centers.shape[0])
-    activations_into(z, centers, widths, out)
-    return out
+    """Eq. 15's h (K,), a new array."""
+    return filled(activations_into, centers.shape[0], z, centers, widths)
 
 
-@njit
 def estimate(weights, h):
-    out = np.empty(weights.shape[1])
-    estimate_into(weights, h, out)
-    return out
+    """Eq. 16's f_hat (n,) in N*m, a new array."""
+    return filled(estimate_into, weights.shape[1], weights, h)
 
 
 @njit

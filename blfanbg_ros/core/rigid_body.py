@@ -160,16 +160,18 @@ def workspace(n):
     return np.empty((n, NW), dtype=np.float64)
 
 
+@njit(inline="always")
+def _row3(W, i, col):
+    """The 3-vector in columns col .. col + 2 of row i of a 2-D array W, as three scalars."""
+    return W[i, col], W[i, col + 1], W[i, col + 2]
+
+
 @njit_noalloc
 def _imul(W, i, wx, wy, wz, vx, vy, vz):
     """Spatial inertia in row i of W times motion (w, v) -> momentum (n, f)."""
     m = W[i, _M]
-    hx = W[i, _H]
-    hy = W[i, _H + 1]
-    hz = W[i, _H + 2]
-    ixx = W[i, _I]
-    iyy = W[i, _I + 1]
-    izz = W[i, _I + 2]
+    hx, hy, hz = _row3(W, i, _H)
+    ixx, iyy, izz = _row3(W, i, _I)
     ixy = W[i, _I + 3]
     ixz = W[i, _I + 4]
     iyz = W[i, _I + 5]
@@ -228,12 +230,8 @@ def _forward_kinematics(model, q, W):
             W[i, _R + 3 * r + 2] = A0 * k02 + A1 * k12 + A2 * k22
             W[i, _S + r] = A0 * a0 + A1 * a1 + A2 * a2
             W[i, _P + r] = pr
-        px = W[i, _P]
-        py = W[i, _P + 1]
-        pz = W[i, _P + 2]
-        sx = W[i, _S]
-        sy = W[i, _S + 1]
-        sz = W[i, _S + 2]
+        px, py, pz = _row3(W, i, _P)
+        sx, sy, sz = _row3(W, i, _S)
         W[i, _U] = py * sz - pz * sy
         W[i, _U + 1] = pz * sx - px * sz
         W[i, _U + 2] = px * sy - py * sx
@@ -243,9 +241,7 @@ def _forward_kinematics(model, q, W):
         c1 = cm[i, 1]
         c2 = cm[i, 2]
         # T = R @ Ic (rows), then Icw = T @ R^T (6 unique entries)
-        R00 = W[i, _R]
-        R01 = W[i, _R + 1]
-        R02 = W[i, _R + 2]
+        R00, R01, R02 = _row3(W, i, _R)
         R10 = W[i, _R + 3]
         R11 = W[i, _R + 4]
         R12 = W[i, _R + 5]
@@ -283,17 +279,42 @@ def _forward_kinematics(model, q, W):
         W[i, _I + 5] = T10 * R20 + T11 * R21 + T12 * R22 - m * cy * cz
 
 
+@njit(inline="always")
+def _cross_motion(wx, wy, wz, vx, vy, vz, sx, sy, sz, ux, uy, uz):
+    """(w, v) x (s, u) = (w x s, w x u + v x s): the spatial cross product of two motions."""
+    return (wy * sz - wz * sy, wz * sx - wx * sz, wx * sy - wy * sx,
+            wy * uz - wz * uy + vy * sz - vz * sy, wz * ux - wx * uz + vz * sx - vx * sz,
+            wx * uy - wy * ux + vx * sy - vy * sx)
+
+
+@njit(inline="always")
+def _cross_force(wx, wy, wz, vx, vy, vz, nx, ny, nz, fx, fy, fz):
+    """(w, v) x* (n, f) = (w x n + v x f, w x f): a motion's spatial cross product with a force."""
+    return ((wy * nz - wz * ny) + (vy * fz - vz * fy), (wz * nx - wx * nz) + (vz * fx - vx * fz),
+            (wx * ny - wy * nx) + (vx * fy - vy * fx), wy * fz - wz * fy, wz * fx - wx * fz, wx * fy - wy * fx)
+
+
+@njit(inline="always")
+def _axis_rate(W, i, wx, wy, wz, vx, vy, vz):
+    """v x S_i: the rate of joint i's axis S_i = (s, u) (row i of W) carried by the body velocity v = (w, v);
+    times dq_i it is the velocity-product acceleration."""
+    return _cross_motion(wx, wy, wz, vx, vy, vz, W[i, _S], W[i, _S + 1], W[i, _S + 2],
+                         W[i, _U], W[i, _U + 1], W[i, _U + 2])
+
+
+@njit(inline="always")
+def _add_joint_velocity(W, i, d, wx, wy, wz, vx, vy, vz):
+    """v + S_i dq_i: the velocity of body i from its parent's (w, v) and joint i's rate d (rad/s)."""
+    return (wx + W[i, _S] * d, wy + W[i, _S + 1] * d, wz + W[i, _S + 2] * d,
+            vx + W[i, _U] * d, vy + W[i, _U + 1] * d, vz + W[i, _U + 2] * d)
+
+
 @njit_noalloc
 def _rnea_pass(model, dq, ddq, use_ddq, gscale, W, tau):
     """RNEA on body inertias in W (call before _composite). Writes tau."""
     n = W.shape[0]
     g = model.gravity
-    wx = 0.0
-    wy = 0.0
-    wz = 0.0
-    vx = 0.0
-    vy = 0.0
-    vz = 0.0
+    wx = wy = wz = vx = vy = vz = 0.0  # the base is at rest (rad/s, m/s)
     aw0 = 0.0
     aw1 = 0.0
     aw2 = 0.0
@@ -301,34 +322,24 @@ def _rnea_pass(model, dq, ddq, use_ddq, gscale, W, tau):
     av1 = -gscale * g[1]
     av2 = -gscale * g[2]
     for i in range(n):
-        sx = W[i, _S]
-        sy = W[i, _S + 1]
-        sz = W[i, _S + 2]
-        ux = W[i, _U]
-        uy = W[i, _U + 1]
-        uz = W[i, _U + 2]
         d = dq[i]
         # velocity-product acceleration (v_{i-1} x S_i) dq_i  (= v_i x S_i dq_i)
-        aw0 += (wy * sz - wz * sy) * d
-        aw1 += (wz * sx - wx * sz) * d
-        aw2 += (wx * sy - wy * sx) * d
-        av0 += (wy * uz - wz * uy + vy * sz - vz * sy) * d
-        av1 += (wz * ux - wx * uz + vz * sx - vx * sz) * d
-        av2 += (wx * uy - wy * ux + vx * sy - vy * sx) * d
+        c0, c1, c2, c3, c4, c5 = _axis_rate(W, i, wx, wy, wz, vx, vy, vz)
+        aw0 += c0 * d
+        aw1 += c1 * d
+        aw2 += c2 * d
+        av0 += c3 * d
+        av1 += c4 * d
+        av2 += c5 * d
         if use_ddq:
             dd = ddq[i]
-            aw0 += sx * dd
-            aw1 += sy * dd
-            aw2 += sz * dd
-            av0 += ux * dd
-            av1 += uy * dd
-            av2 += uz * dd
-        wx += sx * d
-        wy += sy * d
-        wz += sz * d
-        vx += ux * d
-        vy += uy * d
-        vz += uz * d
+            aw0 += W[i, _S] * dd
+            aw1 += W[i, _S + 1] * dd
+            aw2 += W[i, _S + 2] * dd
+            av0 += W[i, _U] * dd
+            av1 += W[i, _U + 1] * dd
+            av2 += W[i, _U + 2] * dd
+        wx, wy, wz, vx, vy, vz = _add_joint_velocity(W, i, d, wx, wy, wz, vx, vy, vz)
         n0, n1, n2, f0, f1, f2 = _imul(W, i, aw0, aw1, aw2, av0, av1, av2)
         hn0, hn1, hn2, hf0, hf1, hf2 = _imul(W, i, wx, wy, wz, vx, vy, vz)
         # + v x* h = (w x hn + v x hf, w x hf)
@@ -360,9 +371,7 @@ def _crba_fill(W, M):
     """Joint-space inertia matrix from composite inertias in W."""
     n = W.shape[0]
     for i in range(n):
-        sx = W[i, _S]
-        sy = W[i, _S + 1]
-        sz = W[i, _S + 2]
+        sx, sy, sz = _row3(W, i, _S)
         n0, n1, n2, f0, f1, f2 = _imul(W, i, sx, sy, sz, W[i, _U], W[i, _U + 1], W[i, _U + 2])
         for j in range(i + 1):
             val = (W[j, _S] * n0 + W[j, _S + 1] * n1 + W[j, _S + 2] * n2
@@ -381,9 +390,7 @@ def _gravity_fill(model, W, tau):
     a2 = -g[2]
     for i in range(n):
         m = W[i, _M]
-        hx = W[i, _H]
-        hy = W[i, _H + 1]
-        hz = W[i, _H + 2]
+        hx, hy, hz = _row3(W, i, _H)
         # n = h x a, f = m a
         nx = hy * a2 - hz * a1
         ny = hz * a0 - hx * a2
@@ -433,13 +440,20 @@ def _check(model, x):
 
 
 @njit
+def _kinematics(model, q):
+    """Row-per-body scratch W after forward kinematics at q (q's length checked): where each allocating form starts."""
+    _check(model, q)
+    W = np.empty((q.shape[0], NW))
+    _forward_kinematics(model, q, W)
+    return W
+
+
+@njit
 def mass_matrix(model, q):
     """Joint-space inertia matrix M(q), (n,n), kg·m², by CRBA."""
-    _check(model, q)
     n = q.shape[0]
-    W = np.empty((n, NW))
+    W = _kinematics(model, q)
     M = np.empty((n, n))
-    _forward_kinematics(model, q, W)
     _composite(W)
     _crba_fill(W, M)
     return M
@@ -448,13 +462,11 @@ def mass_matrix(model, q):
 @njit
 def rnea(model, q, dq, ddq, gravity_scale):
     """Inverse dynamics tau = M ddq + C dq + gravity_scale * G (N·m), by RNEA."""
-    _check(model, q)
     _check(model, dq)
     _check(model, ddq)
     n = q.shape[0]
-    W = np.empty((n, NW))
+    W = _kinematics(model, q)
     tau = np.empty(n)
-    _forward_kinematics(model, q, W)
     _rnea_pass(model, dq, ddq, True, gravity_scale, W, tau)
     return tau
 
@@ -462,11 +474,9 @@ def rnea(model, q, dq, ddq, gravity_scale):
 @njit
 def gravity_torque(model, q):
     """G(q), N·m."""
-    _check(model, q)
     n = q.shape[0]
-    W = np.empty((n, NW))
+    W = _kinematics(model, q)
     tau = np.empty(n)
-    _forward_kinematics(model, q, W)
     _composite(W)
     _gravity_fill(model, W, tau)
     return tau
@@ -475,12 +485,10 @@ def gravity_torque(model, q):
 @njit
 def bias_torque(model, q, dq):
     """C(q,dq) dq + G(q), N·m."""
-    _check(model, q)
     _check(model, dq)
     n = q.shape[0]
-    W = np.empty((n, NW))
+    W = _kinematics(model, q)
     tau = np.empty(n)
-    _forward_kinematics(model, q, W)
     _rnea_pass(model, dq, dq, False, 1.0, W, tau)
     return tau
 
@@ -505,14 +513,17 @@ def dynamics_terms_into(model, q, dq, W, M, cdq, g):
 
 
 @njit
+def _scratch(n):
+    """Scratch for an allocating form of an n-joint chain: rows W (n, NW), a matrix (n, n) and a vector (n,)."""
+    return np.empty((n, NW)), np.empty((n, n)), np.empty(n)
+
+
+@njit
 def mass_matrix_and_bias(model, q, dq):
     """(M(q), C(q,dq) dq + G(q)) in one pass."""
     _check(model, q)
     _check(model, dq)
-    n = q.shape[0]
-    W = np.empty((n, NW))
-    M = np.empty((n, n))
-    b = np.empty(n)
+    W, M, b = _scratch(q.shape[0])
     mass_matrix_and_bias_into(model, q, dq, W, M, b)
     return M, b
 
@@ -535,10 +546,7 @@ def forward_dynamics(model, q, dq, tau):
     _check(model, q)
     _check(model, dq)
     _check(model, tau)
-    n = q.shape[0]
-    W = np.empty((n, NW))
-    M = np.empty((n, n))
-    out = np.empty(n)
+    W, M, out = _scratch(q.shape[0])
     forward_dynamics_into(model, q, dq, tau, W, M, out)
     return out
 
@@ -553,46 +561,19 @@ def coriolis_matrix(model, q, dq):
     (Echeandia & Wensing 2021, as in Pinocchio's computeCoriolisMatrix),
     evaluated in O(n^3).
     """
-    _check(model, q)
     _check(model, dq)
     n = q.shape[0]
-    W = np.empty((n, NW))
-    _forward_kinematics(model, q, W)
+    W = _kinematics(model, q)
     V = np.empty((n, 6))  # body velocities (w, v) about base origin
     SD = np.empty((n, 6))  # dS_j/dt = v_j x S_j
     S = np.empty((n, 6))
-    wx = 0.0
-    wy = 0.0
-    wz = 0.0
-    vx = 0.0
-    vy = 0.0
-    vz = 0.0
+    wx = wy = wz = vx = vy = vz = 0.0  # the base is at rest (rad/s, m/s)
     for i in range(n):
-        sx = W[i, _S]
-        sy = W[i, _S + 1]
-        sz = W[i, _S + 2]
-        ux = W[i, _U]
-        uy = W[i, _U + 1]
-        uz = W[i, _U + 2]
-        S[i, 0] = sx
-        S[i, 1] = sy
-        S[i, 2] = sz
-        S[i, 3] = ux
-        S[i, 4] = uy
-        S[i, 5] = uz
-        SD[i, 0] = wy * sz - wz * sy
-        SD[i, 1] = wz * sx - wx * sz
-        SD[i, 2] = wx * sy - wy * sx
-        SD[i, 3] = wy * uz - wz * uy + vy * sz - vz * sy
-        SD[i, 4] = wz * ux - wx * uz + vz * sx - vx * sz
-        SD[i, 5] = wx * uy - wy * ux + vx * sy - vy * sx
-        d = dq[i]
-        wx += sx * d
-        wy += sy * d
-        wz += sz * d
-        vx += ux * d
-        vy += uy * d
-        vz += uz * d
+        for k in range(3):
+            S[i, k] = W[i, _S + k]
+            S[i, 3 + k] = W[i, _U + k]
+        SD[i, 0], SD[i, 1], SD[i, 2], SD[i, 3], SD[i, 4], SD[i, 5] = _axis_rate(W, i, wx, wy, wz, vx, vy, vz)
+        wx, wy, wz, vx, vy, vz = _add_joint_velocity(W, i, dq[i], wx, wy, wz, vx, vy, vz)
         V[i, 0] = wx
         V[i, 1] = wy
         V[i, 2] = wz
@@ -602,45 +583,22 @@ def coriolis_matrix(model, q, dq):
     C = np.zeros((n, n))
     w = np.empty(6)
     for b in range(n):
-        bw0 = V[b, 0]
-        bw1 = V[b, 1]
-        bw2 = V[b, 2]
-        bv0 = V[b, 3]
-        bv1 = V[b, 4]
-        bv2 = V[b, 5]
+        bw0, bw1, bw2 = _row3(V, b, 0)  # body b's velocity (w, v)
+        bv0, bv1, bv2 = _row3(V, b, 3)
         in0, in1, in2, if0, if1, if2 = _imul(W, b, bw0, bw1, bw2, bv0, bv1, bv2)  # I_b v_b
         for j in range(b + 1):
-            s0 = S[j, 0]
-            s1 = S[j, 1]
-            s2 = S[j, 2]
-            s3 = S[j, 3]
-            s4 = S[j, 4]
-            s5 = S[j, 5]
+            s0, s1, s2 = _row3(S, j, 0)  # joint j's axis (s, u)
+            s3, s4, s5 = _row3(S, j, 3)
             # t1 = I_b dS_j
             t0, t1, t2, t3, t4, t5 = _imul(W, b, SD[j, 0], SD[j, 1], SD[j, 2], SD[j, 3], SD[j, 4], SD[j, 5])
             # IS = I_b S_j ; x1 = v_b x* IS
             n0, n1, n2, f0, f1, f2 = _imul(W, b, s0, s1, s2, s3, s4, s5)
-            x0 = (bw1 * n2 - bw2 * n1) + (bv1 * f2 - bv2 * f1)
-            x1 = (bw2 * n0 - bw0 * n2) + (bv2 * f0 - bv0 * f2)
-            x2 = (bw0 * n1 - bw1 * n0) + (bv0 * f1 - bv1 * f0)
-            x3 = bw1 * f2 - bw2 * f1
-            x4 = bw2 * f0 - bw0 * f2
-            x5 = bw0 * f1 - bw1 * f0
+            x0, x1, x2, x3, x4, x5 = _cross_force(bw0, bw1, bw2, bv0, bv1, bv2, n0, n1, n2, f0, f1, f2)
             # y = I_b (v_b x S_j)
-            m0 = bw1 * s2 - bw2 * s1
-            m1 = bw2 * s0 - bw0 * s2
-            m2 = bw0 * s1 - bw1 * s0
-            m3 = bw1 * s5 - bw2 * s4 + bv1 * s2 - bv2 * s1
-            m4 = bw2 * s3 - bw0 * s5 + bv2 * s0 - bv0 * s2
-            m5 = bw0 * s4 - bw1 * s3 + bv0 * s1 - bv1 * s0
+            m0, m1, m2, m3, m4, m5 = _cross_motion(bw0, bw1, bw2, bv0, bv1, bv2, s0, s1, s2, s3, s4, s5)
             y0, y1, y2, y3, y4, y5 = _imul(W, b, m0, m1, m2, m3, m4, m5)
             # z = S_j x* (I_b v_b)
-            z0 = (s1 * in2 - s2 * in1) + (s4 * if2 - s5 * if1)
-            z1 = (s2 * in0 - s0 * in2) + (s5 * if0 - s3 * if2)
-            z2 = (s0 * in1 - s1 * in0) + (s3 * if1 - s4 * if0)
-            z3 = s1 * if2 - s2 * if1
-            z4 = s2 * if0 - s0 * if2
-            z5 = s0 * if1 - s1 * if0
+            z0, z1, z2, z3, z4, z5 = _cross_force(s0, s1, s2, s3, s4, s5, in0, in1, in2, if0, if1, if2)
             w[0] = t0 + 0.5 * (x0 - y0 + z0)
             w[1] = t1 + 0.5 * (x1 - y1 + z1)
             w[2] = t2 + 0.5 * (x2 - y2 + z2)
@@ -656,10 +614,8 @@ def coriolis_matrix(model, q, dq):
 @njit
 def potential_energy(model, q):
     """Gravitational potential energy V(q) = -sum_b m_b g . c_b (J), zero at the base origin."""
-    _check(model, q)
     n = q.shape[0]
-    W = np.empty((n, NW))
-    _forward_kinematics(model, q, W)
+    W = _kinematics(model, q)
     g = model.gravity
     V = 0.0
     for i in range(n):
@@ -683,10 +639,8 @@ def kinetic_energy(model, q, dq):
 @njit
 def link_poses(model, q):
     """(n+1, 4, 4) homogeneous transforms of joint frames 0..n-1 and the tip, in the base frame (m)."""
-    _check(model, q)
     n = q.shape[0]
-    W = np.empty((n, NW))
-    _forward_kinematics(model, q, W)
+    W = _kinematics(model, q)
     T = np.zeros((n + 1, 4, 4))
     for i in range(n):
         for r in range(3):
