@@ -129,15 +129,16 @@ def _all_finite(a):
 
 
 @njit(inline="always")
-def blf_command(p, st, q, dq, sample, diag, w):
-    """Eqs 30-37: BLF-ANBG and its ablations.  Writes diag rows E1 .. F_HAT and TAU; returns breached."""
+def blf_command(p, st, dt, q, dq, sample, diag, w):
+    """Eqs 30-37: BLF-ANBG and its ablations over a period of dt s (the measured spacing of the states; p.dt is
+    only the nominal).  Writes diag rows E1 .. F_HAT and TAU; returns breached."""
     n = q.shape[0]
     x_d, dx_d, ddx_d = sample[R.X_D], sample[R.DX_D], sample[R.DDX_D]
     e1, de1, e2 = diag[E1], diag[DE1], diag[E2]
     dk1, dk2, kb, zeta = diag[DK1], diag[DK2], diag[K_BAR], diag[ZETA]
     eta, x2d, dx2d, de2, v = w.eta, w.x2d, w.dx2d, w.de2, w.v
     y_min, dy_min, y_max, dy_max = sample[R.Y_MIN], sample[R.DY_MIN], sample[R.Y_MAX], sample[R.DY_MAX]
-    surface1, surface2, schedule, a, floor, dt = p.surface1, p.surface2, p.schedule, p.a, p.barrier_floor, p.dt
+    surface1, surface2, schedule, a, floor = p.surface1, p.surface2, p.schedule, p.a, p.barrier_floor
     x2d_prev, e2_prev, flags = st.x2d_prev, st.e2_prev, st.flags
     breached = False
     for i in range(n):
@@ -183,7 +184,7 @@ def blf_command(p, st, q, dq, sample, diag, w):
     for i in range(n):
         tau[i] = ff[i] - f_hat[i]                                   # eq. 34
     if p.network:
-        adapt(p, st, w, e1, de1, dk1, dk2, kb, eta)
+        adapt(p, st, w, dt, e1, de1, dk1, dk2, kb, eta)
     for i in range(n):
         e2_prev[i] = e2[i]
         x2d_prev[i] = x2d[i]
@@ -193,8 +194,8 @@ def blf_command(p, st, q, dq, sample, diag, w):
 
 
 @njit(inline="always")
-def adapt(p, st, w, e1, de1, dk1, dk2, kb, eta):
-    """Eq. 17 by forward Euler over one period, P from eq. 37's closed-loop A (per joint, closed form)."""
+def adapt(p, st, w, dt, e1, de1, dk1, dk2, kb, eta):
+    """Eq. 17 by forward Euler over one period of dt s, P from eq. 37's closed-loop A (per joint, closed form)."""
     n = e1.shape[0]
     zpb, h, q_diag = w.zpb, w.h, p.q_diag
     for j in range(n):
@@ -204,7 +205,7 @@ def adapt(p, st, w, e1, de1, dk1, dk2, kb, eta):
         zpb[j] = p12 * e1[j] + p22 * de1[j]
     if not (_all_finite(zpb) and _all_finite(h)):
         return  # never let a bad sample corrupt the weights
-    leak, limit, wt, psi, dt = p.leakage * p.psi, p.weight_limit, st.weights, p.psi, p.dt
+    leak, limit, wt, psi = p.leakage * p.psi, p.weight_limit, st.weights, p.psi
     for k in range(wt.shape[0]):
         for j in range(n):
             x = wt[k, j] + dt * (rbf.weight_rate_entry(h, zpb, psi, k, j) - leak * wt[k, j])
@@ -262,8 +263,9 @@ def pd_command(p, q, dq, sample, diag, w):
 
 
 @njit_noalloc
-def control_step(p, st, t, q, dq, sample, diag, w):
-    """One control period for the state (q, dq) measured at t and the (7, n) trajectory sample.
+def control_step(p, st, t, dt, q, dq, sample, diag, w):
+    """One control period of dt s (the spacing of the states; ``p.dt`` for a fixed rate) for the state (q, dq)
+    measured at t and the (7, n) trajectory sample.
 
     Non-finite inputs leave the adaptive state untouched and give the safe
     torque (0 clipped into the limits); a non-finite command from finite but
@@ -274,7 +276,8 @@ def control_step(p, st, t, q, dq, sample, diag, w):
     diag[:] = 0.0
     margins(q, sample, diag[MARGIN])
     dr = p.drive
-    if not (math.isfinite(t) and _all_finite(q) and _all_finite(dq) and _all_finite(sample)):
+    if not (math.isfinite(t) and math.isfinite(dt) and dt > 0.0 and _all_finite(q) and _all_finite(dq)
+            and _all_finite(sample)):
         P.safe_torque_into(dr, diag[TAU])
         P.safe_torque_into(dr, diag[TAU_SAT])
         for i in range(q.shape[0]):
@@ -283,7 +286,7 @@ def control_step(p, st, t, q, dq, sample, diag, w):
         return NON_FINITE_INPUT, False
     breached = False
     if p.kind == BLF:
-        breached = blf_command(p, st, q, dq, sample, diag, w)
+        breached = blf_command(p, st, dt, q, dq, sample, diag, w)
     elif p.kind == BACKSTEPPING:
         backstepping_command(p, q, dq, sample, diag, w)
     elif p.kind == SMC:
@@ -307,11 +310,11 @@ def control_step(p, st, t, q, dq, sample, diag, w):
 
 
 @njit
-def controller_compute(p, st, traj, t, q, dq, sample, diag):
+def controller_compute(p, st, traj, t, dt, q, dq, sample, diag):
     """Sample the reference and bounds at t into ``sample``, then :func:`control_step`, as the controller node
     calls it (its workspace is made here: cheaper than unboxing one from Python on every call)."""
     R.sample_trajectory(traj, t, sample)
-    return control_step(p, st, t, q, dq, sample, diag, controller_workspace(q.shape[0], p.centers.shape[0]))
+    return control_step(p, st, t, dt, q, dq, sample, diag, controller_workspace(q.shape[0], p.centers.shape[0]))
 
 
 # ---------------------------------------------------------------- the Python face
@@ -455,12 +458,13 @@ class Controller:
         for name, value in state.items():
             getattr(self.state, name)[...] = np.asarray(value, dtype=getattr(self.state, name).dtype)
 
-    def step_sample(self, t: float, q, dq, sample: np.ndarray) -> ControlOutput:
-        """One control period on a (7, n) trajectory sample (references.X_D .. DY_MAX)."""
+    def step_sample(self, t: float, q, dq, sample: np.ndarray, dt: Optional[float] = None) -> ControlOutput:
+        """One control period (of dt s, default the nominal ``dt``) on a (7, n) trajectory sample (references.X_D .. DY_MAX)."""
         q = np.asarray(q, dtype=np.float64)
         dq = np.asarray(dq, dtype=np.float64)
         try:
-            fault, breached = control_step(self.kernel, self.state, float(t), q, dq, sample, self._diag, self.work)
+            fault, breached = control_step(self.kernel, self.state, float(t), self.dt if dt is None else float(dt), q, dq,
+                                           sample, self._diag, self.work)
         except (ArithmeticError, ValueError):  # only without the compiler: math.cos(inf) raises in Python
             return self._numeric_error(q, sample)
         return diagnostics_of(self._diag, fault, breached)

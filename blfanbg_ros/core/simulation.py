@@ -182,16 +182,18 @@ class ControllerRunner:
         self.sample = np.zeros((R.SAMPLE_ROWS, self.controller.n))
         ctl, zeros = self.controller, np.zeros(self.controller.n)
         # the compiled step for this controller's argument types, called without numba's per-call dispatch
-        self._compute = bind(C.controller_compute, ctl.kernel, C.initial_state(ctl.kernel), self.trajectory, 0.0,
+        self._compute = bind(C.controller_compute, ctl.kernel, C.initial_state(ctl.kernel), self.trajectory, 0.0, 0.0,
                              zeros, zeros, np.zeros_like(self.sample), np.zeros_like(ctl._diag))
 
-    def compute(self, t: float, q: Sequence[float], dq: Sequence[float]):
-        """Return (ref, bounds, ControlOutput) for the state measured at t."""
+    def compute(self, t: float, q: Sequence[float], dq: Sequence[float], dt: Optional[float] = None):
+        """Return (ref, bounds, ControlOutput) for the state measured at t, dt s after the previous one (default:
+        the nominal period ``dt``; every rate-dependent quantity of the step uses it)."""
         ctl = self.controller
         qa = np.asarray(q, dtype=np.float64)
         dqa = np.asarray(dq, dtype=np.float64)
         try:
-            fault, breached = self._compute(ctl.kernel, ctl.state, self.trajectory, float(t), qa, dqa,
+            fault, breached = self._compute(ctl.kernel, ctl.state, self.trajectory, float(t),
+                                            ctl.dt if dt is None else float(dt), qa, dqa,
                                             self.sample, ctl._diag)
             out = C.diagnostics_of(ctl._diag, fault, breached)
         except (ArithmeticError, ValueError):  # only without the compiler (NUMBA_DISABLE_JIT=1)
@@ -238,7 +240,7 @@ def closed_loop_into(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ct
             q[i] = x[i]
             dq[i] = x[n + i]
         R.sample_trajectory(traj, t, sample)
-        fault, _ = C.control_step(ctrl, state, t, q, dq, sample, diag, ctrl_work)
+        fault, _ = C.control_step(ctrl, state, t, ctrl.dt, q, dq, sample, diag, ctrl_work)  # the fixed period
         if fault != C.OK:
             faults += 1
         for i in range(n):
