@@ -886,6 +886,37 @@ executor:
   validation:
     one_of<>: [["events", "single_threaded"]]
 
+timing.time_source:
+  type: string
+  default_value: "steps"
+  description: "The controller's time base (core/timeline.py). steps: control time k * dt with k = round(stamp / dt), the lockstep labels of this package's simulator (deterministic, equals blfanbg simulate); stamps: control time = stamp - the first stamp of the run and the period of each step = the measured spacing of the stamps (a ros2_control joint_state_broadcaster, wall-clock stamps); clock: the node clock at arrival (use_sim_time), for publishers whose stamps are unusable. Every rate-dependent quantity (backward differences, the network's Euler update) uses the measured period."
+  nodes: [controller]
+  scope: node
+  read_only: true
+  validation:
+    one_of<>: [["steps", "stamps", "clock"]]
+
+timing.max_dt:
+  type: double
+  default_value: 0.0
+  unit: s
+  description: "Longest spacing of two consecutive control steps (in control time) that is still one period; 0 means 5 * dt. A longer spacing (a gap: dropped states, a paused publisher, a robot that stopped streaming) is counted and reported on /diagnostics (blfanbg_controller: timing), and the step after it restarts the difference quotients and integrates the network over the nominal dt; meanwhile the drive holds the last command (a ros2_control effort controller keeps its last command) until state_timeout, where the state watchdog acts."
+  nodes: [controller]
+  scope: node
+  read_only: true
+  validation:
+    gt_eq<>: [0.0]
+
+joint_states.reliability:
+  type: string
+  default_value: "reliable"
+  description: "QoS reliability of the controller's /joint_states subscription: reliable (this package's simulator; lockstep needs it) or best_effort (matches both reliable and best-effort publishers, e.g. drivers using the sensor-data QoS)."
+  nodes: [controller]
+  scope: node
+  read_only: true
+  validation:
+    one_of<>: [["reliable", "best_effort"]]
+
 state_timeout:
   type: double
   default_value: 0.5

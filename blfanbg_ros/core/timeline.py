@@ -29,7 +29,8 @@ every ``rebase_timeout``.
 
 from __future__ import annotations
 
-from typing import Optional
+import math
+from typing import NamedTuple, Optional
 
 STEP, REPEAT, NEW_RUN, REBASE_NEW_RUN, REBASE, STALE = ("step", "repeat", "new_run", "rebase_new_run", "rebase",
                                                          "stale")
@@ -76,3 +77,107 @@ class StampTimeline:
         self.simulator_left = False
         self.last_k = k
         return decision
+
+
+# ---------------------------------------------------------------- the time base (timing.time_source)
+
+STEPS, STAMPS, CLOCK = "steps", "stamps", "clock"
+TIME_SOURCES = (STEPS, STAMPS, CLOCK)
+NS_PER_S = 1_000_000_000
+GAP_FACTOR = 5  # timing.max_dt = 0: a gap is a spacing beyond this many nominal periods
+
+
+class Tick(NamedTuple):
+    """What one control step runs on: its control time, its period, and whether it follows a gap."""
+    t: float        # s, the control time the reference and bounds are evaluated at
+    dt: float       # s, the period handed to the kernel (backward differences, the network's Euler step)
+    spacing: float  # s, the measured control-time spacing from the previous step (0.0 for a run's first)
+    gap: bool       # spacing not in (0, max_dt]: rates restart, dt is the nominal period
+
+
+def stamp_ns(sec: int, nanosec: int) -> int:
+    return sec * NS_PER_S + nanosec
+
+
+def step_of_ns(ns: int, dt: float) -> int:
+    """The step index k whose stamp (in integer ns) this is: round(stamp / dt)."""
+    return int(round(ns / (dt * 1e9)))
+
+
+class TimeBase:
+    """The controller's time base (``timing.time_source``), as plain arithmetic on integer keys (no ROS).
+
+    :meth:`key` turns a state's stamp (or the node clock at its arrival) into the
+    integer that orders the states; :class:`StampTimeline` decides on it
+    (repeats, stale states, new runs), and for a state that makes a control step
+    :meth:`tick` gives its control time and period:
+
+    * ``steps``: key = k = round(stamp / dt), t = k * dt (the lockstep labels;
+      bit for bit the offline loop), period = (k - k_prev) * dt;
+    * ``stamps``: key = the stamp in ns; t = stamp - the run's first stamp and
+      period = stamp - previous stamp, both from integer ns (wall-clock stamps
+      ~1.8e9 s lose nothing);
+    * ``clock``: the same on the node clock at arrival (stamps are ignored).
+
+    A period outside (0, max_dt] (a gap: drops, a paused or restarted
+    publisher, a re-based time line going back) is counted; its step gets the
+    nominal dt and ``gap`` set, so the node restarts the difference quotients.
+    A period within is handed on as measured, so jitter and single drops
+    change the backward differences and the Euler step by the real spacing.
+    """
+
+    def __init__(self, source: str, dt: float, max_dt: float = 0.0) -> None:
+        if source not in TIME_SOURCES:
+            raise ValueError(f"timing.time_source: {source!r}, rule: one of {list(TIME_SOURCES)}")
+        self.source = source
+        self.dt = dt                                        # s, nominal
+        self.max_dt = max_dt if max_dt > 0.0 else GAP_FACTOR * dt
+        self.first: Optional[int] = None                    # key of the run's first step
+        self.last: Optional[int] = None                     # key of the previous step
+        self.gaps = 0                                       # steps that followed a gap (this run)
+        self.longest_gap = 0.0                              # s
+        self.last_gap = 0.0                                 # s, the latest
+        self.min_spacing = math.inf                         # s, over the run's regular steps
+        self.max_spacing = 0.0
+
+    def key(self, sec: int, nanosec: int, clock_ns: int = 0) -> int:
+        if self.source == STEPS:
+            return step_of_ns(stamp_ns(sec, nanosec), self.dt)
+        if self.source == STAMPS:
+            return stamp_ns(sec, nanosec)
+        return clock_ns
+
+    def seconds(self, keys: int) -> float:
+        """A difference of keys in s."""
+        return keys * self.dt if self.source == STEPS else keys / NS_PER_S
+
+    def tick(self, key: int) -> Tick:
+        """The control step of the state with ``key`` (after the timeline said STEP, REBASE or NEW_RUN)."""
+        if self.first is None:
+            self.first = 0 if self.source == STEPS else key
+        t = self.seconds(key - self.first)
+        if self.last is None:
+            self.last = key
+            return Tick(t, self.dt, 0.0, False)
+        spacing = self.seconds(key - self.last)
+        self.last = key
+        if 0.0 < spacing <= self.max_dt:
+            self.min_spacing = min(self.min_spacing, spacing)
+            self.max_spacing = max(self.max_spacing, spacing)
+            return Tick(t, spacing, spacing, False)
+        self.gaps += 1
+        self.last_gap = spacing
+        self.longest_gap = max(self.longest_gap, abs(spacing))
+        return Tick(t, self.dt, spacing, True)
+
+    def new_run(self) -> None:
+        """Time starts again (a new run): the next step is a first one."""
+        self.first = self.last = None
+        self.gaps, self.longest_gap, self.last_gap = 0, 0.0, 0.0
+        self.min_spacing, self.max_spacing = math.inf, 0.0
+
+    def status(self) -> dict:
+        return {"time_source": self.source, "max_dt": repr(self.max_dt), "gaps": str(self.gaps),
+                "longest_gap_s": repr(self.longest_gap), "last_gap_s": repr(self.last_gap),
+                "min_spacing_s": repr(self.min_spacing) if self.max_spacing else "0",
+                "max_spacing_s": repr(self.max_spacing)}

@@ -8,8 +8,14 @@ instant and publishes, in this order:
 * the stamped JointState diagnostics of ``topics.FIELDS`` (reference, bounds,
   error, gains, network estimate, torque), stamped with the state's stamp.
 
-The control time is the simulator's t_k = k * dt exactly: k is recovered as
-round(t_stamp / dt).  Joint states are matched by joint *name* (any order is
+The control time comes from ``timing.time_source`` (core/timeline.py, TimeBase):
+``steps`` (default) is the simulator's t_k = k * dt exactly, k recovered as
+round(t_stamp / dt); ``stamps`` is stamp - the run's first stamp with the
+period of each step measured from the stamps (a ros2_control robot's
+wall-clock stamps); ``clock`` is the node clock at arrival.  The kernel gets
+the measured period of every step; a spacing beyond ``timing.max_dt`` is a
+gap (counted on /diagnostics, ``blfanbg_controller: timing``): its step
+restarts the difference quotients and uses the nominal dt.  Joint states are matched by joint *name* (any order is
 remapped); a message that lacks a joint, has position/velocity arrays of the
 wrong length or a non-finite value is dropped with a throttled warning, and a
 non-finite torque is never published.  A repeated stamp, or one earlier than
@@ -42,8 +48,12 @@ before our subscription is matched (it would be lost: the subscription is
 volatile).  The first command is held until the command publisher has matched
 the simulator's subscription.
 
-``use_sim_time`` defaults to true here (the simulator publishes /clock); it
-only affects the node's own clock (diagnostic stamps), never the control time.
+``use_sim_time`` follows the ROS convention, false unless set (``blfanbg
+bringup`` and the launch file set it, as the simulator publishes /clock); it
+affects the node's clock (diagnostic stamps, and the control time only with
+``timing.time_source: clock``).  The state watchdog acts on wall time and
+never touches the adaptive state: in lockstep a paused simulator resumes
+with the next step, whose period is dt, so the computation is unchanged.
 
 Gains and the other non-read-only parameters can change at run time
 (``ros2 param set``): the controller is rebuilt from the new values and its
@@ -61,22 +71,21 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.controllers import Controller
-from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters, parameter_overrides
-from blfanbg_ros.ros.runtime import (LATEST, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
-                                     run_node, step_of_stamp)
+from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
+from blfanbg_ros.ros.runtime import (PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
+                                     run_node, state_qos, step_of_stamp)
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core import timeline as TL
 from blfanbg_ros.core import watchdog as WD
 from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointMismatch, JointStateRejected
-from blfanbg_ros.core.timeline import StampTimeline
+from blfanbg_ros.core.timeline import StampTimeline, TimeBase
 from blfanbg_ros.core.watchdog import StateWatchdog
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import ControllerRunner
@@ -117,8 +126,6 @@ class ControllerNode(Node):
         except ParameterError:
             self.destroy_node()
             raise
-        if "use_sim_time" not in parameter_overrides(self):
-            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.guard = ParameterGuard("controller", self.params)
         self.exit_code = 0
         self.done = False  # the controller runs until it is stopped
@@ -153,6 +160,7 @@ class ControllerNode(Node):
         self.fatal: Optional[str] = None  # why the node ended itself (one line, printed by run_node)
         self.reported_order = False
         self.timeline = StampTimeline(self.options["stamp_rebase_timeout"])
+        self.time_base = TimeBase(self.options["timing.time_source"], self.dt, self.options["timing.max_dt"])
         self.computed = 0
         self.dropped_states = 0
         self.non_finite_outputs = 0
@@ -175,7 +183,8 @@ class ControllerNode(Node):
         self.checked_start = False
         self.network_resets = 0
 
-        self.state_sub = self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self.on_state, LATEST)
+        self.state_sub = self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self.on_state,
+                                                  state_qos(self.options["joint_states.reliability"]))
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -186,7 +195,8 @@ class ControllerNode(Node):
         self.simulator_timer = self.create_timer(0.1, self.watch_simulator, clock=wall)
         self.reset_service = self.create_service(Trigger, "~/reset_network", self.on_reset_network)
         self.get_logger().info(
-            f"{self.runner.controller.name} for {self.n} joints {self.joints}, dt = {self.dt:g} s; "
+            f"{self.runner.controller.name} for {self.n} joints {self.joints}, dt = {self.dt:g} s, time source "
+            f"{self.time_base.source}; "
             f"waiting for {self.shown[topics.JOINT_STATES]}")
 
     # ------------------------------------------------------------------ input
@@ -237,7 +247,10 @@ class ControllerNode(Node):
             return
         self.mismatch.valid()
         stamp = msg.header.stamp
-        k = step_of_stamp(stamp.sec, stamp.nanosec, self.dt)
+        base = self.time_base
+        # the key the time line orders states by: the step (steps), the stamp in ns (stamps), the clock (clock)
+        k = base.key(stamp.sec, stamp.nanosec,
+                     self.get_clock().now().nanoseconds if base.source == TL.CLOCK else 0)
         now = time.monotonic()
         last = self.timeline.last_k
         lasted = self.timeline.stale_lasted(now)  # s of old stamps before this one (for the re-base message)
@@ -269,8 +282,16 @@ class ControllerNode(Node):
                                         f"time line from step {k}, the controller's state kept")
         if self.watchdog.feed(now):
             self.resume_after_outage()
-        t = k * self.dt  # s, exactly the simulator's t_k
-        ref, bnd, out = self.runner.compute(t, q, dq)
+        tick = base.tick(k)  # steps: t = k * dt exactly the simulator's t_k, and dt the nominal period
+        if tick.gap:
+            self.runner.controller.forget_rates()  # a quotient over the gap means nothing; the weights are kept
+            if self.log_throttle.due("gap", 1.0):
+                self.get_logger().warning(
+                    f"{self.shown[topics.JOINT_STATES]}: {tick.spacing:.6g} s since the previous state (timing.max_dt "
+                    f"= {base.max_dt:g} s); difference quotients restarted, this step at the nominal dt "
+                    f"({base.gaps} gaps so far)")
+        t = tick.t
+        ref, bnd, out = self.runner.compute(t, q, dq, tick.dt)
         if not self.checked_start:
             self.checked_start = True
             self.check_start(q, bnd)
@@ -281,7 +302,8 @@ class ControllerNode(Node):
                 self.get_logger().error(f"the controller produced a non-finite torque {tau_sat} at t = {t:.6g} s; "
                                         "not published")
             return
-        self.command_dim.label = f"step:{k}"
+        label = k if base.source == TL.STEPS else step_of_stamp(stamp.sec, stamp.nanosec, self.dt)
+        self.command_dim.label = f"step:{label}"
         self.publish_command(tau_sat)
         self.answered = (k, q, dq)
         if msg.header.frame_id == topics.END_OF_RUN:  # the simulator's final state: it is leaving
@@ -327,6 +349,7 @@ class ControllerNode(Node):
         if self.log_throttle.due("new_run", 1.0):
             self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: {why}: resetting the controller's state")
         self.runner.controller.reset()
+        self.time_base.new_run()
         self.reset_run_counters()
         self.checked_start = False
         self.command_matched = False  # a new simulator: hold the first command until it is matched
@@ -481,7 +504,11 @@ class ControllerNode(Node):
             level, message = DiagnosticStatus.OK, "ok"
         bar = status("barrier", level, message, {"breached_steps": self.breached_steps,
                                                  "start_outside_bounds": str(bool(self.outside_start)).lower()})
-        return [inp, wd, bar]
+        base = self.time_base
+        timing = status("timing", DiagnosticStatus.WARN if base.gaps else DiagnosticStatus.OK,
+                        f"{base.gaps} gaps longer than timing.max_dt = {base.max_dt:g} s (longest "
+                        f"{base.longest_gap:.6g} s)" if base.gaps else "ok", base.status())
+        return [inp, wd, bar, timing]
 
     def publish_diagnostics(self) -> None:
         level, message = DiagnosticStatus.OK, "running" if self.computed else "waiting for joint states"
@@ -545,9 +572,9 @@ class ControllerNode(Node):
         self.fallback_commands += 1
 
     def resume_after_outage(self) -> None:
-        """States are back: forget the difference quotients' previous values (their period is gone); the network
-        weights are kept as they were."""
-        self.runner.controller.forget_rates()
+        """States are back after the watchdog acted.  The adaptive state is not touched here: whether the
+        difference quotients restart is the control-time spacing's call (TimeBase: a gap beyond timing.max_dt),
+        so a lockstep simulator that was paused resumes with the next step and an unchanged computation."""
         self.get_logger().info(f"{self.shown[topics.JOINT_STATES]} back at step {self.timeline.last_k}; control resumed")
 
     def on_reset_network(self, request, response):

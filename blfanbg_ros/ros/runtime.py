@@ -19,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from blfanbg_ros.core import topics
+from blfanbg_ros.core.timeline import step_of_ns
 
 EXECUTORS = ("events", "single_threaded")
 
@@ -29,6 +30,15 @@ EXECUTORS = ("events", "single_threaded")
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
 LATEST_RELIABLE = LATEST  # the name blfanbg_ros.bench.bench imports
+
+
+def state_qos(reliability: str) -> QoSProfile:
+    """The controller's /joint_states subscription QoS (``joint_states.reliability``): LATEST, or LATEST best
+    effort, which also matches the sensor-data QoS many drivers publish with (a reliable reader does not)."""
+    if reliability == "best_effort":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.VOLATILE)
+    return LATEST
 
 # Publishers keep a deep history, so a slower reliable reader (a recorder, an echo)
 # is repaired from it instead of losing samples the writer already replaced.
@@ -337,8 +347,8 @@ def stamp_of_step(k: int, dt: float) -> Tuple[int, int]:
 
 
 def step_of_stamp(sec: int, nanosec: int, dt: float) -> int:
-    """The step index k whose stamp this is."""
-    return int(round((sec * _NS_PER_S + nanosec) / (dt * 1e9)))
+    """The step index k whose stamp this is (core.timeline.step_of_ns)."""
+    return step_of_ns(sec * _NS_PER_S + nanosec, dt)
 
 
 def all_finite(values: Iterable[float]) -> bool:

@@ -1,0 +1,97 @@
+"""The time base (timing.time_source) with the stamp time line: jitter, drops, reordering, repeats, wall clock."""
+
+import random
+
+import pytest
+
+from blfanbg_ros.core import timeline as TL
+from blfanbg_ros.core.timeline import NS_PER_S, StampTimeline, TimeBase
+
+DT = 1e-3
+WALL = 1_800_000_000  # s, a wall-clock stamp of 2027
+
+
+def run(base, stamps_ns, clock_ns=None):
+    """Feed stamps (integer ns) through the time line and the time base as the node does: [(decision, tick)]."""
+    line = StampTimeline(rebase_timeout=1.0)
+    out = []
+    for i, ns in enumerate(stamps_ns):
+        key = base.key(ns // NS_PER_S, ns % NS_PER_S, clock_ns[i] if clock_ns else 0)
+        decision = line.decide(key, now=0.001 * i, repeats_answered=False)
+        out.append((decision, base.tick(key) if decision in (TL.STEP, TL.REBASE, TL.NEW_RUN, TL.REBASE_NEW_RUN)
+                    else None))
+    return out
+
+
+def test_steps_is_k_times_dt_bit_for_bit():
+    base = TimeBase("steps", 1e-4)
+    ticks = [tick for _, tick in run(base, [round(k * 1e-4 * 1e9) for k in range(50)])]
+    assert [tick.t for tick in ticks] == [k * 1e-4 for k in range(50)]
+    assert all(tick.dt == 1e-4 and not tick.gap for tick in ticks)  # exactly the nominal: the offline loop's
+
+
+def test_stamps_measure_the_jittered_spacing_from_integer_nanoseconds():
+    rng = random.Random(1)
+    stamps = [WALL * NS_PER_S + 123]
+    for _ in range(2000):
+        stamps.append(stamps[-1] + round(1e6 * rng.uniform(0.8, 1.2)))  # 1 kHz, +-20 %
+    ticks = [tick for _, tick in run(TimeBase("stamps", DT), stamps)]
+    assert ticks[0] == TL.Tick(0.0, DT, 0.0, False)  # the first stamp is t = 0, nominal period
+    for i in range(1, len(stamps)):
+        assert ticks[i].t == (stamps[i] - stamps[0]) / NS_PER_S      # no rounding at 1.8e9 s
+        assert ticks[i].dt == (stamps[i] - stamps[i - 1]) / NS_PER_S  # the measured spacing, in the kernel
+        assert 0.8e-3 - 1e-12 <= ticks[i].dt <= 1.2e-3 + 1e-12 and not ticks[i].gap
+    assert ticks[-1].t == pytest.approx(2.0, rel=0.05)  # control time from the first stamp, not 1.8e9 s
+
+
+def test_wall_clock_stamps_in_steps_mode_give_huge_times():
+    """Why stamps exists: with steps, a wall-clock stamp is evaluated at t ~ 1.8e9 s."""
+    tick = run(TimeBase("steps", DT), [WALL * NS_PER_S])[0][1]
+    assert tick.t == pytest.approx(WALL)
+
+
+def test_a_dropped_sample_is_two_periods_and_a_long_gap_restarts_the_rates():
+    base = TimeBase("stamps", DT)  # max_dt = 0: 5 dt
+    ms = 1_000_000
+    ticks = [tick for _, tick in run(base, [0, ms, 3 * ms, 4 * ms, 10 * ms, 11 * ms])]
+    assert [t.dt for t in ticks[1:4]] == [1e-3, 2e-3, 1e-3] and not any(t.gap for t in ticks[:4])
+    gap = ticks[4]
+    assert gap.gap and gap.dt == DT and gap.spacing == 6e-3 and gap.t == 0.01  # nominal dt, flagged
+    assert ticks[5].dt == 1e-3 and not ticks[5].gap
+    assert (base.gaps, base.longest_gap, base.last_gap) == (1, 6e-3, 6e-3)
+    assert base.status()["gaps"] == "1"
+
+
+def test_max_dt_is_the_gap_threshold():
+    ms = 1_000_000
+    assert not run(TimeBase("stamps", DT, max_dt=0.01), [0, 9 * ms])[1][1].gap
+    assert run(TimeBase("stamps", DT, max_dt=0.002), [0, 3 * ms])[1][1].gap
+
+
+def test_reordered_and_repeated_stamps_are_dropped_without_moving_time():
+    ms = 1_000_000
+    s0 = WALL * NS_PER_S
+    out = run(TimeBase("stamps", DT), [s0, s0 + 2 * ms, s0 + ms, s0 + 2 * ms, s0 + 3 * ms])
+    assert [d for d, _ in out] == [TL.STEP, TL.STEP, TL.STALE, TL.STALE, TL.STEP]
+    assert [tick.dt for _, tick in out if tick] == [DT, 2e-3, 1e-3]  # the late one never makes a step
+
+
+def test_clock_uses_arrival_time_not_stamps():
+    ms = 1_000_000
+    clock = [5 * ms, 6 * ms, 8 * ms]
+    ticks = [tick for _, tick in run(TimeBase("clock", DT), [0, 0, 0], clock_ns=clock)]  # stamps unusable
+    assert [t.t for t in ticks] == [0.0, 1e-3, 3e-3] and [t.dt for t in ticks] == [DT, 1e-3, 2e-3]
+
+
+def test_a_rebase_backwards_is_a_gap_and_a_new_run_starts_from_its_first_stamp():
+    base = TimeBase("stamps", DT)
+    base.tick(10 * 1_000_000)
+    back = base.tick(5 * 1_000_000)  # a time line followed backwards (StampTimeline REBASE)
+    assert back.gap and back.dt == DT and back.spacing < 0
+    base.new_run()
+    assert base.tick(WALL * NS_PER_S) == TL.Tick(0.0, DT, 0.0, False) and base.gaps == 0
+
+
+def test_unknown_source_is_refused_in_one_line():
+    with pytest.raises(ValueError, match=r"timing.time_source: 'wall', rule: one of"):
+        TimeBase("wall", DT)
