@@ -54,7 +54,8 @@ def generate_launch_description():
         Node(
             package='blfanbg_ros', executable='controller_node', name='blfanbg_controller', output='screen',
             namespace=namespace,
-            parameters=[params_file, {'timing.listeners': listeners}]),
+            # our simulator publishes /clock; use_sim_time is false unless set (the ROS convention)
+            parameters=[params_file, {'timing.listeners': listeners, 'use_sim_time': True}]),
         Node(
             package='blfanbg_ros', executable='sim_node', name='blfanbg_sim', output='screen',
             namespace=namespace,

@@ -189,7 +189,10 @@ def run(args) -> int:
                 "-p", f"timing.duration:={_ros_double(args.duration)}", "-p", f"output.series:={sim_series}"]
     if show and args.duration > 0:  # about ten progress lines per run on a terminal
         sim_args += ["-p", f"timing.progress_period:={_ros_double(max(scenario.dt, args.duration / 10.0))}"]
-    controller_args = ["--params-file", config, "-p", f"output.series:={controller_series}"]
+    # the simulator publishes /clock: the controller's clock (diagnostic stamps; the control time only with
+    # timing.time_source clock) follows it; without this it is false, the ROS convention
+    controller_args = ["--params-file", config, "-p", f"output.series:={controller_series}", "-p",
+                       "use_sim_time:=true"]
     if args.mode == "lockstep":
         # the simulator ignores the state watchdog's fallback commands in lockstep; after the run they would
         # only reach a recorder (the simulator leaves before the controller is stopped)

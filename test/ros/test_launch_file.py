@@ -58,8 +58,17 @@ def test_launch_parameters_exist_for_their_node():
     recorder = open(os.path.join(ROOT, "blfanbg_ros", "ros", "recorder_node.py"), encoding="utf-8").read()
     recorder_params = set(re.findall(r'declare_parameter\("(\w+)"', recorder))
     for _, exe, _, params in nodes():
-        known = recorder_params if exe == "recorder_node" else set(schema.params_for(BLOCK[exe]))
+        known = recorder_params if exe == "recorder_node" else set(schema.params_for(BLOCK[exe])) | {"use_sim_time"}
         assert params and set(params) <= known, (exe, set(params) - known)
+
+
+def test_the_controller_follows_the_simulators_clock_in_launch_and_bringup():
+    """use_sim_time is false unless set (the ROS convention); where our simulator provides /clock, both set it."""
+    assert [p for _, exe, _, p in nodes() if exe == "controller_node"][0].count("use_sim_time") == 1
+    launch = open(LAUNCH, encoding="utf-8").read()
+    assert "'use_sim_time': True" in launch
+    bringup = open(os.path.join(ROOT, "blfanbg_ros", "cli", "bringup.py"), encoding="utf-8").read()
+    assert '"use_sim_time:=true"' in bringup
 
 
 def test_launch_file_is_installed_and_default_config_ships():

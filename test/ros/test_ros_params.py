@@ -41,7 +41,8 @@ def test_params_file_reads_back(ros_env, probe, cfg, block, module, node_name):
     for name, value in expected.items():
         assert close(got[name], value), (node_name, name, got[name], value)
     if block == "controller":
-        assert probe.get_parameters(client, ["use_sim_time"]) == {"use_sim_time": True}
+        # the ROS convention: false unless set (bringup and the launch file set it; a robot has no /clock)
+        assert probe.get_parameters(client, ["use_sim_time"]) == {"use_sim_time": False}
     rc, _, err = stop(proc)
     assert rc == 0, err
 

@@ -235,8 +235,8 @@ def test_state_watchdog_holds_and_resumes_without_touching_the_weights(ros_env):
         assert s.level == DiagnosticStatus.ERROR
         weights = offline.controller.weights
         assert float(values(s)["weights_norm"]) == math.sqrt(sum(w * w for row in weights for w in row)) > 0
-        # states are back: control resumes from the same weights
-        offline.controller.forget_rates()
+        # states are back with the next step: control resumes from the same state, difference quotients
+        # included (the watchdog acts on wall time; only a control-time gap beyond timing.max_dt restarts them)
         c = h.send(state(20, J, [0.02, 0.0], [0.1, 0.0]))
         assert not is_watchdog(c)
         assert list(c.data) == offline.compute(20 * DT, [0.02, 0.0], [0.1, 0.0])[2].tau_sat
