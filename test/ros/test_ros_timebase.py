@@ -114,3 +114,80 @@ def test_best_effort_wall_clock_stamps_in_any_order_with_time_source_stamps(ros_
     assert len(matched) == 1 and "[INFO]" in matched[0], matched  # said once, quietly
     warnings = [line for line in lines if "[WARN]" in line or "[ERROR]" in line]
     assert len(warnings) == 1 and "difference quotients restarted" in warnings[0], warnings  # the gap, only
+
+
+def test_a_1khz_jittered_dropping_reordering_best_effort_robot_through_a_bridge(ros_env):
+    """Issue 10's done-when, with config/step.yaml at dt = 1e-3 (the 1 kHz gain set is not there yet).
+
+    The bridge (this test) is the robot: the builtin plant integrated at 1e-4 s, sampled at 1 kHz with
+    +-20 % jitter (spacing 0.8 .. 1.2 ms in 0.1 ms steps), 1 % of the samples dropped, 1 % published after
+    the next one (reordered), stamped with wall-clock time ~1.8e9 s, best effort, joints in reverse order;
+    each sample is sent when the plant reaches it and the command that answers it is held until the next.
+    The controller runs time_source stamps.  Every command is finite and within the torque limits, and the
+    constraint margin is within 0.02 rad of the ideal fixed-rate 1 kHz loop's (step.yaml's paper gains
+    breach the bounds by ~0.28 rad even offline, so "constraints kept" waits for the 1 kHz gain set)."""
+    import random
+    from blfanbg_ros.core.simulation import PlantRunner
+
+    rng = random.Random(10)
+    blocks = schema.load_params_file(config("step.yaml"))
+    sim_block, ctl_block = dict(blocks["sim"]), dict(blocks["controller"])
+    scenario = load_scenario(config("step.yaml"))
+    plant = PlantRunner(sim_block, scenario.plant)  # dt = 1e-4: the plant's integration step
+    sub = plant.dt
+    names = list(ctl_block["joints"])[::-1]
+    lo, hi = ctl_block["torque.min"], ctl_block["torque.max"]
+    samples = 1500  # 1.5 s of control time
+    ideal = simulate(load_scenario(config("step.yaml"), {"sim": {"dt": 1e-3}, "controller": {"dt": 1e-3}}),
+                     duration=1.5)
+    ideal_margin = np.minimum(ideal.q - ideal.y_min, ideal.y_max - ideal.q).min(axis=0)
+    with Probe() as probe:
+        commands = probe.collect(Float64MultiArray, topics.COMMANDS)
+        pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, qos_profile_sensor_data)
+        proc = ros_env.python(CONTROLLER, *ros_args(config("step.yaml"), dt=1e-3, joint_states__reliability="best_effort",
+                                                    timing__time_source="stamps", state_timeout=0.0))
+        probe.wait_matched(pub, procs=[proc])
+        assert probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
+
+        def message(ns, q, dq):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(WALL_NS + ns, 1_000_000_000)
+            m.name, m.position, m.velocity = names, q[::-1], dq[::-1]
+            return m
+
+        tau, held_back, margins, lost, answered = [0.0] * len(lo), None, [], 0, 0
+        dropped = reordered = 0
+        for i in range(samples):
+            ns = round(plant.k * sub * 1e9)
+            q, dq = plant.q, plant.dq
+            b = scenario.bounds.sample(plant.t)
+            margins.append([min(qi - a, c - qi) for qi, a, c in zip(q, b.y_min, b.y_max)])
+            before = len(commands)
+            if i > 0 and rng.random() < 0.01:
+                dropped += 1                              # never sent
+            elif i > 0 and held_back is None and rng.random() < 0.01:
+                held_back = message(ns, q, dq)            # sent after the next one: it arrives late
+                reordered += 1
+            else:
+                pub.publish(message(ns, q, dq))
+                if held_back is not None:
+                    pub.publish(held_back)                # older than the one just sent: dropped as stale
+                    held_back = None
+                if probe.spin_until(lambda: len(commands) > before, 5, [proc]):
+                    answered += 1
+                    tau = list(commands[-1].data)
+                else:
+                    lost += 1                             # best effort: the bridge holds the last command
+            for _ in range(rng.randint(8, 12)):           # 1 ms +-20 %, in plant steps
+                plant.advance(tau)
+        rc, _, err = stop(proc)
+    assert rc == 0, err
+    assert dropped and reordered and lost <= samples // 100, (dropped, reordered, lost)
+    values = np.array([c.data for c in commands])
+    assert len(values) == answered and np.isfinite(values).all()
+    assert (values >= np.array(lo)).all() and (values <= np.array(hi)).all()
+    margin = np.array(margins).min(axis=0)
+    assert (margin >= ideal_margin - 0.02).all(), (margin, ideal_margin)
+    assert "0 non-finite torques withheld" in err and "produced a non-finite torque" not in err
+    print(f"bridge: {answered} commands, {dropped} dropped, {reordered} reordered, {lost} lost; min margin {margin} "
+          f"rad, ideal 1 kHz loop {ideal_margin} rad")
