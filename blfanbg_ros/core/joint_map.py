@@ -76,6 +76,24 @@ class JointMap:
         return q, dq, unknown, reordered
 
 
+class NameReport:
+    """Which joint orders to mention: each distinct list of names once (a bounded set), so a
+    joint_state_broadcaster that lists the joints in its own order, or the robot's other joints too, is
+    said once at INFO and never warned about (it is normal, and remapped by name)."""
+
+    LIMIT = 64
+
+    def __init__(self) -> None:
+        self.seen: set = set()
+
+    def first_time(self, names: Sequence[str]) -> bool:
+        key = tuple(names)
+        if key in self.seen or len(self.seen) >= self.LIMIT:
+            return False
+        self.seen.add(key)
+        return True
+
+
 class JointMismatch:
     """How long the states have named other joints than ours, and when to give up (no ROS).
 

@@ -84,7 +84,7 @@ from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core import timeline as TL
 from blfanbg_ros.core import watchdog as WD
-from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointMismatch, JointStateRejected
+from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointMismatch, JointStateRejected, NameReport
 from blfanbg_ros.core.timeline import StampTimeline, TimeBase
 from blfanbg_ros.core.watchdog import StateWatchdog
 from blfanbg_ros.core.warmup import warm_up
@@ -158,7 +158,7 @@ class ControllerNode(Node):
         self.joint_map = JointMap(self.joints)
         self.mismatch = JointMismatch(self.joints, self.options["joint_mismatch_timeout"])
         self.fatal: Optional[str] = None  # why the node ended itself (one line, printed by run_node)
-        self.reported_order = False
+        self.name_report = NameReport()  # joint orders already mentioned
         self.timeline = StampTimeline(self.options["stamp_rebase_timeout"])
         self.time_base = TimeBase(self.options["timing.time_source"], self.dt, self.options["timing.max_dt"])
         self.computed = 0
@@ -206,14 +206,13 @@ class ControllerNode(Node):
         q, dq, unknown, reordered = self.joint_map.measure(msg.name, msg.position, msg.velocity)
         if unknown:
             self.input_faults["unknown_joint"] += 1
-            if self.log_throttle.due("unknown_joint", 1.0):
-                self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: ignoring joint(s) {unknown} (not in {self.joints})")
         if reordered:
             self.input_faults["reordered"] += 1
-            if not self.reported_order:  # a normal joint_state_broadcaster order: say it once, quietly
-                self.reported_order = True
-                self.get_logger().info(f"{self.shown[topics.JOINT_STATES]}: joints {list(msg.name)} matched by name to "
-                                       f"{self.joints}")
+        if (unknown or reordered) and self.name_report.first_time(msg.name):
+            # a normal joint_state_broadcaster message: said once per list of names, quietly (core.joint_map)
+            extra = f", ignoring {unknown} (not controlled here)" if unknown else ""
+            self.get_logger().info(f"{self.shown[topics.JOINT_STATES]}: joints {list(msg.name)} matched by name to "
+                                   f"{self.joints}{extra}")
         return q, dq
 
     def joint_mismatch(self, names) -> None:

@@ -233,3 +233,13 @@ def test_watchdog_is_idle_after_the_run_ended_until_the_next_state():
     assert wd.check(5.0, True) == WD.QUIET  # a recorder still on the topic is no reason to act
     wd.feed(6.0)
     assert wd.check(6.6, True) == WD.START
+
+
+def test_each_joint_order_is_mentioned_once_and_the_set_is_bounded():
+    from blfanbg_ros.core.joint_map import NameReport
+    report = NameReport()
+    assert report.first_time(["elbow", "shoulder"]) and not report.first_time(["elbow", "shoulder"])
+    assert report.first_time(["elbow", "shoulder", "gripper"])  # another list: said once too
+    for i in range(2 * NameReport.LIMIT):
+        report.first_time([f"j{i}"])
+    assert len(report.seen) == NameReport.LIMIT and not report.first_time(["new"])  # a flood costs nothing
