@@ -7,6 +7,7 @@ import os
 import signal
 
 import numpy as np
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -32,10 +33,15 @@ def test_a_sigstopped_lockstep_simulator_resumes_bit_for_bit(ros_env, tmp_path):
     """SIGSTOP the sim mid-run until the controller's state watchdog (default state_timeout 0.5 s) has acted,
     SIGCONT it: the run equals the offline loop exactly (on main the difference quotients were dropped).
 
-    With the paper's switching gain a dropped quotient (de2 = 0 for one step) changes the torque only in some
-    windows (the issue saw 150 N*m at step 4392), so this run can pass on main too; the controller's series
-    (dk2, e2, tau) are compared as well.  test_ros_safety's watchdog test pins the policy deterministically."""
-    cfg, duration = config("step.yaml"), 1.0  # 10000 steps: the pause falls early, far from the end
+    blf_rate_gain schedules the surface-2 gain on the backward difference de2, so a dropped quotient changes
+    the torque wherever the pause falls (with blf_anbg's switching gain only in some windows: the issue saw
+    150 N*m at step 4392).  The controller's series (tau, dk2, e2, f_hat) are compared too.  The type is set
+    in a params file: a ``-p`` override cannot beat the file's node block (rcl: node-specific wins)."""
+    raw = yaml.safe_load(open(config("step.yaml"), encoding="utf-8"))
+    raw["blfanbg_controller"]["ros__parameters"]["controller"]["type"] = "blf_rate_gain"
+    cfg_file = tmp_path / "rate_gain.yaml"
+    cfg_file.write_text(yaml.safe_dump(raw))
+    cfg, duration = str(cfg_file), 1.0  # 10000 steps: the pause falls early, far from the end
     sim_file, ctrl_file = str(tmp_path / "sim.npz"), str(tmp_path / "ctrl.npz")
     assert schema.load_params_file(cfg)["controller"].get("state_timeout", 0.5) == 0.5
     with Probe() as probe:
