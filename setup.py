@@ -14,6 +14,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/config/sweeps', sorted(glob('config/sweeps/*.yaml'))),
+        ('share/' + package_name + '/config/ros2_control', sorted(glob('config/ros2_control/*'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
         ('share/' + package_name + '/urdf', sorted(glob('urdf/*.urdf'))),
     ],
