@@ -8,6 +8,8 @@ shut down by the context manager.
 
 from __future__ import annotations
 
+import os
+import tempfile
 import time
 from typing import Callable, Dict, List
 
@@ -138,17 +140,42 @@ def stop(proc, timeout: float = 10.0):
 
 
 def ros_args(config: str, **params) -> List[str]:
-    """``--ros-args --params-file CONFIG -p name:=value ...`` (doubles written as doubles)."""
+    """``--ros-args --params-file CONFIG --params-file OVERRIDES``: ``params`` (``timing__mode="lockstep"``)
+    as the node's own block in a second params file, so they win over the config's node block as they would
+    not as ``-p`` (rcl files a ``-p`` under ``/**``).  Each goes to the node(s) whose schema declares it."""
+    import yaml
+
+    from blfanbg_ros.core import schema
     args = ["--ros-args", "--params-file", config]
-    for name, value in params.items():
-        name = name.replace("__", ".")
-        if isinstance(value, float):
-            text = repr(value)
-        elif isinstance(value, bool):
-            text = "true" if value else "false"
-        else:
-            text = str(value)
-        args += ["-p", f"{name}:={text}"]
+    if params:
+        over = {node: {} for node in schema.NODE_NAMES}
+        for name, value in params.items():
+            name = name.replace("__", ".")
+            nodes = [n for n in over if name in schema.params_for(n) or name == "use_sim_time"]
+            for node in nodes:
+                over[node][name] = value
+            if not nodes:  # a name no node declares (a test of the refusal) still reaches the node, as -p
+                args += ["-p", f"{name}:={_ros_value(value)}"]
+        fd, path = tempfile.mkstemp(prefix="overrides_", suffix=".yaml", dir=_overrides_dir())
+        with os.fdopen(fd, "w") as f:  # as written, unchecked: a test may hand a node a value it must refuse
+            yaml.safe_dump({schema.NODE_NAMES[n]: {"ros__parameters": v} for n, v in over.items() if v}, f)
+        args += ["--params-file", path]
     return args
+
+
+def _ros_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+_OVERRIDES = []
+
+
+def _overrides_dir() -> str:
+    """One temporary folder for every override file of this test process, removed when it exits."""
+    if not _OVERRIDES:
+        _OVERRIDES.append(tempfile.TemporaryDirectory(prefix="blfanbg_overrides_"))
+    return _OVERRIDES[0].name
 
 

@@ -36,7 +36,7 @@ from typing import Dict, List, Optional
 
 from blfanbg_ros.core.metrics import format_table, run_metrics
 from blfanbg_ros.core.run_series import SeriesError, load_series, merge_series
-from blfanbg_ros.core.schema import ParameterError
+from blfanbg_ros.core.schema import ParameterError, write_overrides_file
 from blfanbg_ros.core.simulation import load_scenario
 from blfanbg_ros.core.topics import check_namespace, resolve
 
@@ -60,10 +60,6 @@ def add_arguments(p) -> None:
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--namespace", metavar="NS", default="/",
                    help="run the nodes in namespace NS (-r __ns:=NS; default /), e.g. /arm1 beside /arm2")
-
-
-def _ros_double(value: float) -> str:
-    return repr(float(value))  # '0.2', '1.0': rcl reads it as a double
 
 
 def _set_parent_death_signal() -> None:  # pragma: no cover - runs in the child before exec
@@ -185,23 +181,26 @@ def run(args) -> int:
         else:
             record = os.path.abspath(args.record)
 
-    sim_args = ["--params-file", config, "-p", f"timing.mode:={args.mode}",
-                "-p", f"timing.duration:={_ros_double(args.duration)}", "-p", f"output.series:={sim_series}"]
+    sim_over = {"timing.mode": args.mode, "timing.duration": float(args.duration), "output.series": sim_series}
     if show and args.duration > 0:  # about ten progress lines per run on a terminal
-        sim_args += ["-p", f"timing.progress_period:={_ros_double(max(scenario.dt, args.duration / 10.0))}"]
+        sim_over["timing.progress_period"] = max(scenario.dt, args.duration / 10.0)
     # the simulator publishes /clock: the controller's clock (diagnostic stamps; the control time only with
     # timing.time_source clock) follows it; without this it is false, the ROS convention
-    controller_args = ["--params-file", config, "-p", f"output.series:={controller_series}", "-p",
-                       "use_sim_time:=true"]
+    controller_over = {"output.series": controller_series, "use_sim_time": True}
     if args.mode == "lockstep":
         # the simulator ignores the state watchdog's fallback commands in lockstep; after the run they would
         # only reach a recorder (the simulator leaves before the controller is stopped)
-        controller_args += ["-p", "state_timeout:=0.0"]
+        controller_over["state_timeout"] = 0.0
     if record:  # every recorded topic must reach the recorder from the first message on
-        sim_args += ["-p", "timing.listeners:=1"]
-        controller_args += ["-p", "timing.listeners:=1"]
+        sim_over["timing.listeners"] = 1
+        controller_over["timing.listeners"] = 1
     if args.controller:
-        controller_args += ["-p", f"controller.type:={args.controller}"]
+        controller_over["controller.type"] = args.controller
+    # overrides as node blocks in a second params file: a -p would lose to the config's own node block
+    overrides = write_overrides_file(os.path.join(workdir, "overrides.yaml"),
+                                     {"sim": sim_over, "controller": controller_over})
+    sim_args = ["--params-file", config, "--params-file", overrides]
+    controller_args = ["--params-file", config, "--params-file", overrides]
 
     processes: Dict[str, NodeProcess] = {}
     interrupted = False

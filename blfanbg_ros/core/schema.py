@@ -574,6 +574,33 @@ def load_params_file(path: str) -> Dict[str, Dict[str, Any]]:
     return out
 
 
+def write_overrides_file(path: str, overrides: Mapping[str, Mapping[str, Any]]) -> str:
+    """Write ``{"sim": {name: value}, "controller": {...}}`` as a params file of node blocks; return path.
+
+    rcl files a ``-p name:=value`` under ``/**``, and a node's own block in a params file wins over
+    ``/**``, so ``-p controller.type:=smc`` is silently beaten by the ``controller: {type: ...}`` of
+    the config's ``blfanbg_controller`` block.  A second ``--params-file`` with the node's own block,
+    given after the config, does override it (later files win for the same node).  Each value is
+    checked against that node's schema first.
+    """
+    import yaml
+    doc = {}
+    for node, values in overrides.items():
+        block = {}
+        for name, value in values.items():
+            if name == "use_sim_time" and isinstance(value, bool):  # every rclpy node's own parameter
+                block[name] = value
+                continue
+            if name not in params_for(node):
+                raise unknown_parameter(name, node)
+            block[name] = validate_value(name, value, None)  # canonical: a double stays a double in YAML
+        if block:
+            doc[NODE_NAMES[node]] = {"ros__parameters": block}
+    with open(path, "w") as f:
+        yaml.safe_dump(doc, f, default_flow_style=False, sort_keys=True)
+    return path
+
+
 # --------------------------------------------------------------------------- docs
 
 def render_docs() -> str:

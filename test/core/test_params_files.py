@@ -120,3 +120,22 @@ def test_a_broken_value_is_named_before_a_missing_block(tmp_path):
     path = write(tmp_path, "blfanbg_sim:\n  ros__parameters:\n    dt: -1.0\n")
     with pytest.raises(ParameterError, match="dt: value is -1.0, rule gt<>"):
         load_params_file(path)
+
+
+def test_overrides_file_holds_node_blocks_with_checked_values(tmp_path):
+    """bringup's overrides: each node's own block (what beats the config's block), values in canonical type."""
+    import yaml
+    from blfanbg_ros.core import schema
+    path = schema.write_overrides_file(str(tmp_path / "o.yaml"), {
+        "sim": {"timing.duration": 2.0, "timing.mode": "lockstep"},
+        "controller": {"controller.type": "smc", "use_sim_time": True}})
+    doc = yaml.safe_load(open(path))
+    assert doc == {"blfanbg_sim": {"ros__parameters": {"timing.duration": 2.0, "timing.mode": "lockstep"}},
+                   "blfanbg_controller": {"ros__parameters": {"controller.type": "smc", "use_sim_time": True}}}
+    assert isinstance(doc["blfanbg_sim"]["ros__parameters"]["timing.duration"], float)  # rcl: a double
+    with pytest.raises(schema.ParameterError, match=r"^timing\.duration: expected double, got integer"):
+        schema.write_overrides_file(str(tmp_path / "i.yaml"), {"sim": {"timing.duration": 2}})
+    with pytest.raises(schema.ParameterError, match=r"^controller\.type: unknown parameter for blfanbg_sim"):
+        schema.write_overrides_file(str(tmp_path / "p.yaml"), {"sim": {"controller.type": "smc"}})
+    with pytest.raises(schema.ParameterError, match=r"^controller\.type"):
+        schema.write_overrides_file(str(tmp_path / "q.yaml"), {"controller": {"controller.type": "nope"}})

@@ -43,6 +43,30 @@ def test_bringup_completes(ros_env, tmp_path, name):
     assert json.loads(out_json.read_text()) == json.loads(json.dumps(offline.as_dict()))
 
 
+def test_bringup_controller_option_beats_the_configs_own_block(ros_env, tmp_path):
+    """--controller reaches the node although step.yaml's blfanbg_controller block names blf_anbg (a -p
+    would lose to that block: rcl files -p under /**), so the run equals the offline run of that controller."""
+    import json
+
+    from blfanbg_ros.core.metrics import run_metrics
+    from blfanbg_ros.core.simulation import load_scenario, simulate
+
+    out_json = tmp_path / "m.json"
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0.2",
+                          "--controller", "pd_gravity", "--json", str(out_json))
+    rc, out, err = wait_exit(proc, timeout=120)
+    assert rc == 0, err
+
+    def offline(name):
+        sc = load_scenario(os.path.join(CONFIG, "step.yaml"), {"controller": {"controller.type": name}})
+        c = sc.controller
+        m = run_metrics(simulate(sc, duration=0.2), c["metrics.steady_start"], c["metrics.jitter_window"])
+        return json.loads(json.dumps(m.as_dict()))
+    measured = json.loads(out_json.read_text())
+    assert measured == offline("pd_gravity")
+    assert measured != offline("blf_anbg")  # the two differ within 0.2 s, so a silent blf_anbg run would fail
+
+
 def test_bringup_rejects_a_bad_config_before_starting(ros_env, tmp_path):
     bad = tmp_path / "bad.yaml"
     text = open(os.path.join(CONFIG, "step.yaml"), encoding="utf-8").read()
