@@ -37,6 +37,8 @@ def plot_parser() -> argparse.ArgumentParser:
                    help="how joints combine into one value per point (default max)")
     p.add_argument("--where", action="append", default=[], metavar="AXIS=VALUE",
                    help="hold another swept axis at one value (repeatable)")
+    p.add_argument("--curve", action="append", default=[], metavar="LABEL=X:Y,X:Y,...",
+                   help="draw a labelled line through these points in axis units, e.g. a predicted limit (repeatable)")
     return p
 
 
@@ -71,7 +73,17 @@ def plot(a) -> int:
         if not sep or not name:
             raise ResultsError(f"--where: {item!r}, rule: AXIS=VALUE")
         where[name] = value
+    curves = {}
+    for item in a.curve:
+        name, sep, points = item.rpartition("=")  # the label may hold "="
+        try:
+            xy = [tuple(float(v) for v in pt.split(":")) for pt in points.split(",")]
+        except ValueError:
+            xy = []
+        if not sep or not name or len(xy) < 2 or any(len(pt) != 2 for pt in xy):
+            raise ResultsError(f"--curve: {item!r}, rule: LABEL=X:Y,X:Y,... with two or more points")
+        curves[name] = xy
     drawn = plot_results(a.results, a.x, a.metric, a.out, y=a.y, controller=a.controller, joint=a.joint,
-                        reduce=a.reduce, where=where)
+                        reduce=a.reduce, where=where, curves=curves)
     print(f"wrote {drawn.path}", file=sys.stderr)
     return 0

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from blfanbg_ros.study.errors import ResultsError
 from blfanbg_ros.study.store import read_results
 
 REDUCE = {"max": np.max, "min": np.min, "mean": np.mean}
+CURVE_STYLES = ("--", ":", "-.")
 WIDTH_IN = 3.5  # a paper column, inch
 
 
@@ -123,8 +124,10 @@ def _numeric(values, opt: str, name: str) -> np.ndarray:
 
 def plot_results(results: str, x: str, metric: str, out: str, y: Optional[str] = None,
                  controller: Optional[str] = None, joint: Optional[str] = None, reduce: str = "max",
-                 where: Optional[Dict[str, str]] = None) -> PlotResult:
-    """Draw ``metric`` over axis ``x`` (and ``y``) of a results directory into ``out``."""
+                 where: Optional[Dict[str, str]] = None,
+                 curves: Optional[Dict[str, List[Tuple[float, float]]]] = None) -> PlotResult:
+    """Draw ``metric`` over axis ``x`` (and ``y``) of a results directory into ``out``; ``curves`` (label ->
+    (x, y) vertices in axis units, e.g. a predicted limit) are drawn over it as labelled black lines."""
     table = read_results(results)
     sub = _select(table, x, y, metric, controller, joint, where or {})
     pts = _points(sub, x, y, metric, reduce, joint)
@@ -141,8 +144,12 @@ def plot_results(results: str, x: str, metric: str, out: str, y: Optional[str] =
         label = metric + ("" if joint else f" ({reduce} over joints)")
         if y is None:
             boundary = _line(ax, pts, controllers, x, label)
+            for k, (name, xy) in enumerate((curves or {}).items()):
+                ax.plot(*zip(*xy), color="black", ls=CURVE_STYLES[k % len(CURVE_STYLES)], lw=1.0, label=name)
+            if curves:
+                ax.legend(loc="best", frameon=False)
         else:
-            boundary = _heat(fig, ax, pts, x, y, label)
+            boundary = _heat(fig, ax, pts, x, y, label, curves or {})
         ax.set_title(f"{controllers[0] if len(controllers) == 1 else ', '.join(controllers)}"
                      + (f", {joint}" if joint else ""))
         fig.savefig(out, dpi=300)
@@ -183,7 +190,7 @@ def _line(ax, pts, controllers, x: str, label: str) -> Dict[str, list]:
     return boundary
 
 
-def _heat(fig, ax, pts, x: str, y: str, label: str) -> Dict[str, list]:
+def _heat(fig, ax, pts, x: str, y: str, label: str, curves: Dict[str, list]) -> Dict[str, list]:
     xv = _numeric([p["x"] for p in pts], "--x", x)
     yv = _numeric([p["y"] for p in pts], "--y", y)
     xs, ys = np.unique(xv), np.unique(yv)
@@ -211,6 +218,11 @@ def _heat(fig, ax, pts, x: str, y: str, label: str) -> Dict[str, list]:
         cs = ax.contour(xs, ys, np.ma.masked_invalid(kept), levels=[0.5], colors="red", linewidths=1.2)
         vertices = [tuple(map(float, v)) for seg in cs.allsegs[0] for v in seg]
         handles += ax.plot([], [], "-", color="red", lw=1.2, label="constraint boundary")
+    lim = ax.get_xlim(), ax.get_ylim()
+    for k, (name, xy) in enumerate(curves.items()):
+        handles += ax.plot(*zip(*xy), color="black", ls=CURVE_STYLES[k % len(CURVE_STYLES)], lw=1.0, label=name)
+    ax.set_xlim(*lim[0])
+    ax.set_ylim(*lim[1])
     _scale(ax.xaxis, ax.set_xscale, xlog, xs)
     _scale(ax.yaxis, ax.set_yscale, ylog, ys)
     ax.set_xlabel(x)

@@ -83,3 +83,25 @@ def test_plot_errors_name_the_option_and_the_rule(tmp_path, kwargs, needle):
     with pytest.raises(ResultsError) as info:
         plot_results(out, args.pop("x"), args.pop("metric"), str(tmp_path / "p.png"), **args)
     assert needle in str(info.value) and "\n" not in str(info.value)
+
+
+def test_curves_are_drawn_over_both_kinds_and_a_bad_curve_is_refused(tmp_path):
+    """--curve LABEL=X:Y,...: a labelled line in axis units (docs/rate_study.md draws the predicted limit)."""
+    from blfanbg_ros.cli.sweep import plot, plot_parser
+    out = made_up_results(tmp_path, lambda d, s: d * s >= 10.0)
+    curve = {"limit": [(0.1, 4.0), (100.0, 1.0)]}
+    for y in (None, "torque_scale"):
+        where = {} if y else {"torque_scale": "1.0"}
+        plain = plot_results(out, "drive.motor_damping", "overshoot_rad", str(tmp_path / "a.png"), y=y, where=where)
+        drawn = plot_results(out, "drive.motor_damping", "overshoot_rad", str(tmp_path / "b.png"), y=y, where=where,
+                             curves=curve)
+        assert open(drawn.path, "rb").read() != open(plain.path, "rb").read()
+        assert drawn.boundary == plain.boundary
+    for bad in ("limit", "limit=1:2", "limit=1:2,3", "=1:2,3:4", "limit=a:b,c:d"):
+        a = plot_parser().parse_args([out, "--x", "drive.motor_damping", "--y", "torque_scale", "--metric",
+                                      "overshoot_rad", "--out", str(tmp_path / "c.png"), "--curve", bad])
+        with pytest.raises(ResultsError, match="--curve"):
+            plot(a)
+    a = plot_parser().parse_args([out, "--x", "drive.motor_damping", "--y", "torque_scale", "--metric", "overshoot_rad",
+                                  "--out", str(tmp_path / "d.png"), "--curve", "c = 1=0.1:4,100:1"])
+    assert plot(a) == 0 and (tmp_path / "d.png").read_bytes()[:8] == PNG
