@@ -11,7 +11,9 @@ from blfanbg_ros.core.controllers import CONTROLLERS
 from blfanbg_ros.core.simulation import load_scenario, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-CONFIGS = ["ur5_step.yaml", "panda_periodic.yaml"]
+CONFIGS = ["ur5_step.yaml", "panda_periodic.yaml", "step_1khz.yaml", "periodic_1khz.yaml", "ur5_step_1khz.yaml",
+           "panda_periodic_1khz.yaml"]
+URDF_CONFIGS = ["ur5_step.yaml", "panda_periodic.yaml"]
 
 
 def cfg(name):
@@ -30,7 +32,7 @@ def test_shipped_configs_are_what_the_rule_writes(tmp_path):
     assert after == before, "a config differs from tools/make_arm_configs.py's output: regenerate it"
 
 
-@pytest.mark.parametrize("name", CONFIGS)
+@pytest.mark.parametrize("name", URDF_CONFIGS)
 def test_blf_anbg_keeps_the_constraints_on_the_urdf_arm(name):
     sc = load_scenario(cfg(name))
     assert sc.sim["arm.model"] == "urdf" and len(sc.joints) in (6, 7)
@@ -42,7 +44,7 @@ def test_blf_anbg_keeps_the_constraints_on_the_urdf_arm(name):
     assert moved.max() > 0.05  # it really followed the reference somewhere
 
 
-@pytest.mark.parametrize("name", CONFIGS)
+@pytest.mark.parametrize("name", URDF_CONFIGS)
 @pytest.mark.parametrize("controller", sorted(CONTROLLERS))
 def test_every_controller_runs_on_the_urdf_arm(name, controller):
     r = simulate(load_scenario(cfg(name)), controller, duration=0.05)

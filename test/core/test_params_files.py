@@ -32,8 +32,10 @@ def write(tmp_path, text, name="c.yaml"):
 def test_shipped_configs_give_each_node_what_its_own_block_gave_before():
     with open(BEFORE, encoding="utf-8") as stream:
         before = json.load(stream)
-    assert sorted(before) == [os.path.basename(p) for p in CONFIGS]
-    for path in CONFIGS:
+    # every file of the snapshot is still shipped; files added after it (the generated *_1khz.yaml sets, checked
+    # against their generator in test_arm_configs.py) have no "before"
+    assert set(before) <= {os.path.basename(p) for p in CONFIGS}
+    for path in [p for p in CONFIGS if os.path.basename(p) in before]:
         raw = read_params_file(path)
         got = {schema.NODE_NAMES[n]: raw[n] for n in ("sim", "controller")}
         assert got == before[os.path.basename(path)], os.path.basename(path)

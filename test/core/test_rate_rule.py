@@ -1,0 +1,105 @@
+"""The rate rule (docs/rate_study.md): the derived limit of the sampled fast loop, the kernel against it, and the
+shipped 1 kHz gain sets (config/*_1khz.yaml) against the bound and in closed loop."""
+
+import os
+
+import numpy as np
+import pytest
+
+from blfanbg_ros.core import gain_rule as GR
+from blfanbg_ros.core.simulation import load_scenario, simulate
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+KHZ = ["step_1khz.yaml", "periodic_1khz.yaml", "ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"]
+RM = {"sim": {"drive.reading": "rm_joint_side"}, "controller": {"drive.reading": "rm_joint_side"}}
+
+
+def cfg(name):
+    return os.path.join(ROOT, "config", name)
+
+
+def steady_chatter(r, start):
+    """max |tau_sat[k+1] - tau_sat[k]| for t >= start, as a fraction of the torque limit (tools/rate_study.py)."""
+    d = np.abs(np.diff(r.tau_sat[r.t >= start], axis=0)).max(axis=0)
+    return float(np.max(d / np.maximum(np.abs(r.tau_max), np.abs(r.tau_min))))
+
+
+@pytest.mark.parametrize("k1,k2", [(2000.0, 270.0), (3000.0, 275.0), (200.0, 20.0), (50.0, 50.0)])
+def test_the_sampled_loop_is_stable_exactly_below_k_sum_dt_2(k1, k2):
+    """The eigenvalues of Phi (computed, not the closed form) cross the unit circle at (k1 + k2) dt = 2."""
+    limit = GR.STABILITY_LIMIT / (k1 + k2)
+    assert GR.spectral_radius(k1, k2, 0.99 * limit) < 1.0
+    assert GR.spectral_radius(k1, k2, 1.01 * limit) > 1.0
+    # and Phi is the exact ZOH discretisation of ddq = u, u = -Kp e - Kd de held: exp of the augmented system
+    dt = 0.5 * limit
+    a = np.zeros((3, 3))
+    a[0, 1], a[1, 2] = dt, dt                        # [e, de, u]: de/dt = u held; a^3 = 0, so exp is exact
+    ad = np.eye(3) + a + a @ a / 2.0
+    zoh = ad[:2, :2] - ad[:2, 2:3] @ np.array([[k1 * k2, k1 + k2]])
+    np.testing.assert_allclose(GR.sampled_loop_matrix(k1, k2, dt), zoh, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("k_dt,stable", [(1.8, True), (2.2, False)])
+def test_the_kernel_loses_stability_where_the_derivation_says(k_dt, stable):
+    """Fixed-gain backstepping on the paper arm at 500 Hz (the compiled kernel, plant and all), its gains in Table 2's
+    ratio set so that (k1 + k2) dt is just below or just above 2: below, the command settles; above, it chatters
+    period to period.  (500 Hz keeps the gains below the size at which the torque limit alone makes big-gain
+    backstepping ring at any rate, docs/rate_study.md.)"""
+    dt = 2e-3
+    k1 = k_dt / dt * 2000.0 / 2270.0
+    k2 = k_dt / dt - k1
+    ov = {"sim": {"dt": dt}, "controller": {"dt": dt, "backstepping.preset": "custom", "backstepping.k1": [k1, k1],
+                                           "backstepping.k2": [k2, k2]}}
+    r = simulate(load_scenario(cfg("step.yaml"), ov), "backstepping", duration=2.0)
+    assert np.all(np.isfinite(r.tau_sat))
+    assert (steady_chatter(r, 1.5) < 0.01) == stable
+
+
+@pytest.mark.parametrize("name", KHZ)
+def test_the_1khz_gains_satisfy_the_rule_bound(name):
+    sc = load_scenario(cfg(name))
+    c = sc.controller
+    assert sc.dt == pytest.approx(1e-3)
+    kb = GR.k_bar_max(sc.trajectory, c["blf.a"], 30.0)
+    worst = float(np.max(GR.loop_gain_sum(c, kb)))
+    assert worst * sc.dt <= GR.RATE_MARGIN < GR.STABILITY_LIMIT
+    # every gain the schedule can reach is inside the limit, with the margin: the worst corner of eqs 18-21
+    k1 = np.asarray(c["gains.surface1.delta"]) + np.asarray(c["gains.surface1.alpha"]) + kb
+    k2 = np.asarray(c["gains.surface2.delta"]) + np.asarray(c["gains.surface2.alpha"])
+    for a, b in zip(k1, k2):
+        assert GR.spectral_radius(a, b, 2.0 * sc.dt) < 1.0   # still stable at twice the period
+
+
+@pytest.mark.parametrize("name", ["ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"])
+def test_blf_anbg_at_1khz_keeps_the_constraints_on_the_urdf_arms(name):
+    r = simulate(load_scenario(cfg(name)), "blf_anbg", duration=1.0)
+    assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.tau_sat))
+    assert np.min(np.minimum(r.q - r.y_min, r.y_max - r.q)) > 0.0
+
+
+@pytest.mark.parametrize("name", ["step_1khz.yaml", "periodic_1khz.yaml"])
+def test_blf_anbg_at_1khz_on_the_paper_arm(name):
+    """Under rm_joint_side (R_m as the joint-side damping, where the paper's claims hold) the 1 kHz set keeps the
+    constraints.  Under the default reading no gain set of the paper's range keeps them at any rate, 1e-4 s included
+    (README; a torque-limit effect): there the 1 kHz set must converge and lose no margin against the paper's gains
+    at the paper's 1e-4 s."""
+    r = simulate(load_scenario(cfg(name), RM), "blf_anbg", duration=2.0)
+    assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.tau_sat))
+    assert np.min(np.minimum(r.q - r.y_min, r.y_max - r.q)) > 0.0
+    r = simulate(load_scenario(cfg(name)), "blf_anbg", duration=2.0)
+    assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.tau_sat))
+    assert np.max(np.abs(r.q - r.q_d)[r.t >= 1.5]) < 1e-3
+    paper = simulate(load_scenario(cfg(name.replace("_1khz", ""))), "blf_anbg", duration=2.0)
+    margin = lambda x: float(np.min(np.minimum(x.q - x.y_min, x.y_max - x.q)))  # noqa: E731
+    assert margin(r) >= margin(paper)
+
+
+def test_the_rule_leaves_gains_that_already_fit_and_scales_the_paper_s():
+    sc = load_scenario(cfg("step.yaml"))
+    assert GR.rate_scale(sc.controller, 1e-4) == 1.0                  # the paper's own rate: nothing to do
+    lam = GR.rate_scale(sc.controller, 1e-3)
+    assert lam == pytest.approx(1.0 / 3.275)                          # (3000 + 275) 1/s at 1 kHz, c = 1
+    out = GR.apply_rate_rule(sc.controller, 1e-3)
+    for key in ("gains.surface1.delta", "gains.surface2.xi"):
+        assert all(v <= lam * w for v, w in zip(out[key], sc.controller[key]))
+    assert "gains.surface1.beta" not in out                           # the scales of eqs 18-20 are kept
