@@ -1,0 +1,147 @@
+"""The rate study of docs/rate_study.md: the paper's gains at dt = 1e-4 .. 2e-3 s, and the plant's own RK4 error.
+
+``python tools/rate_study.py`` prints the two Markdown tables of docs/rate_study.md (a few seconds once the
+kernel is compiled).  "stable" is decided from the run alone, never from a target: every sample finite, and
+over the steady window (t >= metrics.steady_start) the applied torque changes from one period to the next by
+less than 1 % of the torque limit (:func:`chatter`).  The sampled loop's unstable mode has a real eigenvalue
+below -1 (it flips sign every period), so it shows as period-to-period torque chatter; eq. 19's rate gain
+then falls and the saturation clips, which holds it in a limit cycle instead of letting it diverge.
+"""
+
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from blfanbg_ros.core import plant as P  # noqa: E402
+from blfanbg_ros.core.metrics import run_metrics, steady_window  # noqa: E402
+from blfanbg_ros.core.simulation import load_scenario, simulate  # noqa: E402
+
+DTS = (1e-4, 5e-4, 1e-3, 2e-3)
+CONTROLLERS = (("blf_anbg", None), ("blf_gss", None), ("backstepping", "big"), ("backstepping", "small"),
+               ("smc", None), ("pd_gravity", None))
+DURATION = 5.0
+CHATTER_LIMIT = 0.01  # of the torque limit
+
+
+def chatter(r, steady):
+    """max over the joints of max_k |tau_sat[k+1] - tau_sat[k]| in the steady window, / the torque limit."""
+    d = np.abs(np.diff(r.tau_sat[steady], axis=0)).max(axis=0)
+    return float(np.max(d / np.maximum(np.abs(r.tau_max), np.abs(r.tau_min))))
+
+
+def scenario(config, dt, preset=None):
+    ctrl = {"dt": dt}
+    if preset:
+        ctrl["backstepping.preset"] = preset
+    return load_scenario(os.path.join(ROOT, "config", config), {"sim": {"dt": dt}, "controller": ctrl})
+
+
+def measure(config, dt, controller, preset):
+    sc = scenario(config, dt, preset)
+    r = simulate(sc, controller, duration=DURATION)
+    finite = bool(np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.tau_sat)))
+    m = run_metrics(r, sc.controller["metrics.steady_start"], sc.controller["metrics.jitter_window"])
+    steady = steady_window(r.t, sc.controller["metrics.steady_start"])
+    sat = (r.tau[steady] >= r.tau_max) | (r.tau[steady] <= r.tau_min)
+    jit = max(j.jitter_rad for j in m.joints)
+    ch = chatter(r, steady)
+    stable = finite and ch < CHATTER_LIMIT
+    rise = [j.rise_time_s for j in m.joints]
+    return {"config": config, "dt": dt, "controller": r.controller, "stable": stable, "finite": finite,
+            "kept": not m.constraint_violated, "rise": None if any(v is None for v in rise) else max(rise),
+            "overshoot": max(j.overshoot_rad for j in m.joints), "band": max(j.error_band_rad for j in m.joints),
+            "jitter": jit, "chatter": ch, "steady_sat": float(np.mean(sat)), "margin": min(j.min_margin_rad for j in m.joints)}
+
+
+def fmt(v, spec):
+    return "—" if v is None else format(v, spec)
+
+
+def integrator_check(config="step.yaml", dt=2e-3, sub=10):
+    """The plant alone under the torques a closed-loop run at dt applied: one RK4 step of dt against sub steps
+    of dt/sub with the same held torque, from every recorded state; and the open-loop drift over the run."""
+    sc = scenario(config, dt)
+    r = simulate(sc, "blf_anbg", duration=2.0)
+    x = np.concatenate([r.q, r.dq], axis=1)
+    n = r.q.shape[1]
+    local_q, local_dq, step_dq = 0.0, 0.0, 0.0
+    xa, xb = x[0].copy(), x[0].copy()
+    for k in range(len(r.t) - 1):
+        u, t = r.tau_sat[k].copy(), float(r.t[k])
+        coarse, _ = P.rk4_step(sc.plant, t, x[k], u, dt)
+        fine = x[k].copy()
+        for s in range(sub):
+            fine, _ = P.rk4_step(sc.plant, t + s * dt / sub, fine, u, dt / sub)
+        local_q = max(local_q, float(np.max(np.abs(coarse[:n] - fine[:n]))))
+        local_dq = max(local_dq, float(np.max(np.abs(coarse[n:] - fine[n:]))))
+        step_dq = max(step_dq, float(np.max(np.abs(fine[n:] - x[k, n:]))))
+        xa, _ = P.rk4_step(sc.plant, t, xa, u, dt)          # open loop, same torque sequence
+        for s in range(sub):
+            xb, _ = P.rk4_step(sc.plant, t + s * dt / sub, xb, u, dt / sub)
+    drift = np.abs(xa - xb)
+    return {"dt": dt, "local_q": local_q, "local_dq": local_dq, "step_dq": step_dq,
+            "drift_q": float(np.max(drift[:n])), "drift_dq": float(np.max(drift[n:])), "steps": len(r.t)}
+
+
+def fine_plant_loop(config, dt, controller, preset=None, sub=10, duration=DURATION):
+    """The same closed loop with the plant integrated by ``sub`` RK4 steps of dt/sub per held period (the
+    controller still samples at dt, the torque still held over dt): the steady-window fraction of commands at
+    the limit, as in :func:`measure`.  If the loop fails here too, the failure is the controller's sampling,
+    not the plant's integrator."""
+    from blfanbg_ros.core.simulation import ControllerRunner
+    sc = scenario(config, dt, preset)
+    ctrl = ControllerRunner(sc.controller, controller)
+    n = len(sc.joints)
+    x = np.concatenate([np.asarray(sc.sim["initial.position"], float), np.asarray(sc.sim["initial.velocity"], float)])
+    steps = int(round(duration / dt))
+    steady_start = sc.controller["metrics.steady_start"]
+    sat, count = 0, 0
+    tmin, tmax = np.asarray(sc.plant.drive.tau_min), np.asarray(sc.plant.drive.tau_max)
+    for k in range(steps):
+        t = k * dt
+        _, _, out = ctrl.compute(t, x[:n], x[n:])
+        tau = np.asarray(out.diag.tau)
+        u = np.clip(np.asarray(out.tau_sat), tmin, tmax)
+        for s in range(sub):
+            x, _ = P.rk4_step(sc.plant, t + s * dt / sub, x, u, dt / sub)
+        if t >= steady_start:
+            count += 1
+            sat += int(np.any((tau >= tmax) | (tau <= tmin)))
+    return {"dt": dt, "controller": ctrl.controller.name, "steady_sat": sat / max(count, 1),
+            "finite": bool(np.all(np.isfinite(x)))}
+
+
+def main():
+    rows = [measure(c, dt, name, preset) for c in ("step.yaml", "periodic.yaml") for dt in DTS
+            for name, preset in CONTROLLERS]
+    print("| config | dt s | controller | stable | constraints kept | rise s | overshoot rad | steady band rad "
+          "| steady jitter rad | steady chatter | steady sat frac | min margin rad |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for w in rows:
+        print(f"| {w['config'][:-5]} | {w['dt']:g} | {w['controller']} | {'yes' if w['stable'] else '**no**'} | "
+              f"{'yes' if w['kept'] else '**no**'} | {fmt(w['rise'], '.4f')} | {w['overshoot']:.4f} | "
+              f"{w['band']:.2e} | {w['jitter']:.2e} | {w['chatter']:.3g} | {w['steady_sat']:.3f} | {w['margin']:.4f} |")
+    print()
+    print("| dt s | steps | one-step max dq change rad/s | one-step RK4 error q rad | dq rad/s "
+          "| open-loop drift after 2 s q rad | dq rad/s |")
+    print("|---|---|---|---|---|---|---|")
+    for dt in DTS[1:]:
+        c = integrator_check(dt=dt)
+        print(f"| {dt:g} | {c['steps']} | {c['step_dq']:.3e} | {c['local_q']:.2e} | {c['local_dq']:.2e} | "
+              f"{c['drift_q']:.2e} | {c['drift_dq']:.2e} |")
+    print()
+    print("| dt s | controller | steady sat frac, plant RK4 at dt | plant 10 x RK4 at dt/10 |")
+    print("|---|---|---|---|")
+    for dt in DTS[1:]:
+        for name, preset in (("blf_anbg", None), ("backstepping", "big")):
+            a = measure("step.yaml", dt, name, preset)
+            b = fine_plant_loop("step.yaml", dt, name, preset)
+            print(f"| {dt:g} | {a['controller']} | {a['steady_sat']:.3f} | {b['steady_sat']:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
