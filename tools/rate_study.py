@@ -90,7 +90,7 @@ def integrator_check(config="step.yaml", dt=2e-3, sub=10):
 def fine_plant_loop(config, dt, controller, preset=None, sub=10, duration=DURATION):
     """The same closed loop with the plant integrated by ``sub`` RK4 steps of dt/sub per held period (the
     controller still samples at dt, the torque still held over dt): the steady-window fraction of commands at
-    the limit, as in :func:`measure`.  If the loop fails here too, the failure is the controller's sampling,
+    the limit and the chatter, as in :func:`measure`.  If the loop fails here too, the failure is the controller's sampling,
     not the plant's integrator."""
     from blfanbg_ros.core.simulation import ControllerRunner
     sc = scenario(config, dt, preset)
@@ -99,8 +99,9 @@ def fine_plant_loop(config, dt, controller, preset=None, sub=10, duration=DURATI
     x = np.concatenate([np.asarray(sc.sim["initial.position"], float), np.asarray(sc.sim["initial.velocity"], float)])
     steps = int(round(duration / dt))
     steady_start = sc.controller["metrics.steady_start"]
-    sat, count = 0, 0
+    sat, count, ch, prev = 0, 0, 0.0, None
     tmin, tmax = np.asarray(sc.plant.drive.tau_min), np.asarray(sc.plant.drive.tau_max)
+    limit = np.maximum(np.abs(tmax), np.abs(tmin))
     for k in range(steps):
         t = k * dt
         _, _, out = ctrl.compute(t, x[:n], x[n:])
@@ -111,8 +112,26 @@ def fine_plant_loop(config, dt, controller, preset=None, sub=10, duration=DURATI
         if t >= steady_start:
             count += 1
             sat += int(np.any((tau >= tmax) | (tau <= tmin)))
-    return {"dt": dt, "controller": ctrl.controller.name, "steady_sat": sat / max(count, 1),
+            if prev is not None:
+                ch = max(ch, float(np.max(np.abs(u - prev) / limit)))
+            prev = u
+    return {"dt": dt, "controller": ctrl.controller.name, "steady_sat": sat / max(count, 1), "chatter": ch,
             "finite": bool(np.all(np.isfinite(x)))}
+
+
+def friction_mode(config):
+    """The plant's stiffest velocity mode at rest (1/s): max |eig(d ddq / d dq)| at the start pose, dq = 0, tau = 0
+    (the tanh-smoothed Coulomb friction, friction.coulomb / friction.sign_smoothing over the inertia)."""
+    sc = load_scenario(os.path.join(ROOT, "config", config))
+    n, h = len(sc.joints), 1e-7
+    q, dq, tau = np.asarray(sc.sim["initial.position"], float), np.zeros(n), np.zeros(n)
+    a0 = P.plant_acceleration(sc.plant, 0.0, q, dq, tau)
+    jac = np.empty((n, n))
+    for j in range(n):
+        d = dq.copy()
+        d[j] += h
+        jac[:, j] = (P.plant_acceleration(sc.plant, 0.0, q, d, tau) - a0) / h
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))
 
 
 def main():
@@ -141,6 +160,16 @@ def main():
             a = measure("step.yaml", dt, name, preset)
             b = fine_plant_loop("step.yaml", dt, name, preset)
             print(f"| {dt:g} | {a['controller']} | {a['steady_sat']:.3f} | {b['steady_sat']:.3f} |")
+    print()
+    print("| config | friction mode 1/s | x 1e-4 s | x 1e-3 s | BLF-ANBG at 1 kHz: steady chatter, plant at dt "
+          "| plant 20 x RK4 at dt/20 |")
+    print("|---|---|---|---|---|---|")
+    for config in ("step_1khz.yaml", "ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"):
+        lam = friction_mode(config)
+        a = fine_plant_loop(config, 1e-3, "blf_anbg", sub=1)
+        b = fine_plant_loop(config, 1e-3, "blf_anbg", sub=20)
+        print(f"| {config[:-5]} | {lam:.3g} | {lam * 1e-4:.3g} | {lam * 1e-3:.3g} | {a['chatter']:.3g} | "
+              f"{b['chatter']:.3g} |")
 
 
 if __name__ == "__main__":

@@ -103,3 +103,24 @@ def test_the_rule_leaves_gains_that_already_fit_and_scales_the_paper_s():
     for key in ("gains.surface1.delta", "gains.surface2.xi"):
         assert all(v <= lam * w for v, w in zip(out[key], sc.controller[key]))
     assert "gains.surface1.beta" not in out                           # the scales of eqs 18-20 are kept
+
+
+def test_the_rate_sweep_spec_scales_exactly_the_gain_rows():
+    """config/sweeps/rate_gain.yaml (the map of docs/rate_study.md): dt in both blocks, lambda on alpha, delta, xi
+    of both surfaces and nothing else, and big-gain backstepping's k1 + k2 moving with it."""
+    from blfanbg_ros.core.controllers import controller_params
+    from blfanbg_ros.study.points import expand
+    from blfanbg_ros.study.spec import load_spec
+    spec = load_spec(os.path.join(ROOT, "config", "sweeps", "rate_gain.yaml"))
+    points = expand(spec)
+    assert len(points) == 2 * 5 * 7
+    base = load_scenario(cfg("step.yaml")).controller
+    for p in points:
+        assert p.sim["dt"] == p.ctl["dt"]
+        changed = {k for k in base if k not in ("dt", "controller.type") and p.ctl[k] != base[k]}
+        lam = p.ctl["gains.surface1.delta"][0] / base["gains.surface1.delta"][0]
+        assert changed == (set() if lam == pytest.approx(1.0) else
+                           {f"gains.surface{i}.{r}" for i in (1, 2) for r in GR.GAIN_ROWS})
+        if p.controller == "backstepping":
+            kp = controller_params(p.ctl, "backstepping")
+            assert kp.k1[0] + kp.k2[0] == pytest.approx(lam * 3275.0)
