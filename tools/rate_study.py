@@ -1,7 +1,7 @@
 """The rate study of docs/rate_study.md: the paper's gains at dt = 1e-4 .. 2e-3 s, and the plant's own RK4 error.
 
-``python tools/rate_study.py`` prints the two Markdown tables of docs/rate_study.md (a few seconds once the
-kernel is compiled).  "stable" is decided from the run alone, never from a target: every sample finite, and
+``python tools/rate_study.py`` prints the Markdown tables of docs/rate_study.md (about a minute once the
+kernel is compiled); ``--plot-commands`` prints the commands that draw its figures from the sweep.  "stable" is decided from the run alone, never from a target: every sample finite, and
 over the steady window (t >= metrics.steady_start) the applied torque changes from one period to the next by
 less than 1 % of the torque limit (:func:`chatter`).  The sampled loop's unstable mode has a real eigenvalue
 below -1 (it flips sign every period), so it shows as period-to-period torque chatter; eq. 19's rate gain
@@ -134,7 +134,25 @@ def friction_mode(config):
     return float(np.max(np.abs(np.linalg.eigvals(jac))))
 
 
+def curve(k_sum, c):
+    """--curve points of lambda = c / (k_sum dt) over the map's dt range (docs/rate_study.md, section 3)."""
+    return ",".join(f"{d:.6g}:{c / (k_sum * d):.6g}" for d in np.geomspace(1e-4, 2.2e-3, 12))
+
+
+def plot_commands(results="sweep_out/rate_gain"):
+    """The two `blfanbg sweep plot` commands that draw docs/rate_study*.png, the predicted limits over them."""
+    top, rest = 3275.0 + 1.45, 2270.0 + 1.45  # 1/s: every gain at its top / at rest, plus k_bar (section 2)
+    base = f"blfanbg sweep plot {results} --x dt --y gain_scale --metric saturated_fraction"
+    return [f"{base} --controller blf_anbg --out docs/rate_study.png --curve 'limit, gains at rest={curve(rest, 2)}' "
+            f"--curve 'limit, every gain at max={curve(top, 2)}' --curve 'rule, c = 1={curve(top, 1)}'",
+            f"{base} --controller backstepping --out docs/rate_study_backstepping.png "
+            f"--curve 'limit (k1 + k2) dt = 2={curve(top, 2)}' --curve 'rule, c = 1={curve(top, 1)}'"]
+
+
 def main():
+    if sys.argv[1:] == ["--plot-commands"]:
+        print("\n".join(plot_commands()))
+        return
     rows = [measure(c, dt, name, preset) for c in ("step.yaml", "periodic.yaml") for dt in DTS
             for name, preset in CONTROLLERS]
     print("| config | dt s | controller | stable | constraints kept | rise s | overshoot rad | steady band rad "

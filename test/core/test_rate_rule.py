@@ -67,7 +67,7 @@ def test_the_1khz_gains_satisfy_the_rule_bound(name):
     k1 = np.asarray(c["gains.surface1.delta"]) + np.asarray(c["gains.surface1.alpha"]) + kb
     k2 = np.asarray(c["gains.surface2.delta"]) + np.asarray(c["gains.surface2.alpha"])
     for a, b in zip(k1, k2):
-        assert GR.spectral_radius(a, b, 2.0 * sc.dt) < 1.0   # still stable at twice the period
+        assert GR.spectral_radius(a, b, 1.9 * sc.dt) < 1.0   # c = 1 is half the limit: stable to ~2x the period
 
 
 @pytest.mark.parametrize("name", ["ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"])
