@@ -54,3 +54,95 @@ class CommandTimeout:
 
     def silent_for(self, now: float) -> float:
         return now - self.last
+
+
+class DeadlineMonitor:
+    """Realtime deadline accounting and the ``timing.max_lag`` policy (no ROS).
+
+    Sim time is counted in steps.  Each accepted command says which state it
+    answers (``step:<j>``; an unlabelled one is taken to answer the state of the
+    step it arrived at).  Then:
+
+    * a command's *lag* is the sim time between the state it answers and the
+      step at which it arrives: ``(k - j) * dt``;
+    * a command is *late* when its lag exceeds ``late_after`` (s, sim time:
+      one timer period's worth of steps, the best a batch can do);
+    * a step is *missed* when it runs with no command arrived since the step
+      before (the held torque);
+    * the *age* of the torque applied at step k is ``(k - j) * dt`` for the
+      last accepted command (before the first one the plant runs on zero torque and
+      nothing ages); once it exceeds ``max_lag`` (s, 0 = off) the
+      monitor trips: the node applies the safe action (zero torque, and the
+      run stops with an error).  Sim time is what the plant integrates, so a
+      starved simulator (batches of held steps) and a stopped controller both
+      show here.
+
+    Lags are kept as a histogram of whole steps, so memory stays bounded by the
+    largest lag, not the run's length.
+    """
+
+    def __init__(self, dt: float, max_lag: float, late_after: float) -> None:
+        self.dt = dt
+        self.max_lag = max_lag          # s of sim time, 0 = off
+        self.late_after = late_after    # s of sim time
+        self.commands = 0
+        self.late = 0
+        self.missed = 0
+        self.lags: dict = {}            # lag in steps -> commands
+        self.answered: Optional[int] = None   # step the applied torque answers
+        self.fresh = False
+        self.max_age = 0                # steps
+        self.tripped: Optional[str] = None    # why the policy acted (one line), once it did
+
+    def command(self, k: int, answered: Optional[int]) -> None:
+        """A command arrived while the plant is at step ``k``, answering the state of step ``answered``."""
+        j = k if answered is None or answered > k else answered
+        lag = k - j
+        self.commands += 1
+        self.lags[lag] = self.lags.get(lag, 0) + 1
+        if lag * self.dt > self.late_after:
+            self.late += 1
+        self.answered = j
+        self.fresh = True
+
+    def step(self, k: int) -> bool:
+        """The plant is about to integrate step ``k`` on the held torque; True if this trips ``max_lag``."""
+        if self.fresh:
+            self.fresh = False
+        else:
+            self.missed += 1
+        if self.answered is None:  # no command yet: the plant runs on zero torque, no command ages
+            return False
+        age = k - self.answered
+        if age > self.max_age:
+            self.max_age = age
+        if self.max_lag > 0.0 and self.tripped is None and age * self.dt > self.max_lag:
+            self.tripped = (f"timing.max_lag: the torque applied at t = {k * self.dt:.6g} s answers the state of "
+                            f"t = {(k - age) * self.dt:.6g} s, {age * self.dt:.4g} s old; rule: <= {self.max_lag:g} s")
+            return True
+        return False
+
+    def percentile(self, p: float) -> float:
+        """The p-th percentile (0..100) of command lags, s of sim time (0 without commands)."""
+        if not self.commands:
+            return 0.0
+        rank = max(1, int(-(-p * self.commands // 100)))  # ceil(p/100 * n), nearest-rank
+        seen = 0
+        for lag in sorted(self.lags):
+            seen += self.lags[lag]
+            if seen >= rank:
+                return lag * self.dt
+        return max(self.lags) * self.dt
+
+    def summary(self) -> dict:
+        return {
+            "commands": self.commands,
+            "late_commands": self.late,
+            "missed_command_steps": self.missed,
+            "lag_p50_s": self.percentile(50),
+            "lag_p95_s": self.percentile(95),
+            "lag_p99_s": self.percentile(99),
+            "lag_max_s": (max(self.lags) * self.dt) if self.lags else 0.0,
+            "max_torque_age_s": self.max_age * self.dt,
+            "max_lag_tripped": self.tripped is not None,
+        }

@@ -786,6 +786,16 @@ timing.command_timeout:
   validation:
     gt_eq<>: [0.0]
 
+timing.max_lag:
+  type: double
+  default_value: 1.0
+  unit: s
+  description: "realtime: largest age (sim time) of the torque the plant applies, i.e. the sim time since the state the last accepted command answers; beyond it the simulator applies the safe action: the step runs on zero torque (clipped into [torque.min, torque.max]), the run stops, and the node exits with status 1 (so blfanbg bringup fails); 0 disables. Lockstep never ages a torque."
+  nodes: [sim]
+  scope: node
+  validation:
+    gt_eq<>: [0.0]
+
 timing.resend_period:
   type: double
   default_value: 0.25

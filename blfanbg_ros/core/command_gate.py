@@ -1,0 +1,99 @@
+"""Who may command the plant: the start handshake's peer and the session it binds (no ROS).
+
+rclpy 7.1 (Jazzy) gives a subscription callback a message info without the
+publisher's identity (``publisher_gid`` reached rclpy only after Jazzy,
+ros2/rclpy#1465), so the simulator cannot tell two command publishers apart by
+the message.  Instead:
+
+* :func:`handshake_refusal`: the simulator starts only when the one command
+  publisher on the topic belongs to a node that also subscribes its
+  ``/joint_states`` (the controller's half of the handshake); a command
+  publisher of one node plus a state subscriber of another does not start it;
+* :class:`CommandGate`: the controller draws a random session token at start
+  and sends it with every command (``layout.dim[1].label = "session:<token>"``);
+  the simulator binds the token of the first command it accepts after the
+  handshake and ignores (and counts) every command with another token, or none.
+
+This is a guard against a second command source (a stray tool, another
+controller, a process racing the controller with ``step:<k>`` labels read off
+``/joint_states``), not authentication: a process that reads the command topic
+can copy the token.  docs/safety.md, "Trust model".
+"""
+
+from __future__ import annotations
+
+import secrets
+from typing import Iterable, Optional, Sequence, Tuple
+
+SESSION_PREFIX = "session:"
+ACCEPT, FOREIGN = "accept", "foreign"
+
+Endpoint = Tuple[str, str]  # (node namespace, node name)
+
+
+def new_session() -> str:
+    """A fresh session label, ``session:<16 hex digits>``."""
+    return SESSION_PREFIX + secrets.token_hex(8)
+
+
+def session_of(labels: Sequence[str]) -> str:
+    """The session label among a command's layout labels (``""`` if it has none)."""
+    for label in labels[1:]:
+        if label.startswith(SESSION_PREFIX):
+            return label
+    return ""
+
+
+def node_text(endpoint: Endpoint) -> str:
+    namespace, name = endpoint
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def handshake_refusal(command_publishers: Sequence[Endpoint], state_subscribers: Iterable[Endpoint]) -> Optional[str]:
+    """Why the start handshake is not satisfied yet (None: it is).
+
+    ``command_publishers``: the nodes of the publishers matched by our command
+    subscription; ``state_subscribers``: the nodes of the subscriptions matched by
+    our ``/joint_states`` publisher.  One command publisher, and its node also
+    subscribes the states.
+    """
+    if not command_publishers:
+        return "no command publisher"
+    if len(command_publishers) > 1:
+        return (f"{len(command_publishers)} command publishers "
+                f"({', '.join(sorted(node_text(e) for e in command_publishers))}); rule: exactly one, the controller's")
+    peer = command_publishers[0]
+    if peer not in set(state_subscribers):
+        return (f"the command publisher's node {node_text(peer)} does not subscribe the joint states; rule: the "
+                "controller both subscribes the states and publishes the commands")
+    return None
+
+
+class CommandGate:
+    """Binds the session of the first accepted command; afterwards counts and refuses any other."""
+
+    def __init__(self) -> None:
+        self.bound: Optional[str] = None   # the session label bound ("" for a controller that sends none)
+        self.foreign = 0                   # commands refused: another session, or none
+        self.warned = False
+
+    def admit(self, session: str) -> str:
+        """ACCEPT or FOREIGN for a command carrying ``session`` (before binding: ACCEPT)."""
+        if self.bound is None or session == self.bound:
+            return ACCEPT
+        self.foreign += 1
+        return FOREIGN
+
+    def bind(self, session: str) -> None:
+        if self.bound is None:
+            self.bound = session
+
+    def warn_once(self) -> bool:
+        """True the first time a foreign command is refused (the node then logs one warning)."""
+        if self.foreign and not self.warned:
+            self.warned = True
+            return True
+        return False
+
+    def reset(self) -> None:
+        self.bound = None

@@ -1,0 +1,93 @@
+"""Who may command the plant (core.command_gate) and realtime deadline accounting (core.pacing.DeadlineMonitor)."""
+
+from __future__ import annotations
+
+import pytest
+
+from blfanbg_ros.core.command_gate import (ACCEPT, FOREIGN, SESSION_PREFIX, CommandGate, handshake_refusal,
+                                           new_session, session_of)
+from blfanbg_ros.core.pacing import DeadlineMonitor
+
+CTL = ("/", "blfanbg_controller")
+OTHER = ("/", "intruder")
+REC = ("/", "blfanbg_recorder")
+
+
+def test_sessions_are_random_labels_found_after_the_step_label():
+    a, b = new_session(), new_session()
+    assert a != b and a.startswith(SESSION_PREFIX) and len(a) == len(SESSION_PREFIX) + 16
+    assert session_of(["step:3", a]) == a
+    assert session_of(["step:3"]) == "" and session_of([]) == ""
+    assert session_of([a]) == ""  # dim[0] is the step label, never the session
+
+
+def test_the_gate_binds_the_first_session_and_counts_every_other_command():
+    gate = CommandGate()
+    ours, theirs = new_session(), new_session()
+    assert gate.admit(theirs) == ACCEPT  # unbound: the handshake decided who may be first
+    gate.bind(ours)
+    gate.bind(theirs)  # a second bind does not move it
+    assert [gate.admit(s) for s in (ours, theirs, "", ours, theirs)] == [ACCEPT, FOREIGN, FOREIGN, ACCEPT, FOREIGN]
+    assert gate.foreign == 3
+    assert gate.warn_once() and not gate.warn_once()  # one warning, the count goes on
+
+
+def test_a_controller_without_a_session_binds_the_empty_one():
+    gate = CommandGate()
+    gate.bind("")
+    assert gate.admit("") == ACCEPT and gate.admit(new_session()) == FOREIGN
+
+
+def test_the_handshake_needs_one_command_publisher_that_also_subscribes_the_states():
+    assert handshake_refusal([CTL], [CTL]) is None
+    assert handshake_refusal([CTL], [REC, CTL]) is None           # a recorder beside the controller
+    assert handshake_refusal([], [CTL]) == "no command publisher"
+    spoof = handshake_refusal([OTHER], [CTL])                     # a publisher + somebody else's subscription
+    assert spoof.startswith("the command publisher's node /intruder does not subscribe the joint states; rule:")
+    two = handshake_refusal([CTL, OTHER], [CTL, OTHER])
+    assert two.startswith("2 command publishers (/blfanbg_controller, /intruder); rule: exactly one")
+    assert handshake_refusal([("/arm", "blfanbg_controller")], [CTL]) is not None  # same name, other namespace
+
+
+DT = 1e-4
+
+
+def test_deadline_monitor_counts_late_and_missed_commands_and_lag_percentiles():
+    m = DeadlineMonitor(DT, max_lag=0.0, late_after=10 * DT)
+    k = 0
+    for lag in [0, 0, 1, 2, 5, 11, 30, 0, 0, 0]:  # one command per 10 steps, answering the state `lag` back
+        m.command(k, k - lag if k - lag >= 0 else 0)
+        for _ in range(10):
+            assert not m.step(k)
+            k += 1
+    assert m.commands == 10 and m.missed == 90  # 9 of every 10 steps ran on the held torque
+    # lags: the first command (k = 0) can only answer step 0
+    assert m.late == 2                          # 11 and 30 steps > 10 steps
+    assert m.percentile(50) == pytest.approx(0 * DT) and m.percentile(90) == pytest.approx(11 * DT)
+    assert m.percentile(100) == pytest.approx(30 * DT) and m.summary()["lag_max_s"] == pytest.approx(30 * DT)
+    assert m.summary()["max_lag_tripped"] is False
+
+
+def test_max_lag_trips_once_when_the_applied_torque_gets_too_old():
+    m = DeadlineMonitor(DT, max_lag=50 * DT, late_after=10 * DT)
+    m.command(0, 0)
+    tripped = [k for k in range(200) if m.step(k)]
+    assert tripped == [51]  # age 51 steps > 50: once
+    assert m.tripped.startswith("timing.max_lag: the torque applied at t = 0.0051 s answers the state of t = 0 s,")
+    assert m.tripped.endswith("rule: <= 0.005 s")
+    fresh = DeadlineMonitor(DT, max_lag=50 * DT, late_after=10 * DT)
+    for k in range(200):  # a command every 20 steps keeps the age under the limit
+        if k % 20 == 0:
+            fresh.command(k, k - 5 if k >= 5 else 0)
+        assert not fresh.step(k)
+    assert fresh.max_age == 24 and fresh.tripped is None
+
+
+def test_max_lag_zero_never_trips_and_unlabelled_commands_answer_their_arrival_step():
+    m = DeadlineMonitor(DT, max_lag=0.0, late_after=0.0)
+    assert not any(m.step(k) for k in range(10_000))
+    waiting = DeadlineMonitor(DT, max_lag=DT, late_after=0.0)
+    assert not any(waiting.step(k) for k in range(1000)) and waiting.max_age == 0  # no command yet: nothing ages
+    m.command(500, None)
+    m.command(600, 700)  # a label from the future (a stray): taken as its arrival step
+    assert m.late == 0 and m.lags == {0: 2} and m.answered == 600
