@@ -67,9 +67,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 from blfanbg_ros.core import topics
+from blfanbg_ros.core.command_gate import new_session
 from blfanbg_ros.core.controllers import Controller
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters, parameter_overrides
-from blfanbg_ros.ros.runtime import (LATEST, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
+from blfanbg_ros.ros.runtime import (INPUT, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
                                      run_node, step_of_stamp)
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
@@ -137,7 +138,9 @@ class ControllerNode(Node):
         self.command_msg = Float64MultiArray()
         # the answer's step, "step:<k>": a lockstep simulator steps only on the answer to its pending state
         self.command_dim = MultiArrayDimension(label="", size=self.n, stride=self.n)
-        self.command_msg.layout.dim = [self.command_dim]
+        # and our session (core.command_gate): the simulator takes commands from this controller only
+        self.session_dim = MultiArrayDimension(label=new_session(), size=1, stride=1)
+        self.command_msg.layout.dim = [self.command_dim, self.session_dim]
         self.answered: Optional[Tuple[int, List[float], List[float]]] = None  # (k, q, dq) of the last command sent
         self.repeated_states = 0        # re-sent states answered again
         self.outputs = {name: StampedJointState(self.create_publisher(JointState, topics.relative(name), PUBLISHED),
@@ -170,12 +173,13 @@ class ControllerNode(Node):
         self.new_runs = 0               # time went back to step 0 from a simulator that was new
         self.rebases = 0                # time lines followed after stamp_rebase_timeout
         self.fallback_msg = Float64MultiArray()  # labelled, so a lockstep simulator does not step on it
-        self.fallback_msg.layout.dim = [MultiArrayDimension(label="watchdog", size=self.n, stride=self.n)]
+        self.fallback_msg.layout.dim = [MultiArrayDimension(label="watchdog", size=self.n, stride=self.n),
+                                        self.session_dim]
         self.outside_start: Optional[str] = None  # the first state was outside [y_min(0), y_max(0)]
         self.checked_start = False
         self.network_resets = 0
 
-        self.state_sub = self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self.on_state, LATEST)
+        self.state_sub = self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self.on_state, INPUT)
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         wall = Clock(clock_type=ClockType.STEADY_TIME)

@@ -30,6 +30,16 @@ LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Reliab
                     durability=DurabilityPolicy.VOLATILE)
 LATEST_RELIABLE = LATEST  # the name blfanbg_ros.bench.bench imports
 
+# The loop's inputs as the nodes subscribe them: like LATEST, but a queue of INPUT_DEPTH, so that a
+# burst of other messages on the topic (a flood of bad joint states, a second command source) cannot
+# push the one sample the loop waits for out of a depth-1 queue before it is taken.  A lost lockstep
+# sample costs a re-send (timing.resend_period, 0.25 s), a rejected one a few microseconds; a burst
+# shorter than INPUT_DEPTH now costs only the latter.  In realtime a consumer slower than its input
+# answers at most INPUT_DEPTH - 1 samples behind the newest (the simulator's deadline accounting shows it).
+INPUT_DEPTH = 16
+INPUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.VOLATILE)
+
 # Publishers keep a deep history, so a slower reliable reader (a recorder, an echo)
 # is repaired from it instead of losing samples the writer already replaced.
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,

@@ -71,11 +71,12 @@ from std_msgs.msg import Float64MultiArray
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.plant import plant_from_params
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import (LATEST, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
+from blfanbg_ros.ros.runtime import (INPUT, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
                                      run_node, stamp_of_step)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
-from blfanbg_ros.core.pacing import CommandTimeout, RealtimePacer
+from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
+from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, RealtimePacer
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import PlantRunner
 
@@ -125,6 +126,12 @@ class SimNode(Node):
         self.warned_unlabelled = False
         self.resent_states = 0
         self.stale_commands = 0         # lockstep: labelled answers to a state no longer pending
+        self.gate = CommandGate()       # the controller's session, bound at its first accepted command
+        self.handshake_refused: Optional[str] = None  # the last reason logged for not starting
+        self.fatal: Optional[str] = None  # why the node ended itself (one line, printed by run_node)
+        # realtime: late and missed commands, lags, and timing.max_lag (core.pacing.DeadlineMonitor)
+        self.deadlines = DeadlineMonitor(self.dt, self.options["timing.max_lag"],
+                                         self.options["timing.realtime_period"] * self.options["timing.real_time_factor"])
 
         # outputs
         self.state_out = StampedJointState(self.create_publisher(JointState, topics.relative(topics.JOINT_STATES), PUBLISHED),
@@ -140,10 +147,8 @@ class SimNode(Node):
         # run state
         self.tau_s: List[float] = [0.0] * self.n        # N*m, applied over the last period
         self.held: List[float] = [0.0] * self.n         # N*m, latest accepted command
-        self.fresh = False                              # a command arrived since the last step
         self.started = False
         self.finished = False
-        self.missed_steps = 0                           # realtime: steps run on a held torque
         self.rejected_commands = 0
         self.dropped_commands = 0
         self.log_throttle = LogThrottle()  # warnings on per-step paths: at most one per key and period
@@ -157,7 +162,7 @@ class SimNode(Node):
         self.listeners_ready_since: Optional[float] = None
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
 
-        self.command_sub = self.create_subscription(Float64MultiArray, topics.relative(topics.COMMANDS), self.on_command, LATEST)
+        self.command_sub = self.create_subscription(Float64MultiArray, topics.relative(topics.COMMANDS), self.on_command, INPUT)
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self.start_timer = self.create_timer(0.02, self.try_start, clock=self.wall)
@@ -183,6 +188,15 @@ class SimNode(Node):
             return
         if (self.state_out.publisher.get_subscription_count() < 1 + self.listeners
                 or self.command_sub.get_publisher_count() < 1):
+            return
+        refusal = handshake_refusal(
+            [(e.node_namespace, e.node_name) for e in self.get_publishers_info_by_topic(self.shown[topics.COMMANDS])],
+            [(e.node_namespace, e.node_name) for e in self.get_subscriptions_info_by_topic(self.shown[topics.JOINT_STATES])])
+        if refusal is not None:
+            if refusal != self.handshake_refused:  # once per reason
+                self.handshake_refused = refusal
+                self.get_logger().warning(f"not starting: {refusal} ({self.shown[topics.COMMANDS]}, "
+                                          f"{self.shown[topics.JOINT_STATES]}); waiting")
             return
         if self.listeners and (self.disturbance_out.publisher.get_subscription_count() < self.listeners
                                or self.clock_pub.get_subscription_count() < self.listeners):
@@ -226,7 +240,15 @@ class SimNode(Node):
             if self.log_throttle.due("non_finite", 1.0):
                 self.get_logger().warning(f"{self.shown[topics.COMMANDS]}: dropped a command with a non-finite value {tau}")
             return
-        label = msg.layout.dim[0].label if msg.layout.dim else ""
+        dims = msg.layout.dim
+        label = dims[0].label if dims else ""
+        if self.gate.admit(session_of([d.label for d in dims])) == FOREIGN:
+            if self.gate.warn_once():
+                self.get_logger().warning(
+                    f"{self.shown[topics.COMMANDS]}: ignored a command from another source than the controller of the "
+                    f"start handshake (label {label!r}, not its session); every such command is counted as "
+                    "foreign_commands on /diagnostics and in the summary")
+            return
         if label == "watchdog" and self.lockstep:
             self.watchdog_commands += 1  # not the answer to the pending state
             return
@@ -242,14 +264,18 @@ class SimNode(Node):
                                       "commands 'step:<k>' in layout.dim[0].label, or set timing.resend_period 0)")
         back = self.commands.command(time.monotonic())
         if not self.lockstep:
+            if self.started and not self.finished:
+                self.gate.bind(session_of([d.label for d in dims]))
+                answered = int(label[5:]) if label.startswith("step:") and label[5:].isdigit() else None
+                self.deadlines.command(self.runner.k, answered)
             self.held = tau
-            self.fresh = True
             if back:
                 self.get_logger().info(f"{self.shown[topics.COMMANDS]}: commands are back at t = {self.runner.t:.6g} s")
             return
         if not self.started or self.finished:
             self.unexpected_commands += 1
             return
+        self.gate.bind(session_of([d.label for d in dims]))
         self.advance(tau)
         if self.total_steps is not None and self.runner.k >= self.total_steps:
             self.finish()
@@ -325,10 +351,14 @@ class SimNode(Node):
             self.get_logger().warning(f"no command on {self.shown[topics.COMMANDS]} for {self.commands.timeout:g} s "
                                       f"(timing.command_timeout); applying zero torque from t = {self.runner.t:.6g} s")
         for _ in range(todo):
-            if self.fresh:
-                self.fresh = False
-            else:
-                self.missed_steps += 1
+            if self.deadlines.step(self.runner.k):  # timing.max_lag: the safe action, then the end
+                self.held = self.zero_torque
+                self.advance(self.held)
+                self.fatal = self.deadlines.tripped + "; applied zero torque and stopped the run"
+                self.exit_code = 1
+                self.get_logger().error(self.fatal)
+                self.finish()
+                return
             self.advance(self.held)
         self.max_lag = max(self.max_lag, elapsed - self.runner.t)
         if self.total_steps is not None and self.runner.k >= self.total_steps:
@@ -363,7 +393,7 @@ class SimNode(Node):
             "sim_time_s": f"{self.runner.t:.6f}",
             "wall_time_s": f"{wall:.3f}",
             "steps_per_second": f"{steps / wall:.1f}" if wall > 0 else "0",
-            "missed_command_steps": str(self.missed_steps),
+            "missed_command_steps": str(self.deadlines.missed),
             "rejected_commands": str(self.rejected_commands),
             "dropped_non_finite_commands": str(self.dropped_commands),
             "max_lag_s": f"{self.max_lag:.4f}",
@@ -373,19 +403,31 @@ class SimNode(Node):
             "watchdog_commands_ignored": str(self.watchdog_commands),
             "resent_states": str(self.resent_states),
             "stale_commands_ignored": str(self.stale_commands),
+            "foreign_commands": str(self.gate.foreign),
             "cpu_us_per_step": f"{1e6 * cpu / steps:.1f}" if steps else "0",
-        }
+        } | ({} if self.lockstep else self.deadline_status())
+
+    def deadline_status(self) -> Dict[str, str]:
+        d = self.deadlines.summary()
+        return {"late_commands": str(d["late_commands"]),
+                "lag_p50_s": f"{d['lag_p50_s']:.4f}", "lag_p95_s": f"{d['lag_p95_s']:.4f}",
+                "lag_p99_s": f"{d['lag_p99_s']:.4f}", "lag_max_s": f"{d['lag_max_s']:.4f}",
+                "max_torque_age_s": f"{d['max_torque_age_s']:.4f}", "max_lag": f"{self.deadlines.max_lag:g}",
+                "max_lag_tripped": str(d["max_lag_tripped"]).lower()}
 
     def publish_diagnostics(self) -> None:
         values = self.status()
         level = DiagnosticStatus.OK
         message = "running" if self.started else "waiting for the controller"
-        if self.missed_steps or self.rejected_commands or self.dropped_commands:
+        missed = self.deadlines.missed
+        if missed or self.rejected_commands or self.dropped_commands or self.gate.foreign:
             level = DiagnosticStatus.WARN
-            message = (f"{self.missed_steps} steps without a fresh command, {self.rejected_commands} rejected and "
-                       f"{self.dropped_commands} dropped commands")
+            message = (f"{missed} steps without a fresh command, {self.rejected_commands} rejected, "
+                       f"{self.dropped_commands} dropped and {self.gate.foreign} foreign commands")
         if self.commands.timed_out:
             level, message = DiagnosticStatus.ERROR, "command watchdog: no command, applying zero torque"
+        if self.deadlines.tripped:
+            level, message = DiagnosticStatus.ERROR, self.deadlines.tripped
         status = DiagnosticStatus(level=level, name=f"{self.label}: timing", message=message, hardware_id=self.label,
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         array_msg = DiagnosticArray(status=[status])
@@ -403,9 +445,15 @@ class SimNode(Node):
                 f"({s['steps_per_second']} steps/s), {s['cpu_us_per_step']} us CPU per step, {s['mode']}")
         if not self.lockstep:
             steps = max(1, self.runner.k)
-            text += (f"; {self.missed_steps} of {self.runner.k} steps ran without a fresh command "
-                     f"({100.0 * self.missed_steps / steps:.1f} %), sim time lagged wall time by up to "
-                     f"{self.max_lag:.4f} s")
+            missed = self.deadlines.missed
+            text += (f"; {missed} of {self.runner.k} steps ran without a fresh command "
+                     f"({100.0 * missed / steps:.1f} %), sim time lagged wall time by up to "
+                     f"{self.max_lag:.4f} s; {s['late_commands']} of {self.deadlines.commands} commands late, "
+                     f"command lag p50 {s['lag_p50_s']} s, p95 {s['lag_p95_s']} s, p99 {s['lag_p99_s']} s, "
+                     f"max {s['lag_max_s']} s; torque age up to {s['max_torque_age_s']} s "
+                     f"(timing.max_lag {s['max_lag']} s{', EXCEEDED' if self.deadlines.tripped else ''})")
+        if self.gate.foreign:
+            text += f"; {self.gate.foreign} foreign commands ignored (not the session of the start handshake)"
         if self.rejected_commands or self.dropped_commands:
             text += f"; {self.rejected_commands} rejected, {self.dropped_commands} non-finite commands dropped"
         if self.resent_states:
@@ -425,6 +473,8 @@ class SimNode(Node):
             self.watchdog.cancel()
             self.watchdog = self.create_timer(min(self.commands.timeout, 0.5) if self.commands.timeout > 0 else 0.5,
                                               self.check_command_timeout, clock=self.wall)
+        if "timing.max_lag" in extras:
+            self.deadlines.max_lag = self.options["timing.max_lag"] = extras["timing.max_lag"]
         if changes:
             self.runner.plant = plant_from_params(self.params)
             self.get_logger().info(f"parameters applied at t = {self.runner.t:.6g} s: "
@@ -461,7 +511,7 @@ class SimNode(Node):
         drive = self.runner.plant.drive
         series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt, "mode": self.options["timing.mode"],
                            "tau_min": drive.tau_min.tolist(), "tau_max": drive.tau_max.tolist(),
-                           "missed_command_steps": self.missed_steps, "steps": self.runner.k,
+                           "missed_command_steps": self.deadlines.missed, "steps": self.runner.k,
                            "resent_states": self.resent_states})
         self.series = None
 
