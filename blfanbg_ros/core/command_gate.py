@@ -29,6 +29,9 @@ SESSION_PREFIX = "session:"
 ACCEPT, FOREIGN = "accept", "foreign"
 
 Endpoint = Tuple[str, str]  # (node namespace, node name)
+# what rmw reports for an endpoint whose node the graph does not know yet (_NODE_NAME_UNKNOWN_): two such
+# endpoints are not the same node
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 def new_session() -> str:
@@ -55,7 +58,7 @@ def handshake_refusal(command_publishers: Sequence[Endpoint], state_subscribers:
     ``command_publishers``: the nodes of the publishers matched by our command
     subscription; ``state_subscribers``: the nodes of the subscriptions matched by
     our ``/joint_states`` publisher.  One command publisher, and its node also
-    subscribes the states.
+    subscribes the states; an endpoint whose node the graph does not name yet matches nothing.
     """
     if not command_publishers:
         return "no command publisher"
@@ -63,7 +66,9 @@ def handshake_refusal(command_publishers: Sequence[Endpoint], state_subscribers:
         return (f"{len(command_publishers)} command publishers "
                 f"({', '.join(sorted(node_text(e) for e in command_publishers))}); rule: exactly one, the controller's")
     peer = command_publishers[0]
-    if peer not in set(state_subscribers):
+    if UNKNOWN_NODE in peer[1]:
+        return "the command publisher's node is not known yet (graph)"
+    if peer not in {e for e in state_subscribers if UNKNOWN_NODE not in e[1]}:
         return (f"the command publisher's node {node_text(peer)} does not subscribe the joint states; rule: the "
                 "controller both subscribes the states and publishes the commands")
     return None

@@ -47,6 +47,8 @@ def test_the_handshake_needs_one_command_publisher_that_also_subscribes_the_stat
     two = handshake_refusal([CTL, OTHER], [CTL, OTHER])
     assert two.startswith("2 command publishers (/blfanbg_controller, /intruder); rule: exactly one")
     assert handshake_refusal([("/arm", "blfanbg_controller")], [CTL]) is not None  # same name, other namespace
+    unknown = ("_NODE_NAMESPACE_UNKNOWN_", "_NODE_NAME_UNKNOWN_")  # rmw, before the graph names the node
+    assert handshake_refusal([unknown], [unknown]) == "the command publisher's node is not known yet (graph)"
 
 
 DT = 1e-4

@@ -1,0 +1,202 @@
+"""Issue 12, items 1 and 6: only the controller of the start handshake drives the plant, floods cost
+bounded time per message, and realtime runs account for their deadlines (timing.max_lag)."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+
+import numpy as np
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from conftest import config
+from ros_probe import Probe, ros_args, stop, wait_exit
+
+from blfanbg_ros.core import topics
+from blfanbg_ros.core.run_series import load_series
+from blfanbg_ros.core.simulation import load_scenario, simulate
+from blfanbg_ros.ros.runtime import INPUT_DEPTH, step_of_stamp
+
+DT = 1e-4
+SIM, CONTROLLER = "blfanbg_ros.ros.sim_node", "blfanbg_ros.ros.controller_node"
+
+
+def step_of(msg):
+    return step_of_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec, DT)
+
+
+def sim_status(diagnostics):
+    values = [{kv.key: kv.value for kv in s.values} for a in diagnostics for s in a.status
+              if s.name == "blfanbg_sim: timing"]
+    assert values, "no blfanbg_sim diagnostics"
+    return values[-1]
+
+
+def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_path):
+    """A second publisher answers every state first with a full-scale torque, labelled step:<k> as read off
+    /joint_states.  Before: it won the lockstep race.  Now: ignored, counted, the run equals the offline one."""
+    cfg = config("step.yaml")
+    duration = 0.2
+    series = str(tmp_path / "sim.npz")
+    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0))
+    sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, output__series=series))
+    hijacked = 0
+    with Probe("hijacker") as probe:
+        states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
+        diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos=100)
+        assert probe.spin_until(lambda: len(states) > 0, 120, [sim, controller]), "the run did not start"
+        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 100)  # after the handshake
+        answer = Float64MultiArray(data=[20.0, -20.0])
+        dim = MultiArrayDimension(label="", size=2, stride=2)
+        answer.layout.dim = [dim]
+        seen = 0
+        while sim.poll() is None:
+            probe.executor.spin_once(timeout_sec=0.01)
+            if len(states) > seen:
+                seen = len(states)
+                dim.label = f"step:{step_of(states[-1])}"
+                pub.publish(answer)
+                hijacked += 1
+        rc, _, err = wait_exit(sim)
+        probe.spin_until(lambda: False, 0.3)
+    assert rc == 0, err
+    rc, _, cerr = stop(controller)
+    assert rc == 0, cerr
+    assert hijacked > 100
+    foreign = int(re.search(r"; (\d+) foreign commands ignored \(not the session of the start handshake\)", err).group(1))
+    assert foreign > 0
+    assert sim_status(diagnostics)["foreign_commands"] == str(foreign)  # the final status, published at the end
+    assert err.count("ignored a command from another source than the controller") == 1  # warned once
+    offline = simulate(load_scenario(cfg), duration=duration)
+    run = load_series(series)
+    assert list(run["k"]) == list(range(int(round(duration / DT))))
+    np.testing.assert_allclose(run["q"], offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run["dq"], offline.dq, rtol=0, atol=1e-9)
+
+
+def test_the_handshake_is_not_satisfied_by_a_publisher_and_another_nodes_subscriber(ros_env):
+    """A command publisher of one node and a /joint_states subscriber of another do not start the sim."""
+    with Probe("spoof_publisher") as probe:
+        listener = rclpy.create_node("spoof_listener", context=probe.context)
+        probe.executor.add_node(listener)
+        states = []
+        sub = listener.create_subscription(JointState, topics.JOINT_STATES, states.append, 10)
+        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
+        sim = ros_env.python(SIM, *ros_args(config("step.yaml")))
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0, 120, [sim])
+        probe.spin_until(lambda: bool(states), 2.0, [sim])  # before: state 0 came here within 0.02 s of the match
+        got = list(states)
+        rc, _, err = stop(sim)
+        listener.destroy_node()
+    assert rc == 0, err
+    assert got == []
+    assert ("not starting: the command publisher's node /spoof_publisher does not subscribe the joint states; rule: "
+            "the controller both subscribes the states and publishes the commands") in err
+    assert "stopped before the controller was matched" in err
+
+
+FLOOD = 4  # NaN states published on /joint_states per new state seen (a burst well inside INPUT_DEPTH)
+
+
+def test_a_nan_flood_costs_each_message_its_own_check_not_a_lost_state(ros_env, tmp_path):
+    """A flood of NaN joint states into the controller.  Before: each flood message could evict the real
+    state from the controller's depth-1 queue, and each eviction cost a re-send (timing.resend_period);
+    flood messages evicted one another uncounted.  Now the burst fits the controller's input queue
+    (runtime.INPUT_DEPTH): the flood messages reach the controller's check, each counted as dropped."""
+    assert 3 * FLOOD + 1 < INPUT_DEPTH
+    cfg = config("step.yaml")
+    duration = 0.2
+    series = str(tmp_path / "sim.npz")
+    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0))
+    sent = 0
+    with Probe("flooder") as probe:
+        states = []  # the simulator's, not our own NaN states
+        probe.node.create_subscription(JointState, topics.JOINT_STATES,
+                                       lambda m: math.isfinite(m.position[0]) and states.append(m), 100)
+        flood = probe.node.create_publisher(JointState, topics.JOINT_STATES, 100)
+        assert probe.spin_until(lambda: flood.get_subscription_count() >= 2, 60, [controller])  # ours + controller's
+        sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, timing__resend_period=0.05,
+                                            output__series=series))
+        assert probe.spin_until(lambda: len(states) > 0, 120, [sim, controller]), "the run did not start"
+        nan = JointState(name=["joint1", "joint2"], position=[math.nan, 0.0], velocity=[0.0, 0.0])
+        seen = len(states)
+        while sim.poll() is None:
+            probe.executor.spin_once(timeout_sec=0.01)
+            for _ in range(20):  # take every state already here first: one burst per catch-up, not per state
+                probe.executor.spin_once(timeout_sec=0.0)
+            if len(states) > seen:  # one burst per batch of new states: the flood follows the run's pace
+                seen = len(states)
+                for _ in range(FLOOD):
+                    flood.publish(nan)
+                    sent += 1
+        rc, _, err = wait_exit(sim)
+        probe.spin_until(lambda: False, 1.0)  # the controller takes the last bursts
+    assert rc == 0, err
+    rc, _, cerr = stop(controller)
+    assert rc == 0, cerr
+    assert sent > 100
+    dropped = int(re.search(r", (\d+) states dropped", cerr).group(1))
+    # Counted, not timed.  Before (a depth-1 queue): about half the flood evicted itself or a real state
+    # (measured: 397 of 692 lost).  Now each flood message is taken and checked (counted in `dropped`); a
+    # few per thousand can still be lost when the controller is descheduled on a loaded machine (not
+    # explained yet: docs/safety.md), so the bound is 5 %, an order of magnitude from either figure.
+    lost = sent - dropped
+    assert 0 <= lost <= sent // 20, f"{lost} of {sent} flood messages never reached the controller's check"
+    offline = simulate(load_scenario(cfg), duration=duration)
+    run = load_series(series)
+    np.testing.assert_allclose(run["q"], offline.q, rtol=0, atol=1e-9)
+
+
+def with_sim_options(tmp_path, **options):
+    """config/step.yaml with extra blfanbg_sim parameters."""
+    with open(config("step.yaml"), encoding="utf-8") as stream:
+        doc = yaml.safe_load(stream)
+    doc["blfanbg_sim"]["ros__parameters"].setdefault("timing", {}).update(options)
+    path = tmp_path / "step_options.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    return str(path)
+
+
+def test_a_stopped_controller_trips_max_lag_in_realtime(ros_env, tmp_path):
+    """Realtime, the controller SIGSTOPped mid-run: once the applied torque is older than timing.max_lag the
+    sim runs the step on zero torque, stops, and exits 1 naming the rule."""
+    cfg = config("step.yaml")
+    series = str(tmp_path / "sim.npz")
+    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0))
+    sim = ros_env.python(SIM, *ros_args(cfg, timing__mode="realtime", timing__duration=30.0, timing__max_lag=0.2,
+                                        output__series=series))
+    with Probe() as probe:
+        states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
+        assert probe.spin_until(lambda: len(states) > 0 and step_of(states[-1]) > 1000, 120, [sim, controller])
+        os.kill(controller.pid, signal.SIGSTOP)
+        try:
+            rc, _, err = wait_exit(sim, timeout=60)
+        finally:
+            os.kill(controller.pid, signal.SIGCONT)
+    stop(controller)
+    assert rc == 1, err
+    line = re.search(r"timing\.max_lag: the torque applied at t = ([\d.]+) s answers the state of t = ([\d.]+) s, "
+                     r"([\d.]+) s old; rule: <= 0\.2 s; applied zero torque and stopped the run", err)
+    assert line, err[-2000:]
+    assert float(line.group(3)) > 0.2
+    assert "blfanbg_sim: error: timing.max_lag:" in err  # the last line, as run_node prints a fatal end
+    assert "EXCEEDED" in err and "commands late, command lag p50" in err
+    run = load_series(series)
+    assert list(run["tau_s"][-1]) == [0.0, 0.0]            # the safe action's step
+    assert np.any(run["tau_s"][:-1] != 0.0)
+
+
+def test_bringup_exits_non_zero_when_max_lag_is_exceeded(ros_env, tmp_path):
+    """max_lag of one period: a realtime batch of more than one step on one command exceeds it at once."""
+    cfg = with_sim_options(tmp_path, max_lag=DT)
+    proc = ros_env.python("blfanbg_ros.cli.main", "bringup", cfg, "--duration", "1.0", "--mode", "realtime")
+    rc, out, err = wait_exit(proc, timeout=180)
+    assert rc == 1, out + err
+    assert "blfanbg bringup: error: blfanbg_sim exited with status 1" in err
+    assert "timing.max_lag: the torque applied at" in err
