@@ -123,8 +123,12 @@ def _numeric(values, opt: str, name: str) -> np.ndarray:
 
 def plot_results(results: str, x: str, metric: str, out: str, y: Optional[str] = None,
                  controller: Optional[str] = None, joint: Optional[str] = None, reduce: str = "max",
-                 where: Optional[Dict[str, str]] = None) -> PlotResult:
-    """Draw ``metric`` over axis ``x`` (and ``y``) of a results directory into ``out``."""
+                 where: Optional[Dict[str, str]] = None, title: Optional[str] = None,
+                 labels: Optional[Dict[str, str]] = None) -> PlotResult:
+    """Draw ``metric`` over axis ``x`` (and ``y``) of a results directory into ``out``.
+
+    ``title`` replaces the default title (the controller); ``labels`` maps an axis or metric name to the
+    text its axis shows (default: the name itself)."""
     table = read_results(results)
     sub = _select(table, x, y, metric, controller, joint, where or {})
     pts = _points(sub, x, y, metric, reduce, joint)
@@ -138,12 +142,17 @@ def plot_results(results: str, x: str, metric: str, out: str, y: Optional[str] =
     with plt.rc_context({"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
                          "xtick.labelsize": 7, "ytick.labelsize": 7}):
         fig, ax = plt.subplots(figsize=(WIDTH_IN, 2.8), layout="constrained")
-        label = metric + ("" if joint else f" ({reduce} over joints)")
+        names = labels or {}
+        label = names.get(metric, metric) + ("" if joint else f" ({reduce} over joints)")
         if y is None:
             boundary = _line(ax, pts, controllers, x, label)
         else:
             boundary = _heat(fig, ax, pts, x, y, label)
-        ax.set_title(f"{controllers[0] if len(controllers) == 1 else ', '.join(controllers)}"
+        ax.set_xlabel(names.get(x, x))
+        if y is not None:
+            ax.set_ylabel(names.get(y, y))
+        ax.set_title(title if title is not None else
+                     f"{controllers[0] if len(controllers) == 1 else ', '.join(controllers)}"
                      + (f", {joint}" if joint else ""))
         fig.savefig(out, dpi=300)
         plt.close(fig)

@@ -13,6 +13,8 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 OK, ERROR, NONFINITE = "ok", "error", "nonfinite"
+# Per-joint figures a task may ask for besides the JointMetrics fields (the paper report's Fig. 9 claim)
+EXTRA_METRICS = ("network_f_rms_nm",)   # RMS of the true f (eq. 11) over the steady window, N*m
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,12 @@ def run_point(task: PointTask) -> PointOutcome:
     except Exception as exc:  # noqa: BLE001 - any failure of the point is the point's result
         text = " ".join(str(exc).split()) or "(no message)"
         return PointOutcome(task.key, ERROR, f"{type(exc).__name__}: {text}", [])
-    joints = [{k: getattr(j, k) for k in task.metrics} | {"min_margin_rad": j.min_margin_rad} for j in m.joints]
+    joints = [{k: getattr(j, k) for k in task.metrics if k not in EXTRA_METRICS} | {"min_margin_rad": j.min_margin_rad}
+              for j in m.joints]
+    if "network_f_rms_nm" in task.metrics:
+        from blfanbg_ros.core.metrics import steady_window
+        steady = steady_window(result.t, task.ctl["metrics.steady_start"])
+        for i, row in enumerate(joints):
+            row["network_f_rms_nm"] = float(np.sqrt(np.mean(result.f_true[steady, i] ** 2)))
     bad = _first_nonfinite(result)
     return PointOutcome(task.key, NONFINITE if bad else OK, bad, joints)
