@@ -12,6 +12,10 @@ def add_arguments(p) -> None:
     p.add_argument("--format", choices=("png", "pdf"), default="png", dest="fig_format",
                    help="figure format: png (raster at --dpi) or pdf (vector); default png")
     p.add_argument("--dpi", type=int, default=300, help="PNG resolution in dots per inch (default 300)")
+    p.add_argument("--sensitivity", choices=("off", "quick", "full"), default="quick",
+                   help="the drive-reading sensitivity section (readings table, flip bracket, damping x torque "
+                        "maps): off, quick (short runs, coarse grids; default) or full (runs of --duration, "
+                        "finer grids); docs/sensitivity.md")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
 
 
@@ -23,7 +27,13 @@ def run(args) -> int:
     t0 = time.perf_counter()
     specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True)
     wall = time.perf_counter() - t0
+    sens, extra = None, ""
+    if args.sensitivity != "off":
+        from blfanbg_ros.paper.sensitivity import run_sensitivity
+        t1 = time.perf_counter()
+        sens = run_sensitivity(args.sensitivity, args.duration, args.jobs, out_dir=args.out, fmt=args.fig_format)
+        extra = f"; sensitivity {args.sensitivity}: {sens.runs} runs, {time.perf_counter() - t1:.1f} s wall"
     path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
-                        fmt=args.fig_format, dpi=args.dpi)
-    print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es))")
+                        fmt=args.fig_format, dpi=args.dpi, sensitivity=sens)
+    print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es){extra})")
     return 0

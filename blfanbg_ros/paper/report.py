@@ -362,8 +362,12 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
 
 
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
-                 fmt: str = "png", dpi: int = 300) -> str:
-    """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``."""
+                 fmt: str = "png", dpi: int = 300, sensitivity=None) -> str:
+    """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``.
+
+    ``sensitivity`` (a ``paper.sensitivity.Sensitivity``, or None): its section follows the verdicts, and
+    each headline verdict gets a sentence naming the reading it rests on; without it the report is as before.
+    """
     from blfanbg_ros.paper.plotting import plot_compare, plot_network
     os.makedirs(out_dir, exist_ok=True)
     figs = []
@@ -403,9 +407,17 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
              "f of eq. 11 carries -tau_n; sgn smoothed by tanh(dq/1e-3); rise time 10-90 % of the initial error; "
              "steady window t >= 2 s; torque limits ±20 N*m.", "",
              "## Verdicts", ""]
-    for claim, verdict, evidence in verdicts(metrics):
-        lines += [f"- **{claim}: {verdict}.** {evidence}"]
+    for i, (claim, verdict, evidence) in enumerate(verdicts(metrics)):
+        note = ""
+        if sensitivity is not None:
+            from blfanbg_ros.paper.sensitivity import headline_note
+            note = " " + headline_note(sensitivity, i)
+        lines += [f"- **{claim}: {verdict}.** {evidence}{note}"]
     lines += [""]
+    if sensitivity is not None:
+        from blfanbg_ros.paper.sensitivity import markdown
+        lines += markdown(sensitivity)
+        lines += [""]
     lines += ["## Tables", ""]
     lines += _table("Table 3: rise time and error range vs traditional backstepping", PAPER_TABLE_3, key_52,
                     ["blf_anbg", "backstepping_big", "backstepping_small"], ROWS_3, metrics)
@@ -429,8 +441,11 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     path = os.path.join(out_dir, "report.md")
     with open(path, "w", encoding="utf-8") as stream:
         stream.write("\n".join(lines))
+    doc = {"version": __version__, "duration_s": duration, "wall_s": wall_total, "jobs": jobs,
+           "runs": metrics, "verdicts": [{"claim": c, "verdict": v, "evidence": e} for c, v, e in verdicts(metrics)]}
+    if sensitivity is not None:
+        from blfanbg_ros.paper.sensitivity import as_json
+        doc["sensitivity"] = as_json(sensitivity)
     with open(os.path.join(out_dir, "results.json"), "w", encoding="utf-8") as stream:
-        json.dump({"version": __version__, "duration_s": duration, "wall_s": wall_total, "jobs": jobs,
-                   "runs": metrics, "verdicts": [{"claim": c, "verdict": v, "evidence": e}
-                                                 for c, v, e in verdicts(metrics)]}, stream, indent=2)
+        json.dump(doc, stream, indent=2)
     return path
