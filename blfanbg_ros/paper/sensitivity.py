@@ -21,6 +21,7 @@ model alike.  Nothing is tuned: the levels only choose durations and grid sizes.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import math
 import os
@@ -52,8 +53,8 @@ MAP_METRICS = ("min_margin_rad", "overshoot_rad", "peak_torque_nm")
 class Level:
     """What ``--sensitivity quick|full`` runs (durations in s; None: the report's own --duration)."""
     name: str
-    duration: Optional[float]               # each readings-table run and each bracket run
-    map_duration: float                     # each map point
+    duration: Optional[float]               # each readings-table run and each bracket run (at most --duration)
+    map_duration: float                     # each map point (at most --duration)
     damping: Tuple[float, float, int]       # map and coarse-bracket grid: start, stop, num (log), N*m*s/rad
     torque_scale: Tuple[float, float, int]  # map grid, x the configs' +-20 N*m (log)
     resolution: float                       # bisection stops when hi / lo <= 1 + resolution
@@ -116,10 +117,14 @@ def reading_task(spec: report.RunSpec, reading: Reading, duration: float) -> Poi
     return _task(spec.config, {node: {**values, **reading.overrides()} for node, values in over.items()}, duration)
 
 
+IN_PROCESS_STEPS = 1_000_000   # below this many steps in all (~6 s on one core) a pool's start costs more
+
+
 def _run(tasks: Sequence[PointTask], jobs: int) -> Dict[str, object]:
-    """Each distinct task once: in this process (jobs <= 1) or on a study.backends local pool."""
+    """Each distinct task once: in this process (jobs <= 1, or little work) or on a study.backends local pool."""
     unique = list({t.key: t for t in tasks}.values())
-    if jobs <= 1 or len(unique) <= 1:
+    steps = sum(t.duration / t.sim["dt"] for t in unique)
+    if jobs <= 1 or len(unique) <= 1 or steps < IN_PROCESS_STEPS:
         outcomes = [run_point(t) for t in unique]
     else:
         from blfanbg_ros.study.backends import LocalBackend
@@ -296,7 +301,10 @@ def run_sensitivity(level, report_duration: float, jobs: int, out_dir: Optional[
 
     ``level``: a name of LEVELS or a Level (tests use smaller ones)."""
     level = LEVELS[level] if isinstance(level, str) else level
-    duration = level.duration if level.duration is not None else report_duration
+    # never longer than the report's own runs (``blfanbg paper --duration 0.6`` stays a short smoke run)
+    duration = report_duration if level.duration is None else min(level.duration, report_duration)
+    if level.map_duration > report_duration:
+        level = dataclasses.replace(level, map_duration=report_duration)
     bracket = find_bracket(level, duration, jobs)
     readings = [Reading(n, n) for n in NAMED_READINGS]
     for lo, hi, kept_lo in bracket.intervals:
