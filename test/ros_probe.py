@@ -158,7 +158,8 @@ def ros_args(config: str, **params) -> List[str]:
                 args += ["-p", f"{name}:={_ros_value(value)}"]
         fd, path = tempfile.mkstemp(prefix="overrides_", suffix=".yaml", dir=_overrides_dir())
         with os.fdopen(fd, "w") as f:  # as written, unchecked: a test may hand a node a value it must refuse
-            yaml.safe_dump({schema.NODE_NAMES[n]: {"ros__parameters": v} for n, v in over.items() if v}, f)
+            yaml.dump({schema.NODE_NAMES[n]: {"ros__parameters": v} for n, v in over.items() if v}, f,
+                      Dumper=schema.NoAliasDumper)  # rcl refuses YAML aliases
         args += ["--params-file", path]
     return args
 

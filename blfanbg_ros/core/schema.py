@@ -481,8 +481,14 @@ def names_node(key: Any, fqn: str) -> bool:
 
 
 def missing_node_block(paths: Sequence[str], fqn: str) -> Optional[ConfigFileError]:
-    """The error for params files none of which has a block of the node ``fqn``'s own (None if one has)."""
+    """The error for params files none of which has a block of the node ``fqn``'s own (None if one has).
+
+    A bare key (``blfanbg_sim:``) counts for the node in any namespace: the nodes hand rcl a copy of each
+    file with bare keys put in their namespace (ros/runtime.py namespaced_block_keys)."""
+    namespace = fqn.rsplit("/", 1)[0] or "/"
     blocks = [key for path in paths if read_yaml_file(path) is not None for key, _ in params_file_blocks(path)]
+    blocks = [f"{namespace.rstrip('/')}/{key}" if isinstance(key, str) and "/" not in key and "*" not in key else key
+              for key in blocks]
     if any(names_node(key, fqn) for key in blocks):
         return None
     return ConfigFileError(f"{', '.join(paths)}: no {fqn.split('/')[-1]} block, rule: a params file names each node "
@@ -574,6 +580,13 @@ def load_params_file(path: str) -> Dict[str, Dict[str, Any]]:
     return out
 
 
+class NoAliasDumper(yaml.SafeDumper):
+    """yaml.SafeDumper without anchors and aliases, which rcl's params parser refuses."""
+
+    def ignore_aliases(self, data):
+        return True
+
+
 def write_overrides_file(path: str, overrides: Mapping[str, Mapping[str, Any]]) -> str:
     """Write ``{"sim": {name: value}, "controller": {...}}`` as a params file of node blocks; return path.
 
@@ -583,7 +596,6 @@ def write_overrides_file(path: str, overrides: Mapping[str, Mapping[str, Any]]) 
     given after the config, does override it (later files win for the same node).  Each value is
     checked against that node's schema first.
     """
-    import yaml
     doc = {}
     for node, values in overrides.items():
         block = {}
@@ -597,7 +609,7 @@ def write_overrides_file(path: str, overrides: Mapping[str, Mapping[str, Any]]) 
         if block:
             doc[NODE_NAMES[node]] = {"ros__parameters": block}
     with open(path, "w") as f:
-        yaml.safe_dump(doc, f, default_flow_style=False, sort_keys=True)
+        yaml.dump(doc, f, Dumper=NoAliasDumper, default_flow_style=False, sort_keys=True)
     return path
 
 

@@ -78,7 +78,7 @@ from std_srvs.srv import Trigger
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.command_gate import new_session
 from blfanbg_ros.core.controllers import Controller
-from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters, parameter_overrides
+from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import (PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
                                      run_node, state_qos, step_of_stamp)
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer

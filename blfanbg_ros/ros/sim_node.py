@@ -1,4 +1,4 @@
-"""``blfanbg_sim``: the PMSM-driven arm as a ROS 2 node (wraps simulation.PlantRunner).
+"""``blfanbg_sim``: the PMSM-driven arm as a ROS 2 node (wraps simulation.PlantRunner, or the MuJoCo plant).
 
 Publishes, for every step k (t_k = k * dt):
 
@@ -78,7 +78,7 @@ from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
 from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, RealtimePacer
 from blfanbg_ros.core.warmup import warm_up
-from blfanbg_ros.core.simulation import PlantRunner
+from blfanbg_ros.plants import plant_runner
 
 NODE_NAME = "blfanbg_sim"
 LISTENER_SETTLE_S = 0.5  # s (wall), with timing.listeners > 0: discovery time before state 0
@@ -100,7 +100,7 @@ class SimNode(Node):
         self.exit_code = 0
         self.done = False
         self.executor_kind = self.options["executor"]
-        self.runner = PlantRunner(self.params)
+        self.runner = plant_runner(self.params)  # plant.backend: builtin, or mujoco (a one-line error without it)
         warm_up("plant")  # compile (or load) the kernel now, before the start handshake: no step pays for it
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
@@ -163,7 +163,7 @@ class SimNode(Node):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         self.command_sub = self.create_subscription(Float64MultiArray, topics.relative(topics.COMMANDS), self.on_command, INPUT)
-        self.add_on_set_parameters_callback(self.guard.check)
+        self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self.start_timer = self.create_timer(0.02, self.try_start, clock=self.wall)
         self.watchdog = self.create_timer(min(self.commands.timeout, 0.5) if self.commands.timeout > 0 else 0.5,
@@ -462,6 +462,19 @@ class SimNode(Node):
         return text
 
     # ------------------------------------------------------------------ parameters
+
+    def check_parameters(self, parameters):
+        """Pre-set: the schema's rules, then what the plant backend can model (MuJoCo has no Table 5 effects)."""
+        result = self.guard.check(parameters)
+        if result.successful and self.params.get("plant.backend") == "mujoco":
+            from blfanbg_ros.plants.mujoco_plant import refuse_table5
+            candidate = dict(self.guard.values)
+            candidate.update({p.name: p.value for p in parameters if p.name in candidate})
+            try:
+                refuse_table5(plant_from_params(candidate))
+            except ParameterError as exc:
+                result.successful, result.reason = False, str(exc)
+        return result
 
     def on_parameters_set(self, parameters) -> None:
         """Post-set: rebuild the plant (state x and k are kept) from the accepted values."""

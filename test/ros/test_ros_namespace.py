@@ -117,9 +117,10 @@ def test_a_params_file_reaches_a_namespaced_node():
                 node = Node("blfanbg_sim", context=context, automatically_declare_parameters_from_overrides=True,
                             start_parameter_services=False)
                 assert node.get_fully_qualified_name() == expect
-                found = node.has_parameter("joints")
+                # initial.position is in the file's own blfanbg_sim block (what /** holds reaches any namespace)
+                found = node.has_parameter("initial.position")
                 if found:
-                    assert len(node.get_parameter("joints").value) == 3
+                    assert len(node.get_parameter("initial.position").value) == 3
                 # the root namespace always had it; a namespace has it only with the rewrite
                 assert found == (rewrite or not argv), (argv, rewrite)
                 node.destroy_node()
@@ -133,10 +134,13 @@ def test_bringup_namespace(ros_env, tmp_path):
     import json
 
     from blfanbg_ros.core.metrics import run_metrics
-    out_json = tmp_path / "m.json"
+    from blfanbg_ros import bag as B
+    out_json, bag = tmp_path / "m.json", tmp_path / "bag"
+    # --record: a recorder in /arm1 that only /arm1's topics reach; the nodes wait for it (timing.listeners),
+    # so what it holds shows where they ran (a graph poll could miss a run this short)
     bringup = ros_env.python("blfanbg_ros.cli.main", "bringup", config("step.yaml"), "--duration", "0.05",
-                             "--namespace", "/arm1", "--json", str(out_json))
-    with Probe() as probe:  # the nodes show up in /arm1, never in the root namespace
+                             "--namespace", "/arm1", "--json", str(out_json), "--record", str(bag))
+    with Probe() as probe:  # the nodes never show up in the root namespace
         seen = set()
 
         def look():
@@ -145,8 +149,11 @@ def test_bringup_namespace(ros_env, tmp_path):
         probe.spin_until(look, 180)
     rc, out, err = wait_exit(bringup, timeout=30)
     assert rc == 0, err
-    assert ("blfanbg_sim", "/arm1") in seen and ("blfanbg_controller", "/arm1") in seen, seen
-    assert not {n for n, ns in seen if ns == "/"} & {"blfanbg_sim", "blfanbg_controller"}
+    assert not {n for n, ns in seen if ns == "/"} & {"blfanbg_sim", "blfanbg_controller"}, seen
+    meta = B.bag_info(str(bag))
+    assert meta["custom_data"]["blfanbg.namespace"] == "/arm1"
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert counts["/joint_states"] >= 500 and counts["/effort_controller/commands"] >= 500, counts
     scenario = load_scenario(config("step.yaml"))
     c = scenario.controller
     offline = run_metrics(simulate(scenario, duration=0.05), c["metrics.steady_start"], c["metrics.jitter_window"])

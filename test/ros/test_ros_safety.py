@@ -372,10 +372,9 @@ def test_runtime_validation_of_the_issue_examples(ros_env):
 ])
 def test_bad_params_file_exits_naming_parameter_and_rule(ros_env, tmp_path, old, new, expected):
     text = open(config("step.yaml"), encoding="utf-8").read()
-    head, sep, tail = text.partition("blfanbg_controller:")
-    assert old in tail
+    assert text.count(old) == 1  # in the controller's block (psi) or in the /** block both nodes read (torque)
     path = tmp_path / "bad.yaml"
-    path.write_text(head + sep + tail.replace(old, new, 1), encoding="utf-8")
+    path.write_text(text.replace(old, new, 1), encoding="utf-8")
     proc = ros_env.python(CONTROLLER, "--ros-args", "--params-file", str(path))
     rc, _, err = wait_exit(proc, timeout=60)
     assert rc == 2, err
