@@ -152,6 +152,8 @@ def ros_args(config: str, **params) -> List[str]:
         for name, value in params.items():
             name = name.replace("__", ".")
             nodes = [n for n in over if name in schema.params_for(n) or name == "use_sim_time"]
+            if isinstance(value, str):  # read as rcl reads a -p value: YAML ("[a, b]" is a list)
+                value = yaml.safe_load(value) if value else value
             for node in nodes:
                 over[node][name] = value
             if not nodes:  # a name no node declares (a test of the refusal) still reaches the node, as -p

@@ -68,7 +68,7 @@ def test_the_controller_follows_the_simulators_clock_in_launch_and_bringup():
     launch = open(LAUNCH, encoding="utf-8").read()
     assert "'use_sim_time': True" in launch
     bringup = open(os.path.join(ROOT, "blfanbg_ros", "cli", "bringup.py"), encoding="utf-8").read()
-    assert '"use_sim_time:=true"' in bringup
+    assert '"use_sim_time": True' in bringup  # in the controller's block of bringup's overrides file
 
 
 def test_launch_file_is_installed_and_default_config_ships():

@@ -265,7 +265,10 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
     with Probe() as probe:
         from sensor_msgs.msg import JointState
         commands = probe.collect(Float64MultiArray, T.COMMANDS, qos=1000)
-        ctl = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0))
+        # use_sim_time: the replayed /clock is this run's clock (false unless set, the ROS convention; without it
+        # the controller has no /clock subscription and --wait-for-subscribers would wait for ever)
+        ctl = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml"), state_timeout=0.0,
+                                                                          use_sim_time=True))
         # The controller advertises its commands once it sees a /joint_states publisher: show it one (silent)
         # and wait until our command subscription has matched, so no answer is lost to discovery under load.
         placeholder = probe.node.create_publisher(JointState, T.JOINT_STATES, 10)

@@ -35,9 +35,9 @@ def test_bringup_completes(ros_env, tmp_path, name):
     lines = out.splitlines()
     assert lines[0].startswith(os.path.splitext(name)[0] + " / ")
     assert lines[1].split()[0] == "joint"
-    assert "lockstep: 500 steps" in out
-    assert err == ""  # quiet when stderr is not a terminal
     scenario = load_scenario(os.path.join(CONFIG, name))
+    assert f"lockstep: {int(round(0.05 / scenario.dt))} steps" in out  # 500 at 1e-4 s, 50 at 1 kHz
+    assert err == ""  # quiet when stderr is not a terminal
     c = scenario.controller
     offline = run_metrics(simulate(scenario, duration=0.05), c["metrics.steady_start"], c["metrics.jitter_window"])
     assert json.loads(out_json.read_text()) == json.loads(json.dumps(offline.as_dict()))

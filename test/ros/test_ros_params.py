@@ -49,10 +49,13 @@ def test_params_file_reads_back(ros_env, probe, cfg, block, module, node_name):
 
 NODE_OPTIONS = {
     "sim": {"timing": {"command_timeout": 3.5, "resend_period": 0.5, "realtime_period": 0.002,
-                       "real_time_factor": 0.5, "max_batch": 7, "clock_period": 0.002, "progress_period": 2.0},
+                       "real_time_factor": 0.5, "max_batch": 7, "clock_period": 0.002, "progress_period": 2.0,
+                       "max_lag": 2.5},
             "executor": "single_threaded"},
     "controller": {"state_timeout": 0.75, "stamp_rebase_timeout": 2.5, "state_timeout_action": "hold",
-                   "output": {"diagnostic_topics": False}, "executor": "single_threaded"},
+                   "output": {"diagnostic_topics": False}, "executor": "single_threaded",
+                   "timing": {"time_source": "stamps", "max_dt": 0.0005}, "joint_states": {"reliability": "best_effort"},
+                   "joint_mismatch_timeout": 4.0},
 }
 
 

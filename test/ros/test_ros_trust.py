@@ -38,6 +38,13 @@ def sim_status(diagnostics):
     return values[-1]
 
 
+def listen_to_the_rest(probe) -> None:
+    """Subscribe the simulator's other listener topics too (timing.listeners counts a listener on each)."""
+    from rosgraph_msgs.msg import Clock
+    probe.collect(JointState, topics.DISTURBANCE, qos=100)
+    probe.collect(Clock, topics.CLOCK, qos=100)
+
+
 def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_path):
     """A second publisher answers every state first with a full-scale torque, labelled step:<k> as read off
     /joint_states.  Before: it won the lockstep race.  Now: ignored, counted, the run equals the offline one."""
@@ -45,10 +52,12 @@ def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_pa
     duration = 0.2
     series = str(tmp_path / "sim.npz")
     controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0))
-    sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, output__series=series))
+    # timing.listeners: the simulator starts once the probe is matched, so the probe sees the run from state 0
+    sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, output__series=series, timing__listeners=1))
     hijacked = 0
     with Probe("hijacker") as probe:
         states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
+        listen_to_the_rest(probe)
         diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos=100)
         assert probe.spin_until(lambda: len(states) > 0, 120, [sim, controller]), "the run did not start"
         pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 100)  # after the handshake
@@ -121,8 +130,9 @@ def test_a_nan_flood_costs_each_message_its_own_check_not_a_lost_state(ros_env, 
                                        lambda m: math.isfinite(m.position[0]) and states.append(m), 100)
         flood = probe.node.create_publisher(JointState, topics.JOINT_STATES, 100)
         assert probe.spin_until(lambda: flood.get_subscription_count() >= 2, 60, [controller])  # ours + controller's
+        listen_to_the_rest(probe)
         sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, timing__resend_period=0.05,
-                                            output__series=series))
+                                            output__series=series, timing__listeners=1))
         assert probe.spin_until(lambda: len(states) > 0, 120, [sim, controller]), "the run did not start"
         nan = JointState(name=["joint1", "joint2"], position=[math.nan, 0.0], velocity=[0.0, 0.0])
         seen = len(states)
