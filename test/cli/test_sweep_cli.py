@@ -51,6 +51,35 @@ def test_sweep_then_plot(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def kill_all_but_the_tracker(proc) -> None:
+    """SIGKILL the sweep and its workers (its session) but multiprocessing's resource tracker, which then
+    unlinks the pool's semaphores in /dev/shm as it does for any killed parent, and exits; killing it too
+    left five sem.mp-* files behind per run."""
+    pgid = proc.pid
+    tracker = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            if os.getpgid(int(pid)) != pgid:
+                continue
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read()
+        except (OSError, ProcessLookupError):
+            continue
+        if b"resource_tracker" in cmd:
+            tracker.append(int(pid))
+        else:
+            os.kill(int(pid), signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 30
+    while tracker and time.monotonic() < deadline:  # it leaves when the pipes of its clients close
+        tracker = [pid for pid in tracker if os.path.exists(f"/proc/{pid}") and
+                   open(f"/proc/{pid}/stat").read().split()[2] != "Z"]
+        time.sleep(0.05)
+    assert not tracker, "the resource tracker did not exit"
+
+
 def test_sigkill_halfway_then_rerun_loses_nothing_and_repeats_nothing(tmp_path):
     values = [round(0.5 + 0.25 * i, 2) for i in range(12)]
     path, out, whole = spec(tmp_path, values, 0.5), str(tmp_path / "killed"), str(tmp_path / "whole")
@@ -61,8 +90,7 @@ def test_sigkill_halfway_then_rerun_loses_nothing_and_repeats_nothing(tmp_path):
         while len(parts(out)) < 3 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers
-        proc.wait()
+        kill_all_but_the_tracker(proc)
     survived = read_results(out)
     held = len(set(survived.column("key").to_pylist()))
     assert 3 <= held < len(values), held  # killed halfway: some points recorded, not all
