@@ -480,15 +480,22 @@ def names_node(key: Any, fqn: str) -> bool:
     return str(key).rstrip("/").split("/")[-1] == fqn.split("/")[-1] and block_matches(key, fqn)
 
 
+def namespaced_key(key: Any, namespace: str) -> Any:
+    """A params-file block key as a node in ``namespace`` reads it: a bare node name (``blfanbg_sim``) put in
+    the namespace (``/arm/blfanbg_sim``); keys that say where they apply (``/...``, ``/**``, ``ns/node``) kept."""
+    if namespace == "/" or not isinstance(key, str) or "/" in key or "*" in key:
+        return key
+    return f"{namespace}/{key}"
+
+
 def missing_node_block(paths: Sequence[str], fqn: str) -> Optional[ConfigFileError]:
     """The error for params files none of which has a block of the node ``fqn``'s own (None if one has).
 
     A bare key (``blfanbg_sim:``) counts for the node in any namespace: the nodes hand rcl a copy of each
     file with bare keys put in their namespace (ros/runtime.py namespaced_block_keys)."""
     namespace = fqn.rsplit("/", 1)[0] or "/"
-    blocks = [key for path in paths if read_yaml_file(path) is not None for key, _ in params_file_blocks(path)]
-    blocks = [f"{namespace.rstrip('/')}/{key}" if isinstance(key, str) and "/" not in key and "*" not in key else key
-              for key in blocks]
+    blocks = [namespaced_key(key, namespace)
+              for path in paths if read_yaml_file(path) is not None for key, _ in params_file_blocks(path)]
     if any(names_node(key, fqn) for key in blocks):
         return None
     return ConfigFileError(f"{', '.join(paths)}: no {fqn.split('/')[-1]} block, rule: a params file names each node "

@@ -364,8 +364,13 @@ def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration
     record = loop.run(steps, report if show else None)
     if show:
         sys.stderr.write("\r" + " " * 60 + "\r")
-    arrays = {k: record[i] for i, k in enumerate(SERIES)}
+    return result_of_record(scenario, loop.controller.name, record)
+
+
+def result_of_record(scenario: Scenario, controller: str, record: np.ndarray, extra: Optional[Dict] = None) -> SimResult:
+    """The SimResult of a (len(SERIES), steps, n) record of ``scenario`` run by ``controller``."""
     drive = scenario.plant.drive
-    return SimResult(scenario=scenario.name, controller=loop.controller.name, joints=scenario.joints,
-                     dt=scenario.dt, t=np.arange(steps) * scenario.dt, tau_min=np.asarray(drive.tau_min),
-                     tau_max=np.asarray(drive.tau_max), **arrays)
+    return SimResult(scenario=scenario.name, controller=controller, joints=scenario.joints, dt=scenario.dt,
+                     t=np.arange(record.shape[1]) * scenario.dt, tau_min=np.asarray(drive.tau_min),
+                     tau_max=np.asarray(drive.tau_max), extra=dict(extra or {}),
+                     **{k: record[i] for i, k in enumerate(SERIES)})

@@ -19,7 +19,7 @@ from blfanbg_ros.core import controllers as C
 from blfanbg_ros.core import plant as P
 from blfanbg_ros.core.schema import ParameterError
 from blfanbg_ros.core.simulation import (SERIES, ControllerRunner, Scenario, SimResult, _DIAG_SERIES,
-                                         _SAMPLE_SERIES)
+                                         _SAMPLE_SERIES, result_of_record)
 from blfanbg_ros.plants import plant_runner
 
 _ROW = {name: i for i, name in enumerate(SERIES)}
@@ -51,8 +51,4 @@ def simulate_stepwise(scenario: Scenario, controller_name: Optional[str] = None,
             record[s, j] = diag[r]
         record[_ROW["tau_sat"], j] = tau_s
         record[_ROW["f_true"], j] = P.lumped_disturbance(np.asarray(f_ext), tau, tau_s)
-    drive = scenario.plant.drive
-    return SimResult(scenario=scenario.name, controller=ctrl.controller.name, joints=scenario.joints,
-                     dt=scenario.dt, t=np.arange(steps) * scenario.dt, tau_min=np.asarray(drive.tau_min),
-                     tau_max=np.asarray(drive.tau_max), extra={"plant.backend": type(plant).__name__},
-                     **{k: record[i] for i, k in enumerate(SERIES)})
+    return result_of_record(scenario, ctrl.controller.name, record, {"plant.backend": type(plant).__name__})

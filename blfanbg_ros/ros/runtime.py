@@ -19,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from blfanbg_ros.core import topics
+from blfanbg_ros.core.schema import namespaced_key
 from blfanbg_ros.core.timeline import step_of_ns
 
 EXECUTORS = ("events", "single_threaded")
@@ -286,8 +287,7 @@ def namespaced_block_keys(document, namespace: str):
     ns = topics.check_namespace(namespace)
     if ns == "/" or not isinstance(document, dict):
         return document
-    return {(f"{ns}/{key}" if isinstance(key, str) and "/" not in key and "*" not in key else key): value
-            for key, value in document.items()}
+    return {namespaced_key(key, ns): value for key, value in document.items()}
 
 
 def namespaced_params_args(argv: Sequence[str]) -> list:
