@@ -108,6 +108,11 @@ def publish(a, node):
             time.sleep(target - now)
     elapsed = time.perf_counter() - t0
     print(f"PUBLISHED {total} in {elapsed:.3f} s", flush=True)
+    # A sample a reader missed is re-sent only after the next heartbeat (Fast DDS: every 3 s); a process that
+    # exits first takes it along, and the reader never sees the run's tail (runtime.wait_for_acks)
+    from rclpy.duration import Duration
+    for _, _, p in pubs:
+        p.wait_for_all_acked(Duration(seconds=30))
     time.sleep(a.linger)
     return 0
 

@@ -51,11 +51,11 @@ from __future__ import annotations
 
 from blfanbg_ros import __version__
 from blfanbg_ros.bag.cdr import (_STAMPED, CdrBuilder, CdrTrimmer, cdr_end, encode_clock, encode_float64_multi_array,
-                                 encode_joint_state, stamp_ns_of)
+                                 command_step_of, encode_joint_state, frame_id_of, stamp_ns_of)
 from blfanbg_ros.bag.errors import BagDamagedError, BagError, MessageTypeError, OutputPathError
 from blfanbg_ros.bag.info import bag_info, format_info
 from blfanbg_ros.bag.integrity import FileCheck, check_bag, check_file
-from blfanbg_ros.bag.manifest import MANIFEST_NAME, build_manifest, canonical_json, params_hash
+from blfanbg_ros.bag.manifest import MANIFEST_NAME, build_manifest, canonical_json, manifest_custom_data, params_hash
 from blfanbg_ros.bag.metadata import (METADATA_VERSION, ROS_DISTRO, bag_metadata, read_metadata_yaml,
                                       write_metadata_yaml)
 from blfanbg_ros.bag.msgdefs import (REPLAY_PACKAGES, _msg_text, check_replay_types, message_definition,
@@ -86,9 +86,9 @@ __all__ = [
     "safe_name", "prepare_output_dir", "confined_path",
     # cdr
     "CdrBuilder", "encode_joint_state", "encode_clock", "encode_float64_multi_array", "cdr_end", "CdrTrimmer",
-    "stamp_ns_of",
+    "stamp_ns_of", "command_step_of", "frame_id_of",
     # manifest
-    "MANIFEST_NAME", "canonical_json", "params_hash", "build_manifest",
+    "MANIFEST_NAME", "canonical_json", "params_hash", "build_manifest", "manifest_custom_data",
     # metadata
     "ROS_DISTRO", "METADATA_VERSION", "bag_metadata", "write_metadata_yaml", "read_metadata_yaml",
     # writer

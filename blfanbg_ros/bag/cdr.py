@@ -253,6 +253,36 @@ def stamp_ns_of(data, msgtype: str) -> Optional[int]:
     return None
 
 
+def first_label_of(data) -> Optional[str]:
+    """``layout.dim[0].label`` of a little-endian CDR ``std_msgs/msg/Float64MultiArray`` (None without one).
+
+    The controller labels each command ``step:<k>``, the step of the state it answers (core/command_gate.py)."""
+    if len(data) < 12 or data[1] != 1:
+        return None
+    n_dim, length = struct.unpack_from("<II", data, 4)
+    if n_dim < 1 or length < 1 or 12 + length > len(data):
+        return None
+    return bytes(data[12:12 + length - 1]).decode("utf-8", "replace")
+
+
+def command_step_of(data) -> Optional[int]:
+    """The step k of a command labelled ``step:<k>`` (None for an unlabelled one)."""
+    label = first_label_of(data)
+    if label and label.startswith("step:") and label[5:].isdigit():
+        return int(label[5:])
+    return None
+
+
+def frame_id_of(data) -> str:
+    """``header.frame_id`` of a little-endian CDR message that starts with a std_msgs/Header ("" if unreadable)."""
+    if len(data) < 16 or data[1] != 1:
+        return ""
+    (length,) = struct.unpack_from("<I", data, 12)
+    if length < 1 or 16 + length > len(data):
+        return ""
+    return bytes(data[16:16 + length - 1]).decode("utf-8", "replace")
+
+
 # types whose first field is a Header or a builtin_interfaces/Time
 _STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock", "diagnostic_msgs/msg/DiagnosticArray"}
 

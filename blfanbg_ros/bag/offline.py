@@ -6,10 +6,9 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from blfanbg_ros import __version__
 from blfanbg_ros.bag.cdr import _Block, _joint_state_layout, encode_clock, encode_float64_multi_array
 from blfanbg_ros.bag.errors import BagError
-from blfanbg_ros.bag.manifest import build_manifest
+from blfanbg_ros.bag.manifest import build_manifest, manifest_custom_data
 from blfanbg_ros.bag.writer import BagWriter
 from blfanbg_ros.core import topics as T
 
@@ -113,8 +112,7 @@ def write_result_bag(result, scenario, path: str, compression: str = "zstd", eve
     topic_list, ns, blocks = result_messages(result, scenario, every)
     manifest = manifest_for(scenario, result.controller) if scenario is not None else \
         build_manifest({}, {}, controller=result.controller, scenario=result.scenario, source="blfanbg simulate")
-    custom = {"blfanbg.version": __version__, "blfanbg.controller": result.controller,
-              "blfanbg.scenario": result.scenario, "blfanbg.params_sha256": manifest["params_sha256"]}
+    custom = manifest_custom_data({**manifest, "controller": result.controller, "scenario": result.scenario})
     if every > 1:
         custom["blfanbg.decimation"] = str(every)
     w = BagWriter(path, compression=compression, manifest=manifest, custom_data=custom, overwrite=overwrite)

@@ -141,6 +141,31 @@ def _wait_for_recorder(recorder: NodeProcess, topics_to_record, namespace: str =
         raise BringupError(f"recorder exited with status {recorder.returncode} before the run started")
 
 
+RECORDER_LOG = "recorder.log"  # the recorder's log, kept in the bag directory (its per-topic summary)
+
+
+def keep_recorder_log(recorder: NodeProcess, record: str) -> None:
+    """Copy the recorder's log (written when stderr is not a terminal) into the bag directory."""
+    if recorder.log_path and os.path.exists(recorder.log_path) and os.path.isdir(record):
+        shutil.copyfile(recorder.log_path, os.path.join(record, RECORDER_LOG))
+
+
+def print_recording_gaps(record: str, steps: int) -> bool:
+    """Check the bag against the run's ``steps`` (bag.completeness); print one error line per topic with a
+    gap (and where the recorder's summary is); True if there was any."""
+    from blfanbg_ros.bag import BagError
+    from blfanbg_ros.bag.completeness import recording_gaps
+    try:
+        gaps = recording_gaps(record, last_step=steps)
+    except BagError as exc:
+        gaps = [str(exc)]
+    for gap in gaps:
+        print(f"blfanbg bringup: error: {record}: {gap}", file=sys.stderr)
+    if gaps and os.path.exists(os.path.join(record, RECORDER_LOG)):
+        print(f"(the recorder's summary: {os.path.join(record, RECORDER_LOG)})", file=sys.stderr)
+    return bool(gaps)
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -208,9 +233,13 @@ def run(args) -> int:
     try:
         if record:
             from blfanbg_ros.core.topics import RECORDED
+            # the run's resolved scenario (the config with --controller applied), so the bag's manifest and
+            # custom_data name what ran, as an offline bag of the same run does
+            run_params = write_overrides_file(os.path.join(workdir, "run_params.yaml"),
+                                              {"sim": scenario.sim, "controller": scenario.controller})
             processes["recorder"] = NodeProcess(
                 "recorder", python("blfanbg_ros.ros.recorder_node", "-p", f"output:={record}", "-p", f"scenario:={scenario.name}",
-                       "-p", f"params_file:={config}"), log_file("recorder"), env)
+                       "-p", f"params_file:={run_params}", "-p", f"timing_mode:={args.mode}"), log_file("recorder"), env)
             _wait_for_recorder(processes["recorder"], RECORDED, namespace)
         processes["controller"] = NodeProcess("controller", python("blfanbg_ros.ros.controller_node", *controller_args),
                                               log_file("controller"), env)
@@ -289,6 +318,10 @@ def run(args) -> int:
         print(f"(node logs kept in {workdir})", file=sys.stderr)
         return 130 if interrupted else 1
     if record:
+        keep_recorder_log(processes["recorder"], record)
+        if print_recording_gaps(record, meta["steps"]):
+            shutil.rmtree(workdir, ignore_errors=True)
+            return 130 if interrupted else 1
         print(f"recorded to {record}")
     shutil.rmtree(workdir, ignore_errors=True)
     return 130 if interrupted else 0

@@ -42,6 +42,12 @@ def run(args) -> int:
     except B.BagError as exc:
         print(f"blfanbg report: error: {exc}", file=sys.stderr)
         return 2
+    from blfanbg_ros.bag.completeness import recording_gaps
+    gaps = recording_gaps(args.bag, verify=False)  # verified just now by result_from_bag
+    if gaps:  # metrics over a bag that lacks steps would differ from the run's own, silently
+        for gap in gaps:
+            print(f"blfanbg report: error: {args.bag}: {gap}", file=sys.stderr)
+        return 1
     ctrl = result.extra.get("params", {}).get("blfanbg_controller", {})
     steady = args.steady_start if args.steady_start is not None else ctrl.get("metrics.steady_start", 2.0)
     window = args.jitter_window if args.jitter_window is not None else ctrl.get("metrics.jitter_window", 0.05)

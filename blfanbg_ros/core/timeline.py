@@ -99,6 +99,11 @@ def stamp_ns(sec: int, nanosec: int) -> int:
     return sec * NS_PER_S + nanosec
 
 
+def ns_of_step(k: int, dt: float) -> int:
+    """The stamp of step k in integer ns: t_k = k * dt rounded to the nanosecond (what the simulator stamps)."""
+    return int(round(k * dt * 1e9))
+
+
 def step_of_ns(ns: int, dt: float) -> int:
     """The step index k whose stamp (in integer ns) this is: round(stamp / dt)."""
     return int(round(ns / (dt * 1e9)))

@@ -80,7 +80,7 @@ from blfanbg_ros.core.command_gate import new_session
 from blfanbg_ros.core.controllers import Controller
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import (PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
-                                     run_node, state_qos, step_of_stamp)
+                                     run_node, state_qos, step_of_stamp, wait_for_acks)
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core import timeline as TL
@@ -628,6 +628,9 @@ class ControllerNode(Node):
     def close(self) -> str:
         """Called once before destroy_node: writes the series file; returns the line to log."""
         s = self.status()
+        # the run's tail reaches a recorder only if we wait for its acknowledgements (runtime.wait_for_acks)
+        wait_for_acks([o.publisher for o in self.outputs.values()]
+                      + ([self.command_pub] if self.command_pub is not None else []))
         path = self.options["output.series"]
         if path and self.series is not None:
             self.series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt,

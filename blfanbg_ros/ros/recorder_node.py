@@ -8,8 +8,9 @@ Parameters
 * ``compression`` (string): MCAP chunk compression, ``zstd`` (default),
   ``lz4`` or ``none``.
 * ``log_time`` (string): ``sim`` (default) stores each message at its sim
-  time (header stamp or Clock value; header-less messages get the latest sim
-  time seen), ``receive`` at the wall-clock receive time as rosbag2 does.
+  time (header stamp or Clock value; a command the sim time of the step its
+  ``step:<k>`` label names, once dt is known; other header-less messages get the
+  latest sim time seen), ``receive`` at the wall-clock receive time as rosbag2 does.
   publish_time is always the publisher's DDS source timestamp (wall clock).
 * ``depth`` (integer): keep-last depth of every subscription (default 20000:
   seconds of buffering at lockstep rates, so a busy disk never drops).
@@ -20,6 +21,12 @@ Parameters
 * ``params_file`` (string): a params file whose two node blocks go into the
   manifest at once; without it the recorder asks ``/blfanbg_sim`` and
   ``/blfanbg_controller`` for their parameters when they appear.
+* ``timing_mode`` (string): ``lockstep`` or ``realtime`` for custom_data
+  (``blfanbg.timing.mode``), which ``blfanbg report``'s gap check uses.
+
+Losses are counted per topic (docs/recording.md, "Guarantees"): Fast DDS's
+sample-lost events and gaps in each writer's sequence numbers, in the summary,
+on ``/diagnostics`` once a wall second and in custom_data (``blfanbg.recorder.*``).
 
 Namespaces: the recorder subscribes to the contract's topics in its own
 namespace (``-r __ns:=/arm``: ``/arm/joint_states``, ``/arm/blfanbg_sim/...``;
@@ -50,11 +57,13 @@ from typing import Dict, List, Optional
 import rclpy
 import rclpy.signals
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
+from blfanbg_ros.core.timeline import ns_of_step
 
 NODE_NAME = "blfanbg_recorder"
 PARAM_NODES = ("blfanbg_sim", "blfanbg_controller")
@@ -84,6 +93,7 @@ class RecorderNode(Node):
         self.declare_parameter("params_file", "")
         self.declare_parameter("chunk_size", B.DEFAULT_CHUNK_SIZE)
         self.declare_parameter("scenario", "")
+        self.declare_parameter("timing_mode", "")
         self.scenario = self.get_parameter("scenario").value
         self.output = self.get_parameter("output").value or default_out
         self.topic_names: List[str] = list(self.get_parameter("topics").value or T.RECORDED)
@@ -100,6 +110,12 @@ class RecorderNode(Node):
         # contract name (what the bag stores) -> full name subscribed here (what the nodes in our namespace use)
         self.full_name = {t: T.resolve(t, self.namespace) for t in self.topic_names}
         self._manifest: Optional[Dict[str, str]] = None
+        self._dt: Optional[float] = None  # s, the simulator's period: a command's step label -> its sim time
+        custom = {"blfanbg.version": B.__version__, "blfanbg.log_time": self.log_time_mode,
+                  "blfanbg.namespace": self.namespace}
+        timing_mode = self.get_parameter("timing_mode").value
+        if timing_mode:
+            custom["blfanbg.timing.mode"] = timing_mode
         params_file = self.get_parameter("params_file").value
         if params_file:
             from blfanbg_ros.core.schema import load_params_file
@@ -107,14 +123,20 @@ class RecorderNode(Node):
             self._manifest = B.build_manifest(blocks["sim"], blocks["controller"],
                                               scenario=self.scenario or os.path.splitext(os.path.basename(params_file))[0],
                                               source="blfanbg_recorder (params_file)")
+            self._dt = float(blocks["sim"]["dt"])
+            custom.update(B.manifest_custom_data(self._manifest))
         self._error_logged = False
         writer = B.BagWriter(self.output, compression=compression, chunk_interval=1.0,
                              chunk_size=int(self.get_parameter("chunk_size").value),
                              manifest=self._manifest, on_error=self._on_writer_error,
-                             custom_data={"blfanbg.version": B.__version__, "blfanbg.log_time": self.log_time_mode,
-                                          "blfanbg.namespace": self.namespace})
+                             custom_data=custom)
         self.bag_dir = writer.path
         self.received: Dict[str, int] = {t: 0 for t in self.topic_names}
+        # what DDS lets us know of samples that never reached us: the reader's sample-lost events
+        # (Fast DDS: a sample the writer no longer had to repair) and gaps in each writer's sequence numbers
+        self.lost: Dict[str, int] = {t: 0 for t in self.topic_names}
+        self.seq_gaps: Dict[str, int] = {t: 0 for t in self.topic_names}
+        self._last_seq: Dict[str, int] = {}
         self._qos_known = set()
         self._last_sim = 0
         self._stamped = {}
@@ -134,9 +156,11 @@ class RecorderNode(Node):
             msgtype = T.TYPES[topic]
             ch = channels[topic]
             stamped = msgtype in B._STAMPED
+            labelled = topic == T.COMMANDS
             counts = self.received
+            gaps, last_seq = self.seq_gaps, self._last_seq
 
-            def cb(data, info, ch=ch, stamped=stamped, topic=topic):
+            def cb(data, info, ch=ch, stamped=stamped, labelled=labelled, topic=topic):
                 if receive_mode:
                     lt = info["received_timestamp"]
                 elif stamped and len(data) >= 12:
@@ -145,23 +169,41 @@ class RecorderNode(Node):
                     if lt > self._last_sim:
                         self._last_sim = lt
                 else:
-                    lt = self._last_sim
-                put((ch, data, lt, info["source_timestamp"], info["publication_sequence_number"] & 0xFFFFFFFF))
+                    # a command's time is the step it answers ("step:<k>"), not the latest state seen: in
+                    # lockstep that is the next state's, and in realtime any later one (issue 12 item 5)
+                    k = B.command_step_of(data) if labelled and self._dt is not None else None
+                    lt = ns_of_step(k, self._dt) if k is not None else self._last_sim
+                seq = info["publication_sequence_number"]
+                last = last_seq.get(topic)
+                if last is not None and seq > last + 1:
+                    gaps[topic] += seq - last - 1
+                last_seq[topic] = seq  # lower than before: another writer (or a new one); counted from here
+                put((ch, data, lt, info["source_timestamp"], seq & 0xFFFFFFFF))
                 counts[topic] += 1
 
             self._callbacks[topic] = cb
             sub = self.create_subscription(message_class(msgtype), self.full_name[topic], cb, subscription_qos(depth),
-                                           raw=True)
+                                           raw=True, event_callbacks=self._events(topic))
             self._subs.append(sub)
             self._sub_of[topic] = sub
         self._param_clients = {}
         self._param_results: Dict[str, Dict] = {}
         self._pending = {}
         self._discovery = self.create_timer(0.5, self._discover)
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.clock import Clock, ClockType
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
+        self._diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics,
+                                                    clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._discover()  # publishers already there (a recorder started late) give their QoS before any message
         where = "" if self.namespace == "/" else f" of namespace {self.namespace}"
         self.get_logger().info(f"recording {len(self.topic_names)} topics{where} to {self.bag_dir} "
                                f"({compression}, log_time={self.log_time_mode})")
+
+    def _events(self, topic: str) -> SubscriptionEventCallbacks:
+        def on_lost(status, topic=topic):
+            self.lost[topic] += status.total_count_change
+        return SubscriptionEventCallbacks(message_lost=on_lost)
 
     # -- discovery: offered QoS for metadata, parameters for the manifest
 
@@ -190,7 +232,8 @@ class RecorderNode(Node):
         old = self._sub_of[topic]
         self.drain()
         new = self.create_subscription(message_class(T.TYPES[topic]), self.full_name[topic], self._callbacks[topic],
-                                       subscription_qos(self._depth, reliable), raw=True)
+                                       subscription_qos(self._depth, reliable), raw=True,
+                                       event_callbacks=self._events(topic))
         self._subs[self._subs.index(old)] = new
         self._sub_of[topic] = new
         self.destroy_subscription(old)
@@ -235,12 +278,43 @@ class RecorderNode(Node):
             self._manifest = B.build_manifest(sim, ctrl, scenario=self.scenario,
                                               source="blfanbg_recorder (node parameters)",
                                               options={node: parts[1] for node, parts in split.items()})
+            if "dt" in sim:
+                self._dt = float(sim["dt"])
             self.writer.call(lambda w, m: w.add_metadata(B.MANIFEST_NAME, m), self._manifest)
-            custom = {"blfanbg.controller": self._manifest["controller"],
-                      "blfanbg.params_sha256": self._manifest["params_sha256"]}
+            custom = B.manifest_custom_data(self._manifest)
+            mode = split["blfanbg_sim"][1].get("timing.mode")
+            if mode:
+                custom["blfanbg.timing.mode"] = str(mode)
             self.writer.call(lambda w, c: w.custom_data.update(c), custom)
             self.get_logger().info(f"manifest: parameters of {', '.join(PARAM_NODES)} "
                                    f"(sha256 {self._manifest['params_sha256'][:12]})")
+
+    def missed(self) -> Dict[str, int]:
+        """Per topic, the samples DDS says never reached us: the larger of the sample-lost events and the
+        sequence gaps (two views of one loss; either may see what the other does not)."""
+        return {t: max(self.lost[t], self.seq_gaps[t]) for t in self.topic_names}
+
+    def loss_record(self) -> Dict[str, str]:
+        """The counters for metadata.yaml's custom_data (canonical JSON, {topic: count})."""
+        return {"blfanbg.recorder.received": B.canonical_json(self.received),
+                "blfanbg.recorder.lost": B.canonical_json(self.lost),
+                "blfanbg.recorder.sequence_gaps": B.canonical_json(self.seq_gaps)}
+
+    def publish_diagnostics(self) -> None:
+        """/diagnostics, once a wall second: per topic received, lost (DDS events), sequence gaps."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        missed = self.missed()
+        total = sum(missed.values())
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name().lstrip('/')}: recording",
+                                  hardware_id=self.bag_dir)
+        status.level = DiagnosticStatus.WARN if total else DiagnosticStatus.OK
+        status.message = (f"{total} messages never reached the recorder" if total else
+                          f"{sum(self.received.values())} messages, none missed")
+        status.values = [KeyValue(key=t, value=f"{self.received[t]} received, {self.lost[t]} lost, "
+                                               f"{self.seq_gaps[t]} sequence gaps") for t in self.topic_names]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
 
     def _on_writer_error(self, message: str) -> None:
         if not self._error_logged:
@@ -272,14 +346,24 @@ class RecorderNode(Node):
     def finish(self) -> Dict:
         """Drain, close the bag, log per-topic counts; returns the bag metadata."""
         self._discovery.cancel()
+        self._diagnostics_timer.cancel()
         self.drain()
+        self.writer.call(lambda w, c: w.custom_data.update(c), self.loss_record())
         meta = self.writer.close()
         w = self.writer.writer
         written = w.counts()
-        lines = [f"  {t}: {written.get(t, 0)} written / {self.received[t]} received" for t in self.topic_names]
+        lines = [f"  {t}: {written.get(t, 0)} written / {self.received[t]} received, {self.lost[t]} lost (DDS), "
+                 f"{self.seq_gaps[t]} missing (sequence gaps)" for t in self.topic_names]
         status = f" FAILED: {w.error} ({w.dropped} dropped)" if w.error else ""
+        missed = sum(self.missed().values())
+        if missed:
+            status += f"; {missed} messages never reached the recorder (DDS lost them)"
         self.get_logger().info(f"bag {self.bag_dir}: {meta['message_count']} messages{status}\n" + "\n".join(lines)
                                + f"\n  writer backlog peak: {self.writer.max_backlog}")
+        try:
+            self.publish_diagnostics()
+        except Exception:  # noqa: BLE001 - the context may be shutting down; the log line above has it all
+            pass
         return meta
 
 

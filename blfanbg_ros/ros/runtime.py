@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.schema import namespaced_key
-from blfanbg_ros.core.timeline import step_of_ns
+from blfanbg_ros.core.timeline import ns_of_step, step_of_ns
 
 EXECUTORS = ("events", "single_threaded")
 
@@ -51,10 +51,33 @@ def state_qos(reliability: str) -> QoSProfile:
                           durability=DurabilityPolicy.VOLATILE)
     return INPUT
 
-# Publishers keep a deep history, so a slower reliable reader (a recorder, an echo)
-# is repaired from it instead of losing samples the writer already replaced.
-PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+# Publishers keep a deep history, so a slower reliable reader (a recorder, an echo) is repaired from it
+# instead of losing samples the writer already replaced.  A sample a reader missed (Fast DDS's shared-memory
+# port full while the reader's process waited for a CPU) is re-sent only after the reader NACKs it, which it
+# does on the writer's next heartbeat: Fast DDS's default period is 3 s.  At lockstep rates (2000-3000
+# steps/s) a history of 1000 was overwritten long before that, and the recorder lost 0.1-20 % of a flood
+# (tools/record_flood.py; docs/recording.md, "Guarantees").  PUBLISHED_DEPTH holds about 7-10 s of steps.
+# Cheap: Fast DDS allocates history entries as they are used (10 writers of 20000: +0.8 MB RSS, measured).
+PUBLISHED_DEPTH = 20000
+PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHED_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+# How long a node leaving after its run waits, in all, for its readers to acknowledge what it published: the
+# last samples a reader missed are repaired only at the next heartbeat (3 s, see above).
+ACK_BUDGET_S = 3.5
+
+
+def wait_for_acks(publishers, budget_s: float = ACK_BUDGET_S) -> bool:
+    """Wait until every reliable reader of each publisher has acknowledged all it was sent, at most ``budget_s``
+    in all; True if all did.  Without it, a process that exits right after a burst takes the samples a reader
+    still lacks with it (the tail of a recording)."""
+    from rclpy.duration import Duration
+    deadline = time.monotonic() + budget_s
+    acked = True
+    for publisher in publishers:
+        left = deadline - time.monotonic()
+        if left <= 0 or not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            acked = False
+    return acked
 
 _NS_PER_S = 1_000_000_000
 
@@ -352,8 +375,7 @@ class LogThrottle:
 
 def stamp_of_step(k: int, dt: float) -> Tuple[int, int]:
     """(sec, nanosec) of t_k = k * dt, rounded to the nanosecond."""
-    ns = int(round(k * dt * 1e9))
-    return ns // _NS_PER_S, ns % _NS_PER_S
+    return divmod(ns_of_step(k, dt), _NS_PER_S)
 
 
 def step_of_stamp(sec: int, nanosec: int, dt: float) -> int:

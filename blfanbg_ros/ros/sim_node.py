@@ -62,7 +62,6 @@ from typing import Dict, List, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -72,7 +71,7 @@ from blfanbg_ros.core import topics
 from blfanbg_ros.core.plant import plant_from_params
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import (INPUT, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
-                                     run_node, stamp_of_step)
+                                     run_node, stamp_of_step, wait_for_acks)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
@@ -512,8 +511,7 @@ class SimNode(Node):
         take it for us, core.watchdog.simulator_present), then let the subscribers acknowledge the final
         state (up to 1 s each) and write the series."""
         self.destroy_subscription(self.command_sub)
-        for publisher in (self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub):
-            publisher.wait_for_all_acked(Duration(seconds=1.0))
+        wait_for_acks((self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub))
         self.save_series()
 
     def save_series(self) -> None:

@@ -284,3 +284,33 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
         stop(ctl, signal.SIGINT)
     got = {c.layout.dim[0].label: list(c.data) for c in commands}
     assert [got.get(f"step:{k}") for k in range(50)] == original
+
+
+def test_overwritten_samples_are_counted(ros_env, tmp_path):
+    """Issue 12 item 4: a queue overflowed on purpose.  The recorder is stopped (SIGSTOP) while 3000 states are
+    published into a writer history of 10, so most of them are overwritten before it can take them; the
+    recorder counts what never reached it (sequence gaps, Fast DDS's sample-lost events) in its summary and the
+    bag, and received + missing is exactly what was published."""
+    out = str(tmp_path / "lossy")
+    rec = start_recorder(ros_env, out, [T.JOINT_STATES])
+    pub = ros_env.spawn([sys.executable, PUB, "--topics", T.JOINT_STATES, "--count", "3000", "--rate", "1e9",
+                         "--depth", "10", "--linger", "4.0"])  # linger > Fast DDS's 3 s heartbeat: lost is known
+    wait_line(pub, "MATCHED", timeout=60)
+    os.kill(rec.pid, signal.SIGSTOP)
+    try:
+        wait_line(pub, "PUBLISHED", timeout=60)
+    finally:
+        os.kill(rec.pid, signal.SIGCONT)
+    assert pub.wait(timeout=30) == 0, pub.stderr.read()
+    rc, _, err = stop(rec, signal.SIGINT)
+    assert rc == 0, err
+    custom = B.read_metadata_yaml(out)["custom_data"]
+    received = json.loads(custom["blfanbg.recorder.received"])[T.JOINT_STATES]
+    gaps = json.loads(custom["blfanbg.recorder.sequence_gaps"])[T.JOINT_STATES]
+    lost = json.loads(custom["blfanbg.recorder.lost"])[T.JOINT_STATES]
+    # both counters move; the sample-lost events also count a lost first sample, which no gap can show
+    assert gaps > 0 and lost > 0, (received, gaps, lost)
+    assert received + max(gaps, lost) == 3000, (received, gaps, lost)
+    assert f"{3000 - received} messages never reached the recorder" in err
+    assert f"{received} written / {received} received, {lost} lost (DDS), {gaps} missing (sequence gaps)" in err
+    assert counts(B.read_metadata_yaml(out)) == {T.JOINT_STATES: received}

@@ -9,6 +9,7 @@ import re
 import pytest
 
 from conftest import CONFIG
+from blfanbg_ros.core import topics as T
 from blfanbg_ros.core.topics import RECORDED
 from ros_probe import wait_exit
 
@@ -136,15 +137,33 @@ def test_bringup_record(ros_env, tmp_path):
                   "/blfanbg_controller/network_estimate", "/blfanbg_controller/torque"):
         assert counts[topic] == 5001, topic                               # one per control step: nothing dropped
     assert sorted(counts) == sorted(RECORDED)
+    # issue 12 item 4: the recorder's summary is kept beside the bag, and it saw no loss
+    summary = (bag / "recorder.log").read_text()
+    assert summary.count("0 lost (DDS), 0 missing (sequence gaps)") == len(RECORDED), summary
     # issue 4: the report of a lockstep ROS bag equals `blfanbg simulate` of the same config
     import json
 
+    from blfanbg_ros import bag as B
     from blfanbg_ros.cli import main as cli
+    from blfanbg_ros.core.timeline import ns_of_step
     assert cli.main(["report", str(bag), "--out", str(tmp_path / "report")]) == 0
     assert cli.main(["simulate", os.path.join(CONFIG, "step.yaml"), "--duration", "0.5",
-                     "--json", str(tmp_path / "offline.json")]) == 0
+                     "--json", str(tmp_path / "offline.json"), "--bag", str(tmp_path / "offline")]) == 0
     from_bag = json.loads((tmp_path / "report" / "metrics.json").read_text())
     assert from_bag == json.loads((tmp_path / "offline.json").read_text())
+    # issue 12 item 5: the ROS bag carries the offline bag's custom_data (the same run: the same values)
+    offline = B.read_metadata_yaml(str(tmp_path / "offline"))["custom_data"]
+    ros = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
+    for key in ("blfanbg.controller", "blfanbg.scenario", "blfanbg.params_sha256", "blfanbg.version"):
+        assert ros[key] == offline[key], key
+    assert (ros["blfanbg.controller"], ros["blfanbg.scenario"], ros["blfanbg.timing.mode"]) == ("blf_anbg", "step", "lockstep")
+    # and each command's log_time is the sim time of the step it answers (its step:<k> label), every one
+    from blfanbg_ros.core.simulation import load_scenario
+    dt = load_scenario(os.path.join(CONFIG, "step.yaml")).dt
+    commands = [(lt, B.command_step_of(data)) for _, _, lt, _, data in B.iter_raw(str(bag), [T.COMMANDS])]
+    assert len(commands) == counts[T.COMMANDS] and all(k is not None for _, k in commands)
+    assert [lt for lt, _ in commands] == [ns_of_step(k, dt) for _, k in commands]
+    assert {k for _, k in commands} == set(range(5001))
 
 
 @pytest.fixture
