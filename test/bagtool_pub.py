@@ -110,9 +110,8 @@ def publish(a, node):
     print(f"PUBLISHED {total} in {elapsed:.3f} s", flush=True)
     # A sample a reader missed is re-sent only after the next heartbeat (Fast DDS: every 3 s); a process that
     # exits first takes it along, and the reader never sees the run's tail (runtime.wait_for_acks)
-    from rclpy.duration import Duration
-    for _, _, p in pubs:
-        p.wait_for_all_acked(Duration(seconds=30))
+    from blfanbg_ros.ros.runtime import wait_for_acks
+    wait_for_acks([p for _, _, p in pubs], budget_s=10.0)
     time.sleep(a.linger)
     return 0
 

@@ -53,8 +53,7 @@ def main() -> int:
     ap.add_argument("--count", type=int, default=20000, help="messages per topic (default 20000)")
     ap.add_argument("--topics", type=int, default=len(JOINT_STATE_TOPICS), help="how many JointState topics")
     ap.add_argument("--depth", type=int, default=PUBLISHED_DEPTH,
-                    help=f"publisher keep-last depth (default {PUBLISHED_DEPTH}, the nodes' runtime.PUBLISHED; "
-                         "1000 was the depth before issue 12)")
+                    help=f"publisher keep-last depth (default {PUBLISHED_DEPTH}, the nodes' runtime.PUBLISHED)")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--domain", type=int, default=150 + os.getpid() % 50)
     ap.add_argument("--keep", metavar="DIR", help="keep the bags in DIR (default: a temporary directory)")

@@ -5,7 +5,9 @@ and ``blfanbg_sim`` as two processes with ``--ros-args --params-file CONFIG``
 (plus ``blfanbg_ros.ros.recorder_node`` first with ``--record DIR``), wait until
 the simulator has run ``--duration`` seconds of sim time and exited, stop the
 others (SIGINT; SIGTERM after a grace period; SIGKILL last; the recorder
-last of all), then print the metrics table of the run.
+last of all), then print the metrics table of the run.  With ``--record`` the bag is then checked
+against the simulator's step count (``bag/completeness.py``): a topic that lacks a step is one error
+line and exit status 1; the recorder's log (its per-topic summary) is kept as ``DIR/recorder.log``.
 
 The metrics come from per-step series the two nodes write at exit
 (``output.series``, see :mod:`blfanbg_ros.core.run_series`): exactly the values

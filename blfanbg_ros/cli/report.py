@@ -2,7 +2,8 @@
 
 The output directory is created and proven writable before the bag is read; the bag is checked
 (CRCs, counts) before it is used; the figure's name, taken from the bag's manifest, is made safe and
-kept inside ``--out`` (``bag/outputs.py``).
+kept inside ``--out`` (``bag/outputs.py``).  A bag that lacks steps of its run (``bag/completeness.py``)
+is refused with one line per topic and exit status 1, before any metric is printed.
 """
 
 from __future__ import annotations

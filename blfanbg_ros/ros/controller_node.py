@@ -628,9 +628,12 @@ class ControllerNode(Node):
     def close(self) -> str:
         """Called once before destroy_node: writes the series file; returns the line to log."""
         s = self.status()
-        # the run's tail reaches a recorder only if we wait for its acknowledgements (runtime.wait_for_acks)
-        wait_for_acks([o.publisher for o in self.outputs.values()]
-                      + ([self.command_pub] if self.command_pub is not None else []))
+        # the run's tail reaches a recorder only if we wait for its acknowledgements (runtime.wait_for_acks);
+        # only when listeners were asked for (bringup --record): the acks come with the writer's heartbeat, 3 s
+        # after the last sample, though by the time the simulator has left it has usually come already
+        if self.options["timing.listeners"]:
+            wait_for_acks([o.publisher for o in self.outputs.values()]
+                          + ([self.command_pub] if self.command_pub is not None else []))
         path = self.options["output.series"]
         if path and self.series is not None:
             self.series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt,

@@ -114,6 +114,8 @@ class RecorderNode(Node):
         custom = {"blfanbg.version": B.__version__, "blfanbg.log_time": self.log_time_mode,
                   "blfanbg.namespace": self.namespace}
         timing_mode = self.get_parameter("timing_mode").value
+        if timing_mode not in ("", "lockstep", "realtime"):
+            raise B.BagError(f"timing_mode: {timing_mode!r} is not 'lockstep', 'realtime' or '' (unknown)")
         if timing_mode:
             custom["blfanbg.timing.mode"] = timing_mode
         params_file = self.get_parameter("params_file").value

@@ -53,12 +53,13 @@ def state_qos(reliability: str) -> QoSProfile:
 
 # Publishers keep a deep history, so a slower reliable reader (a recorder, an echo) is repaired from it
 # instead of losing samples the writer already replaced.  A sample a reader missed (Fast DDS's shared-memory
-# port full while the reader's process waited for a CPU) is re-sent only after the reader NACKs it, which it
-# does on the writer's next heartbeat: Fast DDS's default period is 3 s.  At lockstep rates (2000-3000
-# steps/s) a history of 1000 was overwritten long before that, and the recorder lost 0.1-20 % of a flood
-# (tools/record_flood.py; docs/recording.md, "Guarantees").  PUBLISHED_DEPTH holds about 7-10 s of steps.
-# Cheap: Fast DDS allocates history entries as they are used (10 writers of 20000: +0.8 MB RSS, measured).
-PUBLISHED_DEPTH = 20000
+# port full while the reader's process waited for a CPU) is re-sent only after the reader NACKs it, on the
+# writer's next heartbeat (Fast DDS default: every 3 s); at lockstep rates a history of 1000 can be replaced
+# before that, which is the recorder's residual loss under load (docs/recording.md, "Guarantees"; counted and
+# loud, not cured).  A history of 20000 cured it in a flood but stalled lockstep under load in 3 of 9 test
+# runs (a state re-sent 526 times never reached the controller while the writers repaired a slow recorder),
+# so the depth stays 1000.
+PUBLISHED_DEPTH = 1000
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHED_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 # How long a node leaving after its run waits, in all, for its readers to acknowledge what it published: the
