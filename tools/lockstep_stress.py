@@ -66,6 +66,7 @@ INTRUDER = ("import sys, time, rclpy; from std_msgs.msg import Float64MultiArray
             "[rclpy.spin_once(n, timeout_sec=0.05) for _ in iter(lambda: time.monotonic() > end, True)]; "
             "n.destroy_node(); rclpy.try_shutdown()")
 CAME_AGAIN = re.compile(r"state of step (\d+) came again")
+LOGGED_AT_CAME_AGAIN = re.compile(r"\[([0-9]+\.[0-9]+)\] \[blfanbg_controller\]: \S+ state of step \d+ came again")
 
 
 def try_lock(handle) -> bool:
@@ -153,18 +154,22 @@ def stop(proc: subprocess.Popen, grace: float = 5.0) -> None:
             continue
 
 
-def intrude(procs, env, run_dir, args) -> None:
-    """Freeze the controller (SIGSTOP: a starved process) for --freeze s while a new participant appears."""
+def intrude(procs, env, run_dir, args) -> float:
+    """Freeze the controller (SIGSTOP: a starved process) for --freeze s while a new participant appears
+    (none with --no-intruder); return the monotonic time of the SIGCONT."""
     controller = procs["controller"]
     os.kill(controller.pid, signal.SIGSTOP)
     try:
-        with open(os.path.join(run_dir, "intruder.log"), "w", encoding="utf-8") as log:
-            procs["intruder"] = subprocess.Popen([sys.executable, "-c", INTRUDER, str(args.freeze + 5.0)], env=env,
-                                                 stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                                 start_new_session=True)
+        if not args.no_intruder:
+            with open(os.path.join(run_dir, "intruder.log"), "w", encoding="utf-8") as log:
+                procs["intruder"] = subprocess.Popen([sys.executable, "-c", INTRUDER, str(args.freeze + 5.0)],
+                                                     env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                                     stderr=subprocess.STDOUT, start_new_session=True)
         time.sleep(args.freeze)
     finally:
         os.kill(controller.pid, signal.SIGCONT)
+        procs["thawed_wall"] = time.time()
+    return time.monotonic()
 
 
 def one_run(index: int, args, gdb: Optional[str]) -> dict:
@@ -177,7 +182,8 @@ def one_run(index: int, args, gdb: Optional[str]) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_LOG_DIR=ros_log, RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    dt = 1e-4
+    if args.transports:
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = args.transports
     overrides = write_overrides_file(os.path.join(run_dir, "overrides.yaml"), {
         "sim": {"timing.mode": "lockstep", "timing.duration": args.duration,
                 "timing.progress_period": args.progress, "executor": args.executor,
@@ -198,6 +204,7 @@ def one_run(index: int, args, gdb: Optional[str]) -> dict:
     last_progress_text = ""
     last_progress_at = None
     intruded = False
+    thawed = None
     try:
         while procs["sim"].poll() is None:
             time.sleep(0.2)
@@ -212,10 +219,11 @@ def one_run(index: int, args, gdb: Optional[str]) -> dict:
             now = time.monotonic()
             if mark != last_progress_text:
                 last_progress_text, last_progress_at = mark, now
+                if thawed is not None and "thaw_to_progress_s" not in result:
+                    result["thaw_to_progress_s"] = round(now - thawed, 2)  # within the 0.2 s poll
                 if args.intrude and not intruded and progress and float(mark) >= args.duration / 2:
                     intruded = True
-                    intrude(procs, env, run_dir, args)
-                    last_progress_at = time.monotonic()
+                    thawed = last_progress_at = intrude(procs, env, run_dir, args)
                 continue
             resends = RESEND.findall(text[text.rfind(f"t = {mark} s"):] if progress else text)
             if now - last_progress_at > args.stall and (resends or now - last_progress_at > args.hang):
@@ -240,6 +248,7 @@ def one_run(index: int, args, gdb: Optional[str]) -> dict:
         for label in ("sim", "controller", "intruder"):
             if label in procs:
                 stop(procs[label])
+        thawed_wall = procs.pop("thawed_wall", None)
         lock.close()
     result["rc"] = procs["sim"].returncode
     text = read(sim_log)
@@ -248,7 +257,11 @@ def one_run(index: int, args, gdb: Optional[str]) -> dict:
     result["resent_states"] = int(summary.group(1)) if summary else 0
     rate = re.search(r"\(([0-9.]+) steps/s\)", text)
     result["steps_per_s"] = float(rate.group(1)) if rate else None
-    result["came_again"] = len(CAME_AGAIN.findall(read(os.path.join(run_dir, "controller.log"))))
+    controller_log = read(os.path.join(run_dir, "controller.log"))
+    result["came_again"] = len(CAME_AGAIN.findall(controller_log))
+    if thawed_wall is not None:  # the controller's first answer to a state re-sent while it was frozen
+        answers = [float(t) for t in LOGGED_AT_CAME_AGAIN.findall(controller_log) if float(t) >= thawed_wall]
+        result["thaw_to_repeat_answered_s"] = round(answers[0] - thawed_wall, 2) if answers else None
     result["wall_s"] = round(time.monotonic() - start, 2)
     if not result["stalled"] and result["rc"] == 0 and not args.keep:
         shutil.rmtree(run_dir, ignore_errors=True)
@@ -274,6 +287,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--intrude", action="store_true",
                    help="half-way through each run, freeze the controller (SIGSTOP) for --freeze s while a new "
                         "participant subscribes its commands")
+    p.add_argument("--transports", help="FASTDDS_BUILTIN_TRANSPORTS for every process of a run (e.g. UDPv4: "
+                                        "no shared memory; default: Fast DDS's, shared memory and UDP)")
+    p.add_argument("--no-intruder", action="store_true", help="with --intrude: only freeze the controller")
     p.add_argument("--freeze", type=float, default=2.0, help="s the controller stays frozen with --intrude")
     args = p.parse_args(argv)
     # Ctrl-C and SIGTERM end the loop in order (a shell that starts us in the background ignores SIGINT)

@@ -5,6 +5,12 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
@@ -96,3 +102,28 @@ def test_no_watchdog_torque_after_the_simulator_left(ros_env):
     labels = [c.layout.dim[0].label for c in commands if c.layout.dim]
     assert labels and all(label.startswith("step:") for label in labels), [x for x in labels if "step" not in x]
     assert "publishing zero torque" not in cerr
+
+
+def test_sigusr1_prints_the_python_stacks_and_the_node_runs_on(ros_env, tmp_path):
+    """``kill -USR1`` on a node that looks hung (the lockstep stall seen once, docs/ros.md) shows where its
+    threads wait; without the handler SIGUSR1 would kill the node.  The controller alone waits for states:
+    its main thread is in the executor's wait, inside ``spin``."""
+    log = tmp_path / "controller.log"
+    with open(log, "w", encoding="utf-8") as stream:
+        controller = ros_env.spawn([sys.executable, "-m", "blfanbg_ros.ros.controller_node",
+                                    *ros_args(config("step.yaml"))], stdout=stream, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    while "waiting for /joint_states" not in log.read_text() and controller.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert controller.poll() is None, log.read_text()
+    os.kill(controller.pid, signal.SIGUSR1)
+    deadline = time.monotonic() + 10
+    while "in run_node" not in log.read_text() and controller.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    text = log.read_text()
+    assert "Current thread" in text and ", line " in text and " in spin\n" in text and " in run_node\n" in text, text
+    assert controller.poll() is None, text  # it runs on
+    rc, _, _ = stop(controller)
+    assert rc == 0, log.read_text()
+    assert "stopped: 0 commands" in log.read_text()
