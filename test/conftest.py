@@ -5,7 +5,9 @@ ROS tests run real DDS across processes, confined to this machine:
 test and ``ROS_LOG_DIR`` in the test's temp dir.  ``ros_env`` yields that
 environment; processes started with ``ros_env.spawn`` are stopped (SIGINT,
 then SIGKILL) after the test, and Fast DDS shared-memory files the test left
-in /dev/shm are removed.  That clean-up is a safety net for tests that kill
+in /dev/shm are removed: those that appeared during the test and that no live
+process uses (``bench.remove_stale_shm``; unlinking the live files of another
+run on the machine stalled it for good).  That clean-up is a safety net for tests that kill
 with SIGKILL on purpose; test_ros_bringup's
 ``test_bringup_leaves_no_process_and_no_shm_file_behind`` checks without it
 that a normal run leaves neither processes nor files.
@@ -14,7 +16,6 @@ that a normal run leaves neither processes nor files.
 from __future__ import annotations
 
 import fcntl
-import glob
 import itertools
 import os
 import signal
@@ -23,6 +24,8 @@ import sys
 import time
 
 import pytest
+
+from blfanbg_ros.bench.bench import remove_stale_shm, shm_files  # noqa: F401 - shm_files: test_ros_bringup
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config")
@@ -49,9 +52,6 @@ def _claim_domain_id():
     raise RuntimeError("no free ROS_DOMAIN_ID in 1..200")
 
 
-def shm_files():
-    return set(glob.glob("/dev/shm/fastrtps_*") + glob.glob("/dev/shm/sem.fastrtps_*")
-               + glob.glob("/dev/shm/fast_datasharing*"))
 
 
 class RosEnv(dict):
@@ -115,12 +115,11 @@ def ros_env(tmp_path, monkeypatch):
     yield env
     env.stop_all()
     env._domain_lock.close()  # releases the flock
-    # A process killed with SIGKILL cannot remove its Fast DDS segments; remove what this test left.
-    for path in shm_files() - before:
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
+    # A process killed with SIGKILL cannot remove its Fast DDS segments; remove what this test left, and only
+    # that: a file that appeared meanwhile and that a live process maps or holds open belongs to someone else's
+    # run on this machine (another test, `make run`), and unlinking it stalls that run for good (docs/safety.md,
+    # Known problems: the lockstep stall).
+    remove_stale_shm(before)
 
 
 def config(name):

@@ -42,7 +42,7 @@ from typing import List, Optional
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config", "step.yaml")
 LOCK_DIR = os.path.join("/tmp", "blfanbg_ros_domains")
-DOMAINS = (232, 231)  # the tests take 1..200 (test/conftest.py), blfanbg bench 201..231 (201 + pid % 31)
+DOMAINS = (232, 231, 230)  # the tests take 1..200 (test/conftest.py), blfanbg bench 201..231 (201 + pid % 31)
 
 # the node, started with faulthandler on SIGUSR1 (all threads' Python stacks to stderr)
 WRAPPER = ("import faulthandler, signal, sys; faulthandler.register(signal.SIGUSR1, all_threads=True); "
@@ -127,6 +127,12 @@ def evidence(run_dir: str, label: str, proc: subprocess.Popen, tag: str) -> None
     with open(os.path.join(run_dir, f"{label}.{tag}.txt"), "w", encoding="utf-8") as out:
         out.write(f"pid {pid}, cpu {cpu_seconds(pid)} s\n--- threads\n{thread_states(pid)}\n")
         out.write(f"--- status\n{read(f'/proc/{pid}/status')}\n")
+        # the Fast DDS shared-memory segments it maps: "(deleted)" is a port or segment another process
+        # removed (a failed health check regenerates a port), which this process may still be listening on
+        maps = sorted({line.split(None, 5)[-1] for line in read(f"/proc/{pid}/maps").splitlines()
+                       if "/dev/shm/" in line})
+        out.write("--- /dev/shm mappings\n" + "\n".join(maps) + "\n")
+        out.write("--- /dev/shm now\n" + "\n".join(sorted(os.listdir("/dev/shm"))) + "\n")
     try:
         os.kill(pid, signal.SIGUSR1)
     except ProcessLookupError:
@@ -154,10 +160,30 @@ def stop(proc: subprocess.Popen, grace: float = 5.0) -> None:
             continue
 
 
+def shm_files_of(pids) -> List[str]:
+    """The Fast DDS participant segments (/dev/shm/fastrtps_<id>, not the ports) the processes map."""
+    paths = set()
+    for pid in pids:
+        for line in read(f"/proc/{pid}/maps").splitlines():
+            path = line.split(None, 5)[-1]
+            if path.startswith("/dev/shm/fastrtps_") and "_port" not in path and not path.endswith("(deleted)"):
+                paths.add(path)
+    return sorted(paths)
+
+
 def intrude(procs, env, run_dir, args) -> float:
     """Freeze the controller (SIGSTOP: a starved process) for --freeze s while a new participant appears
     (none with --no-intruder); return the monotonic time of the SIGCONT."""
     controller = procs["controller"]
+    if args.unlink:
+        for path in shm_files_of([procs["sim"].pid, controller.pid]):
+            for name in (path, path + "_el"):
+                try:
+                    os.unlink(name)
+                except OSError:
+                    pass
+        procs["thawed_wall"] = time.time()
+        return time.monotonic()
     os.kill(controller.pid, signal.SIGSTOP)
     try:
         if not args.no_intruder:
@@ -290,6 +316,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--transports", help="FASTDDS_BUILTIN_TRANSPORTS for every process of a run (e.g. UDPv4: "
                                         "no shared memory; default: Fast DDS's, shared memory and UDP)")
     p.add_argument("--no-intruder", action="store_true", help="with --intrude: only freeze the controller")
+    p.add_argument("--unlink", action="store_true",
+                   help="with --intrude: instead, unlink the pair's /dev/shm participant segments (and their _el "
+                        "lock files) half-way, as a clean-up of 'every fastrtps_* file created since' does")
     p.add_argument("--freeze", type=float, default=2.0, help="s the controller stays frozen with --intrude")
     args = p.parse_args(argv)
     # Ctrl-C and SIGTERM end the loop in order (a shell that starts us in the background ignores SIGINT)

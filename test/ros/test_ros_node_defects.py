@@ -8,7 +8,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -110,17 +109,18 @@ def test_sigusr1_prints_the_python_stacks_and_the_node_runs_on(ros_env, tmp_path
     its main thread is in the executor's wait, inside ``spin``."""
     log = tmp_path / "controller.log"
     with open(log, "w", encoding="utf-8") as stream:
-        controller = ros_env.spawn([sys.executable, "-m", "blfanbg_ros.ros.controller_node",
-                                    *ros_args(config("step.yaml"))], stdout=stream, stderr=subprocess.STDOUT)
+        controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml")),
+                                    stdout=stream, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 60
     while "waiting for /joint_states" not in log.read_text() and controller.poll() is None \
             and time.monotonic() < deadline:
         time.sleep(0.05)
     assert controller.poll() is None, log.read_text()
-    os.kill(controller.pid, signal.SIGUSR1)
-    deadline = time.monotonic() + 10
-    while "in run_node" not in log.read_text() and controller.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
+    # the line is logged just before the node starts to spin: ask again until a dump shows it there
+    deadline = time.monotonic() + 20
+    while " in spin\n" not in log.read_text() and controller.poll() is None and time.monotonic() < deadline:
+        os.kill(controller.pid, signal.SIGUSR1)
+        time.sleep(0.5)
     text = log.read_text()
     assert "Current thread" in text and ", line " in text and " in spin\n" in text and " in run_node\n" in text, text
     assert controller.poll() is None, text  # it runs on
