@@ -6,19 +6,25 @@ Not a test (it runs for minutes and proves nothing when it finds nothing); a doc
     .venv/bin/python tools/lockstep_stress.py --runs 50 --duration 1.0 --hogs 2 --out /tmp/stall
 
 Each run starts both nodes as ``blfanbg bringup`` does (config/step.yaml, lockstep, the controller's
-state watchdog off, use_sim_time), in ROS_DOMAIN_ID 232 (flock'd; the tests use 1..200, blfanbg bench
-201..231), LOCALHOST discovery, with ``timing.progress_period`` small so the simulator logs its step
+state watchdog off, use_sim_time), in ROS_DOMAIN_ID 232, 231 or 230 (flock'd, one run per id; the tests
+use 1..200; blfanbg bench picks 201..231 without a lock, so 230 and 231 can meet a bench), LOCALHOST discovery, with ``timing.progress_period`` small so the simulator logs its step
 often.  A run has *stalled* when the simulator has logged no progress for ``--stall`` s and has re-sent
 its pending state meanwhile (its "no answer to the state of step K" warning).  Then, before anything is
-stopped, the script collects for both nodes the Python stacks of every thread (faulthandler on SIGUSR1,
-registered by the wrapper that starts each node, into the node's log), /proc/PID/task/*/{stat,wchan},
-/proc/PID/status and the CPU time; then it waits ``--after`` s to see whether the run recovers by itself,
+stopped, the script collects for both nodes the Python stacks of every thread (``kill -USR1``: the
+nodes dump them into their log, runtime.install_stack_dump), the /dev/shm files each maps,
+/proc/PID/task/*/{stat,wchan}, /proc/PID/status and the CPU time; then it waits ``--after`` s to see whether the run recovers by itself,
 and if it does not, collects the same again plus ``gdb -batch -ex 'thread apply all bt'`` (if gdb is
-installed; gdb stops the process while it reads, so only for a stall that stays).  Everything lands in ``--out``/run_NNN.
+installed; gdb stops the process while it reads, so only for a stall that stays).  Everything lands in
+``--out``/run_NNN.
 
 The hogs are busy/sleep loops under ``nice`` (``--nice``, default 5): they preempt the nodes at random
 points without starving the other users of a shared machine.  All processes the script starts are
 stopped at the end (or on Ctrl-C).
+
+``--intrude`` disturbs each run half-way: the controller frozen (SIGSTOP) for ``--freeze`` s while a new
+participant subscribes its commands (``--no-intruder``: frozen only), or with ``--unlink`` the pair's
+/dev/shm participant segments unlinked, as the old test fixture's clean-up did to any run started during a
+test: that stalls a run for good every time (docs/safety.md, Known problems: the lockstep stall).
 
 ``--executor`` sets the ``executor`` parameter of both nodes (events, the default, or single_threaded).
 ``--drive-reading`` is pinned (rm_joint_side by default): the stall does not depend on the model, but a
@@ -44,9 +50,6 @@ CONFIG = os.path.join(ROOT, "config", "step.yaml")
 LOCK_DIR = os.path.join("/tmp", "blfanbg_ros_domains")
 DOMAINS = (232, 231, 230)  # the tests take 1..200 (test/conftest.py), blfanbg bench 201..231 (201 + pid % 31)
 
-# the node, started with faulthandler on SIGUSR1 (all threads' Python stacks to stderr)
-WRAPPER = ("import faulthandler, signal, sys; faulthandler.register(signal.SIGUSR1, all_threads=True); "
-           "from blfanbg_ros.ros.{module} import main; sys.exit(main())")
 HOG = ("import os, random, time\n"
        "r = random.Random(os.getpid())\n"
        "while True:\n"
@@ -208,8 +211,6 @@ def one_run(index: int, args, gdb: Optional[str]) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_LOG_DIR=ros_log, RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    if args.transports:
-        env["FASTDDS_BUILTIN_TRANSPORTS"] = args.transports
     overrides = write_overrides_file(os.path.join(run_dir, "overrides.yaml"), {
         "sim": {"timing.mode": "lockstep", "timing.duration": args.duration,
                 "timing.progress_period": args.progress, "executor": args.executor,
@@ -220,7 +221,7 @@ def one_run(index: int, args, gdb: Optional[str]) -> dict:
     procs = {}
     for label, module in (("controller", "controller_node"), ("sim", "sim_node")):
         log = open(os.path.join(run_dir, f"{label}.log"), "w", encoding="utf-8")
-        procs[label] = subprocess.Popen([sys.executable, "-c", WRAPPER.format(module=module), *ros_args],
+        procs[label] = subprocess.Popen([sys.executable, "-m", f"blfanbg_ros.ros.{module}", *ros_args],
                                         env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                         start_new_session=True)
         log.close()
@@ -313,8 +314,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--intrude", action="store_true",
                    help="half-way through each run, freeze the controller (SIGSTOP) for --freeze s while a new "
                         "participant subscribes its commands")
-    p.add_argument("--transports", help="FASTDDS_BUILTIN_TRANSPORTS for every process of a run (e.g. UDPv4: "
-                                        "no shared memory; default: Fast DDS's, shared memory and UDP)")
     p.add_argument("--no-intruder", action="store_true", help="with --intrude: only freeze the controller")
     p.add_argument("--unlink", action="store_true",
                    help="with --intrude: instead, unlink the pair's /dev/shm participant segments (and their _el "
