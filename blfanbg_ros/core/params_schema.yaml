@@ -131,12 +131,12 @@ drive.motor_damping:
 
 drive.reading:
   type: string
-  default_value: "joint_side_damping"
-  description: "joint_side_damping (default): Table 1's R_m is the motor damping reflected to the joint, so C_bar = mu*C + mu*R_m. literal: C_bar = mu*C + R_m/mu as printed in eq. 8 (600 N*m*s/rad; the arm cannot move under +-20 N*m). rm_joint_side: Table 1's R_m is the joint-side damping itself, C_bar = mu*C + R_m (6 N*m*s/rad; the same as joint_side_damping with motor_damping = R_m/mu)."
+  default_value: "rm_joint_side"
+  description: "How Table 1's R_m enters C_bar of eq. 8 (README, Paper notes 2). rm_joint_side (default): R_m is the joint-side damping itself, C_bar = mu*C + R_m (6 N*m*s/rad); chosen as the feasible reading closest to the paper's own simulation (blfanbg paper, Sensitivity). joint_side_damping: R_m is the motor damping reflected to the joint, C_bar = mu*C + mu*R_m (0.06 N*m*s/rad). literal: C_bar = mu*C + R_m/mu as printed in eq. 8 (600 N*m*s/rad; the arm cannot move under +-20 N*m)."
   nodes: [sim, controller]
   read_only: true
   validation:
-    one_of<>: [["joint_side_damping", "literal", "rm_joint_side"]]
+    one_of<>: [["rm_joint_side", "joint_side_damping", "literal"]]
 
 friction.viscous:
   type: double_array

@@ -6,9 +6,10 @@ units of eq. 8, eq. 9 and the controller output; joint angles are in rad.
 Readings of the paper chosen here (README, "Paper notes"):
 
 * eq. 8's drive terms: ``M_bar = mu*M + J_m/mu`` always (it follows from
-  eqs 5-6 and Property 1); ``C_bar = mu*C + mu*R_m`` by default
-  (``joint_side_damping``: Table 1's R_m is read as already reflected to the
-  joint, R_m_motor = mu^2 R_m), or ``mu*C + R_m/mu`` as printed (``literal``).
+  eqs 5-6 and Property 1); ``C_bar = mu*C + R_m`` by default
+  (``rm_joint_side``: Table 1's R_m is the joint-side damping), ``mu*C + mu*R_m``
+  (``joint_side_damping``: R_m read as the motor damping reflected to the joint,
+  R_m_motor = mu^2 R_m), or ``mu*C + R_m/mu`` as printed (``literal``).
 * eq. 2's sgn is smoothed to tanh(dq / v_s) (``friction.sign_smoothing``).
 * Table 5's Delta_G = 0.2 M(q) is read as 0.2 G(q) by default.
 * eq. 11: the plant applies the saturated torque, so the lumped f written

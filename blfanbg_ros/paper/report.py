@@ -29,6 +29,18 @@ UNSATURATED = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
 LITERAL = {"drive.reading": "literal"}
 
 
+# drive.reading -> how the report states it (C_bar of eq. 8)
+READING_TEXT = {"rm_joint_side": "C_bar = mu C + R_m (Table 1's R_m taken as the joint-side damping)",
+                "joint_side_damping": "C_bar = mu C + mu R_m (Table 1's R_m taken as reflected to the joint)",
+                "literal": "C_bar = mu C + R_m / mu (eq. 8 as printed)"}
+
+
+def configs_reading() -> str:
+    """The drive reading of the report's runs: ``drive.reading`` of config/step.yaml (the paper configs agree)."""
+    from blfanbg_ros.core.schema import load_params_file
+    return load_params_file(os.path.join(CONFIG_DIR, "step.yaml"))["sim"]["drive.reading"]
+
+
 @dataclass(frozen=True)
 class RunSpec:
     key: str
@@ -356,7 +368,7 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
                 "does not hold",
                 f"{close} of {len(diffs)} BLF-ANBG rise times are within 20 % of the paper's; our steady error bands "
                 "are orders of magnitude smaller than the paper's (a noise-free fixed-step simulation has no "
-                "measurement noise to track), and the rankings differ as listed above. The paper gives no SMC/PD "
+                "measurement noise to track); the rankings are judged claim by claim above. The paper gives no SMC/PD "
                 "gains, no a, no RBF centres or widths, and no definition of rise time or jitter; ours are in the README."))
     return out
 
@@ -402,7 +414,7 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
              f"blfanbg_ros {__version__}; {duration:g} s per run at dt = 1e-4 s, RK4, zero-order-hold torque; "
              f"{len(metrics)} runs on {jobs} process(es) in {wall_total:.1f} s wall.", "",
              "**Reading used** (README, *Paper notes*): mu = 0.01 (Table 1's eta); M_bar = mu M + J_m/mu; "
-             "C_bar = mu C + mu R_m (Table 1's R_m taken as reflected to the joint; the literal mu C + R_m/mu is "
+             f"{READING_TEXT[configs_reading()]} (`drive.reading: {configs_reading()}`; the literal mu C + R_m/mu is "
              "run below and fails); Delta_G = 0.2 G(q); eq. 19 with xi the magnification and zeta the scale; "
              "f of eq. 11 carries -tau_n; sgn smoothed by tanh(dq/1e-3); rise time 10-90 % of the initial error; "
              "steady window t >= 2 s; torque limits ±20 N*m.", "",

@@ -36,7 +36,6 @@ from blfanbg_ros.paper import report
 from blfanbg_ros.study.points import point_key
 from blfanbg_ros.study.run import OK, PointTask, run_point
 
-DEFAULT_READING = "joint_side_damping"
 NAMED_READINGS = ("literal", "joint_side_damping", "rm_joint_side")
 # Short names of report.verdicts' claims, in its order
 CLAIM_IDS = ("5.1 switching", "Table 3 gains", "Table 4 vs SMC/PD", "Table 6 network", "Fig. 9 network",
@@ -164,6 +163,79 @@ def reading_verdicts(metrics: Dict[str, Dict], reading: Reading) -> List[Tuple[s
     return out
 
 
+# ---------------------------------------------------------------- the default-reading criterion
+#
+# README, *Paper notes* 2: the default is the feasible named reading closest to the behaviour the paper
+# reports of its own simulation, ranked first by how many of Section 5.2's runs (Figs 5-8: BLF-ANBG, the two
+# backstepping gains, SMC and PD on the step and periodic references) leave the bounds, which the paper says
+# none does ("the joint outputs are all within the given constraints"), then by the mean |ln(ours/paper)| over
+# every rise time Tables 3, 4 and 6 print.  A reading that leaves the bounds in a figure the paper shows
+# inside them is further from it than any rise-time mismatch.  The median is printed beside the mean: the two
+# need not agree, and the report says so.
+
+def paper_rise_cells() -> Dict[Tuple[str, int], float]:
+    """(report run key, joint) -> the paper's rise time, s, for every rise-time cell of Tables 3, 4 and 6.
+
+    BLF-ANBG's Table 3 and Table 4 cells are the same run with the same printed number: it counts once."""
+    cells: Dict[Tuple[str, int], float] = {}
+    for table, key_of in ((report.PAPER_TABLE_3, report.key_52), (report.PAPER_TABLE_4, report.key_52),
+                          (report.PAPER_TABLE_6, report.key_53)):
+        for (signal, joint), row in table.items():
+            for controller, printed in row.items():
+                cells[(key_of(signal, controller), joint)] = printed[0]
+    return cells
+
+
+def figure_run_keys() -> List[str]:
+    """The runs of Figs 5-8 (Section 5.2): every controller on the step and the periodic reference."""
+    return [s.key for runs in report.SECTION_5_2.values() for s in runs]
+
+
+@dataclass(frozen=True)
+class Closeness:
+    """How near one reading's runs come to what the paper reports (the default-reading criterion)."""
+    reading: str
+    figure_runs_outside: int       # Section 5.2 runs whose output leaves [y_min, y_max] (the paper: none)
+    figure_runs: int
+    mean_log_rise: float           # mean over the cells of |ln(ours / paper)|; inf if a cell never rises
+    median_log_rise: float
+    cells: int
+    blf_anbg_step_overshoot_rad: float   # worst joint, unit step
+
+    @property
+    def rank(self) -> Tuple[int, float]:
+        return (self.figure_runs_outside, self.mean_log_rise)
+
+
+def closeness(reading: str, metrics: Dict[str, Dict]) -> Closeness:
+    """The criterion's measures for one reading, from its runs (``_metrics`` dicts keyed by report run key)."""
+    logs = []
+    for (key, joint), printed in paper_rise_cells().items():
+        ours = metrics[key]["joints"][joint - 1]["rise_time_s"]
+        logs.append(abs(math.log(ours / printed)) if ours else math.inf)
+    figures = figure_run_keys()
+    outside = sum(1 for key in figures if metrics[key]["constraint_violated"])
+    overshoot = max(j["overshoot_rad"] for j in metrics["step/blf_anbg"]["joints"])
+    return Closeness(reading, outside, len(figures), float(np.mean(logs)), float(np.median(logs)), len(logs),
+                     float(overshoot))
+
+
+def criterion_pick(scores: Sequence[Closeness]) -> str:
+    """The name of the closest reading: fewest figure runs outside the bounds, then the smallest mean."""
+    return min(scores, key=lambda c: c.rank).reading
+
+
+def reading_metrics(readings: Sequence[Reading], duration: float, jobs: int) -> Tuple[Dict[str, Dict[str, Dict]], int]:
+    """(reading name -> report run key -> the run's metrics (``_metrics``), for every reading_specs() run;
+    the number of distinct runs)."""
+    specs = reading_specs()
+    tasks = {(r.name, s.key): reading_task(s, r, duration) for r in readings for s in specs}
+    done = _run(list(tasks.values()), jobs)
+    joints = {s.key: _config_blocks(s.config)["sim"]["joints"] for s in specs}
+    return ({r.name: {s.key: _metrics(done[tasks[(r.name, s.key)].key], joints[s.key]) for s in specs}
+             for r in readings}, len(done))
+
+
 # ---------------------------------------------------------------- flip bracket
 
 @dataclass
@@ -281,6 +353,7 @@ class Sensitivity:
     feasible: Dict[str, bool]
     table: Dict[str, List[Tuple[str, str, str]]]    # reading name -> verdicts, in CLAIM_IDS order
     bracket: Bracket
+    closeness: Dict[str, Closeness]                  # feasible named readings only
     maps: List[MapResult] = field(default_factory=list)
     runs: int = 0
 
@@ -288,6 +361,11 @@ class Sensitivity:
         """(claim id, reading, joint-side damping, verdict): one per claim x reading."""
         return [(CLAIM_IDS[i], r.name, joint_side_damping(r), self.table[r.name][i][1])
                 for i in range(len(CLAIM_IDS)) for r in self.readings]
+
+    @property
+    def pick(self) -> Optional[str]:
+        """The default-reading criterion's choice (None if no named reading is feasible)."""
+        return criterion_pick(list(self.closeness.values())) if self.closeness else None
 
     def across(self, i: int) -> Tuple[bool, Dict[str, str]]:
         """Whether claim i's verdict changes across the feasible readings, and the verdict of each."""
@@ -310,17 +388,16 @@ def run_sensitivity(level, report_duration: float, jobs: int, out_dir: Optional[
     for lo, hi, kept_lo in bracket.intervals:
         readings += [Reading(f"flip {'kept' if kept_lo else 'violated'} (lo)", "rm_joint_side", lo),
                      Reading(f"flip {'kept' if not kept_lo else 'violated'} (hi)", "rm_joint_side", hi)]
-    specs = reading_specs()
-    tasks = {(r.name, s.key): reading_task(s, r, duration) for r in readings for s in specs}
-    done = _run(list(tasks.values()), jobs)
-    joints = {s.key: _config_blocks(s.config)["sim"]["joints"] for s in specs}
-    table, feasible = {}, {}
+    per_reading, runs = reading_metrics(readings, duration, jobs)
+    table, feasible, scores = {}, {}, {}
     for r in readings:
-        m = {s.key: _metrics(done[tasks[(r.name, s.key)].key], joints[s.key]) for s in specs}
+        m = per_reading[r.name]
         table[r.name] = reading_verdicts(m, r)
         feasible[r.name] = follows_step(m["step/blf_anbg"])
-    result = Sensitivity(level, duration, readings, feasible, table, bracket,
-                         runs=len(done) + len(bracket.grid) + len(bracket.steps))
+        if r.name in NAMED_READINGS and feasible[r.name]:
+            scores[r.name] = closeness(r.name, m)
+    result = Sensitivity(level, duration, readings, feasible, table, bracket, scores,
+                         runs=runs + len(bracket.grid) + len(bracket.steps))
     if maps and out_dir is not None:
         result.maps = run_maps(out_dir, level, jobs, fmt)
         result.runs += sum(len(m.kept) for m in result.maps)
@@ -331,13 +408,43 @@ def headline_note(sens: Sensitivity, i: int) -> str:
     """The sentence a headline verdict gets: the reading it rests on, and whether the feasible readings agree."""
     changes, feasible = sens.across(i)
     if CLAIM_IDS[i] in FIXED_CLAIMS:
-        return f"*Reading: {DEFAULT_READING}; this verdict is stated by the report, not computed per reading.*"
+        return f"*Reading: {report.configs_reading()}; this verdict is stated by the report, not computed per reading.*"
     per = "; ".join(f"{n}: {v}" for n, v in feasible.items())
     infeasible = [r.name for r in sens.readings if not sens.feasible[r.name]]
-    return (f"*Reading: {DEFAULT_READING} (the default). Across the feasible readings ({sens.duration:g} s runs: "
+    return (f"*Reading: {report.configs_reading()} (the default). Across the feasible readings ({sens.duration:g} s runs: "
             f"{per}) it {'CHANGES' if changes else 'does not change'}"
             + (f"; infeasible (the step is not followed): {', '.join(infeasible)}" if infeasible else "")
             + ".*")
+
+
+def criterion_markdown(sens: Sensitivity) -> List[str]:
+    """The default-reading criterion (README, *Paper notes* 2): its measures, its pick, and the configs' reading."""
+    used = report.configs_reading()
+    lines = ["### The default reading: closest to the paper's own simulation", "",
+             "Criterion (README, *Paper notes* 2): among the feasible named readings, fewest of Section 5.2's "
+             f"{len(figure_run_keys())} runs (Figs 5–8) leaving the bounds, which the paper says none does; then the "
+             f"smallest mean |ln(ours / paper)| over the {len(paper_rise_cells())} rise times of Tables 3, 4 and 6. "
+             f"Runs of {sens.duration:g} s (rise times are under 1 s).", "",
+             "| reading | Figs 5–8 runs outside the bounds | mean \|ln rise ratio\| | median | BLF-ANBG step "
+             "overshoot rad |", "|---|---|---|---|---|"]
+    for c in sorted(sens.closeness.values(), key=lambda c: c.rank):
+        lines.append(f"| {c.reading} | {c.figure_runs_outside} of {c.figure_runs} | {c.mean_log_rise:.3f} | "
+                     f"{c.median_log_rise:.3f} | {c.blf_anbg_step_overshoot_rad:.4f} |")
+    lines.append("")
+    pick = sens.pick
+    if pick is None:
+        lines.append("**No named reading is feasible**: the criterion has nothing to choose from.")
+    elif pick == used:
+        lines.append(f"**Pick: {pick}**, the reading the configs use (`drive.reading: {used}`).")
+    else:
+        lines.append(f"**Pick: {pick}, but the configs use {used}**: the criterion and the default disagree; set "
+                     f"`drive.reading: {pick}` in config/*.yaml and the schema, or say why not.")
+    scores = sorted(sens.closeness.values(), key=lambda c: c.mean_log_rise)
+    by_median = min(sens.closeness.values(), key=lambda c: c.median_log_rise) if scores else None
+    if scores and by_median.reading != scores[0].reading:
+        lines.append(f"The rise times alone do not settle it: the mean favours {scores[0].reading}, the median "
+                     f"{by_median.reading}.")
+    return lines + [""]
 
 
 def markdown(sens: Sensitivity) -> List[str]:
@@ -351,6 +458,7 @@ def markdown(sens: Sensitivity) -> List[str]:
              "",
              "Joint-side damping = the coefficient on R_m in C_bar (eq. 8) times R_m. A reading is *feasible* when "
              "BLF-ANBG's unit-step run rises to 90 % on every joint (the arm can follow the step).", "",
+             *criterion_markdown(sens),
              "### Flip of the constraint claim", "",
              f"BLF-ANBG on config/step.yaml ({sens.bracket.duration:g} s), joint-side damping d run as "
              "`drive.reading: rm_joint_side`, `drive.motor_damping: [d, d]`; kept = every joint's min barrier "
@@ -400,6 +508,8 @@ def markdown(sens: Sensitivity) -> List[str]:
 def as_json(sens: Sensitivity) -> Dict:
     b = sens.bracket
     return {"level": sens.level.name, "duration_s": sens.duration, "runs": sens.runs,
+            "default_reading": {"used": report.configs_reading(), "pick": sens.pick,
+                                "closeness": [dataclasses.asdict(c) for c in sens.closeness.values()]},
             "readings": [{"name": r.name, "drive_reading": r.drive_reading, "motor_damping": r.motor_damping,
                           "joint_side_damping": joint_side_damping(r), "feasible": sens.feasible[r.name]}
                          for r in sens.readings],

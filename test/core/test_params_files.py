@@ -21,6 +21,10 @@ CONFIGS = sorted(glob.glob(os.path.join(ROOT, "config", "*.yaml")))
 # blocks (commit b3d3160, before the /** layout), frozen as data: the /** layout must not change a value.
 BEFORE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "config_params_b3d3160.json")
 SHARED = ("joints", "dt", "arm.", "drive.", "friction.", "torque.")
+# Values changed on purpose since the snapshot: the paper configs' drive reading, chosen by the default-reading
+# criterion (README, *Paper notes* 2; test_sensitivity checks the criterion picks it)
+CHANGED_SINCE = {name: {"drive.reading": "rm_joint_side"}
+                 for name in ("step.yaml", "periodic.yaml", "step_table5.yaml", "periodic_table5.yaml")}
 
 
 def write(tmp_path, text, name="c.yaml"):
@@ -35,6 +39,10 @@ def test_shipped_configs_give_each_node_what_its_own_block_gave_before():
     # every file of the snapshot is still shipped; files added after it (the generated *_1khz.yaml sets, checked
     # against their generator in test_arm_configs.py) have no "before"
     assert set(before) <= {os.path.basename(p) for p in CONFIGS}
+    for name, changes in CHANGED_SINCE.items():
+        for node in before[name].values():
+            assert set(changes) <= set(node)
+            node.update(changes)
     for path in [p for p in CONFIGS if os.path.basename(p) in before]:
         raw = read_params_file(path)
         got = {schema.NODE_NAMES[n]: raw[n] for n in ("sim", "controller")}

@@ -1,8 +1,8 @@
 """The sensitivity section of ``blfanbg paper`` (issue 11, item 2): readings table, flip bracket, maps.
 
 Runs are short (2.2 s for the readings, 0.5 s for the map points) and grids coarse; what is asserted is
-what the physics fixes at any duration: at the default reading's 0.06 N*m*s/rad of joint-side damping
-BLF-ANBG overshoots through y_max on the step (README, *What reproduces*), at 6 N*m*s/rad it does not.
+what the physics fixes at any duration: at joint_side_damping's 0.06 N*m*s/rad of joint-side damping
+BLF-ANBG overshoots through y_max on the step, at rm_joint_side's 6 N*m*s/rad (the default) it does not.
 """
 
 import argparse
@@ -52,6 +52,48 @@ def test_the_constraint_verdict_flips_with_the_reading_as_the_physics_requires(s
     assert changes and "literal" not in per
 
 
+def test_the_configs_use_the_reading_the_criterion_picks(sens):
+    # README, Paper notes 2: the default is the feasible named reading closest to the paper's own simulation
+    from blfanbg_ros.core.schema import load_schema
+    assert set(sens.closeness) == {"joint_side_damping", "rm_joint_side"}   # literal is infeasible
+    assert sens.pick == report.configs_reading() == load_schema()["drive.reading"].default
+    for config in {s.config for s in report.all_specs()}:   # every config the report runs reads R_m alike
+        blocks = S.config_blocks(config)
+        assert blocks["sim"]["drive.reading"] == blocks["controller"]["drive.reading"] == sens.pick, config
+    scores = sens.closeness
+    assert scores["rm_joint_side"].figure_runs_outside == 0 < scores["joint_side_damping"].figure_runs_outside
+    md = "\n".join(S.markdown(sens))
+    assert f"**Pick: {sens.pick}**, the reading the configs use" in md
+
+
+def _closeness(name, outside, mean):
+    return S.Closeness(name, outside, 10, mean, mean, 36, 0.0)
+
+
+def test_the_criterion_ranks_leaving_the_bounds_before_rise_times():
+    assert S.criterion_pick([_closeness("a", 1, 0.01), _closeness("b", 0, 0.9)]) == "b"
+    assert S.criterion_pick([_closeness("a", 0, 0.3), _closeness("b", 0, 0.2), _closeness("c", 2, 0.0)]) == "b"
+
+
+def _fake_metrics(rise_factor, outside=()):
+    """Every report run with every rise time = the paper's x rise_factor (None: never rises)."""
+    cells = S.paper_rise_cells()
+    keys = {k for k, _ in cells} | set(S.figure_run_keys())
+    m = {k: {"constraint_violated": k in outside,
+             "joints": [{"rise_time_s": None, "overshoot_rad": 0.25 * (j + 1)} for j in range(2)]} for k in keys}
+    for (k, joint), printed in cells.items():
+        m[k]["joints"][joint - 1]["rise_time_s"] = None if rise_factor is None else printed * rise_factor
+    return m
+
+
+def test_closeness_measures_against_a_hand_computation():
+    c = S.closeness("x", _fake_metrics(2.0, outside=("step/smc", "periodic/pd_gravity")))
+    assert c.cells == 36 and c.figure_runs == 10 and c.figure_runs_outside == 2   # 3 tables' cells, 5 x 2 runs
+    assert c.mean_log_rise == pytest.approx(0.6931471805599453) == c.median_log_rise   # ln 2
+    assert c.blf_anbg_step_overshoot_rad == 0.5
+    assert S.closeness("x", _fake_metrics(None)).mean_log_rise == float("inf")
+
+
 def _kept_by_simulate(damping, duration):
     over = {"drive.reading": "rm_joint_side", "drive.motor_damping": [damping, damping]}
     sc = load_scenario(os.path.join(report.CONFIG_DIR, "step.yaml"),
@@ -73,14 +115,14 @@ def test_the_flip_bracket_holds_a_kept_and_a_violated_damping_by_direct_simulate
 
 def _fake(table, feasible):
     readings = [S.Reading(n, "rm_joint_side") for n in table]
-    return S.Sensitivity(TEST_LEVEL, 2.2, readings, feasible, table, S.Bracket([], [], [], 0.5, 2.2))
+    return S.Sensitivity(TEST_LEVEL, 2.2, readings, feasible, table, S.Bracket([], [], [], 0.5, 2.2), {})
 
 
 def test_a_headline_note_names_the_reading_and_says_whether_feasible_readings_agree():
     n = len(S.CLAIM_IDS)
     same = {"a": [("c", "holds", "")] * n, "b": [("c", "holds", "")] * n, "x": [("c", "does not hold", "")] * n}
     note = S.headline_note(_fake(same, {"a": True, "b": True, "x": False}), 0)
-    assert "Reading: joint_side_damping" in note and "does not change" in note and "infeasible" in note
+    assert f"Reading: {report.configs_reading()}" in note and "does not change" in note and "infeasible" in note
     differ = dict(same, b=[("c", "does not hold", "")] * n)
     note = S.headline_note(_fake(differ, {"a": True, "b": True, "x": False}), 0)
     assert "CHANGES" in note and "b: does not hold" in note and "x: " not in note.split("infeasible")[0]

@@ -53,14 +53,17 @@ def test_a_new_run_starts_the_controllers_counters_at_zero(ros_env, tmp_path):
     """Two runs against one controller: its summary counts the second run only (the old one said
     "barrier breached at" both runs' steps, and both runs' commands)."""
     cfg = config("step.yaml")
-    duration = 0.3  # the step overshoots through y_max from 0.226 s on: breaches in each run
-    offline = simulate(load_scenario(cfg), duration=duration)
+    # joint_side_damping (0.06 N*m*s/rad): the step overshoots through y_max from 0.226 s on, so each run breaches
+    reading = {"drive.reading": "joint_side_damping"}
+    duration = 0.3
+    offline = simulate(load_scenario(cfg, {"sim": reading, "controller": reading}), duration=duration)
     per_run = breached_steps(offline.zeta)
     assert per_run > 0
-    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg, drive__reading="joint_side_damping"))
     for i in range(2):
         sim = ros_env.python("blfanbg_ros.ros.sim_node",
-                             *ros_args(cfg, timing__duration=duration, output__series=str(tmp_path / f"s{i}.npz")))
+                             *ros_args(cfg, drive__reading="joint_side_damping", timing__duration=duration,
+                                       output__series=str(tmp_path / f"s{i}.npz")))
         rc, _, err = wait_exit(sim, timeout=120)
         assert rc == 0, err
     rc, _, err = stop(controller)
