@@ -59,7 +59,11 @@ def build(robot, q0, s, kind):
         flat.update({k: v for k, v in rule.items() if k in flat or k == "joints"})
         flat.update({"arm.model": "urdf", "arm.urdf": robot, "arm.link_masses": [1.0] * n,
                      "arm.link_lengths": [1.0] * n, "drive.gear_ratio": [GEAR_RATIO] * n,
-                     "drive.rotor_inertia": [ROTOR_INERTIA] * n})
+                     "drive.rotor_inertia": [ROTOR_INERTIA] * n,
+                     # the arm's own drive (rotor inertia ROTOR_INERTIA, not Table 1's): R_m = 6 read as the motor
+                     # damping reflected to the joint, mu^2 R_m = 6e-4 N*m*s/rad at the motor, whatever reading the
+                     # paper arm's configs use for Table 1 (README, Paper notes 2)
+                     "drive.reading": "joint_side_damping"})
         if "initial.position" in flat:
             flat["initial.position"] = list(q0)
         if node == "blfanbg_controller":

@@ -425,7 +425,7 @@ def criterion_markdown(sens: Sensitivity) -> List[str]:
              f"{len(figure_run_keys())} runs (Figs 5–8) leaving the bounds, which the paper says none does; then the "
              f"smallest mean |ln(ours / paper)| over the {len(paper_rise_cells())} rise times of Tables 3, 4 and 6. "
              f"Runs of {sens.duration:g} s (rise times are under 1 s).", "",
-             "| reading | Figs 5–8 runs outside the bounds | mean \|ln rise ratio\| | median | BLF-ANBG step "
+             "| reading | Figs 5–8 runs outside the bounds | mean \\|ln rise ratio\\| | median | BLF-ANBG step "
              "overshoot rad |", "|---|---|---|---|---|"]
     for c in sorted(sens.closeness.values(), key=lambda c: c.rank):
         lines.append(f"| {c.reading} | {c.figure_runs_outside} of {c.figure_runs} | {c.mean_log_rise:.3f} | "

@@ -39,14 +39,23 @@ def test_baselines_stay_inside_constraints_at_20nm(name, controller):
 
 
 @pytest.mark.parametrize("name", PAPER)
-def test_saturation_breaks_the_barrier_guarantee(name):
-    """The finding the report states: at +-20 N*m, BLF-ANBG with Table 2 gains overshoots through y_max.
-
-    If this starts failing, the report's Section 4.2 verdict must be revisited.
+def test_saturation_breaks_the_barrier_guarantee_under_joint_side_damping(name):
+    """The finding the report states under joint_side_damping (0.06 N*m*s/rad): at +-20 N*m, BLF-ANBG with Table 2
+    gains overshoots through y_max.  If this starts failing, the report's Section 4.2 evidence must be revisited.
     """
-    r = simulate(scenario(name), "blf_anbg", duration=1.0)
+    reading = {"drive.reading": "joint_side_damping"}
+    r = simulate(scenario(name, reading), "blf_anbg", duration=1.0)
     assert np.min(r.y_max - r.q) < 0.0
     assert np.max(np.abs(r.tau_sat)) <= 20.0
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_blf_anbg_keeps_the_constraints_at_20nm_under_the_default_reading(name):
+    """Under rm_joint_side (the default, 6 N*m*s/rad) the same saturated runs stay inside: the verdict the report
+    prints with its reading."""
+    r = simulate(scenario(name), "blf_anbg", duration=1.0)
+    assert np.min(np.minimum(r.q - r.y_min, r.y_max - r.q)) > 0.0
+    assert np.max(np.abs(r.tau_sat)) == pytest.approx(20.0)   # saturated all the same
 
 
 def test_blf_anbg_rise_vs_big_gain_backstepping():
