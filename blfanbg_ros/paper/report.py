@@ -373,6 +373,25 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
     return out
 
 
+def _draw(drawing: Tuple) -> str:
+    """Worker: one figure, ``(paper.plotting function name, args, kwargs)``."""
+    from blfanbg_ros.paper import plotting
+    name, args, kwargs = drawing
+    return getattr(plotting, name)(*args, **kwargs)
+
+
+def draw_all(drawings: List[Tuple], jobs: int) -> None:
+    """Every figure, on ``jobs`` processes: matplotlib's layout and PNG encoding are single-threaded and took
+    two thirds of ``blfanbg paper --sensitivity off``'s wall time drawn one after another (cProfile)."""
+    if jobs <= 1 or len(drawings) <= 1:
+        for d in drawings:
+            _draw(d)
+        return
+    with ProcessPoolExecutor(max_workers=min(jobs, len(drawings))) as pool:
+        for _ in pool.map(_draw, drawings):
+            pass
+
+
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
                  fmt: str = "png", dpi: int = 300, sensitivity=None) -> str:
     """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``.
@@ -380,13 +399,14 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     ``sensitivity`` (a ``paper.sensitivity.Sensitivity``, or None): its section follows the verdicts, and
     each headline verdict gets a sentence naming the reading it rests on; without it the report is as before.
     """
-    from blfanbg_ros.paper.plotting import plot_compare, plot_network
     os.makedirs(out_dir, exist_ok=True)
     figs = []
+    drawings: List[Tuple] = []     # (plotting function name, args, kwargs), drawn below on the workers
 
     def fig(stem, keys, title, labels=None, zoom=None):
         name = f"{stem}.{fmt}"
-        plot_compare([series[k] for k in keys], os.path.join(out_dir, name), title, labels, zoom, fmt=fmt, dpi=dpi)
+        drawings.append(("plot_compare", ([series[k] for k in keys], os.path.join(out_dir, name), title, labels,
+                                          zoom), {"fmt": fmt, "dpi": dpi}))
         figs.append((name, title))
 
     lab = lambda keys: [LABELS.get(k.split("/")[1], k.split("/")[1]) for k in keys]  # noqa: E731
@@ -402,13 +422,15 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     for sig, num in (("step", 10), ("periodic", 11)):
         keys = [f"{sig}_table5/{c}" for c in ("blf_anbg", "blf_gss", "smc", "pd_gravity")]
         fig(f"fig{num}_{sig}_table5", keys, f"Fig. {num}: {sig} with Table 5 errors and loads", lab(keys))
-    plot_network([series["step_table5/blf_anbg"], series["periodic_table5/blf_anbg"]],
-                 os.path.join(out_dir, f"fig9_network.{fmt}"), "Fig. 9: network estimate vs true f (Table 5)",
-                 ["step", "periodic"], fmt=fmt, dpi=dpi)
+    drawings.append(("plot_network", ([series["step_table5/blf_anbg"], series["periodic_table5/blf_anbg"]],
+                                      os.path.join(out_dir, f"fig9_network.{fmt}"),
+                                      "Fig. 9: network estimate vs true f (Table 5)", ["step", "periodic"]),
+                     {"fmt": fmt, "dpi": dpi}))
     figs.append((f"fig9_network.{fmt}", "Fig. 9: network estimate vs true f"))
     keys = ["step/blf_anbg", "step/blf_anbg/unsaturated", "step/blf_anbg/literal"]
     fig("conditions_step", keys, "Conditions: ±20 N·m (default reading), unsaturated, literal eq. 8",
         ["±20 N·m", "unsaturated", "literal eq. 8"])
+    draw_all(drawings, jobs)
 
     lines = ["# BLF-ANBG, Section 5 rerun", "",
              f"blfanbg_ros {__version__}; {duration:g} s per run at dt = 1e-4 s, RK4, zero-order-hold torque; "
