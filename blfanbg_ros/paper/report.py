@@ -29,6 +29,18 @@ UNSATURATED = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
 LITERAL = {"drive.reading": "literal"}
 
 
+# drive.reading -> how the report states it (C_bar of eq. 8)
+READING_TEXT = {"rm_joint_side": "C_bar = mu C + R_m (Table 1's R_m taken as the joint-side damping)",
+                "joint_side_damping": "C_bar = mu C + mu R_m (Table 1's R_m taken as reflected to the joint)",
+                "literal": "C_bar = mu C + R_m / mu (eq. 8 as printed)"}
+
+
+def configs_reading() -> str:
+    """The drive reading of the report's runs: ``drive.reading`` of config/step.yaml (the paper configs agree)."""
+    from blfanbg_ros.core.schema import load_params_file
+    return load_params_file(os.path.join(CONFIG_DIR, "step.yaml"))["sim"]["drive.reading"]
+
+
 @dataclass(frozen=True)
 class RunSpec:
     key: str
@@ -356,9 +368,28 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
                 "does not hold",
                 f"{close} of {len(diffs)} BLF-ANBG rise times are within 20 % of the paper's; our steady error bands "
                 "are orders of magnitude smaller than the paper's (a noise-free fixed-step simulation has no "
-                "measurement noise to track), and the rankings differ as listed above. The paper gives no SMC/PD "
+                "measurement noise to track); the rankings are judged claim by claim above. The paper gives no SMC/PD "
                 "gains, no a, no RBF centres or widths, and no definition of rise time or jitter; ours are in the README."))
     return out
+
+
+def _draw(drawing: Tuple) -> str:
+    """Worker: one figure, ``(paper.plotting function name, args, kwargs)``."""
+    from blfanbg_ros.paper import plotting
+    name, args, kwargs = drawing
+    return getattr(plotting, name)(*args, **kwargs)
+
+
+def draw_all(drawings: List[Tuple], jobs: int) -> None:
+    """Every figure, on ``jobs`` processes: matplotlib's layout and PNG encoding are single-threaded and took
+    two thirds of ``blfanbg paper --sensitivity off``'s wall time drawn one after another (cProfile)."""
+    if jobs <= 1 or len(drawings) <= 1:
+        for d in drawings:
+            _draw(d)
+        return
+    with ProcessPoolExecutor(max_workers=min(jobs, len(drawings))) as pool:
+        for _ in pool.map(_draw, drawings):
+            pass
 
 
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
@@ -368,13 +399,14 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     ``sensitivity`` (a ``paper.sensitivity.Sensitivity``, or None): its section follows the verdicts, and
     each headline verdict gets a sentence naming the reading it rests on; without it the report is as before.
     """
-    from blfanbg_ros.paper.plotting import plot_compare, plot_network
     os.makedirs(out_dir, exist_ok=True)
     figs = []
+    drawings: List[Tuple] = []     # (plotting function name, args, kwargs), drawn below on the workers
 
     def fig(stem, keys, title, labels=None, zoom=None):
         name = f"{stem}.{fmt}"
-        plot_compare([series[k] for k in keys], os.path.join(out_dir, name), title, labels, zoom, fmt=fmt, dpi=dpi)
+        drawings.append(("plot_compare", ([series[k] for k in keys], os.path.join(out_dir, name), title, labels,
+                                          zoom), {"fmt": fmt, "dpi": dpi}))
         figs.append((name, title))
 
     lab = lambda keys: [LABELS.get(k.split("/")[1], k.split("/")[1]) for k in keys]  # noqa: E731
@@ -390,19 +422,21 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     for sig, num in (("step", 10), ("periodic", 11)):
         keys = [f"{sig}_table5/{c}" for c in ("blf_anbg", "blf_gss", "smc", "pd_gravity")]
         fig(f"fig{num}_{sig}_table5", keys, f"Fig. {num}: {sig} with Table 5 errors and loads", lab(keys))
-    plot_network([series["step_table5/blf_anbg"], series["periodic_table5/blf_anbg"]],
-                 os.path.join(out_dir, f"fig9_network.{fmt}"), "Fig. 9: network estimate vs true f (Table 5)",
-                 ["step", "periodic"], fmt=fmt, dpi=dpi)
+    drawings.append(("plot_network", ([series["step_table5/blf_anbg"], series["periodic_table5/blf_anbg"]],
+                                      os.path.join(out_dir, f"fig9_network.{fmt}"),
+                                      "Fig. 9: network estimate vs true f (Table 5)", ["step", "periodic"]),
+                     {"fmt": fmt, "dpi": dpi}))
     figs.append((f"fig9_network.{fmt}", "Fig. 9: network estimate vs true f"))
     keys = ["step/blf_anbg", "step/blf_anbg/unsaturated", "step/blf_anbg/literal"]
     fig("conditions_step", keys, "Conditions: ±20 N·m (default reading), unsaturated, literal eq. 8",
         ["±20 N·m", "unsaturated", "literal eq. 8"])
+    draw_all(drawings, jobs)
 
     lines = ["# BLF-ANBG, Section 5 rerun", "",
              f"blfanbg_ros {__version__}; {duration:g} s per run at dt = 1e-4 s, RK4, zero-order-hold torque; "
              f"{len(metrics)} runs on {jobs} process(es) in {wall_total:.1f} s wall.", "",
              "**Reading used** (README, *Paper notes*): mu = 0.01 (Table 1's eta); M_bar = mu M + J_m/mu; "
-             "C_bar = mu C + mu R_m (Table 1's R_m taken as reflected to the joint; the literal mu C + R_m/mu is "
+             f"{READING_TEXT[configs_reading()]} (`drive.reading: {configs_reading()}`; the literal mu C + R_m/mu is "
              "run below and fails); Delta_G = 0.2 G(q); eq. 19 with xi the magnification and zeta the scale; "
              "f of eq. 11 carries -tau_n; sgn smoothed by tanh(dq/1e-3); rise time 10-90 % of the initial error; "
              "steady window t >= 2 s; torque limits ±20 N*m.", "",
