@@ -39,6 +39,7 @@ setup(
             'controller_node = blfanbg_ros.ros.controller_node:main',
             'recorder_node = blfanbg_ros.ros.recorder_node:main',
             'replay_node = blfanbg_ros.ros.replay_node:main',
+            'foxglove_bridge_node = blfanbg_ros.ros.foxglove_bridge_node:main',
         ],
     },
 )

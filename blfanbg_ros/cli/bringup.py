@@ -16,6 +16,11 @@ they exchanged and computed.  In lockstep mode the table is identical to
 move to ``NS/joint_states`` and so on (``/clock`` and ``/diagnostics`` stay
 global), so several bringups can share one ROS domain.
 
+``--foxglove`` also starts ``blfanbg_ros.ros.foxglove_bridge_node`` (first, so it sees the run from
+its start), a live Foxglove WebSocket view on ``ws://localhost:PORT`` (``--foxglove-port``, default 8765);
+it needs foxglove-sdk, and without it bringup refuses with one line before anything starts.  A lockstep
+run may end before Foxglove connects: ``--mode realtime --duration 0`` runs until Ctrl-C at wall speed.
+
 On a terminal the nodes' log lines (including the simulator's progress line
 every simulated second) stream to stderr; otherwise they go to log files that
 are printed only when something fails.
@@ -60,6 +65,10 @@ def add_arguments(p) -> None:
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--namespace", metavar="NS", default="/",
                    help="run the nodes in namespace NS (-r __ns:=NS; default /), e.g. /arm1 beside /arm2")
+    p.add_argument("--foxglove", action="store_true",
+                   help="also serve a live Foxglove WebSocket view (needs foxglove-sdk; README: Live view)")
+    p.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
+                   help="the view's port (default 8765; 0: any free port, logged by the bridge)")
 
 
 def _set_parent_death_signal() -> None:  # pragma: no cover - runs in the child before exec
@@ -157,6 +166,12 @@ def run(args) -> int:
         raise ParameterError(str(exc)) from None
     if args.duration < 0 or (0 < args.duration < scenario.dt):
         raise ParameterError(f"--duration: {args.duration} s, rule: 0 (until Ctrl-C) or >= dt = {scenario.dt} s")
+    if args.foxglove:
+        from blfanbg_ros.ros.foxglove_bridge_node import foxglove_available
+        if not foxglove_available():
+            raise ParameterError("--foxglove: foxglove-sdk is not installed (pip install foxglove-sdk)")
+        if not 0 <= args.foxglove_port <= 65535:
+            raise ParameterError(f"--foxglove-port: {args.foxglove_port}, rule: an integer in 0..65535")
     config = os.path.abspath(args.config)
     show = sys.stderr.isatty()
     workdir = tempfile.mkdtemp(prefix="blfanbg_bringup_")
@@ -212,12 +227,19 @@ def run(args) -> int:
                 "recorder", python("blfanbg_ros.ros.recorder_node", "-p", f"output:={record}", "-p", f"scenario:={scenario.name}",
                        "-p", f"params_file:={config}"), log_file("recorder"), env)
             _wait_for_recorder(processes["recorder"], RECORDED, namespace)
+        if args.foxglove:
+            processes["foxglove"] = NodeProcess(
+                "foxglove", python("blfanbg_ros.ros.foxglove_bridge_node", "-p", f"port:={args.foxglove_port}"),
+                log_file("foxglove"), env)
         processes["controller"] = NodeProcess("controller", python("blfanbg_ros.ros.controller_node", *controller_args),
                                               log_file("controller"), env)
         processes["sim"] = NodeProcess("sim", python("blfanbg_ros.ros.sim_node", *sim_args), log_file("sim"), env)
         while processes["sim"].running():
             if not processes["controller"].running():
                 failure = f"blfanbg_controller exited with status {processes['controller'].returncode} during the run"
+                break
+            if "foxglove" in processes and not processes["foxglove"].running():
+                failure = f"the Foxglove bridge exited with status {processes['foxglove'].returncode} during the run"
                 break
             if "recorder" in processes and not processes["recorder"].running():
                 # A failing disk does not end the recorder (it drops, reports and exits 1 at the end), so this
@@ -232,7 +254,7 @@ def run(args) -> int:
     finally:
         # the simulator first (it stops the loop), then the controller, the recorder last
         codes = {}
-        for name in ("sim", "controller", "recorder"):
+        for name in ("sim", "controller", "foxglove", "recorder"):
             if name in processes:
                 try:
                     codes[name] = processes[name].stop()
@@ -243,7 +265,7 @@ def run(args) -> int:
     if failure is None and not interrupted and sim_rc not in (0, None):
         failure = f"blfanbg_sim exited with status {sim_rc}"
     for name, rc in codes.items():
-        if name != "recorder" and failure is None and not interrupted and rc not in (0, -signal.SIGINT):
+        if name not in ("recorder", "foxglove") and failure is None and not interrupted and rc not in (0, -signal.SIGINT):
             failure = f"{name} exited with status {rc}"
     record_failure = None
     if failure is None and codes.get("recorder") not in (None, 0, -signal.SIGINT):

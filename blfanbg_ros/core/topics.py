@@ -33,6 +33,7 @@ GAINS = "/blfanbg_controller/gains"                 # JointState
 NETWORK = "/blfanbg_controller/network_estimate"    # JointState
 TORQUE = "/blfanbg_controller/torque"               # JointState
 DIAGNOSTICS = "/diagnostics"                        # diagnostic_msgs/msg/DiagnosticArray
+ROBOT_DESCRIPTION = "/robot_description"            # std_msgs/msg/String, from blfanbg_sim: the arm's URDF, latched
 
 TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -47,6 +48,7 @@ TYPES = {
     NETWORK: "sensor_msgs/msg/JointState",
     TORQUE: "sensor_msgs/msg/JointState",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    ROBOT_DESCRIPTION: "std_msgs/msg/String",
 }
 
 # topic -> {JointState field: meaning}; unlisted fields are empty arrays.

@@ -46,12 +46,14 @@ All errors are one-line ValueErrors.
 import os
 import sys
 import xml.etree.ElementTree as ET
+from typing import List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
 from blfanbg_ros.core import rigid_body as _rb
 
-__all__ = ["EXAMPLE_ROBOTS", "load_chain", "example_robot_data_dir", "resolve_source", "rpy_to_matrix"]
+__all__ = ["EXAMPLE_ROBOTS", "load_chain", "example_robot_data_dir", "resolve_source", "rpy_to_matrix",
+           "FrameTree", "frame_tree", "robot_description", "resolve_package_uri"]
 
 # short name -> (path under example-robot-data/robots, default tip_link or None for the rule above)
 EXAMPLE_ROBOTS = {
@@ -461,3 +463,66 @@ def load_chain(source, base_link=None, tip_link=None, gravity=9.81):
     model = _rb.serial_chain(origin_R, origin_p, axis, mass, com, inertia,
                              gravity=(0.0, 0.0, -g), tip_R=T[0], tip_p=T[1])
     return model, [j.name for j in chain]
+
+
+# ---------------------------------------------------------------------------
+# the arm as a viewer draws it: robot_description and the frame tree
+
+
+class FrameTree(NamedTuple):
+    """The URDF's link frames as a tree a viewer can pose (see :func:`frame_tree`)."""
+
+    base: str                  # the chain's base link: the frame link_poses are expressed in
+    chain: object              # rigid_body.SerialChain of the revolute chain base -> tip (load_chain)
+    joints: List[str]          # the chain's joint names, in chain order
+    moving: List[str]          # child link of each chain joint: its frame is link_poses(chain, q)[i]
+    fixed: List[Tuple[str, str, np.ndarray, np.ndarray]]  # (parent, child, R, p) of every other joint, at q = 0
+
+
+def frame_tree(source, base_link=None, tip_link=None) -> FrameTree:
+    """Every link frame of a URDF, for drawing it.
+
+    The chain's child links move: their poses in ``base`` are ``rigid_body.link_poses(chain, q)[i]``
+    (the sim's own kinematics, no second FK here).  Every other joint of the URDF (fixed joints, joints
+    above ``base``, and movable joints off the chain, which the plant locks at q = 0) is its origin alone:
+    the child's pose in the parent link.  Each link has one parent joint, so no frame gets two parents.
+    """
+    chain, names = load_chain(source, base_link, tip_link)
+    kind, value, _ = resolve_source(source)
+    links, joints, parent_joint, children, root = _parse(kind, value, "from XML text" if kind == "xml" else repr(value))
+    base = root if base_link is None else base_link
+    moving = [joints[n].child for n in names]
+    on_chain = set(names)
+    fixed = [(j.parent, j.child, j.R, j.p) for j in joints.values() if j.name not in on_chain]
+    return FrameTree(base, chain, list(names), moving, fixed)
+
+
+def robot_description(p) -> Optional[str]:
+    """The URDF text of a validated parameter block's arm (what the sim publishes on robot_description).
+
+    ``two_link``: the paper arm as ``rigid_body.two_link_urdf`` writes it from ``arm.link_masses`` and
+    ``arm.link_lengths`` (with Table 1's values, byte for byte the shipped ``urdf/paper_2dof.urdf``);
+    ``urdf``: the text of ``arm.urdf`` as resolved (file, package:// URI, example-robot-data name, or XML);
+    ``planar_chain``: None (it has no URDF).
+    """
+    model = p["arm.model"]
+    if model == "two_link":
+        return _rb.two_link_urdf(p["arm.link_masses"], p["arm.link_lengths"])
+    if model == "urdf":
+        kind, value, _ = resolve_source(p["arm.urdf"])
+        if kind == "xml":
+            return value
+        with open(value, "r", encoding="utf-8") as stream:
+            return stream.read()
+    return None
+
+
+def resolve_package_uri(uri: str) -> Optional[str]:
+    """The file a ``package://pkg/rel/path`` URI names (AMENT_PREFIX_PATH, then example-robot-data), or None:
+    a URDF's meshes, for a viewer that asks for them."""
+    if not uri.startswith("package://"):
+        return None
+    pkg, _, rel = uri[len("package://"):].partition("/")
+    d = _resolve_package(pkg) if pkg and rel else None
+    path = os.path.join(d, rel) if d is not None else None
+    return path if path is not None and os.path.isfile(path) else None

@@ -56,6 +56,10 @@ def state_qos(reliability: str) -> QoSProfile:
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
+# Latched state (robot_description): the last message, kept for any subscriber that joins later.
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 _NS_PER_S = 1_000_000_000
 
 

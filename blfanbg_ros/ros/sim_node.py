@@ -8,7 +8,10 @@ Publishes, for every step k (t_k = k * dt):
   ``topics.END_OF_RUN``, so the controller knows at once that the run ended;
 * ``/blfanbg_sim/disturbance`` (JointState): stamp t_k, effort = f_ext at t_k;
 * ``/clock`` (rosgraph_msgs/Clock): t_k, every ``timing.clock_period`` of sim time;
-* ``/diagnostics`` once a wall second: mode, step, rate, missed/rejected commands.
+* ``/diagnostics`` once a wall second: mode, step, rate, missed/rejected commands;
+* ``robot_description`` (std_msgs/String; reliable, transient local, depth 1: latched), once at start-up:
+  the arm's URDF (``urdf.robot_description``: the paper arm's ``urdf/paper_2dof.urdf`` text, or the
+  resolved ``arm.urdf``; nothing for ``planar_chain``, which has no URDF), for a viewer.
 
 Subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, one
 torque per entry of ``joints``, in that order: the ros2_control forward command
@@ -66,15 +69,16 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.plant import plant_from_params
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import (INPUT, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
+from blfanbg_ros.ros.runtime import (INPUT, LATCHED, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
                                      run_node, stamp_of_step)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.urdf import robot_description
 from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
 from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, RealtimePacer
 from blfanbg_ros.core.warmup import warm_up
@@ -141,6 +145,11 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, topics.relative(topics.CLOCK), PUBLISHED)
         self.clock_msg = ClockMsg()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.relative(topics.DIAGNOSTICS), PUBLISHED)
+        urdf_text = robot_description(self.params)
+        self.description_pub = None
+        if urdf_text is not None:  # latched: a viewer started later still gets it
+            self.description_pub = self.create_publisher(String, topics.relative(topics.ROBOT_DESCRIPTION), LATCHED)
+            self.description_pub.publish(String(data=urdf_text))
         check_output_file("output.series", self.options["output.series"])  # fail at start, not at exit
         self.series = SeriesBuffer(SIM_COLUMNS, self.n) if self.options["output.series"] else None
 
