@@ -37,6 +37,7 @@
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>pinocchio</test_depend>
   <test_depend>python3-mujoco-pip</test_depend>
+  <test_depend>python3-foxglove-sdk-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -15,6 +15,7 @@ setup(
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/config/sweeps', sorted(glob('config/sweeps/*.yaml'))),
         ('share/' + package_name + '/config/ros2_control', sorted(glob('config/ros2_control/*'))),
+        ('share/' + package_name + '/config/foxglove', sorted(glob('config/foxglove/*.json'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
         ('share/' + package_name + '/urdf', sorted(glob('urdf/*.urdf'))),
     ],

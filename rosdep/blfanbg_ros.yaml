@@ -72,3 +72,10 @@ python3-mujoco-pip:
   ubuntu:
     pip:
       packages: [mujoco]
+python3-foxglove-sdk-pip:
+  debian:
+    pip:
+      packages: [foxglove-sdk]
+  ubuntu:
+    pip:
+      packages: [foxglove-sdk]

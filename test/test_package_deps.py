@@ -17,7 +17,8 @@ KEYS = {"numpy": "python3-numpy", "PyYAML": "python3-yaml", "matplotlib": "pytho
         "pyarrow": "python3-pyarrow-pip", "tqdm": "python3-tqdm-pip", "dask": "python3-dask-pip",
         "distributed": "python3-distributed-pip",
         "example-robot-data": "example-robot-data", "pin": "pinocchio",  # pin: a test dependency
-        "mujoco": "python3-mujoco-pip"}  # plant.backend mujoco: a test dependency, an optional extra at runtime
+        "mujoco": "python3-mujoco-pip",  # plant.backend mujoco: a test dependency, an optional extra at runtime
+        "foxglove-sdk": "python3-foxglove-sdk-pip"}  # bringup --foxglove: the same
 # keys rosdistro defines (rosdep/python.yaml of ros/rosdistro, read at 000730dc): ours must not repeat them
 STANDARD = {"python3-numpy", "python3-yaml", "python3-matplotlib", "python3-pytest", "python3-hypothesis"}
 # ROS packages used only through the messages that carry them (header stamps are builtin_interfaces/Time)
