@@ -11,7 +11,8 @@ to the functions here; what they return is what the Foxglove WebSocket channels 
   layer loads;
 * ``/tf`` (schema ``foxglove.FrameTransforms``): every link frame of the URDF, for the 3D panel.  The chain's
   link poses are ``rigid_body.link_poses`` of the measured q, the sim's own kinematics (no second FK);
-  fixed joints and joints off the chain are their URDF origins (``urdf.frame_tree``).
+  each frame is sent in its URDF parent link, as robot_state_publisher does, so the panel's lines between
+  frames draw the arm; fixed joints and joints off the chain are their URDF origins (``urdf.frame_tree``).
 
 A message with a non-finite value is not sent (JSON has no NaN, and nothing non-finite is published): the
 functions return None and the bridge counts it.
@@ -129,7 +130,11 @@ class ArmView:
         if angles is None:
             return None
         stamp = _time(sec, nanosec)
-        T = link_poses(tree.chain, np.array(angles))
-        out = [_transform(stamp, tree.base, child, T[i, :3, :3], T[i, :3, 3]) for i, child in enumerate(tree.moving)]
+        T = link_poses(tree.chain, np.array(angles))  # moving frames in base
+        out = []
+        for i, child in enumerate(tree.moving):
+            parent_in_base = (T[i - 1] if i else np.eye(4)) @ tree.leads[i]
+            rel = np.linalg.solve(parent_in_base, T[i])  # the child in its URDF parent link
+            out.append(_transform(stamp, tree.parents[i], child, rel[:3, :3], rel[:3, 3]))
         out += [_transform(stamp, parent, child, R, p) for parent, child, R, p in tree.fixed]
         return {"transforms": out}

@@ -475,26 +475,47 @@ class FrameTree(NamedTuple):
     base: str                  # the chain's base link: the frame link_poses are expressed in
     chain: object              # rigid_body.SerialChain of the revolute chain base -> tip (load_chain)
     joints: List[str]          # the chain's joint names, in chain order
-    moving: List[str]          # child link of each chain joint: its frame is link_poses(chain, q)[i]
+    moving: List[str]          # child link of each chain joint: its frame in base is link_poses(chain, q)[i]
+    parents: List[str]         # parent link of each chain joint (its URDF parent)
+    leads: List[np.ndarray]    # (4, 4) pose of parents[i] in the frame of chain joint i-1's child (base for i = 0)
     fixed: List[Tuple[str, str, np.ndarray, np.ndarray]]  # (parent, child, R, p) of every other joint, at q = 0
 
 
+def _homogeneous(R, p):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
 def frame_tree(source, base_link=None, tip_link=None) -> FrameTree:
-    """Every link frame of a URDF, for drawing it.
+    """Every link frame of a URDF, for drawing it, each in its URDF parent link (as robot_state_publisher has it).
 
     The chain's child links move: their poses in ``base`` are ``rigid_body.link_poses(chain, q)[i]``
-    (the sim's own kinematics, no second FK here).  Every other joint of the URDF (fixed joints, joints
-    above ``base``, and movable joints off the chain, which the plant locks at q = 0) is its origin alone:
-    the child's pose in the parent link.  Each link has one parent joint, so no frame gets two parents.
+    (the sim's own kinematics, no second FK here); ``leads`` place each chain joint's parent link on the
+    previous moving frame (the fixed joints between them).  Every other joint of the URDF (fixed joints,
+    joints above ``base``, and movable joints off the chain, which the plant locks at q = 0) is its origin
+    alone.  Each link has one parent joint, so no frame gets two parents.
     """
     chain, names = load_chain(source, base_link, tip_link)
     kind, value, _ = resolve_source(source)
     links, joints, parent_joint, children, root = _parse(kind, value, "from XML text" if kind == "xml" else repr(value))
     base = root if base_link is None else base_link
-    moving = [joints[n].child for n in names]
+    path, link = [], joints[names[-1]].child
+    while link != base:
+        path.append(parent_joint[link])
+        link = parent_joint[link].parent
     on_chain = set(names)
+    parents, leads, T = [], [], np.eye(4)  # T: the current link in the last moving frame
+    for j in reversed(path):
+        if j.name in on_chain:
+            parents.append(j.parent)
+            leads.append(T)
+            T = np.eye(4)
+        else:
+            T = T @ _homogeneous(j.R, j.p)
+    moving = [joints[n].child for n in names]
     fixed = [(j.parent, j.child, j.R, j.p) for j in joints.values() if j.name not in on_chain]
-    return FrameTree(base, chain, list(names), moving, fixed)
+    return FrameTree(base, chain, list(names), moving, parents, leads, fixed)
 
 
 def robot_description(p) -> Optional[str]:

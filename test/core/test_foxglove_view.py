@@ -89,6 +89,8 @@ def test_paper_arm_frames_match_the_closed_form_in_any_joint_order():
     np.testing.assert_allclose(tip, [0.0, math.cos(q1) + math.cos(q1 + q2), math.sin(q1) + math.sin(q1 + q2)],
                                atol=1e-12)
     assert all(t["timestamp"] == {"sec": 1, "nsec": 2} for t in tf["transforms"])
+    parents = {t["child_frame_id"]: t["parent_frame_id"] for t in tf["transforms"]}
+    assert parents == {"link1": "base_link", "link2": "link1", "tip": "link2"}  # the URDF's tree
     assert arm.transforms(0, 0, ["joint1", "joint2"], [math.nan, 0.0]) is None
     with pytest.raises(ValueError, match="joint2"):
         arm.transforms(0, 0, ["joint1"], [0.0])

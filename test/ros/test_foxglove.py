@@ -125,14 +125,12 @@ def test_foxglove_view_serves_what_was_published(ros_env):
     with open(os.path.join(ROOT, "urdf", "paper_2dof.urdf"), encoding="utf-8") as stream:
         assert got["/robot_description"]["data"] == stream.read()  # what sim_node latched, byte for byte
 
-    # the paper arm (links along +y, joints about +x): link2's frame sits at the end of link 1, turned by q1
-    # + q2 about x; the tip hangs 1 m further along link 2's y
+    # the paper arm (links along +y, joints about +x, 1 m each), each frame in its URDF parent: link1 turned by
+    # q1 about x at the base, link2 at the end of link 1 turned by q2, the tip 1 m further along link 2's y
     tf = {t["child_frame_id"]: t for t in got["/tf"]["transforms"]}
-    assert {t["parent_frame_id"] for t in tf.values()} == {"base_link", "link2"}
-    l2 = tf["link2"]
-    assert l2["parent_frame_id"] == "base_link"
-    assert l2["translation"]["y"] == pytest.approx(math.cos(Q[0]), abs=1e-12)
-    assert l2["translation"]["z"] == pytest.approx(math.sin(Q[0]), abs=1e-12)
-    half = 0.5 * (Q[0] + Q[1])
-    assert [l2["rotation"][k] for k in "xyzw"] == pytest.approx([math.sin(half), 0.0, 0.0, math.cos(half)], abs=1e-12)
-    assert tf["tip"]["parent_frame_id"] == "link2" and tf["tip"]["translation"] == {"x": 0.0, "y": 1.0, "z": 0.0}
+    assert {c: t["parent_frame_id"] for c, t in tf.items()} == {"link1": "base_link", "link2": "link1", "tip": "link2"}
+    for child, angle, y in (("link1", Q[0], 0.0), ("link2", Q[1], 1.0), ("tip", 0.0, 1.0)):
+        t = tf[child]
+        assert [t["translation"][k] for k in "xyz"] == pytest.approx([0.0, y, 0.0], abs=1e-12), child
+        assert [t["rotation"][k] for k in "xyzw"] == pytest.approx(
+            [math.sin(angle / 2), 0.0, 0.0, math.cos(angle / 2)], abs=1e-12), child
