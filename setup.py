@@ -26,7 +26,7 @@ setup(
     install_requires=['setuptools', 'numpy', 'PyYAML', 'matplotlib', 'mcap', 'zstandard', 'lz4', 'numba',
                       'pyarrow', 'tqdm', 'dask', 'distributed'],
     # plant.backend: mujoco (blfanbg_ros/plants/mujoco_plant.py) is optional: pip install blfanbg_ros[mujoco]
-    extras_require={'mujoco': ['mujoco==4.1.0']},
+    extras_require={'mujoco': ['mujoco==4.1.0'], 'foxglove': ['foxglove-sdk==0.30.3']},
     python_requires='>=3.11, <3.14',  # the pinned numpy 2.4, matplotlib 3.11 and hypothesis (Makefile)
     zip_safe=True,
     maintainer='blfanbg_ros maintainers',
