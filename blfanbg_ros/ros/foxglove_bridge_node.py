@@ -4,14 +4,16 @@ Subscribes, with relative names (so ``-r __ns:=/arm`` views the arm in ``/arm``)
 
 * every per-joint JointState topic of the contract (``core.foxglove_view.JOINT_TOPICS``: the states, the
   reference, the bounds, the errors, the gains, the network estimate and the torques), best effort with a
-  queue of 1: a viewer takes the newest sample and never slows a reliable writer down;
+  queue of 1: a viewer takes the newest sample and never slows a reliable writer down.  These subscriptions
+  sit on a second node that no executor spins: a ``rate`` Hz timer takes the newest sample of each, so the
+  bridge's CPU is set by ``rate``, not by a lockstep run's 10 kHz (on a 2-core machine it would otherwise
+  take a core from the run);
 * ``robot_description`` (reliable, transient local), the arm's URDF the simulator latches.
 
 Serves a Foxglove WebSocket server (subprotocol ``foxglove.websocket.v1``) on ``host``:``port`` with
 JSON channels of the same names (schemas in ``core.foxglove_view``), plus ``/tf``
 (``foxglove.FrameTransforms``): the link frames of the URDF at the measured joint angles, for the 3D panel.
-Each topic is forwarded at most ``rate`` times per wall second (the newest message then), as a lockstep
-run publishes at up to 10 kHz; the description and the last transforms are sent again once a second, so a
+Each topic is forwarded at most ``rate`` times per wall second (the newest message then); the description and the last transforms are sent again once a second, so a
 client that connects later sees the arm at once.  ``package://`` URIs (a URDF's meshes) are served from
 AMENT_PREFIX_PATH and example-robot-data.
 
@@ -30,6 +32,7 @@ import json
 import sys
 from typing import Dict, Optional
 
+import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -77,7 +80,7 @@ class FoxgloveBridgeNode(Node):
         self.exit_code = 0
         self.fatal: Optional[str] = None
         self.period = 1.0 / rate
-        self.throttle = LogThrottle()  # per topic: forward once per period
+        self.throttle = LogThrottle()  # error lines
         self.dropped_non_finite = 0
         self.forwarded = 0
         self.arm: Optional[view.ArmView] = None
@@ -100,10 +103,14 @@ class FoxgloveBridgeNode(Node):
         self.get_logger().info(f"Foxglove WebSocket on ws://{host}:{self.port} (open Foxglove, connect to it, "
                                "import config/foxglove/blfanbg_layout.json)")
 
-        self.subs = [self.create_subscription(JointState, topics.relative(t), self.forwarder(t), NEWEST)
-                     for t in view.JOINT_TOPICS]
-        self.subs.append(self.create_subscription(String, topics.relative(topics.ROBOT_DESCRIPTION),
-                                                  self.on_description, LATCHED))
+        # polled, never spun (the module docstring says why); same process, so the same remaps and namespace
+        self.taps = rclpy.create_node(NODE_NAME + "_taps", context=self.context, start_parameter_services=False,
+                                      enable_rosout=False)
+        self.tap_subs = {t: self.taps.create_subscription(JointState, topics.relative(t), _unused, NEWEST)
+                         for t in view.JOINT_TOPICS}
+        self.description_sub = self.create_subscription(String, topics.relative(topics.ROBOT_DESCRIPTION),
+                                                        self.on_description, LATCHED)
+        self.poll_timer = self.create_timer(self.period, self.poll)
         self.resend_timer = self.create_timer(RESEND_PERIOD_S, self.resend)
 
     def asset(self, uri: str) -> Optional[bytes]:
@@ -124,25 +131,25 @@ class FoxgloveBridgeNode(Node):
         self.get_logger().info(f"robot_description received ({len(msg.data)} characters"
                                + (f", chain {arm.tree.joints})" if arm else ")"))
 
-    def forwarder(self, topic: str):
-        channel = self.channels[topic]
+    def poll(self) -> None:
+        """Forward the newest sample of each JointState topic that has one."""
+        for topic, sub in self.tap_subs.items():
+            msg = _newest(sub)
+            if msg is not None:
+                self.forward(topic, msg)
 
-        def forward(msg: JointState) -> None:
-            if not self.throttle.due(topic, self.period):
-                return
-            stamp = msg.header.stamp
-            out = view.joint_signals(topic, stamp.sec, stamp.nanosec, msg.header.frame_id, msg.name, msg.position,
-                                     msg.velocity, msg.effort)
-            if out is None:
-                self.dropped_non_finite += 1
-                return
-            log_time = stamp.sec * 1_000_000_000 + stamp.nanosec
-            channel.log(out, log_time=log_time)
-            self.forwarded += 1
-            if topic == topics.JOINT_STATES and self.arm is not None:
-                self.send_transforms(msg, log_time)
-
-        return forward
+    def forward(self, topic: str, msg: JointState) -> None:
+        stamp = msg.header.stamp
+        out = view.joint_signals(topic, stamp.sec, stamp.nanosec, msg.header.frame_id, msg.name, msg.position,
+                                 msg.velocity, msg.effort)
+        if out is None:
+            self.dropped_non_finite += 1
+            return
+        log_time = stamp.sec * 1_000_000_000 + stamp.nanosec
+        self.channels[topic].log(out, log_time=log_time)
+        self.forwarded += 1
+        if topic == topics.JOINT_STATES and self.arm is not None:
+            self.send_transforms(msg, log_time)
 
     def send_transforms(self, msg: JointState, log_time: int) -> None:
         try:
@@ -166,8 +173,25 @@ class FoxgloveBridgeNode(Node):
 
     def close(self) -> str:
         self.server.stop()
+        self.taps.destroy_node()
         return (f"stopped: {self.forwarded} messages forwarded, {self.dropped_non_finite} with a non-finite value "
                 "not sent")
+
+
+def _unused(msg) -> None:  # the taps are never spun: poll() takes their samples
+    pass
+
+
+def _newest(sub) -> Optional[JointState]:
+    """The newest sample a (depth-1) subscription holds, taken without an executor, or None."""
+    latest = None
+    handle = sub.handle
+    with handle:
+        while True:
+            taken = handle.take_message(sub.msg_type, False)
+            if taken is None:
+                return latest
+            latest = taken[0]
 
 
 def main(args=None) -> int:
