@@ -104,11 +104,14 @@ def test_setup_py_requires_the_runtime_pypi_packages_and_the_pythons_the_makefil
     assert "(3, 11) <= v <= (3, 13)" in open(os.path.join(ROOT, "Makefile"), encoding="utf-8").read()
 
 
-def test_mujoco_is_a_test_dependency_and_an_optional_extra_not_a_runtime_requirement():
+def test_optional_packages_are_test_dependencies_and_extras_not_runtime_requirements():
+    """mujoco (plant.backend mujoco) and foxglove-sdk (bringup --foxglove): pinned for the tests, an extra."""
     import ast
-    assert "mujoco" in pins("requirements-dev.txt") and "mujoco" not in pins("requirements.txt")
-    assert "python3-mujoco-pip" in depends()["test_depend"] and "python3-mujoco-pip" not in depends()["exec_depend"]
+    optional = {"mujoco": "mujoco", "foxglove": "foxglove-sdk"}  # extra -> PyPI name
     tree = ast.parse(open(os.path.join(ROOT, "setup.py"), encoding="utf-8").read())
     call = next(n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "setup")
     kw = {k.arg: k.value for k in call.keywords}
-    assert ast.literal_eval(kw["extras_require"]) == {"mujoco": [pins("requirements-dev.txt")["mujoco"]]}
+    assert ast.literal_eval(kw["extras_require"]) == {e: [pins("requirements-dev.txt")[n]] for e, n in optional.items()}
+    for name in optional.values():
+        assert name in pins("requirements-dev.txt") and name not in pins("requirements.txt")
+        assert KEYS[name] in depends()["test_depend"] and KEYS[name] not in depends()["exec_depend"]
