@@ -13,8 +13,8 @@ Subscribes, with relative names (so ``-r __ns:=/arm`` views the arm in ``/arm``)
 Serves a Foxglove WebSocket server (subprotocol ``foxglove.websocket.v1``) on ``host``:``port`` with
 JSON channels of the same names (schemas in ``core.foxglove_view``), plus ``/tf``
 (``foxglove.FrameTransforms``): the link frames of the URDF at the measured joint angles, for the 3D panel.
-Each topic is forwarded at most ``rate`` times per wall second (the newest message then); the description and the last transforms are sent again once a second, so a
-client that connects later sees the arm at once.  ``package://`` URIs (a URDF's meshes) are served from
+Each topic is forwarded at most ``rate`` times per wall second (the newest message then); the description
+and the last transforms are sent again once a second, so a client that connects later sees the arm at once.  ``package://`` URIs (a URDF's meshes) are served from
 AMENT_PREFIX_PATH and example-robot-data.
 
 Why ``/tf`` is a Foxglove channel and not ROS: tf2_msgs has no wheel on PyPI (``ros-jazzy-tf2-msgs`` is not

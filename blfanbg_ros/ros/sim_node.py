@@ -74,8 +74,8 @@ from std_msgs.msg import Float64MultiArray, String
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.plant import plant_from_params
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import (INPUT, LATCHED, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
-                                     run_node, stamp_of_step)
+from blfanbg_ros.ros.runtime import (INPUT, LATCHED, PUBLISHED, LogThrottle, StampedJointState, contract_names,
+                                     node_label, run_node, stamp_of_step)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.urdf import robot_description

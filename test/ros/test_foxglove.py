@@ -1,6 +1,6 @@
 """The live Foxglove view over real DDS: sim_node latches robot_description, the bridge serves it, the joint
-signals and the link transforms on a Foxglove WebSocket (``foxglove.sdk.v1``, the Foxglove WebSocket protocol), and a plain WebSocket
-client decodes what arrives and checks it against what was published."""
+signals and the link transforms on a Foxglove WebSocket (``foxglove.sdk.v1``, the Foxglove WebSocket
+protocol), and a plain WebSocket client decodes what arrives and checks it against what was published."""
 
 from __future__ import annotations
 
