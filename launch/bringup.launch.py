@@ -4,6 +4,7 @@
     ros2 launch blfanbg_ros bringup.launch.py params_file:=/path/to/my.yaml mode:=realtime duration:=5.0
     ros2 launch blfanbg_ros bringup.launch.py duration:=2.0 record:=/tmp/run1   # also a rosbag2 (MCAP) bag
     ros2 launch blfanbg_ros bringup.launch.py namespace:=/arm1    # topics under /arm1 (a second arm beside it)
+    ros2 launch blfanbg_ros bringup.launch.py mode:=realtime foxglove_port:=8765   # + live Foxglove view
 
 The launch ends when the simulator exits (``duration`` > 0), as ``blfanbg bringup`` does; it does not
 print the metrics table: run ``blfanbg report DIR`` on a recorded bag for that.  ``duration`` is handed to
@@ -30,6 +31,8 @@ def generate_launch_description():
     duration_s = PythonExpression(['float(', duration, ')'])
     namespace = LaunchConfiguration('namespace')
     recording = PythonExpression(["'", record, "' != ''"])
+    foxglove_port = LaunchConfiguration('foxglove_port')
+    viewing = PythonExpression(["'", foxglove_port, "' != ''"])
     # with a recorder, every recorded topic must be matched before the first message (as bringup --record)
     listeners = PythonExpression(["1 if '", record, "' else 0"])
     return LaunchDescription([
@@ -46,6 +49,14 @@ def generate_launch_description():
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of every node, e.g. /arm1: topics under it (/clock and '
                                           '/diagnostics stay global); empty = the root'),
+        DeclareLaunchArgument('foxglove_port', default_value='',
+                              description='if set, also serve the live Foxglove view on this port '
+                                          '(foxglove_bridge_node; needs foxglove-sdk; README: Live view)'),
+        Node(
+            package='blfanbg_ros', executable='foxglove_bridge_node', name='blfanbg_foxglove', output='screen',
+            namespace=namespace,
+            parameters=[{'port': PythonExpression(['int(', foxglove_port, ')'])}],
+            condition=IfCondition(viewing)),
         Node(
             package='blfanbg_ros', executable='recorder_node', name='blfanbg_recorder', output='screen',
             namespace=namespace,

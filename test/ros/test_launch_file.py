@@ -22,7 +22,8 @@ from conftest import ROOT
 from blfanbg_ros.core import schema
 
 LAUNCH = os.path.join(ROOT, "launch", "bringup.launch.py")
-NODE_NAMES = {"sim_node": "blfanbg_sim", "controller_node": "blfanbg_controller", "recorder_node": "blfanbg_recorder"}
+NODE_NAMES = {"sim_node": "blfanbg_sim", "controller_node": "blfanbg_controller", "recorder_node": "blfanbg_recorder",
+              "foxglove_bridge_node": "blfanbg_foxglove"}
 BLOCK = {"sim_node": "sim", "controller_node": "controller"}
 
 
@@ -45,20 +46,24 @@ def test_launch_nodes_are_installed_executables_with_their_own_names():
     setup = open(os.path.join(ROOT, "setup.py"), encoding="utf-8").read()
     scripts = set(re.findall(r"'(\w+) = blfanbg_ros\.[\w.]+:main'", setup))
     launched = nodes()
-    assert {exe for _, exe, _, _ in launched} == {"sim_node", "controller_node", "recorder_node"}
+    assert {exe for _, exe, _, _ in launched} == {"sim_node", "controller_node", "recorder_node", "foxglove_bridge_node"}
     for package, exe, name, _ in launched:
         assert package == "blfanbg_ros" and exe in scripts, exe
         assert name == NODE_NAMES[exe]
     from blfanbg_ros.ros.controller_node import NODE_NAME as CONTROLLER
+    from blfanbg_ros.ros.foxglove_bridge_node import NODE_NAME as FOXGLOVE
     from blfanbg_ros.ros.sim_node import NODE_NAME as SIM
     assert (NODE_NAMES["sim_node"], NODE_NAMES["controller_node"]) == (SIM, CONTROLLER)
+    assert NODE_NAMES["foxglove_bridge_node"] == FOXGLOVE
 
 
 def test_launch_parameters_exist_for_their_node():
     recorder = open(os.path.join(ROOT, "blfanbg_ros", "ros", "recorder_node.py"), encoding="utf-8").read()
     recorder_params = set(re.findall(r'declare_parameter\("(\w+)"', recorder))
+    bridge = open(os.path.join(ROOT, "blfanbg_ros", "ros", "foxglove_bridge_node.py"), encoding="utf-8").read()
+    own = {"recorder_node": recorder_params, "foxglove_bridge_node": set(re.findall(r'declare_parameter\("(\w+)"', bridge))}
     for _, exe, _, params in nodes():
-        known = recorder_params if exe == "recorder_node" else set(schema.params_for(BLOCK[exe])) | {"use_sim_time"}
+        known = own[exe] if exe in own else set(schema.params_for(BLOCK[exe])) | {"use_sim_time"}
         assert params and set(params) <= known, (exe, set(params) - known)
 
 
