@@ -16,6 +16,10 @@ a ceiling and the ratio to it.
   ping-pong with the same message types (JointState one way,
   Float64MultiArray back), the same QoS (ros_runtime.LATEST_RELIABLE) and the
   same executor, two processes and one process; ratio = lockstep / ping-pong.
+* Realtime: the simulator in realtime mode at 1 kHz (config/step_1khz.yaml) over DDS with wall-clock
+  stamps, the controller on ``timing.time_source: stamps`` and best-effort /joint_states: deadline misses,
+  late commands and the p50/p99/max loop latency (state out to its command back), from the simulator's
+  own accounting (core/pacing.py).
 * Recorder: messages/s of bag.BagWriter beside a raw ``mcap`` writer of the
   same bytes with the same compression and chunk size.
 * ``blfanbg paper`` wall time beside the time its closed loops alone need
@@ -460,6 +464,80 @@ def ros_rows(quick: bool, progress, executors: Sequence[str]) -> List[Row]:
     return rows
 
 
+REALTIME_CONFIG = "step_1khz.yaml"  # the rate rule's 1 kHz set (drive.reading pinned in the file)
+
+
+def realtime_rows(quick: bool, progress) -> List[Row]:
+    """Realtime mode at 1 kHz over DDS, two processes: blfanbg_sim (timing.mode realtime, timing.stamps wall:
+    wall-clock stamps ~1.8e9 s) and blfanbg_controller (timing.time_source stamps, joint_states.reliability
+    best_effort), on config/step_1khz.yaml.  The simulator's own accounting (core/pacing.py DeadlineMonitor
+    and LoopLatency, written to its series file) gives the deadline misses (steps run on a held torque, no
+    fresh command since the step before), the late commands (lag > one timer period) and the loop latency
+    (wall time from publishing a state to the arrival of the command that answers it).  timing.max_lag is 0, so
+    a loaded machine is measured, not stopped."""
+    try:
+        import rclpy  # noqa: F401 - only to know it is there
+    except ImportError as exc:
+        return [Row("realtime", "realtime 1 kHz over DDS", None, "steps", None, "", None, "",
+                    note=f"not available: {exc}")]
+    duration = 1.0 if quick else 10.0
+    params = os.path.join(CONFIG, REALTIME_CONFIG)
+    log_dir = tempfile.mkdtemp(prefix="blfanbg_bench_rt_")
+    env = ros_env(log_dir)
+    before = shm_files()
+    progress(f"realtime: 1 kHz sim + controller over DDS, {duration:g} s")
+    try:
+        meta, note = _realtime(env, params, duration, os.path.join(log_dir, "sim.npz"))
+    finally:
+        remove_stale_shm(before)
+        shutil.rmtree(log_dir, ignore_errors=True)
+    names = ("deadline misses", "late commands", "loop latency p50", "loop latency p99", "loop latency max")
+    if meta is None:
+        return [Row("realtime", f"{n}, 1 kHz over DDS", None, "", None, "", None, "", note=note) for n in names]
+    d, lat, steps = meta["deadlines"], meta["latency"], meta["steps"]
+    period_us = 1e6 * meta["dt"]
+    common = (f"config/{REALTIME_CONFIG}, timing.stamps {meta['stamps']}, time_source stamps, best effort, "
+              f"{steps} steps")
+    extra = {"steps": steps, "duration_s": duration, "commands": d["commands"], "lag_p50_s": d["lag_p50_s"],
+             "lag_p99_s": d["lag_p99_s"], "lag_max_s": d["lag_max_s"], "answers_timed": lat["latency_answers"],
+             "answers_unmatched": lat["latency_unmatched"]}
+    rows = [Row("realtime", "deadline misses, 1 kHz over DDS", d["missed_command_steps"], "steps", steps, "steps run",
+                round(d["missed_command_steps"] / steps, 4) if steps else None, "misses / steps", "nodes", "",
+                common, extra),
+            Row("realtime", "late commands, 1 kHz over DDS", d["late_commands"], "commands", d["commands"],
+                "commands", round(d["late_commands"] / d["commands"], 4) if d["commands"] else None,
+                "late / commands (lag > one timer period)", "nodes", "", common, extra)]
+    for which in ("p50", "p99", "max"):
+        us = lat[f"latency_{which}_us"]
+        rows.append(Row("realtime", f"loop latency {which}, 1 kHz over DDS", us, "us", period_us, "the period",
+                        round(period_us / us, 3) if us else None, "period / latency (> 1: answered within it)",
+                        "nodes", "", common, extra))
+    return rows
+
+
+def _realtime(env, params: str, duration: float, series: str):
+    """(the simulator's series meta, "") or (None, why)."""
+    py = sys.executable
+    kids = Children(env)
+    timeout = 60.0 + 2.0 * duration
+    try:
+        kids.start([py, "-m", "blfanbg_ros.ros.controller_node", "--ros-args", "--params-file", params,
+                    "-p", "timing.time_source:=stamps", "-p", "joint_states.reliability:=best_effort"])
+        sim = kids.start([py, "-m", "blfanbg_ros.ros.sim_node", "--ros-args", "--params-file", params,
+                          "-p", "timing.mode:=realtime", "-p", "timing.stamps:=wall", "-p", f"timing.duration:={duration}",
+                          "-p", "timing.max_lag:=0.0", "-p", "timing.progress_period:=0.0",
+                          "-p", f"output.series:={series}"])
+        out, err, timed_out = _communicate(sim, timeout)
+        if sim.returncode != 0 or not os.path.exists(series):
+            why = f"timed out after {timeout:.0f} s" if timed_out else f"failed (status {sim.returncode})"
+            return None, f"not available: {why}: " + _tail((err or "") + (out or "") or "no output")
+        import numpy as np
+        with np.load(series) as f:
+            return json.loads(str(f["meta"])), ""
+    finally:
+        kids.stop()
+
+
 def _retrying(measure, attempts: int = 2):
     """Run ``measure() -> (value, note, extra)`` up to ``attempts`` times; say so when a retry was needed."""
     notes = []
@@ -850,6 +928,8 @@ def run_bench(quick: bool, sections: Sequence[str], executors: Sequence[str], pr
         rows += offline_rows(quick, progress)
     if "ros" in sections:
         rows += ros_rows(quick, progress, executors)
+    if "realtime" in sections:
+        rows += realtime_rows(quick, progress)
     if "recorder" in sections:
         rows += recorder_rows(quick, progress)
     if "paper" in sections:
@@ -895,7 +975,7 @@ def format_table(report: Dict) -> str:
                      f"{ratio:>8}  {note}")
     lines.append("")
     lines.append(f"ratios: offline = 100 us period / time (> 1 keeps up with real time); ros = lockstep / raw "
-                 f"ping-pong; recorder = BagWriter / raw mcap; paper = closed-loop time / wall.  "
+                 f"ping-pong; realtime = misses / steps, late / commands, 1 ms period / latency; recorder = BagWriter / raw mcap; paper = closed-loop time / wall.  "
                  f"{'--quick. ' if report['quick'] else ''}bench took {report['wall_s']:.1f} s, load average "
                  f"{report['machine']['load_average'][0]:.2f} on {report['machine']['cpus']} cpus.")
     return "\n".join(lines).lstrip("\n")

@@ -3,7 +3,8 @@
 Offline controller, plant and closed-loop times of the compiled kernel (paper
 arm, planar chain, UR5, Panda) against the paper's 100 us sampling period and
 Pinocchio; the kernel's compile and cache-load time; ROS lockstep against a raw rclpy
-ping-pong; the bag writer against a raw mcap writer; ``blfanbg paper`` against
+ping-pong; realtime mode at 1 kHz over DDS with wall-clock stamps (deadline misses, late commands, loop
+latency p50/p99/max); the bag writer against a raw mcap writer; ``blfanbg paper`` against
 the time its closed loops alone take.  See blfanbg_ros/bench/bench.py and
 docs/performance.md.  ``--quick`` finishes in well under a minute.
 """
@@ -13,7 +14,7 @@ from __future__ import annotations
 import json
 import sys
 
-SECTIONS = ("offline", "ros", "recorder", "paper")
+SECTIONS = ("offline", "ros", "realtime", "recorder", "paper")
 
 
 def add_arguments(p) -> None:

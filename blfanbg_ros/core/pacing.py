@@ -12,6 +12,18 @@ from __future__ import annotations
 from typing import Optional
 
 
+def histogram_percentile(hist: dict, count: int, p: float) -> int:
+    """The p-th percentile (0..100, nearest rank) of ``count`` values kept as {value: occurrences}; 0 if none."""
+    if not count:
+        return 0
+    rank, seen = max(1, int(-(-p * count // 100))), 0  # ceil(p/100 * n)
+    for value in sorted(hist):
+        seen += hist[value]
+        if seen >= rank:
+            return value
+    return max(hist)
+
+
 class RealtimePacer:
     def __init__(self, dt: float, real_time_factor: float, max_batch: int, total_steps: Optional[int]) -> None:
         self.dt = dt                              # s
@@ -124,15 +136,7 @@ class DeadlineMonitor:
 
     def percentile(self, p: float) -> float:
         """The p-th percentile (0..100) of command lags, s of sim time (0 without commands)."""
-        if not self.commands:
-            return 0.0
-        rank = max(1, int(-(-p * self.commands // 100)))  # ceil(p/100 * n), nearest-rank
-        seen = 0
-        for lag in sorted(self.lags):
-            seen += self.lags[lag]
-            if seen >= rank:
-                return lag * self.dt
-        return max(self.lags) * self.dt
+        return histogram_percentile(self.lags, self.commands, p) * self.dt
 
     def summary(self) -> dict:
         return {
@@ -146,3 +150,45 @@ class DeadlineMonitor:
             "max_torque_age_s": self.max_age * self.dt,
             "max_lag_tripped": self.tripped is not None,
         }
+
+
+class LoopLatency:
+    """Realtime: the wall-clock round trip of the loop (no ROS).
+
+    :meth:`published` notes the monotonic time at which the state of step k went out, :meth:`answered` the
+    arrival of the command that answers it (its ``step:<k>`` label): the difference is one loop latency
+    (publish, DDS, the controller's step, DDS back).  Only the latest ``window`` published steps are kept, so
+    memory is bounded; an answer to an older or unknown step is not counted (:attr:`unmatched`), nor a second
+    answer to one step.  Latencies are kept as a histogram of microseconds (rounded).
+    """
+
+    def __init__(self, window: int = 4096) -> None:
+        self.window = window
+        self.sent_k = [-1] * window         # the step whose publish time each slot holds
+        self.sent_at = [0.0] * window       # monotonic s
+        self.us: dict = {}                  # latency in whole us -> answers
+        self.count = 0
+        self.unmatched = 0
+
+    def published(self, k: int, now: float) -> None:
+        slot = k % self.window
+        self.sent_k[slot], self.sent_at[slot] = k, now
+
+    def answered(self, k: Optional[int], now: float) -> None:
+        slot = -1 if k is None or k < 0 else k % self.window
+        if slot < 0 or self.sent_k[slot] != k:
+            self.unmatched += 1
+            return
+        self.sent_k[slot] = -1  # one answer per state
+        us = round((now - self.sent_at[slot]) * 1e6)
+        self.us[us] = self.us.get(us, 0) + 1
+        self.count += 1
+
+    def percentile_us(self, p: float) -> float:
+        """The p-th percentile (0..100) of the latencies, us (nearest rank; 0 without answers)."""
+        return float(histogram_percentile(self.us, self.count, p))
+
+    def summary(self) -> dict:
+        return {"latency_answers": self.count, "latency_unmatched": self.unmatched,
+                "latency_p50_us": self.percentile_us(50), "latency_p99_us": self.percentile_us(99),
+                "latency_max_us": float(max(self.us)) if self.us else 0.0}

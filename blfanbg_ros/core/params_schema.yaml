@@ -197,6 +197,15 @@ plant.backend:
   validation:
     one_of<>: [["builtin", "mujoco"]]
 
+plant.substeps:
+  type: integer
+  default_value: 1
+  description: "With plant.backend builtin: RK4 steps per period, each of dt / substeps, the torque held over the whole period (zero-order hold). 1 (default) is one RK4 step of dt. A URDF arm's smoothed Coulomb friction is a stiff mode (friction.coulomb / friction.sign_smoothing over the inertia, ~2.7e4 1/s): RK4 needs h * lambda < 2.785, so at dt = 1e-3 s it needs substeps; core/plant.py substeps_for gives the rule's count (docs/rate_study.md)."
+  nodes: [sim]
+  read_only: true
+  validation:
+    gt_eq<>: [1]
+
 plant.mujoco_substeps:
   type: integer
   default_value: 1
@@ -782,6 +791,16 @@ timing.mode:
   read_only: true
   validation:
     one_of<>: [["lockstep", "realtime"]]
+
+timing.stamps:
+  type: string
+  default_value: "sim"
+  description: "Stamps of /joint_states and /blfanbg_sim/disturbance: sim, t_k = k * dt (what lockstep and time_source steps need); wall (realtime only), the wall-clock time at which step k is due, the run's start on the wall clock (rounded to a whole period) + k * dt, as a robot driver stamps its states (~1.8e9 s; run the controller with timing.time_source stamps). /clock stays sim time."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    one_of<>: [["sim", "wall"]]
 
 timing.duration:
   type: double

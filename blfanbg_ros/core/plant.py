@@ -67,6 +67,7 @@ class PlantModel(NamedTuple):
     """The "true" system the simulator integrates: nominal drive plus Table 5 effects."""
     drive: Drive
     errors: Table5
+    substeps: int = 1           # RK4 steps per sampling period, the torque held over all of them (plant.substeps)
 
 
 class Workspace(NamedTuple):
@@ -343,11 +344,20 @@ def rk4_step_into(plant, t, x, u, dt, ws, x_next):
 
 @njit_noalloc
 def plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext):
-    """One sampling period: apply sat(tau_cmd) (eq. 9) over [t, t + dt]; x_next, tau_s and f_ext at t."""
+    """One sampling period: apply sat(tau_cmd) (eq. 9) over [t, t + dt]; x_next, tau_s and f_ext at t.
+
+    The period is integrated by ``plant.substeps`` RK4 steps of h = dt / substeps under the same held torque
+    (1, the default, is one step of dt: the arithmetic of a single step, bit for bit).  f_ext needs the true
+    ddq at t, which is the first sub-step's k1, so it is taken before the later sub-steps overwrite it.
+    """
     n = x.shape[0] // 2
+    sub = plant.substeps
+    h = dt / sub
     saturate_into(plant.drive, tau_cmd, tau_s)
-    rk4_step_into(plant, t, x, tau_s, dt, ws, x_next)
+    rk4_step_into(plant, t, x, tau_s, h, ws, x_next)
     external_disturbance_into(plant, t, x[:n], x[n:], ws.stages[0, n:], ws, f_ext)
+    for j in range(1, sub):
+        rk4_step_into(plant, t + j * h, x_next, tau_s, h, ws, x_next)  # in place: each entry reads its own old value
 
 
 # ---------------------------------------------------------------- allocating forms (tests, callers outside loops)
@@ -492,4 +502,33 @@ def table5_from_params(p) -> Table5:
 
 def plant_from_params(p, arm: Arm = None) -> PlantModel:
     """The true plant from the validated ``blfanbg_sim`` block."""
-    return PlantModel(drive_from_params(p, arm), table5_from_params(p))
+    return PlantModel(drive_from_params(p, arm), table5_from_params(p), int(p.get("plant.substeps", 1)))
+
+
+# ---------------------------------------------------------------- plant sub-steps (docs/rate_study.md)
+
+RK4_REAL_LIMIT = 2.785   # RK4's stability interval on the negative real axis: |R(h lambda)| < 1 for h lambda < 2.785
+SUBSTEP_MARGIN = 0.5     # the rule keeps h * lambda within half of it (RK4's R(z) > 0 on the whole real interval,
+#                          so no step oscillates; at half the limit R(-1.39) = 0.27 against exp(-1.39) = 0.25)
+
+
+def velocity_mode(plant, q) -> float:
+    """The plant's stiffest velocity mode (1/s) at rest at q: max |eig(d ddq / d dq)| at dq = 0, tau = 0.  The
+    tanh-smoothed Coulomb friction (eq. 2) is steepest at dq = 0: friction.coulomb / friction.sign_smoothing
+    over the reflected inertia.  Forward differences of 1e-7 rad/s (a tenth of a thousandth of v_s = 1e-3)."""
+    q = np.asarray(q, dtype=np.float64)
+    n, step = q.shape[0], 1e-7
+    dq, tau = np.zeros(n), np.zeros(n)
+    a0 = plant_acceleration(plant, 0.0, q, dq, tau)
+    jac = np.empty((n, n))
+    for j in range(n):
+        d = dq.copy()
+        d[j] += step
+        jac[:, j] = (plant_acceleration(plant, 0.0, q, d, tau) - a0) / step
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))
+
+
+def substeps_for(plant, q, dt: float, margin: float = SUBSTEP_MARGIN) -> int:
+    """The rule for plant.substeps: the fewest RK4 sub-steps k with (dt / k) * lambda <= margin * 2.785, lambda
+    the stiffest velocity mode at q (:func:`velocity_mode`)."""
+    return max(1, math.ceil(velocity_mode(plant, q) * dt / (margin * RK4_REAL_LIMIT)))

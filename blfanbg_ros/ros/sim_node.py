@@ -76,7 +76,7 @@ from blfanbg_ros.ros.runtime import (INPUT, PUBLISHED, LogThrottle, StampedJoint
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
-from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, RealtimePacer
+from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, LoopLatency, RealtimePacer
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.plants import plant_runner
 
@@ -112,6 +112,12 @@ class SimNode(Node):
             self.destroy_node()
             raise ParameterError(f"timing.duration: {duration} s is shorter than one period dt = {self.dt} s, "
                                  "rule: 0 or >= dt")
+        if self.lockstep and self.options["timing.stamps"] == "wall":
+            self.destroy_node()
+            raise ParameterError("timing.stamps: wall, rule: needs timing.mode realtime (lockstep labels its states "
+                                 "and answers with the sim-time step k)")
+        self.stamp_base = 0  # steps: wall stamps are those of step stamp_base + k (set at the start)
+        self.latency = LoopLatency()  # realtime: the wall-clock round trip, state out to its command back
         clock_period = self.options["timing.clock_period"]
         self.clock_every = max(1, int(round(clock_period / self.dt))) if clock_period > 0.0 else 1
         progress = self.options["timing.progress_period"]
@@ -213,6 +219,8 @@ class SimNode(Node):
         self.started = True
         self.start_timer.cancel()
         self.get_logger().info("controller matched; starting at t = 0")
+        if self.options["timing.stamps"] == "wall":
+            self.stamp_base = round(time.time() / self.dt)
         self.wall_start = time.monotonic()
         self.cpu_start = time.process_time()
         self.commands.last = self.wall_start
@@ -266,8 +274,9 @@ class SimNode(Node):
         if not self.lockstep:
             if self.started and not self.finished:
                 self.gate.bind(session_of([d.label for d in dims]))
-                answered = int(label[5:]) if label.startswith("step:") and label[5:].isdigit() else None
+                answered = int(label[5:]) - self.stamp_base if label.startswith("step:") and label[5:].isdigit() else None
                 self.deadlines.command(self.runner.k, answered)
+                self.latency.answered(answered, time.monotonic())
             self.held = tau
             if back:
                 self.get_logger().info(f"{self.shown[topics.COMMANDS]}: commands are back at t = {self.runner.t:.6g} s")
@@ -295,13 +304,21 @@ class SimNode(Node):
         tau_s, f_ext = runner.advance(tau)
         self.tau_s = tau_s
         self.publish_state()
-        sec, nanosec = stamp_of_step(k, self.dt)
+        sec, nanosec = self.stamp(k)
         self.disturbance_out.publish(sec, nanosec, effort=f_ext)
         if series is not None:
             cols["tau_s"].extend(tau_s)
             cols["f_ext"].extend(f_ext)
         if self.progress_every and runner.k % self.progress_every == 0:
             self.log_progress()
+
+    def stamp(self, k: int):
+        """(sec, nanosec) of the state of step k: t_k, or with timing.stamps wall the wall-clock time it is due,
+        in whole ns (stamp_base periods, then t_k), so the controller's step label minus stamp_base is k."""
+        sec, nanosec = stamp_of_step(k, self.dt)
+        if not self.stamp_base:
+            return sec, nanosec
+        return divmod(self.stamp_base * round(self.dt * 1e9) + sec * 1_000_000_000 + nanosec, 1_000_000_000)
 
     def publish_state(self) -> None:
         runner = self.runner
@@ -315,10 +332,14 @@ class SimNode(Node):
         x = runner.x
         if self.total_steps is not None and k >= self.total_steps:  # the final state says so (topics.END_OF_RUN)
             self.state_out.msg.header.frame_id = topics.END_OF_RUN
+        if self.stamp_base:
+            sec, nanosec = self.stamp(k)
         self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
         if self.lockstep:
             self.pending_label = f"step:{k}"
             self.pending_since = time.monotonic()
+        else:
+            self.latency.published(k, time.monotonic())
 
     def check_resend(self) -> None:
         """Wall timer (lockstep): publish the pending state again if its answer is overdue."""
@@ -413,7 +434,8 @@ class SimNode(Node):
                 "lag_p50_s": f"{d['lag_p50_s']:.4f}", "lag_p95_s": f"{d['lag_p95_s']:.4f}",
                 "lag_p99_s": f"{d['lag_p99_s']:.4f}", "lag_max_s": f"{d['lag_max_s']:.4f}",
                 "max_torque_age_s": f"{d['max_torque_age_s']:.4f}", "max_lag": f"{self.deadlines.max_lag:g}",
-                "max_lag_tripped": str(d["max_lag_tripped"]).lower()}
+                "max_lag_tripped": str(d["max_lag_tripped"]).lower()} | {
+                    k: (f"{v:.0f}" if isinstance(v, float) else str(v)) for k, v in self.latency.summary().items()}
 
     def publish_diagnostics(self) -> None:
         values = self.status()
@@ -450,7 +472,9 @@ class SimNode(Node):
                      f"({100.0 * missed / steps:.1f} %), sim time lagged wall time by up to "
                      f"{self.max_lag:.4f} s; {s['late_commands']} of {self.deadlines.commands} commands late, "
                      f"command lag p50 {s['lag_p50_s']} s, p95 {s['lag_p95_s']} s, p99 {s['lag_p99_s']} s, "
-                     f"max {s['lag_max_s']} s; torque age up to {s['max_torque_age_s']} s "
+                     f"max {s['lag_max_s']} s; loop latency p50 {s['latency_p50_us']} us, p99 "
+                     f"{s['latency_p99_us']} us, max {s['latency_max_us']} us over {s['latency_answers']} answers; "
+                     f"torque age up to {s['max_torque_age_s']} s "
                      f"(timing.max_lag {s['max_lag']} s{', EXCEEDED' if self.deadlines.tripped else ''})")
         if self.gate.foreign:
             text += f"; {self.gate.foreign} foreign commands ignored (not the session of the start handshake)"
@@ -525,7 +549,9 @@ class SimNode(Node):
         series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt, "mode": self.options["timing.mode"],
                            "tau_min": drive.tau_min.tolist(), "tau_max": drive.tau_max.tolist(),
                            "missed_command_steps": self.deadlines.missed, "steps": self.runner.k,
-                           "resent_states": self.resent_states})
+                           "resent_states": self.resent_states}
+                    | ({} if self.lockstep else {"deadlines": self.deadlines.summary(), "latency": self.latency.summary(),
+                                                 "stamps": self.options["timing.stamps"]}))
         self.series = None
 
     def close(self) -> Optional[str]:

@@ -13,6 +13,7 @@ from blfanbg_ros.bench import bench
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ROW_KEYS = {"section", "name", "value", "unit", "ceiling", "ceiling_name", "ratio", "ratio_meaning", "path",
             "executor", "note", "extra"}
+COUNTS = ("steps", "commands")  # the realtime rows' counts of misses and late commands
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,8 @@ def test_quick_bench_json_has_every_figure(quick_report):
     assert report["quick"] is True and report["period_us"] == 100.0
     rows = report["rows"]
     assert all(set(r) == ROW_KEYS for r in rows)
-    assert {r["section"] for r in rows} == {"controller", "plant", "loop", "compile", "ros", "recorder", "paper"}
+    assert {r["section"] for r in rows} == {"controller", "plant", "loop", "compile", "ros", "realtime", "recorder",
+                                            "paper"}
     names = {(r["name"], r["path"]) for r in rows}
     for name in ("blf_anbg", "blf_gss", "blf_error_gain", "blf_rate_gain", "backstepping", "smc", "pd_gravity"):
         assert (f"{name} n=2", "kernel") in names
@@ -44,7 +46,7 @@ def test_quick_bench_json_has_every_figure(quick_report):
         if r["value"] is None:  # only a library that is not installed excuses a missing figure, never a failure
             assert r["note"].startswith("not available"), r
             continue
-        assert r["value"] > 0
+        assert r["value"] > 0 or (r["value"] == 0 and r["unit"] in COUNTS), r  # a count of misses may be 0
         if r["ceiling"] is not None and r["ratio"] is not None:
             assert r["ratio"] > 0
     offline = [r for r in rows if r["section"] in ("controller", "plant", "loop") and r["value"] is not None]
@@ -67,6 +69,26 @@ def test_quick_bench_ros_rows_name_their_executor(quick_report):
     for r in ros:
         if r["name"].startswith("lockstep") and r["value"] is not None:
             assert r["ceiling_name"].startswith("raw ping-pong") and r["ratio"] is not None
+
+
+def test_quick_bench_reports_realtime_1khz_over_dds_with_wall_clock_stamps(quick_report):
+    """Issue 10 item 4: deadline misses, late commands and the p50/p99/max loop latency, each a figure of a run
+    that happened (the steps and commands it counts), none asserted against a time."""
+    report, stdout, _ = quick_report
+    rt = {r["name"]: r for r in report["rows"] if r["section"] == "realtime"}
+    assert set(rt) == {f"{n}, 1 kHz over DDS" for n in ("deadline misses", "late commands", "loop latency p50",
+                                                        "loop latency p99", "loop latency max")}
+    for r in rt.values():
+        assert r["value"] is not None, r  # ROS is there in the tests: a missing figure is a failure
+        assert "timing.stamps wall, time_source stamps" in r["note"]
+    steps, extra = rt["deadline misses, 1 kHz over DDS"]["ceiling"], rt["deadline misses, 1 kHz over DDS"]["extra"]
+    assert steps == extra["steps"] == round(extra["duration_s"] / 1e-3)
+    assert 0 <= rt["deadline misses, 1 kHz over DDS"]["value"] <= steps
+    assert 0 < extra["commands"] and 0 <= rt["late commands, 1 kHz over DDS"]["value"] <= extra["commands"]
+    assert 0 < extra["answers_timed"] <= extra["commands"]  # the labels came back as the steps they answer
+    p50, p99, top = (rt[f"loop latency {w}, 1 kHz over DDS"]["value"] for w in ("p50", "p99", "max"))
+    assert 0 < p50 <= p99 <= top
+    assert "== realtime" in stdout and "loop latency p99, 1 kHz over DDS" in stdout
 
 
 def test_quick_bench_prints_a_table_and_leaves_nothing_behind(quick_report):

@@ -12,6 +12,7 @@ from blfanbg_ros.core.simulation import load_scenario, simulate
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 KHZ = ["step_1khz.yaml", "periodic_1khz.yaml", "ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"]
 RM = {"sim": {"drive.reading": "rm_joint_side"}, "controller": {"drive.reading": "rm_joint_side"}}
+JSD = {"sim": {"drive.reading": "joint_side_damping"}, "controller": {"drive.reading": "joint_side_damping"}}
 
 
 def cfg(name):
@@ -79,17 +80,18 @@ def test_blf_anbg_at_1khz_keeps_the_constraints_on_the_urdf_arms(name):
 
 @pytest.mark.parametrize("name", ["step_1khz.yaml", "periodic_1khz.yaml"])
 def test_blf_anbg_at_1khz_on_the_paper_arm(name):
-    """Under rm_joint_side (R_m as the joint-side damping, where the paper's claims hold) the 1 kHz set keeps the
-    constraints.  Under the default reading no gain set of the paper's range keeps them at any rate, 1e-4 s included
-    (README; a torque-limit effect): there the 1 kHz set must converge and lose no margin against the paper's gains
-    at the paper's 1e-4 s."""
+    """The file pins rm_joint_side (R_m as the joint-side damping, where the paper's claims hold), and under it the
+    1 kHz set keeps the constraints.  Under joint_side_damping (pinned here: the verdict depends on the reading)
+    no gain set of the paper's range keeps them at any rate, 1e-4 s included (README; a torque-limit effect):
+    there the 1 kHz set must converge and lose no margin against the paper's gains at the paper's 1e-4 s."""
+    assert load_scenario(cfg(name)).sim["drive.reading"] == "rm_joint_side"
     r = simulate(load_scenario(cfg(name), RM), "blf_anbg", duration=2.0)
     assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.tau_sat))
     assert np.min(np.minimum(r.q - r.y_min, r.y_max - r.q)) > 0.0
-    r = simulate(load_scenario(cfg(name)), "blf_anbg", duration=2.0)
+    r = simulate(load_scenario(cfg(name), JSD), "blf_anbg", duration=2.0)
     assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.tau_sat))
     assert np.max(np.abs(r.q - r.q_d)[r.t >= 1.5]) < 1e-3
-    paper = simulate(load_scenario(cfg(name.replace("_1khz", ""))), "blf_anbg", duration=2.0)
+    paper = simulate(load_scenario(cfg(name.replace("_1khz", "")), JSD), "blf_anbg", duration=2.0)
     margin = lambda x: float(np.min(np.minimum(x.q - x.y_min, x.y_max - x.q)))  # noqa: E731
     assert margin(r) >= margin(paper)
 

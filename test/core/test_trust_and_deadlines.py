@@ -93,3 +93,20 @@ def test_max_lag_zero_never_trips_and_unlabelled_commands_answer_their_arrival_s
     m.command(500, None)
     m.command(600, 700)  # a label from the future (a stray): taken as its arrival step
     assert m.late == 0 and m.lags == {0: 2} and m.answered == 600
+
+
+def test_loop_latency_times_each_state_to_its_answer_once():
+    """core.pacing.LoopLatency: the wall time from a state's publication to the command labelled with its step;
+    a second answer, an answer to a step out of the window or to no step is not timed; nearest-rank percentiles."""
+    from blfanbg_ros.core.pacing import LoopLatency
+    lat = LoopLatency(window=8)
+    for k in range(10):
+        lat.published(k, 10.0 + k * 1e-3)
+    for k, delay in ((9, 200e-6), (8, 300e-6), (7, 900e-6), (6, 250e-6)):
+        lat.answered(k, 10.0 + k * 1e-3 + delay)
+    lat.answered(9, 11.0)     # a second answer to step 9
+    lat.answered(1, 11.0)     # step 1's slot now holds step 9: out of the window
+    lat.answered(None, 11.0)  # an unlabelled command
+    s = lat.summary()
+    assert s["latency_answers"] == 4 and s["latency_unmatched"] == 3
+    assert (s["latency_p50_us"], s["latency_p99_us"], s["latency_max_us"]) == (250.0, 900.0, 900.0)

@@ -123,34 +123,38 @@ def test_best_effort_wall_clock_stamps_in_any_order_with_time_source_stamps(ros_
 
 
 def test_a_1khz_jittered_dropping_reordering_best_effort_robot_through_a_bridge(ros_env):
-    """Issue 10's done-when, with config/step.yaml at dt = 1e-3 (the 1 kHz gain set is not there yet).
+    """Issue 10's done-when: config/step_1khz.yaml (the rate rule's 1 kHz gain set) keeps the constraints.
 
     The bridge (this test) is the robot: the builtin plant integrated at 1e-4 s, sampled at 1 kHz with
     +-20 % jitter (spacing 0.8 .. 1.2 ms in 0.1 ms steps), 1 % of the samples dropped, 1 % published after
     the next one (reordered), stamped with wall-clock time ~1.8e9 s, best effort, joints in reverse order;
     each sample is sent when the plant reaches it and the command that answers it is held until the next.
-    The controller runs time_source stamps.  Every command is finite and within the torque limits, and the
-    constraint margin is within 0.02 rad of the ideal fixed-rate 1 kHz loop's (step.yaml's paper gains
-    breach the bounds by ~0.28 rad even offline, so "constraints kept" waits for the 1 kHz gain set)."""
+    The controller runs time_source stamps.  Every command is finite and within the torque limits, and every
+    sample the bridge took lies strictly inside the bounds.
+
+    The verdict depends on the drive reading: under joint_side_damping BLF-ANBG overshoots through the bound
+    at every rate, the paper's 1e-4 s included (README, docs/rate_study.md), so no gain set can keep it;
+    under rm_joint_side (the default-to-be) the paper arm keeps its constraints.  step_1khz.yaml pins
+    rm_joint_side for both nodes (tools/make_arm_configs.py RATES); the test checks that it does."""
     import random
     from blfanbg_ros.core.simulation import PlantRunner
 
     rng = random.Random(10)
-    blocks = schema.load_params_file(config("step.yaml"))
+    cfg = config("step_1khz.yaml")
+    blocks = schema.load_params_file(cfg)
     sim_block, ctl_block = dict(blocks["sim"]), dict(blocks["controller"])
-    scenario = load_scenario(config("step.yaml"))
-    plant = PlantRunner(sim_block, scenario.plant)  # dt = 1e-4: the plant's integration step
+    assert sim_block["drive.reading"] == ctl_block["drive.reading"] == "rm_joint_side"  # pinned, not the default
+    assert ctl_block["dt"] == 1e-3
+    scenario = load_scenario(cfg)
+    plant = PlantRunner(dict(sim_block, dt=1e-4), scenario.plant)  # dt = 1e-4: the bridge's integration step
     sub = plant.dt
     names = list(ctl_block["joints"])[::-1]
     lo, hi = ctl_block["torque.min"], ctl_block["torque.max"]
-    samples = 1500  # 1.5 s of control time
-    ideal = simulate(load_scenario(config("step.yaml"), {"sim": {"dt": 1e-3}, "controller": {"dt": 1e-3}}),
-                     duration=1.5)
-    ideal_margin = np.minimum(ideal.q - ideal.y_min, ideal.y_max - ideal.q).min(axis=0)
+    samples = 1500  # 1.5 s of control time: the step's rise (0.25 s) and its approach to the upper bound
     with Probe() as probe:
         commands = probe.collect(Float64MultiArray, topics.COMMANDS)
         pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, qos_profile_sensor_data)
-        proc = ros_env.python(CONTROLLER, *ros_args(config("step.yaml"), dt=1e-3, joint_states__reliability="best_effort",
+        proc = ros_env.python(CONTROLLER, *ros_args(cfg, joint_states__reliability="best_effort",
                                                     timing__time_source="stamps", state_timeout=0.0))
         probe.wait_matched(pub, procs=[proc])
         assert probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
@@ -193,7 +197,6 @@ def test_a_1khz_jittered_dropping_reordering_best_effort_robot_through_a_bridge(
     assert len(values) == answered and np.isfinite(values).all()
     assert (values >= np.array(lo)).all() and (values <= np.array(hi)).all()
     margin = np.array(margins).min(axis=0)
-    assert (margin >= ideal_margin - 0.02).all(), (margin, ideal_margin)
+    assert (margin > 0.0).all(), margin  # the constraints kept, every joint, every sample
     assert "0 non-finite torques withheld" in err and "produced a non-finite torque" not in err
-    print(f"bridge: {answered} commands, {dropped} dropped, {reordered} reordered, {lost} lost; min margin {margin} "
-          f"rad, ideal 1 kHz loop {ideal_margin} rad")
+    print(f"bridge: {answered} commands, {dropped} dropped, {reordered} reordered, {lost} lost; min margin {margin} rad")
