@@ -120,18 +120,10 @@ def fine_plant_loop(config, dt, controller, preset=None, sub=10, duration=DURATI
 
 
 def friction_mode(config):
-    """The plant's stiffest velocity mode at rest (1/s): max |eig(d ddq / d dq)| at the start pose, dq = 0, tau = 0
-    (the tanh-smoothed Coulomb friction, friction.coulomb / friction.sign_smoothing over the inertia)."""
+    """The plant's stiffest velocity mode at rest (1/s) at the start pose: core/plant.py velocity_mode (the
+    tanh-smoothed Coulomb friction, friction.coulomb / friction.sign_smoothing over the inertia)."""
     sc = load_scenario(os.path.join(ROOT, "config", config))
-    n, h = len(sc.joints), 1e-7
-    q, dq, tau = np.asarray(sc.sim["initial.position"], float), np.zeros(n), np.zeros(n)
-    a0 = P.plant_acceleration(sc.plant, 0.0, q, dq, tau)
-    jac = np.empty((n, n))
-    for j in range(n):
-        d = dq.copy()
-        d[j] += h
-        jac[:, j] = (P.plant_acceleration(sc.plant, 0.0, q, d, tau) - a0) / h
-    return float(np.max(np.abs(np.linalg.eigvals(jac))))
+    return P.velocity_mode(sc.plant, sc.sim["initial.position"])
 
 
 def curve(k_sum, c):

@@ -480,7 +480,7 @@ def realtime_rows(quick: bool, progress) -> List[Row]:
     except ImportError as exc:
         return [Row("realtime", "realtime 1 kHz over DDS", None, "steps", None, "", None, "",
                     note=f"not available: {exc}")]
-    duration = 1.0 if quick else 10.0
+    duration = 0.5 if quick else 10.0
     params = os.path.join(CONFIG, REALTIME_CONFIG)
     log_dir = tempfile.mkdtemp(prefix="blfanbg_bench_rt_")
     env = ros_env(log_dir)
@@ -498,8 +498,9 @@ def realtime_rows(quick: bool, progress) -> List[Row]:
     period_us = 1e6 * meta["dt"]
     common = (f"config/{REALTIME_CONFIG}, timing.stamps {meta['stamps']}, time_source stamps, best effort, "
               f"{steps} steps")
-    extra = {"steps": steps, "duration_s": duration, "commands": d["commands"], "lag_p50_s": d["lag_p50_s"],
-             "lag_p99_s": d["lag_p99_s"], "lag_max_s": d["lag_max_s"], "answers_timed": lat["latency_answers"],
+    extra = {"steps": steps, "duration_s": duration, "commands": d["commands"],
+             "lag_p50_s": round(d["lag_p50_s"], 6), "lag_p99_s": round(d["lag_p99_s"], 6),
+             "lag_max_s": round(d["lag_max_s"], 6), "answers_timed": lat["latency_answers"],
              "answers_unmatched": lat["latency_unmatched"]}
     rows = [Row("realtime", "deadline misses, 1 kHz over DDS", d["missed_command_steps"], "steps", steps, "steps run",
                 round(d["missed_command_steps"] / steps, 4) if steps else None, "misses / steps", "nodes", "",

@@ -117,17 +117,98 @@ def rate_scale(flat: Dict, dt: float, k_bar_max: float = 0.0, c: float = RATE_MA
     return min(1.0, lam)
 
 
-def apply_rate_rule(flat: Dict, dt: float, k_bar_max: float = 0.0, c: float = RATE_MARGIN) -> Dict:
+def apply_rate_rule(flat: Dict, dt: float, k_bar_max: float = 0.0, c: float = RATE_MARGIN,
+                    m_bar: Sequence[float] = None) -> Dict:
     """A copy of a controller block's gains for the period dt: ``dt`` set, every gain row (alpha, delta, xi of
     both surfaces) times :func:`rate_scale` (rounded to 4 significant digits, down, so the bound still holds),
-    the scales beta, zeta, sigma kept (the schedule keeps its shape; delta > xi still holds)."""
+    the scales beta, zeta, sigma kept (the schedule keeps its shape; delta > xi still holds).  Given the nominal
+    M_bar's diagonal (motor side, kg*m^2), also ``network.psi`` capped by :func:`network_rate_cap` for the
+    scaled gains (kept if it fits)."""
     lam = rate_scale(flat, dt, k_bar_max, c)
     out = {"dt": dt}
     for i in (1, 2):
         for r in GAIN_ROWS:
             key = f"gains.surface{i}.{r}"
             out[key] = [_round_down(lam * v) if lam < 1.0 else v for v in flat[key]]
+    if m_bar is not None:
+        cap = network_rate_cap(dict(flat, **out), dt, m_bar, k_bar_max)
+        psi = float(flat["network.psi"])
+        if cap <= 0.0:
+            raise ValueError(f"dt: {dt} s, rule: the sampled fast loop must be stable before the network's rate is "
+                             "chosen (a gain corner has (k1 + k2) dt >= 2)")
+        out["network.psi"] = psi if psi <= cap else _round_down(cap)
     return out
+
+
+# ---------------------------------------------------------------- the network's rate (eq. 17, forward Euler)
+#
+# Near the equilibrium, with the fast loop above and the network's estimate f_hat = w_hat^T h entering eq. 34 as
+# tau = ... - f_hat, write f_til = f_hat - f* (f* the value that cancels the lumped f, constant over a few
+# periods).  Then ddq - ddx_d = v - f_til / M_bar (motor side), held over the period, and eq. 17 by forward
+# Euler is  f_til+ = f_til + dt psi |h|^2 (p12 e1 + p22 de1)  (P of eq. 37, rbf.lyapunov_2x2).  The sampled
+# loop in [e1, de1, f_til] is
+#     [[Phi,                          -[h^2/2, h]^T / M_bar],
+#      [dt psi |h|^2 [p12, p22],       1                   ]]
+# stable for psi below a limit psi*(dt) that falls with dt, with M_bar and with the gains (P ~ Q / k);
+# :func:`network_rate_limit` finds it.  |h|^2 is bounded by its maximum over z (:func:`max_h2`).
+
+NETWORK_MARGIN = 0.5   # the rule keeps psi <= psi* / 2: the same gain margin of 2 as the rate rule
+
+
+def network_loop_matrix(k1: float, k2: float, dt: float, psi: float, m_bar: float, q1: float, q2: float,
+                        h2: float) -> np.ndarray:
+    """The sampled loop in [e1, de1, f_til] above (one joint, gains frozen over the period)."""
+    from blfanbg_ros.core.rbf import lyapunov_2x2
+    _, p12, p22 = lyapunov_2x2(k1 * k2, k1 + k2, q1, q2)
+    a = np.zeros((3, 3))
+    a[:2, :2] = sampled_loop_matrix(k1, k2, dt)
+    a[0, 2], a[1, 2] = -0.5 * dt * dt / m_bar, -dt / m_bar
+    a[2, 0], a[2, 1], a[2, 2] = dt * psi * h2 * p12, dt * psi * h2 * p22, 1.0
+    return a
+
+
+def network_rate_limit(k1: float, k2: float, dt: float, m_bar: float, q1: float, q2: float, h2: float) -> float:
+    """psi*: the psi at which :func:`network_loop_matrix` leaves the unit circle (bisection in log psi to 1e-9
+    relative; inf if it does not up to 1e12, 0 if the fast loop alone is unstable).  For a small psi the network's
+    eigenvalue is 1 - O(psi), within rounding of 1, so "unstable" is a spectral radius above 1 + 1e-9."""
+    def unstable(psi):
+        a = network_loop_matrix(k1, k2, dt, psi, m_bar, q1, q2, h2)
+        return float(np.max(np.abs(np.linalg.eigvals(a)))) > 1.0 + 1e-9
+    lo, hi = 1e-9, 1e12
+    if not unstable(hi):
+        return math.inf
+    if unstable(lo):
+        return 0.0
+    while hi / lo > 1.0 + 1e-9:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+    return lo
+
+
+def max_h2(centers: Sequence[float], widths: Sequence[float], dim: int = 2) -> float:
+    """max over z of |h(z)|^2 for eq. 15's network (z = [e1, de1], every centre in every component): on the
+    diagonal z = s 1 (which maximises every h_k for its mean s), sampled on a fine grid of s."""
+    c, b = np.asarray(centers, dtype=np.float64), np.asarray(widths, dtype=np.float64)
+    s = np.linspace(c.min() - 3.0 * b.max(), c.max() + 3.0 * b.max(), 20001)
+    h2 = np.exp(-2.0 * dim * (s[:, None] - c[None, :]) ** 2 / b[None, :] ** 2).sum(axis=1)
+    return float(h2.max())
+
+
+def network_rate_cap(flat: Dict, dt: float, m_bar: Sequence[float], k_bar_max: float = 0.0,
+                     margin: float = NETWORK_MARGIN) -> float:
+    """The rule's largest psi: margin * min over the joints and the corners of the gain schedule (k1 in
+    [delta1 - xi1, delta1 + alpha1] + k_bar, k2 in [delta2 - xi2, delta2 + alpha2]) of psi*, with M_bar's diagonal
+    at the start pose and |h|^2 at its maximum."""
+    n = len(m_bar)
+    g = {(i, r): np.asarray(flat[f"gains.surface{i}.{r}"], dtype=np.float64) for i in (1, 2) for r in GAIN_ROWS}
+    q = np.asarray(flat["network.q_diag"], dtype=np.float64)
+    h2 = max_h2(flat["network.centers"], flat["network.widths"])
+    worst = math.inf
+    for j in range(n):
+        for k1 in (g[1, "delta"][j] - g[1, "xi"][j] + k_bar_max, g[1, "delta"][j] + g[1, "alpha"][j] + k_bar_max):
+            for k2 in (g[2, "delta"][j] - g[2, "xi"][j], g[2, "delta"][j] + g[2, "alpha"][j]):
+                worst = min(worst, network_rate_limit(k1, k2, dt, float(m_bar[j]), q[j], q[n + j], h2))
+    return margin * worst
 
 
 def _round_down(v: float, digits: int = 4) -> float:

@@ -100,6 +100,10 @@ class SimNode(Node):
         self.exit_code = 0
         self.done = False
         self.executor_kind = self.options["executor"]
+        if self.options["timing.mode"] == "lockstep" and self.options["timing.stamps"] == "wall":
+            self.destroy_node()
+            raise ParameterError("timing.stamps: wall, rule: needs timing.mode realtime (lockstep labels its states "
+                                 "and answers with the sim-time step k)")
         self.runner = plant_runner(self.params)  # plant.backend: builtin, or mujoco (a one-line error without it)
         warm_up("plant")  # compile (or load) the kernel now, before the start handshake: no step pays for it
         self.joints: List[str] = list(self.params["joints"])
@@ -112,10 +116,6 @@ class SimNode(Node):
             self.destroy_node()
             raise ParameterError(f"timing.duration: {duration} s is shorter than one period dt = {self.dt} s, "
                                  "rule: 0 or >= dt")
-        if self.lockstep and self.options["timing.stamps"] == "wall":
-            self.destroy_node()
-            raise ParameterError("timing.stamps: wall, rule: needs timing.mode realtime (lockstep labels its states "
-                                 "and answers with the sim-time step k)")
         self.stamp_base = 0  # steps: wall stamps are those of step stamp_base + k (set at the start)
         self.latency = LoopLatency()  # realtime: the wall-clock round trip, state out to its command back
         clock_period = self.options["timing.clock_period"]

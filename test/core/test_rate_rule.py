@@ -126,3 +126,35 @@ def test_the_rate_sweep_spec_scales_exactly_the_gain_rows():
         if p.controller == "backstepping":
             kp = controller_params(p.ctl, "backstepping")
             assert kp.k1[0] + kp.k2[0] == pytest.approx(lam * 3275.0)
+
+
+def test_the_network_rate_limit_is_where_the_sampled_loop_leaves_the_unit_circle():
+    """eq. 17's forward-Euler update in the sampled loop (gain_rule.network_loop_matrix): stable just below psi*,
+    unstable just above; psi* falls as dt grows and as M_bar shrinks (a URDF wrist against the paper arm)."""
+    args = (30.0, 20.0, 1e-3, 0.002, 60.0, 60.0, 3.3)   # k1, k2, dt, M_bar, q1, q2, |h|^2
+    star = GR.network_rate_limit(*args)
+    radius = lambda psi: np.max(np.abs(np.linalg.eigvals(GR.network_loop_matrix(30.0, 20.0, 1e-3, psi, 0.002, 60.0,  # noqa: E731
+                                                                                  60.0, 3.3))))
+    assert 0.0 < star < np.inf and radius(0.99 * star) < 1.0 < radius(1.01 * star)
+    assert GR.network_rate_limit(30.0, 20.0, 2e-3, 0.002, 60.0, 60.0, 3.3) < star
+    assert GR.network_rate_limit(30.0, 20.0, 1e-3, 0.25, 60.0, 60.0, 3.3) > 100.0 * star
+    # |h|^2's bound: the diagonal search against a brute-force grid over z = [e1, de1]
+    centers, widths = [-1.0, -0.5, 0.0, 0.5, 1.0], [2.0] * 5
+    e = np.linspace(-4.0, 4.0, 401)
+    z1, z2 = np.meshgrid(e, e)
+    brute = sum(np.exp(-2.0 * ((z1 - c) ** 2 + (z2 - c) ** 2) / b ** 2) for c, b in zip(centers, widths)).max()
+    assert brute <= GR.max_h2(centers, widths) <= brute + 1e-6
+
+
+@pytest.mark.parametrize("name", KHZ)
+def test_the_1khz_network_rate_satisfies_its_rule(name):
+    """network.psi <= the rule's cap for the 1 kHz gains (M_bar at the start pose): kept at Table 2's 10 on the paper
+    arm (psi* ~ 1e4 there), lowered on the URDF arms, whose wrists' M_bar is ~1e-3 kg*m^2."""
+    from blfanbg_ros.core import plant as P
+    sc = load_scenario(cfg(name))
+    c = sc.controller
+    q0 = np.asarray(sc.sim["initial.position"], dtype=np.float64)
+    m_bar = np.diag(P.drive_terms(P.drive_from_params(c), q0, np.zeros_like(q0))[0])
+    cap = GR.network_rate_cap(c, sc.dt, m_bar, GR.k_bar_max(sc.trajectory, c["blf.a"], 30.0))
+    assert c["network.psi"] <= cap
+    assert (c["network.psi"] == 10.0) == name.startswith(("step", "periodic"))
