@@ -69,6 +69,13 @@ def test_the_1khz_gains_satisfy_the_rule_bound(name):
     k2 = np.asarray(c["gains.surface2.delta"]) + np.asarray(c["gains.surface2.alpha"])
     for a, b in zip(k1, k2):
         assert GR.spectral_radius(a, b, 1.9 * sc.dt) < 1.0   # c = 1 is half the limit: stable to ~2x the period
+    # and network.psi within the network rule's cap for these gains (M_bar at the start pose): kept at Table 2's
+    # 10 on the paper arm (psi* ~ 1e4 there), lowered on the URDF arms, whose wrists' M_bar is ~1e-3 kg*m^2
+    from blfanbg_ros.core import plant as P
+    q0 = np.asarray(sc.sim["initial.position"], dtype=np.float64)
+    m_bar = np.diag(P.drive_terms(P.drive_from_params(c), q0, np.zeros_like(q0))[0])
+    assert c["network.psi"] <= GR.network_rate_cap(c, sc.dt, m_bar, kb)
+    assert (c["network.psi"] == 10.0) == name.startswith(("step", "periodic"))
 
 
 @pytest.mark.parametrize("name", ["ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"])
@@ -144,17 +151,3 @@ def test_the_network_rate_limit_is_where_the_sampled_loop_leaves_the_unit_circle
     z1, z2 = np.meshgrid(e, e)
     brute = sum(np.exp(-2.0 * ((z1 - c) ** 2 + (z2 - c) ** 2) / b ** 2) for c, b in zip(centers, widths)).max()
     assert brute <= GR.max_h2(centers, widths) <= brute + 1e-6
-
-
-@pytest.mark.parametrize("name", KHZ)
-def test_the_1khz_network_rate_satisfies_its_rule(name):
-    """network.psi <= the rule's cap for the 1 kHz gains (M_bar at the start pose): kept at Table 2's 10 on the paper
-    arm (psi* ~ 1e4 there), lowered on the URDF arms, whose wrists' M_bar is ~1e-3 kg*m^2."""
-    from blfanbg_ros.core import plant as P
-    sc = load_scenario(cfg(name))
-    c = sc.controller
-    q0 = np.asarray(sc.sim["initial.position"], dtype=np.float64)
-    m_bar = np.diag(P.drive_terms(P.drive_from_params(c), q0, np.zeros_like(q0))[0])
-    cap = GR.network_rate_cap(c, sc.dt, m_bar, GR.k_bar_max(sc.trajectory, c["blf.a"], 30.0))
-    assert c["network.psi"] <= cap
-    assert (c["network.psi"] == 10.0) == name.startswith(("step", "periodic"))
