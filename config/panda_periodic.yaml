@@ -28,7 +28,7 @@
       max: [0.87, 0.87, 0.87, 0.87, 0.12, 0.12, 0.12]
 blfanbg_sim:
   ros__parameters:
-    plant: {backend: builtin, mujoco_substeps: 1}
+    plant: {backend: builtin, mujoco_substeps: 1, substeps: 1}
     initial:
       position: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
       velocity: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

@@ -30,7 +30,7 @@
       max: [20.0, 20.0]
 blfanbg_sim:
   ros__parameters:
-    plant: {backend: builtin, mujoco_substeps: 1}
+    plant: {backend: builtin, mujoco_substeps: 1, substeps: 1}
     initial:
       position: [0.0, 0.0]
       velocity: [0.0, 0.0]

@@ -28,7 +28,7 @@
       max: [1.5, 1.5, 1.5, 0.28, 0.28, 0.28]
 blfanbg_sim:
   ros__parameters:
-    plant: {backend: builtin, mujoco_substeps: 1}
+    plant: {backend: builtin, mujoco_substeps: 1, substeps: 1}
     initial:
       position: [0.0, -1.0, 1.0, 0.0, 0.0, 0.0]
       velocity: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

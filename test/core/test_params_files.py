@@ -38,6 +38,11 @@ def test_shipped_configs_give_each_node_what_its_own_block_gave_before():
     for path in [p for p in CONFIGS if os.path.basename(p) in before]:
         raw = read_params_file(path)
         got = {schema.NODE_NAMES[n]: raw[n] for n in ("sim", "controller")}
+        # a parameter added to the schema after the snapshot (plant.substeps) is spelled out at its default
+        for block, node in schema.NODE_NAMES.items():
+            defaults = schema.defaults(block)
+            for name in set(got[node]) - set(before[os.path.basename(path)][node]):
+                assert got[node].pop(name) == defaults[name], (path, node, name)
         assert got == before[os.path.basename(path)], os.path.basename(path)
         # the same values with the same types (20.0 stays a double, a count stays an integer)
         for node, values in got.items():

@@ -71,7 +71,8 @@ def test_node_options_from_a_params_file_read_back(ros_env, probe, tmp_path, blo
     path.write_text(yaml.safe_dump(doc), encoding="utf-8")
     _, expected = schema.validate_block(block, schema.read_params_file(str(path))[block])
     assert all(expected[k] != v for k, v in schema.defaults(block, scope="node").items()
-               if k not in ("timing.mode", "timing.duration", "timing.listeners", "output.series"))
+               if k not in ("timing.mode", "timing.duration", "timing.listeners", "output.series",
+                            "timing.stamps"))  # stamps wall needs timing.mode realtime, which this run does not use
     proc = start(ros_env, module, str(path))
     client = probe.parameter_client(node_name, procs=[proc])
     got = probe.get_parameters(client, list(expected))
