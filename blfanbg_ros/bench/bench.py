@@ -480,7 +480,7 @@ def realtime_rows(quick: bool, progress) -> List[Row]:
     except ImportError as exc:
         return [Row("realtime", "realtime 1 kHz over DDS", None, "steps", None, "", None, "",
                     note=f"not available: {exc}")]
-    duration = 0.5 if quick else 10.0
+    duration = 1.0 if quick else 10.0
     params = os.path.join(CONFIG, REALTIME_CONFIG)
     log_dir = tempfile.mkdtemp(prefix="blfanbg_bench_rt_")
     env = ros_env(log_dir)
@@ -509,10 +509,13 @@ def realtime_rows(quick: bool, progress) -> List[Row]:
                 "commands", round(d["late_commands"] / d["commands"], 4) if d["commands"] else None,
                 "late / commands (lag > one timer period)", "nodes", "", common, extra)]
     for which in ("p50", "p99", "max"):
-        us = lat[f"latency_{which}_us"]
+        # no answer timed (a loaded machine can keep the controller's first answer past a short run): no figure
+        us = lat[f"latency_{which}_us"] if lat["latency_answers"] else None
         rows.append(Row("realtime", f"loop latency {which}, 1 kHz over DDS", us, "us", period_us, "the period",
                         round(period_us / us, 3) if us else None, "period / latency (> 1: answered within it)",
-                        "nodes", "", common, extra))
+                        "nodes", "", common if us is not None else
+                        f"not available: no command answered during the run ({d['commands']} commands); " + common,
+                        extra))
     return rows
 
 

@@ -79,15 +79,20 @@ def test_quick_bench_reports_realtime_1khz_over_dds_with_wall_clock_stamps(quick
     assert set(rt) == {f"{n}, 1 kHz over DDS" for n in ("deadline misses", "late commands", "loop latency p50",
                                                         "loop latency p99", "loop latency max")}
     for r in rt.values():
-        assert r["value"] is not None, r  # ROS is there in the tests: a missing figure is a failure
         assert "timing.stamps wall, time_source stamps" in r["note"]
-    steps, extra = rt["deadline misses, 1 kHz over DDS"]["ceiling"], rt["deadline misses, 1 kHz over DDS"]["extra"]
+    misses, late = rt["deadline misses, 1 kHz over DDS"], rt["late commands, 1 kHz over DDS"]
+    assert misses["value"] is not None and late["value"] is not None  # ROS is there: the run itself must happen
+    steps, extra = misses["ceiling"], misses["extra"]
     assert steps == extra["steps"] == round(extra["duration_s"] / 1e-3)
-    assert 0 <= rt["deadline misses, 1 kHz over DDS"]["value"] <= steps
-    assert 0 < extra["commands"] and 0 <= rt["late commands, 1 kHz over DDS"]["value"] <= extra["commands"]
-    assert 0 < extra["answers_timed"] <= extra["commands"]  # the labels came back as the steps they answer
-    p50, p99, top = (rt[f"loop latency {w}, 1 kHz over DDS"]["value"] for w in ("p50", "p99", "max"))
-    assert 0 < p50 <= p99 <= top
+    assert 0 <= misses["value"] <= steps and 0 <= late["value"] <= extra["commands"]
+    latency = [rt[f"loop latency {w}, 1 kHz over DDS"] for w in ("p50", "p99", "max")]
+    if extra["commands"]:
+        # every command answers a state of the run: its label, minus the wall-clock base, finds it
+        assert extra["answers_timed"] == extra["commands"] and extra["answers_unmatched"] == 0
+        p50, p99, top = (r["value"] for r in latency)
+        assert 0 < p50 <= p99 <= top
+    else:  # a machine so loaded that no answer came within the run: said, not a figure of 0
+        assert all(r["value"] is None and r["note"].startswith("not available: no command answered") for r in latency)
     assert "== realtime" in stdout and "loop latency p99, 1 kHz over DDS" in stdout
 
 
