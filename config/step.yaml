@@ -43,6 +43,7 @@ blfanbg_sim:
       amplitude: [0.0, 0.0]
       frequency: [0.5, 0.5]
       phase: [0.0, 0.0]
+    sensor: {position_noise: [0.0], velocity_noise: [0.0], encoder_counts: [0.0], velocity: exact, seed: 0}
 blfanbg_controller:
   ros__parameters:
     controller: {type: blf_anbg, e2_rate: backward_difference, x2d_rate: frozen_gain}

@@ -16,6 +16,9 @@ def add_arguments(p) -> None:
                    help="the drive-reading sensitivity section (readings table, flip bracket, damping x torque "
                         "maps): off, quick (short runs, coarse grids; default) or full (runs of --duration, "
                         "finer grids); docs/sensitivity.md")
+    p.add_argument("--noise", choices=("on", "off"), default="on",
+                   help="the sensor-noise section: Table 3's jitter runs again with motor encoders and a differenced "
+                        "velocity, under both feasible drive readings (default on)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
 
 
@@ -33,7 +36,12 @@ def run(args) -> int:
         t1 = time.perf_counter()
         sens = run_sensitivity(args.sensitivity, args.duration, args.jobs, out_dir=args.out, fmt=args.fig_format)
         extra = f"; sensitivity {args.sensitivity}: {sens.runs} runs, {time.perf_counter() - t1:.1f} s wall"
+    noise = None
+    if args.noise == "on":
+        from blfanbg_ros.paper.noise_study import run_noise_study
+        noise = run_noise_study(args.duration, args.jobs, progress=True)
+        extra += f"; noise: {len(noise.runs)} runs, {noise.wall:.1f} s wall"
     path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
-                        fmt=args.fig_format, dpi=args.dpi, sensitivity=sens)
+                        fmt=args.fig_format, dpi=args.dpi, sensitivity=sens, noise=noise)
     print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es){extra})")
     return 0

@@ -27,7 +27,7 @@ JIT_DISABLED = bool(numba.config.DISABLE_JIT)
 
 # the modules whose compiled code calls into each other (and inlines each other)
 KERNEL_MODULES = ("jit", "linalg", "rigid_body", "arm", "gains", "barrier", "rbf", "references", "plant",
-                  "controllers", "simulation")
+                  "controllers", "sensor", "simulation")
 
 
 def kernel_source_hash() -> str:

@@ -324,6 +324,57 @@ measurement.phase:
   validation:
     size_of_joints<>: []
 
+sensor.position_noise:
+  type: double_array
+  default_value: [0.0]
+  unit: rad
+  description: "Standard deviation of Gaussian noise added to each measured joint angle, after the encoder quantisation (blfanbg_ros/core/sensor.py). 0 (default): none. One value per joint, or one for every joint. Unlike Table 5's Delta_E, which enters eq. 8 as a torque, this only changes what the controller sees (and what /joint_states carries); the arm's true state is what the series record."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints_or_one<>: []
+    element_gt_eq<>: [0.0]
+
+sensor.velocity_noise:
+  type: double_array
+  default_value: [0.0]
+  unit: rad/s
+  description: "Standard deviation of Gaussian noise added to each measured joint velocity (the true one, or the differenced estimate with sensor.velocity differenced). 0 (default): none. One value per joint, or one for every joint."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints_or_one<>: []
+    element_gt_eq<>: [0.0]
+
+sensor.encoder_counts:
+  type: double_array
+  default_value: [0.0]
+  unit: "1"
+  description: "Encoder counts per revolution of the MOTOR shaft (e.g. 131072 for a 2^17-count absolute encoder); 0 (default): the exact angle. One value per joint, or one for every joint. The motor turns theta = q / mu (drive.gear_ratio, q = mu * theta), so the joint angle is measured in steps of 2*pi*mu/counts rad (4.79e-7 rad for 2^17 counts and mu = 0.01), as floor(q / step) * step."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints_or_one<>: []
+    element_gt_eq<>: [0.0]
+
+sensor.velocity:
+  type: string
+  default_value: "exact"
+  description: "exact (default): the controller sees the true joint velocity (plus sensor.velocity_noise). differenced: it sees the backward difference of the measured (quantised, noisy) angles, (q_m[k] - q_m[k-1]) / dt, as a drive without a velocity sensor estimates it; 0 at the first step, which has no earlier sample."
+  nodes: [sim]
+  read_only: true
+  validation:
+    one_of<>: [["exact", "differenced"]]
+
+sensor.seed:
+  type: integer
+  default_value: 0
+  description: "Seed of the sensor noise. The draws of step k come from numpy's PCG64 seeded by SeedSequence(seed, spawn_key=(k // 4096,)), so a run, the offline loop and the sim node see the same noise for the same seed."
+  nodes: [sim]
+  read_only: true
+  validation:
+    gt_eq<>: [0]
+
 controller.type:
   type: string
   default_value: "blf_anbg"

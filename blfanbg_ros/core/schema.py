@@ -191,12 +191,15 @@ def _check_rule(p: ParamDef, rule: str, args: Tuple[Any, ...], value: Any, n_joi
             if v in seen:
                 fail(f"{v!r} appears twice", "entries must be unique")
             seen.add(v)
-    elif rule in ("size_of_joints<>", "size_of_twice_joints<>", "size_multiple_of_joints<>"):
+    elif rule in ("size_of_joints<>", "size_of_twice_joints<>", "size_multiple_of_joints<>",
+                  "size_of_joints_or_one<>"):
         if n_joints is None:
             return
         size = len(value)
         if rule == "size_of_joints<>" and size != n_joints:
             fail(f"has {size} elements", f"must have one per joint ({n_joints})")
+        if rule == "size_of_joints_or_one<>" and size not in (1, n_joints):
+            fail(f"has {size} elements", f"must have one per joint ({n_joints}) or one for every joint")
         if rule == "size_of_twice_joints<>" and size != 2 * n_joints:
             fail(f"has {size} elements", f"must have two per joint ({2 * n_joints})")
         if rule == "size_multiple_of_joints<>" and (size == 0 or size % n_joints):

@@ -22,6 +22,7 @@ import numpy as np
 from blfanbg_ros.core import controllers as C
 from blfanbg_ros.core import plant as P
 from blfanbg_ros.core import references as R
+from blfanbg_ros.core import sensor as S
 from blfanbg_ros.core.controllers import Controller, make_controller
 from blfanbg_ros.core.jit import bind, njit, njit_noalloc
 from blfanbg_ros.core.plant import PlantModel, plant_from_params
@@ -215,17 +216,20 @@ _Q, _DQ, _TAU_CMD, _TAU_S, _F_EXT, _F_TRUE, _TAU = range(7)
 
 
 @njit
-def closed_loop(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work):
-    """Run record.shape[1] periods from step k0 and state x (updated in place): control at t_k, then the
-    plant over [t_k, t_k+1].  record[s, j] gets series SERIES[s] at step j.  Returns the faults seen."""
+def closed_loop(plant, sensor, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work, noise, memory):
+    """Run record.shape[1] periods from step k0 and state x (updated in place): measure x_k through the sensor
+    (sensor.measure_into; noise[j] is step k0 + j's draws, memory the sensor's state, both from
+    core.sensor), control at t_k on the measurement, then the plant over [t_k, t_k+1].  record[s, j] gets
+    series SERIES[s] at step j (q and dq: the true state).  Returns the faults seen."""
     n = x.shape[0] // 2
     scratch = np.empty((C.DIAG_ROWS + R.SAMPLE_ROWS + 7, n))
-    return closed_loop_into(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work, scratch,
-                            np.empty(2 * n))
+    return closed_loop_into(plant, sensor, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work, noise,
+                            memory, scratch, np.empty(2 * n))
 
 
 @njit_noalloc
-def closed_loop_into(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work, scratch, x_next):
+def closed_loop_into(plant, sensor, ctrl, state, traj, x, k0, dt, record, plant_work, ctrl_work, noise, memory,
+                     scratch, x_next):
     """:func:`closed_loop` with its scratch passed in: (DIAG_ROWS + SAMPLE_ROWS + 7, n) rows and x_next (2n,)."""
     n = x.shape[0] // 2
     diag = scratch[:C.DIAG_ROWS]
@@ -236,9 +240,12 @@ def closed_loop_into(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ct
     faults = 0
     for j in range(record.shape[1]):
         t = (k0 + j) * dt
-        for i in range(n):
-            q[i] = x[i]
-            dq[i] = x[n + i]
+        if sensor.active:
+            S.measure_into(sensor, dt, x, noise[j], memory, q, dq)
+        else:
+            for i in range(n):
+                q[i] = x[i]
+                dq[i] = x[n + i]
         R.sample_trajectory(traj, t, sample)
         fault, _ = C.control_step(ctrl, state, t, ctrl.dt, q, dq, sample, diag, ctrl_work)  # the fixed period
         if fault != C.OK:
@@ -249,8 +256,8 @@ def closed_loop_into(plant, ctrl, state, traj, x, k0, dt, record, plant_work, ct
         P.plant_period_into(plant, t, x, tau_cmd, dt, plant_work, x_next, tau_s, f_ext)
         P.lumped_disturbance_into(f_ext, tau, tau_s, f_true)
         for i in range(n):
-            record[0, j, i] = q[i]
-            record[1, j, i] = dq[i]
+            record[0, j, i] = x[i]
+            record[1, j, i] = x[n + i]
             for s, r in _SAMPLE_SERIES:
                 record[s, j, i] = sample[r, i]
             for s, r in _DIAG_SERIES:
@@ -270,10 +277,12 @@ class ClosedLoop:
         self.plant = PlantRunner(scenario.sim, scenario.plant)
         self.ctrl = ControllerRunner(scenario.controller, controller_name)
         self.controller = self.ctrl.controller
+        self.sensor = S.SensorStage(S.sensor_from_params(scenario.sim), self.plant.n, self.plant.dt)
 
     def step(self):
-        """Control at t_k, integrate to t_{k+1}; return what was measured and applied at t_k."""
-        t, q, dq = self.plant.t, self.plant.q, self.plant.dq
+        """Measure, control at t_k, integrate to t_{k+1}; return what was measured and applied at t_k."""
+        t = self.plant.t
+        q, dq = self.sensor.measured_lists(self.plant.k, self.plant.state)
         ref, bnd, out = self.ctrl.compute(t, q, dq)
         tau_s, f_ext = self.plant.advance(out.tau_sat)
         f_true = P.lumped_disturbance(np.asarray(f_ext), np.asarray(out.diag.tau), np.asarray(tau_s)).tolist()
@@ -290,8 +299,10 @@ class ClosedLoop:
             todo = min(chunk, steps - done)
             part = record[:, done:done + todo]
             block = np.empty((len(SERIES), todo, n))
-            closed_loop(self.plant.plant, ctl.kernel, ctl.state, self.ctrl.trajectory, self.plant.state,
-                        self.plant.k, self.plant.dt, block, P.workspace(self.plant.n), ctl.work)
+            sensor = self.sensor.sensor
+            closed_loop(self.plant.plant, sensor, ctl.kernel, ctl.state, self.ctrl.trajectory, self.plant.state,
+                        self.plant.k, self.plant.dt, block, P.workspace(self.plant.n), ctl.work,
+                        S.noise_rows(sensor, n, self.plant.k, todo), self.sensor.memory)
             part[...] = block
             self.plant.k += todo
             done += todo

@@ -20,11 +20,15 @@ def warm_up(parts: str = "all") -> float:
     ``parts``: ``controller`` (what the controller node calls), ``plant`` (the
     sim node), or ``all`` (also the offline loop and the Python-facing step).
     """
+    import numpy as np
+    from blfanbg_ros.core.sensor import CHANNELS, measure, new_memory, sensor_from_params
     from blfanbg_ros.core.simulation import ClosedLoop, ControllerRunner, PlantRunner, scenario_from_params
     t0 = time.perf_counter()
     sim, ctl = validate_params("sim", {}), validate_params("controller", {})
     if parts == "plant":
         PlantRunner(sim).advance([0.0, 0.0])                       # plant.plant_period
+        sensor = sensor_from_params(sim)
+        measure(sensor, sim["dt"], np.zeros(4), np.zeros((CHANNELS, 2)), new_memory(2))  # sensor.measure
         return time.perf_counter() - t0
     if parts == "controller":
         ControllerRunner(ctl).compute(0.0, [0.0, 0.0], [0.0, 0.0])  # controllers.controller_compute

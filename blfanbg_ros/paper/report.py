@@ -146,8 +146,10 @@ def run_spec(spec: RunSpec, duration: float, every: int = 10):
     return spec.key, m, d, time.perf_counter() - t0
 
 
-def run_all(duration: float, jobs: int, progress: bool):
-    specs = all_specs()
+def run_all(duration: float, jobs: int, progress: bool, specs=None):
+    """Run ``specs`` (default :func:`all_specs`; anything with ``key``, ``config`` and ``overrides()``) on ``jobs``
+    processes: (specs, metrics, series, walls), each dict by key."""
+    specs = all_specs() if specs is None else list(specs)
     metrics: Dict[str, Dict] = {}
     series: Dict[str, Decimated] = {}
     walls: Dict[str, float] = {}
@@ -362,11 +364,12 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
 
 
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
-                 fmt: str = "png", dpi: int = 300, sensitivity=None) -> str:
+                 fmt: str = "png", dpi: int = 300, sensitivity=None, noise=None) -> str:
     """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``.
 
     ``sensitivity`` (a ``paper.sensitivity.Sensitivity``, or None): its section follows the verdicts, and
     each headline verdict gets a sentence naming the reading it rests on; without it the report is as before.
+    ``noise`` (a ``paper.noise_study.NoiseStudy``, or None): the sensor-noise section and its figure follow.
     """
     from blfanbg_ros.paper.plotting import plot_compare, plot_network
     os.makedirs(out_dir, exist_ok=True)
@@ -418,6 +421,9 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
         from blfanbg_ros.paper.sensitivity import markdown
         lines += markdown(sensitivity)
         lines += [""]
+    if noise is not None:
+        from blfanbg_ros.paper.noise_study import write_section
+        lines += write_section(noise, out_dir, fmt, dpi)
     lines += ["## Tables", ""]
     lines += _table("Table 3: rise time and error range vs traditional backstepping", PAPER_TABLE_3, key_52,
                     ["blf_anbg", "backstepping_big", "backstepping_small"], ROWS_3, metrics)
@@ -446,6 +452,9 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     if sensitivity is not None:
         from blfanbg_ros.paper.sensitivity import as_json
         doc["sensitivity"] = as_json(sensitivity)
+    if noise is not None:
+        from blfanbg_ros.paper import noise_study
+        doc["noise"] = noise_study.as_json(noise)
     with open(os.path.join(out_dir, "results.json"), "w", encoding="utf-8") as stream:
         json.dump(doc, stream, indent=2)
     return path

@@ -3,7 +3,7 @@
 The builtin plant's :func:`core.simulation.simulate` runs plant and controller in
 one compiled loop; a plant that is not compiled (MuJoCo) cannot go in it.
 :func:`simulate_stepwise` runs the same sequence as :class:`core.simulation.ClosedLoop`,
-control at t_k on the state measured at t_k, then the plant over [t_k, t_k+1] under
+control at t_k on the state measured at t_k (through the sensor stage), then the plant over [t_k, t_k+1] under
 the held torque, through the runners' Python interface (the sim node's calls), and
 records the series of :data:`core.simulation.SERIES` into a :class:`SimResult`.
 """
@@ -17,6 +17,7 @@ import numpy as np
 
 from blfanbg_ros.core import controllers as C
 from blfanbg_ros.core import plant as P
+from blfanbg_ros.core.sensor import SensorStage, sensor_from_params
 from blfanbg_ros.core.schema import ParameterError
 from blfanbg_ros.core.simulation import (SERIES, ControllerRunner, Scenario, SimResult, _DIAG_SERIES,
                                          _SAMPLE_SERIES, result_of_record)
@@ -36,10 +37,11 @@ def simulate_stepwise(scenario: Scenario, controller_name: Optional[str] = None,
     n = plant.n
     record = np.empty((len(SERIES), steps, n))
     diag = ctrl.controller._diag  # the rows control_step writes, as the compiled loop reads them
+    sensor = SensorStage(sensor_from_params(scenario.sim), n, scenario.dt)
     for j in range(steps):
         x = plant.state
         t = plant.t
-        _, _, out = ctrl.compute(t, x[:n], x[n:])
+        _, _, out = ctrl.compute(t, *sensor.measure(plant.k, x))
         tau = diag[C.TAU].copy()
         tau_s, f_ext = plant.advance(out.tau_sat)
         tau_s = np.asarray(tau_s)

@@ -51,6 +51,7 @@ _RULE_TEXT = {
     "not_empty<>": "not empty",
     "unique<>": "entries unique",
     "size_of_joints<>": "one element per joint",
+    "size_of_joints_or_one<>": "one element per joint, or one for every joint",
     "size_of_twice_joints<>": "two elements per joint",
     "size_multiple_of_joints<>": "a non-zero multiple of the joint count",
     "element_gt<>": "each element > {0}",

@@ -74,6 +74,7 @@ from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import (INPUT, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
                                      run_node, stamp_of_step)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
+from blfanbg_ros.core.sensor import SensorStage, sensor_from_params
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
 from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, RealtimePacer
@@ -105,6 +106,10 @@ class SimNode(Node):
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
         self.dt = self.params["dt"]  # s
+        # sensor.*: what /joint_states carries is the measured state (the true one with the sensor off), made
+        # once per step k, as the offline loop measures it
+        self.sensor = SensorStage(sensor_from_params(self.params), self.n, self.dt)
+        self.measured = self.sensor.measured_lists(self.runner.k, self.runner.state)
         self.lockstep = self.options["timing.mode"] == "lockstep"
         duration = self.options["timing.duration"]  # s
         self.total_steps: Optional[int] = int(round(duration / self.dt)) if duration > 0.0 else None
@@ -293,6 +298,7 @@ class SimNode(Node):
             cols["q"].extend(runner.x[:self.n])
             cols["dq"].extend(runner.x[self.n:])
         tau_s, f_ext = runner.advance(tau)
+        self.measured = self.sensor.measured_lists(runner.k, runner.state)
         self.tau_s = tau_s
         self.publish_state()
         sec, nanosec = stamp_of_step(k, self.dt)
@@ -312,10 +318,9 @@ class SimNode(Node):
             stamp.sec = sec
             stamp.nanosec = nanosec
             self.clock_pub.publish(self.clock_msg)
-        x = runner.x
         if self.total_steps is not None and k >= self.total_steps:  # the final state says so (topics.END_OF_RUN)
             self.state_out.msg.header.frame_id = topics.END_OF_RUN
-        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        self.state_out.publish(sec, nanosec, *self.measured, self.tau_s)
         if self.lockstep:
             self.pending_label = f"step:{k}"
             self.pending_since = time.monotonic()
@@ -329,8 +334,7 @@ class SimNode(Node):
             return
         runner = self.runner
         sec, nanosec = stamp_of_step(runner.k, self.dt)
-        x = runner.x
-        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        self.state_out.publish(sec, nanosec, *self.measured, self.tau_s)
         self.pending_since = now
         self.resent_states += 1
         if self.log_throttle.due("resend", 1.0):

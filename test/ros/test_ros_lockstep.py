@@ -17,11 +17,12 @@ from blfanbg_ros.core.simulation import load_scenario, simulate
 DURATION = 0.2  # s of sim time: 2000 steps at dt = 1e-4 s
 
 
-def run_lockstep(ros_env, tmp_path, name, duration, **extra):
+def run_lockstep(ros_env, tmp_path, name, duration, sim_extra=None, **extra):
     cfg = config(name)
     sim_file, ctrl_file = str(tmp_path / "sim.npz"), str(tmp_path / "ctrl.npz")
     controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg, output__series=ctrl_file, **extra))
-    sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__duration=duration, output__series=sim_file))
+    sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__duration=duration, output__series=sim_file,
+                                                               **(sim_extra or {})))
     rc, _, err = wait_exit(sim, timeout=120)
     assert rc == 0, err
     assert "finished: " in err
@@ -48,6 +49,25 @@ def test_lockstep_trajectory_equals_simulate(ros_env, tmp_path, name):
     for name in ("q_d", "y_min", "y_max", "tau", "dk1", "dk2", "zeta", "f_hat", "f_true"):
         np.testing.assert_allclose(getattr(result, name), getattr(offline, name), rtol=0, atol=1e-9, err_msg=name)
     assert result.extra["exact_join"]
+
+
+SENSOR = {"sensor.encoder_counts": [4096.0], "sensor.velocity": "differenced", "sensor.position_noise": [2e-5, 1e-5],
+          "sensor.velocity_noise": [1e-2], "sensor.seed": 11}
+
+
+def test_lockstep_with_sensor_noise_equals_simulate_bit_for_bit(ros_env, tmp_path):
+    """Encoder quantisation, differenced velocity and Gaussian noise on: the sim node measures, and so the
+    controller computes, exactly what the offline loop does for the same seed; the series hold the true state."""
+    sim, ctrl, _ = run_lockstep(ros_env, tmp_path, "step.yaml", 0.05,
+                                sim_extra={k.replace(".", "__"): v for k, v in SENSOR.items()})
+    scenario = load_scenario(config("step.yaml"), {"sim": SENSOR})
+    offline = simulate(scenario, duration=0.05)
+    assert np.array_equal(sim["q"], offline.q) and np.array_equal(sim["dq"], offline.dq)
+    result = merge_series(sim, ctrl, scenario.name)
+    for name in ("tau", "tau_sat", "dk1", "dk2", "zeta", "f_hat"):
+        assert np.array_equal(getattr(result, name), getattr(offline, name)), name
+    plain = simulate(load_scenario(config("step.yaml")), duration=0.05)
+    assert not np.array_equal(plain.tau, offline.tau)  # the sensor changed what the controller saw
 
 
 def test_bringup_metrics_equal_simulate(ros_env, tmp_path):
