@@ -26,6 +26,7 @@ from blfanbg_ros.paper import report
 READINGS = ("joint_side_damping", "rm_joint_side")
 CONTROLLERS = (("blf_anbg", ""), ("backstepping", "big"), ("backstepping", "small"))
 CONFIG = "step.yaml"
+MAX_DURATION = 4.0  # s per run: 2 s of steady window after Table 3's t >= 2 s, enough to see a sustained jitter
 
 
 @dataclass(frozen=True)
@@ -86,8 +87,9 @@ class NoiseStudy:
 
 
 def run_noise_study(duration: float, jobs: int, progress: bool = False) -> NoiseStudy:
-    """Every run of :func:`noise_runs` for ``duration`` s on ``jobs`` processes."""
+    """Every run of :func:`noise_runs` for ``duration`` s (at most MAX_DURATION) on ``jobs`` processes."""
     t0 = time.perf_counter()
+    duration = min(duration, MAX_DURATION)
     runs = noise_runs()
     _, metrics, _, _ = report.run_all(duration, jobs, progress, specs=runs)
     return NoiseStudy(duration, runs, metrics, time.perf_counter() - t0)
@@ -115,7 +117,9 @@ def markdown(study: NoiseStudy, figure: str) -> List[str]:
              "1.53e-5 rad for N = 4096), and the velocity as the backward difference of the quantised angles "
              "over dt = 1e-4 s (velocity steps of 4.79e-3 and 0.153 rad/s). No further noise, nothing tuned. "
              "Jitter as in Table 3 (peak-to-peak of e minus its 50 ms centred moving average, t >= 2 s) on the "
-             "arm's true angle. Each drive reading is pinned in both nodes' parameters.", "",
+             f"arm's true angle; runs are at most {MAX_DURATION:g} s, so the steady window is shorter than the "
+             "tables' and the noise-free rows may differ from them slightly. Each drive reading is pinned in both "
+             "nodes' parameters: the verdict depends on it.", "",
              "The paper's claim (Table 3, Section 5.2): big-gain backstepping jitters in steady state (0.032 / "
              "0.0035 rad), BLF-ANBG does not (0.0005 rad). *Appears* = on both joints big-gain jitter exceeds "
              "BLF-ANBG's by more than the paper's 1e-4 rad precision.", "",
@@ -124,12 +128,30 @@ def markdown(study: NoiseStudy, figure: str) -> List[str]:
         for enc in ENCODERS:
             ok, evidence = claim_appears(study, reading, enc)
             lines.append(f"| {reading} | {enc.name} | {'yes' if ok else 'no'} | {evidence} |")
+    lines += [""] + [f"- {line}" for line in summary(study)]
     lines += ["", f"![Table 3 jitter, noise-free vs encoder]({figure})", ""]
     return lines
 
 
+def summary(study: NoiseStudy) -> List[str]:
+    """One sentence per reading: where the claim appears, and whether the sensor is what makes it appear."""
+    out = []
+    for reading in READINGS:
+        seen = {enc.name: claim_appears(study, reading, enc)[0] for enc in ENCODERS}
+        with_sensor = [name for name, ok in seen.items() if ok and name != NOISE_FREE.name]
+        if seen[NOISE_FREE.name]:
+            cause = ("it appears without any sensor effect, so the jitter is the loop's own (not the encoder's)"
+                     + ("" if len(with_sensor) == len(ENCODERS) - 1 else ", and an encoder removes it"))
+        elif with_sensor:
+            cause = "the encoder makes it appear (" + "; ".join(with_sensor) + ")"
+        else:
+            cause = "it appears neither noise-free nor with any encoder run here"
+        out.append(f"**{reading}**: {cause}.")
+    return out
+
+
 def as_json(study: NoiseStudy) -> Dict:
-    out = {"duration_s": study.duration, "wall_s": study.wall, "rows": []}
+    out = {"duration_s": study.duration, "wall_s": study.wall, "summary": summary(study), "rows": []}
     for reading in READINGS:
         for enc in ENCODERS:
             ok, evidence = claim_appears(study, reading, enc)
@@ -156,17 +178,18 @@ def plot_jitter(study: NoiseStudy, path: str, fmt: str = "png", dpi: int = 300) 
                 for e, enc in enumerate(ENCODERS):
                     vals = [max(study.jitter(reading, enc, lab, j), floor) for lab in labels]
                     xs = [i + (e - (len(ENCODERS) - 1) / 2) * width for i in range(len(labels))]
-                    ax.bar(xs, vals, width, color=pl.COLORS[e], label=enc.name.split(",")[0], zorder=3)
+                    ax.bar(xs, vals, width, color=pl.COLORS[e], label=enc.name.split(",")[0], zorder=3,
+                           edgecolor="black", linewidth=0.4)
                 ax.set_yscale("log")
                 ax.set_xticks(range(len(labels)))
                 ax.set_xticklabels([report.LABELS[lab] for lab in labels])
                 ax.set_title(f"{reading}, joint {j}")
+                ax.axhline(report.BAND_RESOLUTION, label="the paper's 1e-4 rad precision", **pl.BOUND)
                 if j == 1:
-                    ax.set_ylabel("jitter (rad)")
+                    ax.set_ylabel(f"jitter (rad, floor {floor:g})")
                 ax.grid(axis="x", visible=False)
-        handles, names = axes[0][0].get_legend_handles_labels()
-        fig.legend(handles, names, loc="outside upper center", ncol=len(ENCODERS))
-        fig.suptitle("Table 3 jitter (unit step): noise-free vs motor encoder with differenced velocity")
+        pl._legend(fig, [axes[0][0]], first=[enc.name.split(",")[0] for enc in ENCODERS], ncol=2)
+        fig.suptitle("Table 3 jitter, unit step: noise-free vs motor encoder (differenced velocity)")
         return fig
 
     return pl.save(build(), path, fmt, dpi)

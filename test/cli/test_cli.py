@@ -52,15 +52,18 @@ def test_paper_writes_report_results_and_figures(tmp_path):
     p = run("paper", "--out", str(out), "--duration", "0.6", "--jobs", "2")
     assert p.returncode == 0, p.stderr
     report = (out / "report.md").read_text()
-    for needle in ("Table 3", "Table 4", "Table 6", "## Verdicts", "Reading used"):
+    for needle in ("Table 3", "Table 4", "Table 6", "## Verdicts", "Reading used",
+                   "## Sensor noise and quantisation", "| rm_joint_side | 2^17-count absolute encoder"):
         assert needle in report
+    noise = json.loads((out / "results.json").read_text())["noise"]
+    assert len(noise["rows"]) == 6 and {r["reading"] for r in noise["rows"]} == {"joint_side_damping", "rm_joint_side"}
     verdicts = json.loads((out / "results.json").read_text())["verdicts"]
     assert len(verdicts) >= 7
     assert all(v["verdict"] in ("holds", "does not hold", "holds only under stated conditions", "holds only in part")
                for v in verdicts)
     for name in ("fig4_switching_step.png", "fig5_step_backstepping.png", "fig6_periodic_backstepping.png",
                  "fig7_step_smc_pd.png", "fig8_periodic_smc_pd.png", "fig9_network.png", "fig10_step_table5.png",
-                 "fig11_periodic_table5.png"):
+                 "fig11_periodic_table5.png", "noise_jitter.png"):
         data = (out / name).read_bytes()
         assert data[:4] == b"\x89PNG", name
         assert data[data.index(b"pHYs") + 4:][:9] == b"\x00\x00\x2e\x23" * 2 + b"\x01", name  # 300 dpi
