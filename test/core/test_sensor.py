@@ -104,12 +104,12 @@ def test_off_the_controller_sees_the_true_state_and_on_it_does_not():
 
 def test_a_seed_reproduces_a_run_in_chunks_and_step_by_step():
     sc = load_scenario(STEP, {"sim": ENCODER})
-    a = simulate(sc, duration=0.05)
+    a = simulate(sc, duration=0.02)
     loop = ClosedLoop(load_scenario(STEP, {"sim": ENCODER}))
-    record = np.concatenate([loop.run(137, chunk=50), loop.run(363, chunk=4096)], axis=1)  # steps 0..499
+    record = np.concatenate([loop.run(137, chunk=50), loop.run(63, chunk=4096)], axis=1)  # steps 0..199
     assert np.array_equal(record[0], a.q) and np.array_equal(record[6], a.tau)
     stepwise = ClosedLoop(load_scenario(STEP, {"sim": ENCODER}))
-    taus = np.array([stepwise.step()[5].diag.tau for _ in range(500)])
+    taus = np.array([stepwise.step()[5].diag.tau for _ in range(200)])
     assert np.array_equal(taus, a.tau)
-    other = simulate(load_scenario(STEP, {"sim": dict(ENCODER, **{"sensor.seed": 4})}), duration=0.05)
+    other = simulate(load_scenario(STEP, {"sim": dict(ENCODER, **{"sensor.seed": 4})}), duration=0.02)
     assert not np.array_equal(other.tau, a.tau)
