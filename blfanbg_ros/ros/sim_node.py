@@ -77,6 +77,7 @@ from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import (INPUT, LATCHED, PUBLISHED, LogThrottle, StampedJointState, contract_names,
                                      node_label, run_node, stamp_of_step)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
+from blfanbg_ros.core.sensor import SensorStage, sensor_from_params
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.urdf import robot_description
 from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
@@ -113,6 +114,10 @@ class SimNode(Node):
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
         self.dt = self.params["dt"]  # s
+        # sensor.*: what /joint_states carries is the measured state (the true one with the sensor off), made
+        # once per step k, as the offline loop measures it
+        self.sensor = SensorStage(sensor_from_params(self.params), self.n, self.dt)
+        self.measured = self.sensor.measured_lists(self.runner.k, self.runner.state)
         self.lockstep = self.options["timing.mode"] == "lockstep"
         duration = self.options["timing.duration"]  # s
         self.total_steps: Optional[int] = int(round(duration / self.dt)) if duration > 0.0 else None
@@ -311,6 +316,7 @@ class SimNode(Node):
             cols["q"].extend(runner.x[:self.n])
             cols["dq"].extend(runner.x[self.n:])
         tau_s, f_ext = runner.advance(tau)
+        self.measured = self.sensor.measured_lists(runner.k, runner.state)
         self.tau_s = tau_s
         self.publish_state()
         sec, nanosec = self.stamp(k)
@@ -338,12 +344,11 @@ class SimNode(Node):
             stamp.sec = sec
             stamp.nanosec = nanosec
             self.clock_pub.publish(self.clock_msg)
-        x = runner.x
         if self.total_steps is not None and k >= self.total_steps:  # the final state says so (topics.END_OF_RUN)
             self.state_out.msg.header.frame_id = topics.END_OF_RUN
         if self.stamp_base:
             sec, nanosec = self.stamp(k)
-        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        self.state_out.publish(sec, nanosec, *self.measured, self.tau_s)
         if self.lockstep:
             self.pending_label = f"step:{k}"
             self.pending_since = time.monotonic()
@@ -359,8 +364,7 @@ class SimNode(Node):
             return
         runner = self.runner
         sec, nanosec = stamp_of_step(runner.k, self.dt)
-        x = runner.x
-        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        self.state_out.publish(sec, nanosec, *self.measured, self.tau_s)
         self.pending_since = now
         self.resent_states += 1
         if self.log_throttle.due("resend", 1.0):
