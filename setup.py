@@ -15,6 +15,7 @@ setup(
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/config/sweeps', sorted(glob('config/sweeps/*.yaml'))),
         ('share/' + package_name + '/config/ros2_control', sorted(glob('config/ros2_control/*'))),
+        ('share/' + package_name + '/config/foxglove', sorted(glob('config/foxglove/*.json'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
         ('share/' + package_name + '/urdf', sorted(glob('urdf/*.urdf'))),
     ],
@@ -25,7 +26,7 @@ setup(
     install_requires=['setuptools', 'numpy', 'PyYAML', 'matplotlib', 'mcap', 'zstandard', 'lz4', 'numba',
                       'pyarrow', 'tqdm', 'dask', 'distributed'],
     # plant.backend: mujoco (blfanbg_ros/plants/mujoco_plant.py) is optional: pip install blfanbg_ros[mujoco]
-    extras_require={'mujoco': ['mujoco==4.1.0']},
+    extras_require={'mujoco': ['mujoco==4.1.0'], 'foxglove': ['foxglove-sdk==0.30.3']},
     python_requires='>=3.11, <3.14',  # the pinned numpy 2.4, matplotlib 3.11 and hypothesis (Makefile)
     zip_safe=True,
     maintainer='blfanbg_ros maintainers',
@@ -39,6 +40,7 @@ setup(
             'controller_node = blfanbg_ros.ros.controller_node:main',
             'recorder_node = blfanbg_ros.ros.recorder_node:main',
             'replay_node = blfanbg_ros.ros.replay_node:main',
+            'foxglove_bridge_node = blfanbg_ros.ros.foxglove_bridge_node:main',
         ],
     },
 )

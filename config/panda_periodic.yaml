@@ -28,7 +28,7 @@
       max: [0.87, 0.87, 0.87, 0.87, 0.12, 0.12, 0.12]
 blfanbg_sim:
   ros__parameters:
-    plant: {backend: builtin, mujoco_substeps: 1}
+    plant: {backend: builtin, mujoco_substeps: 1, substeps: 1}
     initial:
       position: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
       velocity: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -42,6 +42,12 @@ blfanbg_sim:
       amplitude: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
       frequency: [0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5]
       phase: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    sensor:
+      position_noise: [0.0]
+      velocity_noise: [0.0]
+      encoder_counts: [0.0]
+      velocity: exact
+      seed: 0
 blfanbg_controller:
   ros__parameters:
     controller: {type: blf_anbg, e2_rate: backward_difference, x2d_rate: frozen_gain}

@@ -20,7 +20,7 @@
       gear_ratio: [0.01, 0.01]
       rotor_inertia: [0.0025, 0.0025]
       motor_damping: [6.0, 6.0]
-      reading: joint_side_damping
+      reading: rm_joint_side
     friction:
       viscous: [5.0, 5.0]
       coulomb: [3.0, 3.0]
@@ -30,7 +30,7 @@
       max: [20.0, 20.0]
 blfanbg_sim:
   ros__parameters:
-    plant: {backend: builtin, mujoco_substeps: 1}
+    plant: {backend: builtin, mujoco_substeps: 1, substeps: 1}
     initial:
       position: [0.0, 0.0]
       velocity: [0.0, 0.0]
@@ -43,6 +43,7 @@ blfanbg_sim:
       amplitude: [0.1, 0.1]
       frequency: [0.5, 0.5]
       phase: [0.0, 0.0]
+    sensor: {position_noise: [0.0], velocity_noise: [0.0], encoder_counts: [0.0], velocity: exact, seed: 0}
 blfanbg_controller:
   ros__parameters:
     controller: {type: blf_anbg, e2_rate: backward_difference, x2d_rate: frozen_gain}

@@ -9,6 +9,7 @@ the shipped files are what this script writes, so nobody edits a gain by hand.
 import os
 import sys
 
+import numpy as np
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -16,6 +17,7 @@ sys.path.insert(0, ROOT)
 
 from blfanbg_ros.core import schema  # noqa: E402
 from blfanbg_ros.core.gain_rule import GEAR_RATIO, ROTOR_INERTIA, apply_rate_rule, k_bar_max, rule_gains  # noqa: E402
+from blfanbg_ros.core.plant import drive_from_params, drive_terms, substeps_for  # noqa: E402
 from blfanbg_ros.core.simulation import load_scenario  # noqa: E402
 
 ARMS = {
@@ -25,11 +27,14 @@ ARMS = {
 }
 
 RATES = {
-    # file: (source file in config/, control period dt in s)
-    "step_1khz.yaml": ("step.yaml", 1e-3),
-    "periodic_1khz.yaml": ("periodic.yaml", 1e-3),
-    "ur5_step_1khz.yaml": ("ur5_step.yaml", 1e-3),
-    "panda_periodic_1khz.yaml": ("panda_periodic.yaml", 1e-3),
+    # file: (source file in config/, control period dt in s, drive.reading: None keeps the source file's)
+    # The paper arm's 1 kHz sets pin rm_joint_side: under it the paper arm keeps its constraints (the README's
+    # torque-saturation finding: under joint_side_damping BLF-ANBG overshoots through the bound at every rate),
+    # and it is the default the lead is moving to; pinned here so the sets do not change meaning with the default.
+    "step_1khz.yaml": ("step.yaml", 1e-3, "rm_joint_side"),
+    "periodic_1khz.yaml": ("periodic.yaml", 1e-3, "rm_joint_side"),
+    "ur5_step_1khz.yaml": ("ur5_step.yaml", 1e-3, None),
+    "panda_periodic_1khz.yaml": ("panda_periodic.yaml", 1e-3, None),
 }
 K_BAR_HORIZON = 30.0  # s: eq. 32's k_bar is sampled over it (the slowest bound of the paper's files, 0.5 rad/s,
 #                       has a 12.6 s period)
@@ -59,7 +64,11 @@ def build(robot, q0, s, kind):
         flat.update({k: v for k, v in rule.items() if k in flat or k == "joints"})
         flat.update({"arm.model": "urdf", "arm.urdf": robot, "arm.link_masses": [1.0] * n,
                      "arm.link_lengths": [1.0] * n, "drive.gear_ratio": [GEAR_RATIO] * n,
-                     "drive.rotor_inertia": [ROTOR_INERTIA] * n})
+                     "drive.rotor_inertia": [ROTOR_INERTIA] * n,
+                     # the arm's own drive (rotor inertia ROTOR_INERTIA, not Table 1's): R_m = 6 read as the motor
+                     # damping reflected to the joint, mu^2 R_m = 6e-4 N*m*s/rad at the motor, whatever reading the
+                     # paper arm's configs use for Table 1 (README, Paper notes 2)
+                     "drive.reading": "joint_side_damping"})
         if "initial.position" in flat:
             flat["initial.position"] = list(q0)
         if node == "blfanbg_controller":
@@ -101,18 +110,30 @@ class NoAliases(yaml.SafeDumper):
         return True
 
 
-def rate_file(source, dt):
-    """The params file ``config/<source>`` for the period dt: dt set, BLF-ANBG's gains by the rate rule
-    (gain_rule.apply_rate_rule, docs/rate_study.md), everything else as it is."""
+def rate_file(source, dt, reading=None):
+    """The params file ``config/<source>`` for the period dt: dt set, BLF-ANBG's gains and network.psi by the rate
+    rule (gain_rule.apply_rate_rule with the nominal M_bar at the start pose, docs/rate_study.md), the plant's RK4 sub-steps by plant.substeps_for (the
+    stiffest velocity mode at the start pose, under the file's drive reading), drive.reading set if given
+    (else the source's), everything else as it is."""
     path = os.path.join(ROOT, "config", source)
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f)
-    sc = load_scenario(path)
-    rule = apply_rate_rule(sc.controller, dt, k_bar_max(sc.trajectory, sc.controller["blf.a"], K_BAR_HORIZON))
+    reading = reading or load_scenario(path).sim["drive.reading"]
+    sc = load_scenario(path, {"sim": {"drive.reading": reading, "dt": dt}, "controller": {"drive.reading": reading}})
+    q0 = sc.sim["initial.position"]
+    m_bar = np.diag(drive_terms(drive_from_params(sc.controller), np.asarray(q0, dtype=np.float64),
+                                np.zeros(len(q0)))[0])  # the controller's nominal M_bar at the start pose
+    rule = apply_rate_rule(sc.controller, dt, k_bar_max(sc.trajectory, sc.controller["blf.a"], K_BAR_HORIZON),
+                           m_bar=m_bar)
+    substeps = substeps_for(sc.plant, q0, dt)
     for block in doc.values():
         params = block["ros__parameters"]
         if "dt" in params:
             params["dt"] = rule["dt"]
+        if isinstance(params.get("drive"), dict) and "reading" in params["drive"]:
+            params["drive"]["reading"] = reading
+        if isinstance(params.get("plant"), dict):
+            params["plant"]["substeps"] = substeps
         for key, value in rule.items():
             node, parts = params, key.split(".")
             for part in parts[:-1]:
@@ -137,12 +158,16 @@ def main():
               "# blfanbg_ros/core/gain_rule.py (README: 'Gains for another arm').  Generated by\n"
               "# tools/make_arm_configs.py: do not edit by hand.  /** holds what both nodes share; a node's\n"
               "# own block, after it, overrides it (rcl applies the blocks in file order).\n")
-    for name, (source, dt) in RATES.items():
-        write(name, rate_file(source, dt),
+    for name, (source, dt, reading) in RATES.items():
+        write(name, rate_file(source, dt, reading),
               f"# config/{source} at dt = {dt:g} s: BLF-ANBG's gains (alpha, delta, xi of both surfaces) scaled\n"
               "# by the rate rule of blfanbg_ros/core/gain_rule.py (docs/rate_study.md): max(k1) + max(k2) <= c / dt,\n"
-              "# c = 1, half the sampled loop's stability limit 2.  Generated by tools/make_arm_configs.py: do not edit\n"
-              "# by hand.  /** holds what both nodes share; a node's own block, after it, overrides it.\n")
+              "# c = 1, half the sampled loop's stability limit 2; plant.substeps by the rule of core/plant.py\n"
+              "# substeps_for (RK4 within half its limit on the stiffest mode); network.psi capped by the network\n"
+              "# rule (gain_rule.network_rate_cap: half the Euler update's sampled limit).\n"
+              + (f"# drive.reading {reading} is pinned (tools/make_arm_configs.py RATES).\n" if reading else "")
+              + "# Generated by tools/make_arm_configs.py: do not edit by hand.  /** holds what both nodes share; a\n"
+              "# node's own block, after it, overrides it.\n")
 
 
 if __name__ == "__main__":

@@ -131,12 +131,12 @@ drive.motor_damping:
 
 drive.reading:
   type: string
-  default_value: "joint_side_damping"
-  description: "joint_side_damping (default): Table 1's R_m is the motor damping reflected to the joint, so C_bar = mu*C + mu*R_m. literal: C_bar = mu*C + R_m/mu as printed in eq. 8 (600 N*m*s/rad; the arm cannot move under +-20 N*m). rm_joint_side: Table 1's R_m is the joint-side damping itself, C_bar = mu*C + R_m (6 N*m*s/rad; the same as joint_side_damping with motor_damping = R_m/mu)."
+  default_value: "rm_joint_side"
+  description: "How Table 1's R_m enters C_bar of eq. 8 (README, Paper notes 2). rm_joint_side (default): R_m is the joint-side damping itself, C_bar = mu*C + R_m (6 N*m*s/rad); chosen as the feasible reading closest to the paper's own simulation (blfanbg paper, Sensitivity). joint_side_damping: R_m is the motor damping reflected to the joint, C_bar = mu*C + mu*R_m (0.06 N*m*s/rad). literal: C_bar = mu*C + R_m/mu as printed in eq. 8 (600 N*m*s/rad; the arm cannot move under +-20 N*m)."
   nodes: [sim, controller]
   read_only: true
   validation:
-    one_of<>: [["joint_side_damping", "literal", "rm_joint_side"]]
+    one_of<>: [["rm_joint_side", "joint_side_damping", "literal"]]
 
 friction.viscous:
   type: double_array
@@ -196,6 +196,15 @@ plant.backend:
   read_only: true
   validation:
     one_of<>: [["builtin", "mujoco"]]
+
+plant.substeps:
+  type: integer
+  default_value: 1
+  description: "With plant.backend builtin: RK4 steps per period, each of dt / substeps, the torque held over the whole period (zero-order hold). 1 (default) is one RK4 step of dt. A URDF arm's smoothed Coulomb friction is a stiff mode (friction.coulomb / friction.sign_smoothing over the inertia, ~2.7e4 1/s): RK4 needs h * lambda < 2.785, so at dt = 1e-3 s it needs substeps; core/plant.py substeps_for gives the rule's count (docs/rate_study.md)."
+  nodes: [sim]
+  read_only: true
+  validation:
+    gt_eq<>: [1]
 
 plant.mujoco_substeps:
   type: integer
@@ -323,6 +332,57 @@ measurement.phase:
   nodes: [sim]
   validation:
     size_of_joints<>: []
+
+sensor.position_noise:
+  type: double_array
+  default_value: [0.0]
+  unit: rad
+  description: "Standard deviation of Gaussian noise added to each measured joint angle, after the encoder quantisation (blfanbg_ros/core/sensor.py). 0 (default): none. One value per joint, or one for every joint. Unlike Table 5's Delta_E, which enters eq. 8 as a torque, this only changes what the controller sees (and what /joint_states carries); the arm's true state is what the series record."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints_or_one<>: []
+    element_gt_eq<>: [0.0]
+
+sensor.velocity_noise:
+  type: double_array
+  default_value: [0.0]
+  unit: rad/s
+  description: "Standard deviation of Gaussian noise added to each measured joint velocity (the true one, or the differenced estimate with sensor.velocity differenced). 0 (default): none. One value per joint, or one for every joint."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints_or_one<>: []
+    element_gt_eq<>: [0.0]
+
+sensor.encoder_counts:
+  type: double_array
+  default_value: [0.0]
+  unit: "1"
+  description: "Encoder counts per revolution of the MOTOR shaft (e.g. 131072 for a 2^17-count absolute encoder); 0 (default): the exact angle. One value per joint, or one for every joint. The motor turns theta = q / mu (drive.gear_ratio, q = mu * theta), so the joint angle is measured in steps of 2*pi*mu/counts rad (4.79e-7 rad for 2^17 counts and mu = 0.01), as floor(q / step) * step."
+  nodes: [sim]
+  read_only: true
+  validation:
+    size_of_joints_or_one<>: []
+    element_gt_eq<>: [0.0]
+
+sensor.velocity:
+  type: string
+  default_value: "exact"
+  description: "exact (default): the controller sees the true joint velocity (plus sensor.velocity_noise). differenced: it sees the backward difference of the measured (quantised, noisy) angles, (q_m[k] - q_m[k-1]) / dt, as a drive without a velocity sensor estimates it; 0 at the first step, which has no earlier sample."
+  nodes: [sim]
+  read_only: true
+  validation:
+    one_of<>: [["exact", "differenced"]]
+
+sensor.seed:
+  type: integer
+  default_value: 0
+  description: "Seed of the sensor noise. The draws of step k come from numpy's PCG64 seeded by SeedSequence(seed, spawn_key=(k // 4096,)), so a run, the offline loop and the sim node see the same noise for the same seed."
+  nodes: [sim]
+  read_only: true
+  validation:
+    gt_eq<>: [0]
 
 controller.type:
   type: string
@@ -782,6 +842,16 @@ timing.mode:
   read_only: true
   validation:
     one_of<>: [["lockstep", "realtime"]]
+
+timing.stamps:
+  type: string
+  default_value: "sim"
+  description: "Stamps of /joint_states and /blfanbg_sim/disturbance: sim, t_k = k * dt (what lockstep and time_source steps need); wall (realtime only), the wall-clock time at which step k is due, the run's start on the wall clock (rounded to a whole period) + k * dt, as a robot driver stamps its states (~1.8e9 s; run the controller with timing.time_source stamps). /clock stays sim time."
+  nodes: [sim]
+  scope: node
+  read_only: true
+  validation:
+    one_of<>: [["sim", "wall"]]
 
 timing.duration:
   type: double

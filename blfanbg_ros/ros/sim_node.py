@@ -8,7 +8,10 @@ Publishes, for every step k (t_k = k * dt):
   ``topics.END_OF_RUN``, so the controller knows at once that the run ended;
 * ``/blfanbg_sim/disturbance`` (JointState): stamp t_k, effort = f_ext at t_k;
 * ``/clock`` (rosgraph_msgs/Clock): t_k, every ``timing.clock_period`` of sim time;
-* ``/diagnostics`` once a wall second: mode, step, rate, missed/rejected commands.
+* ``/diagnostics`` once a wall second: mode, step, rate, missed/rejected commands;
+* ``robot_description`` (std_msgs/String; reliable, transient local, depth 1: latched), once at start-up:
+  the arm's URDF (``urdf.robot_description``: the paper arm's ``urdf/paper_2dof.urdf`` text, or the
+  resolved ``arm.urdf``; nothing for ``planar_chain``, which has no URDF), for a viewer.
 
 Subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, one
 torque per entry of ``joints``, in that order: the ros2_control forward command
@@ -65,17 +68,19 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.plant import plant_from_params
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import (INPUT, PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
-                                     run_node, stamp_of_step, wait_for_acks)
+from blfanbg_ros.ros.runtime import (INPUT, LATCHED, PUBLISHED, LogThrottle, StampedJointState, contract_names,
+                                     node_label, run_node, stamp_of_step, wait_for_acks)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
+from blfanbg_ros.core.sensor import SensorStage, sensor_from_params
 from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.urdf import robot_description
 from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
-from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, RealtimePacer
+from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, LoopLatency, RealtimePacer
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.plants import plant_runner
 
@@ -99,11 +104,19 @@ class SimNode(Node):
         self.exit_code = 0
         self.done = False
         self.executor_kind = self.options["executor"]
+        if self.options["timing.mode"] == "lockstep" and self.options["timing.stamps"] == "wall":
+            self.destroy_node()
+            raise ParameterError("timing.stamps: wall, rule: needs timing.mode realtime (lockstep labels its states "
+                                 "and answers with the sim-time step k)")
         self.runner = plant_runner(self.params)  # plant.backend: builtin, or mujoco (a one-line error without it)
         warm_up("plant")  # compile (or load) the kernel now, before the start handshake: no step pays for it
         self.joints: List[str] = list(self.params["joints"])
         self.n = len(self.joints)
         self.dt = self.params["dt"]  # s
+        # sensor.*: what /joint_states carries is the measured state (the true one with the sensor off), made
+        # once per step k, as the offline loop measures it
+        self.sensor = SensorStage(sensor_from_params(self.params), self.n, self.dt)
+        self.measured = self.sensor.measured_lists(self.runner.k, self.runner.state)
         self.lockstep = self.options["timing.mode"] == "lockstep"
         duration = self.options["timing.duration"]  # s
         self.total_steps: Optional[int] = int(round(duration / self.dt)) if duration > 0.0 else None
@@ -111,6 +124,8 @@ class SimNode(Node):
             self.destroy_node()
             raise ParameterError(f"timing.duration: {duration} s is shorter than one period dt = {self.dt} s, "
                                  "rule: 0 or >= dt")
+        self.stamp_base = 0  # steps: wall stamps are those of step stamp_base + k (set at the start)
+        self.latency = LoopLatency()  # realtime: the wall-clock round trip, state out to its command back
         clock_period = self.options["timing.clock_period"]
         self.clock_every = max(1, int(round(clock_period / self.dt))) if clock_period > 0.0 else 1
         progress = self.options["timing.progress_period"]
@@ -140,6 +155,11 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, topics.relative(topics.CLOCK), PUBLISHED)
         self.clock_msg = ClockMsg()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.relative(topics.DIAGNOSTICS), PUBLISHED)
+        urdf_text = robot_description(self.params)
+        self.description_pub = None
+        if urdf_text is not None:  # latched: a viewer started later still gets it
+            self.description_pub = self.create_publisher(String, topics.relative(topics.ROBOT_DESCRIPTION), LATCHED)
+            self.description_pub.publish(String(data=urdf_text))
         check_output_file("output.series", self.options["output.series"])  # fail at start, not at exit
         self.series = SeriesBuffer(SIM_COLUMNS, self.n) if self.options["output.series"] else None
 
@@ -212,6 +232,8 @@ class SimNode(Node):
         self.started = True
         self.start_timer.cancel()
         self.get_logger().info("controller matched; starting at t = 0")
+        if self.options["timing.stamps"] == "wall":
+            self.stamp_base = round(time.time() / self.dt)
         self.wall_start = time.monotonic()
         self.cpu_start = time.process_time()
         self.commands.last = self.wall_start
@@ -265,8 +287,9 @@ class SimNode(Node):
         if not self.lockstep:
             if self.started and not self.finished:
                 self.gate.bind(session_of([d.label for d in dims]))
-                answered = int(label[5:]) if label.startswith("step:") and label[5:].isdigit() else None
+                answered = int(label[5:]) - self.stamp_base if label.startswith("step:") and label[5:].isdigit() else None
                 self.deadlines.command(self.runner.k, answered)
+                self.latency.answered(answered, time.monotonic())
             self.held = tau
             if back:
                 self.get_logger().info(f"{self.shown[topics.COMMANDS]}: commands are back at t = {self.runner.t:.6g} s")
@@ -292,15 +315,24 @@ class SimNode(Node):
             cols["q"].extend(runner.x[:self.n])
             cols["dq"].extend(runner.x[self.n:])
         tau_s, f_ext = runner.advance(tau)
+        self.measured = self.sensor.measured_lists(runner.k, runner.state)
         self.tau_s = tau_s
         self.publish_state()
-        sec, nanosec = stamp_of_step(k, self.dt)
+        sec, nanosec = self.stamp(k)
         self.disturbance_out.publish(sec, nanosec, effort=f_ext)
         if series is not None:
             cols["tau_s"].extend(tau_s)
             cols["f_ext"].extend(f_ext)
         if self.progress_every and runner.k % self.progress_every == 0:
             self.log_progress()
+
+    def stamp(self, k: int):
+        """(sec, nanosec) of the state of step k: t_k, or with timing.stamps wall the wall-clock time it is due,
+        in whole ns (stamp_base periods, then t_k), so the controller's step label minus stamp_base is k."""
+        sec, nanosec = stamp_of_step(k, self.dt)
+        if not self.stamp_base:
+            return sec, nanosec
+        return divmod(self.stamp_base * round(self.dt * 1e9) + sec * 1_000_000_000 + nanosec, 1_000_000_000)
 
     def publish_state(self) -> None:
         runner = self.runner
@@ -311,13 +343,16 @@ class SimNode(Node):
             stamp.sec = sec
             stamp.nanosec = nanosec
             self.clock_pub.publish(self.clock_msg)
-        x = runner.x
         if self.total_steps is not None and k >= self.total_steps:  # the final state says so (topics.END_OF_RUN)
             self.state_out.msg.header.frame_id = topics.END_OF_RUN
-        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        if self.stamp_base:
+            sec, nanosec = self.stamp(k)
+        self.state_out.publish(sec, nanosec, *self.measured, self.tau_s)
         if self.lockstep:
             self.pending_label = f"step:{k}"
             self.pending_since = time.monotonic()
+        else:
+            self.latency.published(k, time.monotonic())
 
     def check_resend(self) -> None:
         """Wall timer (lockstep): publish the pending state again if its answer is overdue."""
@@ -328,8 +363,7 @@ class SimNode(Node):
             return
         runner = self.runner
         sec, nanosec = stamp_of_step(runner.k, self.dt)
-        x = runner.x
-        self.state_out.publish(sec, nanosec, x[:self.n], x[self.n:], self.tau_s)
+        self.state_out.publish(sec, nanosec, *self.measured, self.tau_s)
         self.pending_since = now
         self.resent_states += 1
         if self.log_throttle.due("resend", 1.0):
@@ -412,7 +446,8 @@ class SimNode(Node):
                 "lag_p50_s": f"{d['lag_p50_s']:.4f}", "lag_p95_s": f"{d['lag_p95_s']:.4f}",
                 "lag_p99_s": f"{d['lag_p99_s']:.4f}", "lag_max_s": f"{d['lag_max_s']:.4f}",
                 "max_torque_age_s": f"{d['max_torque_age_s']:.4f}", "max_lag": f"{self.deadlines.max_lag:g}",
-                "max_lag_tripped": str(d["max_lag_tripped"]).lower()}
+                "max_lag_tripped": str(d["max_lag_tripped"]).lower()} | {
+                    k: (f"{v:.0f}" if isinstance(v, float) else str(v)) for k, v in self.latency.summary().items()}
 
     def publish_diagnostics(self) -> None:
         values = self.status()
@@ -449,7 +484,9 @@ class SimNode(Node):
                      f"({100.0 * missed / steps:.1f} %), sim time lagged wall time by up to "
                      f"{self.max_lag:.4f} s; {s['late_commands']} of {self.deadlines.commands} commands late, "
                      f"command lag p50 {s['lag_p50_s']} s, p95 {s['lag_p95_s']} s, p99 {s['lag_p99_s']} s, "
-                     f"max {s['lag_max_s']} s; torque age up to {s['max_torque_age_s']} s "
+                     f"max {s['lag_max_s']} s; loop latency p50 {s['latency_p50_us']} us, p99 "
+                     f"{s['latency_p99_us']} us, max {s['latency_max_us']} us over {s['latency_answers']} answers; "
+                     f"torque age up to {s['max_torque_age_s']} s "
                      f"(timing.max_lag {s['max_lag']} s{', EXCEEDED' if self.deadlines.tripped else ''})")
         if self.gate.foreign:
             text += f"; {self.gate.foreign} foreign commands ignored (not the session of the start handshake)"
@@ -523,7 +560,9 @@ class SimNode(Node):
         series.save(path, {"node": NODE_NAME, "joints": self.joints, "dt": self.dt, "mode": self.options["timing.mode"],
                            "tau_min": drive.tau_min.tolist(), "tau_max": drive.tau_max.tolist(),
                            "missed_command_steps": self.deadlines.missed, "steps": self.runner.k,
-                           "resent_states": self.resent_states})
+                           "resent_states": self.resent_states}
+                    | ({} if self.lockstep else {"deadlines": self.deadlines.summary(), "latency": self.latency.summary(),
+                                                 "stamps": self.options["timing.stamps"]}))
         self.series = None
 
     def close(self) -> Optional[str]:

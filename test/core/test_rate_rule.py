@@ -12,6 +12,7 @@ from blfanbg_ros.core.simulation import load_scenario, simulate
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 KHZ = ["step_1khz.yaml", "periodic_1khz.yaml", "ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"]
 RM = {"sim": {"drive.reading": "rm_joint_side"}, "controller": {"drive.reading": "rm_joint_side"}}
+JSD = {"sim": {"drive.reading": "joint_side_damping"}, "controller": {"drive.reading": "joint_side_damping"}}
 
 
 def cfg(name):
@@ -68,6 +69,13 @@ def test_the_1khz_gains_satisfy_the_rule_bound(name):
     k2 = np.asarray(c["gains.surface2.delta"]) + np.asarray(c["gains.surface2.alpha"])
     for a, b in zip(k1, k2):
         assert GR.spectral_radius(a, b, 1.9 * sc.dt) < 1.0   # c = 1 is half the limit: stable to ~2x the period
+    # and network.psi within the network rule's cap for these gains (M_bar at the start pose): kept at Table 2's
+    # 10 on the paper arm (psi* ~ 1e4 there), lowered on the URDF arms, whose wrists' M_bar is ~1e-3 kg*m^2
+    from blfanbg_ros.core import plant as P
+    q0 = np.asarray(sc.sim["initial.position"], dtype=np.float64)
+    m_bar = np.diag(P.drive_terms(P.drive_from_params(c), q0, np.zeros_like(q0))[0])
+    assert c["network.psi"] <= GR.network_rate_cap(c, sc.dt, m_bar, kb)
+    assert (c["network.psi"] == 10.0) == name.startswith(("step", "periodic"))
 
 
 @pytest.mark.parametrize("name", ["ur5_step_1khz.yaml", "panda_periodic_1khz.yaml"])
@@ -79,17 +87,18 @@ def test_blf_anbg_at_1khz_keeps_the_constraints_on_the_urdf_arms(name):
 
 @pytest.mark.parametrize("name", ["step_1khz.yaml", "periodic_1khz.yaml"])
 def test_blf_anbg_at_1khz_on_the_paper_arm(name):
-    """Under rm_joint_side (R_m as the joint-side damping, where the paper's claims hold) the 1 kHz set keeps the
-    constraints.  Under the default reading no gain set of the paper's range keeps them at any rate, 1e-4 s included
-    (README; a torque-limit effect): there the 1 kHz set must converge and lose no margin against the paper's gains
-    at the paper's 1e-4 s."""
+    """The file pins rm_joint_side (R_m as the joint-side damping, where the paper's claims hold), and under it the
+    1 kHz set keeps the constraints.  Under joint_side_damping (pinned here: the verdict depends on the reading)
+    no gain set of the paper's range keeps them at any rate, 1e-4 s included (README; a torque-limit effect):
+    there the 1 kHz set must converge and lose no margin against the paper's gains at the paper's 1e-4 s."""
+    assert load_scenario(cfg(name)).sim["drive.reading"] == "rm_joint_side"
     r = simulate(load_scenario(cfg(name), RM), "blf_anbg", duration=2.0)
     assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.tau_sat))
     assert np.min(np.minimum(r.q - r.y_min, r.y_max - r.q)) > 0.0
-    r = simulate(load_scenario(cfg(name)), "blf_anbg", duration=2.0)
+    r = simulate(load_scenario(cfg(name), JSD), "blf_anbg", duration=2.0)
     assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.tau_sat))
     assert np.max(np.abs(r.q - r.q_d)[r.t >= 1.5]) < 1e-3
-    paper = simulate(load_scenario(cfg(name.replace("_1khz", ""))), "blf_anbg", duration=2.0)
+    paper = simulate(load_scenario(cfg(name.replace("_1khz", "")), JSD), "blf_anbg", duration=2.0)
     margin = lambda x: float(np.min(np.minimum(x.q - x.y_min, x.y_max - x.q)))  # noqa: E731
     assert margin(r) >= margin(paper)
 
@@ -124,3 +133,21 @@ def test_the_rate_sweep_spec_scales_exactly_the_gain_rows():
         if p.controller == "backstepping":
             kp = controller_params(p.ctl, "backstepping")
             assert kp.k1[0] + kp.k2[0] == pytest.approx(lam * 3275.0)
+
+
+def test_the_network_rate_limit_is_where_the_sampled_loop_leaves_the_unit_circle():
+    """eq. 17's forward-Euler update in the sampled loop (gain_rule.network_loop_matrix): stable just below psi*,
+    unstable just above; psi* falls as dt grows and as M_bar shrinks (a URDF wrist against the paper arm)."""
+    args = (30.0, 20.0, 1e-3, 0.002, 60.0, 60.0, 3.3)   # k1, k2, dt, M_bar, q1, q2, |h|^2
+    star = GR.network_rate_limit(*args)
+    radius = lambda psi: np.max(np.abs(np.linalg.eigvals(GR.network_loop_matrix(30.0, 20.0, 1e-3, psi, 0.002, 60.0,  # noqa: E731
+                                                                                  60.0, 3.3))))
+    assert 0.0 < star < np.inf and radius(0.99 * star) < 1.0 < radius(1.01 * star)
+    assert GR.network_rate_limit(30.0, 20.0, 2e-3, 0.002, 60.0, 60.0, 3.3) < star
+    assert GR.network_rate_limit(30.0, 20.0, 1e-3, 0.25, 60.0, 60.0, 3.3) > 100.0 * star
+    # |h|^2's bound: the diagonal search against a brute-force grid over z = [e1, de1]
+    centers, widths = [-1.0, -0.5, 0.0, 0.5, 1.0], [2.0] * 5
+    e = np.linspace(-4.0, 4.0, 401)
+    z1, z2 = np.meshgrid(e, e)
+    brute = sum(np.exp(-2.0 * ((z1 - c) ** 2 + (z2 - c) ** 2) / b ** 2) for c, b in zip(centers, widths)).max()
+    assert brute <= GR.max_h2(centers, widths) <= brute + 1e-6

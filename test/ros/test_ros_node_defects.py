@@ -5,6 +5,11 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import time
+
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
@@ -53,14 +58,17 @@ def test_a_new_run_starts_the_controllers_counters_at_zero(ros_env, tmp_path):
     """Two runs against one controller: its summary counts the second run only (the old one said
     "barrier breached at" both runs' steps, and both runs' commands)."""
     cfg = config("step.yaml")
-    duration = 0.3  # the step overshoots through y_max from 0.226 s on: breaches in each run
-    offline = simulate(load_scenario(cfg), duration=duration)
+    # joint_side_damping (0.06 N*m*s/rad): the step overshoots through y_max from 0.226 s on, so each run breaches
+    reading = {"drive.reading": "joint_side_damping"}
+    duration = 0.3
+    offline = simulate(load_scenario(cfg, {"sim": reading, "controller": reading}), duration=duration)
     per_run = breached_steps(offline.zeta)
     assert per_run > 0
-    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg, drive__reading="joint_side_damping"))
     for i in range(2):
         sim = ros_env.python("blfanbg_ros.ros.sim_node",
-                             *ros_args(cfg, timing__duration=duration, output__series=str(tmp_path / f"s{i}.npz")))
+                             *ros_args(cfg, drive__reading="joint_side_damping", timing__duration=duration,
+                                       output__series=str(tmp_path / f"s{i}.npz")))
         rc, _, err = wait_exit(sim, timeout=120)
         assert rc == 0, err
     rc, _, err = stop(controller)
@@ -96,3 +104,29 @@ def test_no_watchdog_torque_after_the_simulator_left(ros_env):
     labels = [c.layout.dim[0].label for c in commands if c.layout.dim]
     assert labels and all(label.startswith("step:") for label in labels), [x for x in labels if "step" not in x]
     assert "publishing zero torque" not in cerr
+
+
+def test_sigusr1_prints_the_python_stacks_and_the_node_runs_on(ros_env, tmp_path):
+    """``kill -USR1`` on a node that looks hung (the lockstep stall seen once, docs/ros.md) shows where its
+    threads wait; without the handler SIGUSR1 would kill the node.  The controller alone waits for states:
+    its main thread is in the executor's wait, inside ``spin``."""
+    log = tmp_path / "controller.log"
+    with open(log, "w", encoding="utf-8") as stream:
+        controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml")),
+                                    stdout=stream, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    while "waiting for /joint_states" not in log.read_text() and controller.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert controller.poll() is None, log.read_text()
+    # the line is logged just before the node starts to spin: ask again until a dump shows it there
+    deadline = time.monotonic() + 20
+    while " in spin\n" not in log.read_text() and controller.poll() is None and time.monotonic() < deadline:
+        os.kill(controller.pid, signal.SIGUSR1)
+        time.sleep(0.5)
+    text = log.read_text()
+    assert "Current thread" in text and ", line " in text and " in spin\n" in text and " in run_node\n" in text, text
+    assert controller.poll() is None, text  # it runs on
+    rc, _, _ = stop(controller)
+    assert rc == 0, log.read_text()
+    assert "stopped: 0 commands" in log.read_text()
