@@ -546,7 +546,7 @@ class SimNode(Node):
         """After the last step, outside the executor: first stop taking commands, so the controller sees at
         once that the simulator is gone (a recorder alone keeps the topic: the state watchdog must not
         take it for us, core.watchdog.simulator_present), then let the subscribers acknowledge the final
-        state (up to 1 s each) and write the series."""
+        state (runtime.wait_for_acks: up to 3.5 s in all) and write the series."""
         self.destroy_subscription(self.command_sub)
         wait_for_acks((self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub))
         self.save_series()
