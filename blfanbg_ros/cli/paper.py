@@ -16,6 +16,10 @@ def add_arguments(p) -> None:
                    help="the drive-reading sensitivity section (readings table, flip bracket, damping x torque "
                         "maps): off, quick (short runs, coarse grids; default) or full (runs of --duration, "
                         "finer grids); docs/sensitivity.md")
+    p.add_argument("--montecarlo", metavar="RESULTS", help="add the Monte Carlo robustness section from a results "
+                   "directory of blfanbg sweep (config/sweeps/montecarlo_table5.yaml; docs/montecarlo.md). Not run "
+                   "by default: 1,000 draws x 4 controllers cost minutes, and a draw count that fits the report's "
+                   "60 s is too few for the quantiles it prints")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
 
 
@@ -24,6 +28,10 @@ def run(args) -> int:
     from blfanbg_ros.paper.report import run_all, write_report
     if not 10 <= args.dpi <= 2400:
         raise ParameterError(f"--dpi: {args.dpi}, rule: must be in [10, 2400]")
+    montecarlo = None
+    if args.montecarlo:  # read (and refused if unusable) before any run starts
+        from blfanbg_ros.study.summary import summarize
+        montecarlo = summarize(args.montecarlo)
     t0 = time.perf_counter()
     specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True)
     wall = time.perf_counter() - t0
@@ -34,6 +42,7 @@ def run(args) -> int:
         sens = run_sensitivity(args.sensitivity, args.duration, args.jobs, out_dir=args.out, fmt=args.fig_format)
         extra = f"; sensitivity {args.sensitivity}: {sens.runs} runs, {time.perf_counter() - t1:.1f} s wall"
     path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
-                        fmt=args.fig_format, dpi=args.dpi, sensitivity=sens)
+                        fmt=args.fig_format, dpi=args.dpi, sensitivity=sens,
+                        montecarlo=montecarlo)
     print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es){extra})")
     return 0

@@ -1,4 +1,5 @@
-"""``blfanbg sweep SPEC.yaml --out RESULTS`` runs a parameter sweep; ``blfanbg sweep plot RESULTS ...`` draws one.
+"""``blfanbg sweep SPEC.yaml --out RESULTS`` runs a parameter sweep; ``blfanbg sweep plot RESULTS ...`` draws one;
+``blfanbg sweep summary RESULTS`` tabulates (and draws) each controller's distribution of error band and margin.
 
 docs/sweep.md has the spec format, the backends, what a rerun does and the results' columns.
 """
@@ -42,18 +43,48 @@ def plot_parser() -> argparse.ArgumentParser:
     return p
 
 
+def summary_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="blfanbg sweep summary", description="per controller, quantiles of the steady "
+                                "error band and the barrier margin over a sweep's points (worst joint each), and "
+                                "whether the network helps on average (BLF-ANBG vs BLF-GSS on the same draws); "
+                                "docs/montecarlo.md")
+    p.add_argument("results", metavar="RESULTS", help="a directory written by blfanbg sweep")
+    p.add_argument("--out", metavar="FILE.png", help="also draw the box plots to this figure")
+    p.add_argument("--markdown", metavar="FILE.md", help="also write the table and the answer as Markdown")
+    return p
+
+
 def add_arguments(p) -> None:
-    p.add_argument("args", nargs=argparse.REMAINDER, metavar="SPEC.yaml --out RESULTS | plot RESULTS ...",
-                   help="a sweep (see blfanbg sweep SPEC -h) or plot (see blfanbg sweep plot -h)")
+    p.add_argument("args", nargs=argparse.REMAINDER,
+                   metavar="SPEC.yaml --out RESULTS | plot RESULTS ... | summary RESULTS ...",
+                   help="a sweep (see blfanbg sweep SPEC -h), plot (see blfanbg sweep plot -h) or summary "
+                        "(see blfanbg sweep summary -h)")
     p.formatter_class = argparse.RawDescriptionHelpFormatter
-    p.epilog = run_parser().format_help() + "\n" + plot_parser().format_help()
+    p.epilog = "\n".join(f.format_help() for f in (run_parser(), plot_parser(), summary_parser()))
 
 
 def run(args) -> int:
     argv = list(args.args)
     if argv[:1] == ["plot"]:
         return plot(plot_parser().parse_args(argv[1:]))
+    if argv[:1] == ["summary"]:
+        return summary(summary_parser().parse_args(argv[1:]))
     return sweep(run_parser().parse_args(argv))
+
+
+def summary(a) -> int:
+    from blfanbg_ros.paper.report import LABELS
+    from blfanbg_ros.study.summary import markdown, plot_summary, summarize
+    s = summarize(a.results)
+    lines = markdown(s, LABELS)
+    print(f"{s.results}: {s.points} points, controllers {', '.join(s.controllers)}")
+    print("\n".join(lines))
+    if a.markdown:
+        with open(a.markdown, "w", encoding="utf-8") as stream:
+            stream.write("\n".join(lines) + "\n")
+    if a.out:
+        print(f"wrote {plot_summary(s, a.out, LABELS)}", file=sys.stderr)
+    return 0
 
 
 def sweep(a) -> int:
@@ -62,6 +93,7 @@ def sweep(a) -> int:
     s = run_sweep(a.spec, a.out, make_backend(a.backend, a.scheduler, a.workers))
     print(f"{s.out}: {s.points} points ({s.skipped} were there, {s.ran} run now: {s.errors} with an error, "
           f"{s.nonfinite} non-finite)")
+    print(f"throughput: {s.throughput()}")
     return 0
 
 

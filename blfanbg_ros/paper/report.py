@@ -362,11 +362,12 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
 
 
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
-                 fmt: str = "png", dpi: int = 300, sensitivity=None) -> str:
+                 fmt: str = "png", dpi: int = 300, sensitivity=None, montecarlo=None) -> str:
     """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``.
 
     ``sensitivity`` (a ``paper.sensitivity.Sensitivity``, or None): its section follows the verdicts, and
     each headline verdict gets a sentence naming the reading it rests on; without it the report is as before.
+    ``montecarlo`` (a ``study.summary.Summary``, or None): the Monte Carlo robustness section and its figure.
     """
     from blfanbg_ros.paper.plotting import plot_compare, plot_network
     os.makedirs(out_dir, exist_ok=True)
@@ -418,6 +419,15 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
         from blfanbg_ros.paper.sensitivity import markdown
         lines += markdown(sensitivity)
         lines += [""]
+    if montecarlo is not None:
+        from blfanbg_ros.study.summary import markdown as montecarlo_markdown, plot_summary
+        name = f"montecarlo.{fmt}"
+        plot_summary(montecarlo, os.path.join(out_dir, name), LABELS, dpi=dpi)
+        lines += ["## Monte Carlo robustness", "",
+                  f"Table 5's error scales and load amplitude drawn at random ({montecarlo.points} points from "
+                  f"`{montecarlo.results}`, config/sweeps/montecarlo_table5.yaml; docs/montecarlo.md). Per "
+                  "controller, the worst joint of each point:", ""]
+        lines += montecarlo_markdown(montecarlo, LABELS) + ["", f"![Monte Carlo robustness]({name})", ""]
     lines += ["## Tables", ""]
     lines += _table("Table 3: rise time and error range vs traditional backstepping", PAPER_TABLE_3, key_52,
                     ["blf_anbg", "backstepping_big", "backstepping_small"], ROWS_3, metrics)

@@ -20,7 +20,15 @@ from blfanbg_ros.study.run import PointOutcome, PointTask, run_point
 RERUN = "rule: points that did not finish are run by the next sweep with the same spec and --out"
 
 
-class LocalBackend:
+class _Backend:
+    workers = 0
+
+    def slots(self, tasks: int) -> int:
+        """How many workers ran ``tasks`` points (the sweep's overhead figure)."""
+        return min(self.workers, max(1, tasks))
+
+
+class LocalBackend(_Backend):
     """A pool of ``workers`` processes (default: every core), started by spawn (no inherited threads)."""
     name = "local"
 
@@ -43,12 +51,13 @@ class LocalBackend:
                     f.cancel()
 
 
-class DaskBackend:
+class DaskBackend(_Backend):
     """The workers of a Dask distributed scheduler at ``address`` (tcp://host:port); they need this package."""
     name = "dask"
 
     def __init__(self, address: str) -> None:
         self.address = address
+        self.workers = 0   # the cluster's worker threads, counted at the start of run
 
     def describe(self) -> str:
         return f"dask scheduler {self.address}"
@@ -61,6 +70,7 @@ class DaskBackend:
             raise BackendError(f"--scheduler: cannot reach {self.address} ({' '.join(str(exc).split())}), "
                                "rule: the address of a running Dask scheduler, tcp://host:port") from None
         with client:
+            self.workers = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
             futures = client.map(run_point, list(tasks), key=[f"blfanbg-point-{t.key}" for t in tasks], pure=False)
             try:
                 for batch in as_completed(futures).batches():

@@ -8,6 +8,7 @@ sweep records it and goes on.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import time
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -33,6 +34,7 @@ class PointOutcome:
     status: str                   # ok, error or nonfinite
     error: Optional[str]          # one line; None when ok
     joints: List[Dict[str, Any]]  # per joint: the kept metrics (empty when the run raised)
+    run_s: float = 0.0            # measured seconds of simulate + metrics in the worker (the sweep's overhead figure)
 
 
 def _first_nonfinite(result) -> Optional[str]:
@@ -48,6 +50,7 @@ def run_point(task: PointTask) -> PointOutcome:
     """Simulate one point and measure it; failures are returned, not raised."""
     from blfanbg_ros.core.metrics import run_metrics
     from blfanbg_ros.core.simulation import scenario_from_params, simulate
+    start = time.perf_counter()
     try:
         sc = scenario_from_params("sweep", task.sim, task.ctl)
         result = simulate(sc, duration=task.duration)
@@ -55,7 +58,8 @@ def run_point(task: PointTask) -> PointOutcome:
             m = run_metrics(result, task.ctl["metrics.steady_start"], task.ctl["metrics.jitter_window"])
     except Exception as exc:  # noqa: BLE001 - any failure of the point is the point's result
         text = " ".join(str(exc).split()) or "(no message)"
-        return PointOutcome(task.key, ERROR, f"{type(exc).__name__}: {text}", [])
+        return PointOutcome(task.key, ERROR, f"{type(exc).__name__}: {text}", [], time.perf_counter() - start)
+    run_s = time.perf_counter() - start
     joints = [{k: getattr(j, k) for k in task.metrics if k not in EXTRA_METRICS} | {"min_margin_rad": j.min_margin_rad}
               for j in m.joints]
     if "network_f_rms_nm" in task.metrics:
@@ -64,4 +68,4 @@ def run_point(task: PointTask) -> PointOutcome:
         for i, row in enumerate(joints):
             row["network_f_rms_nm"] = float(np.sqrt(np.mean(result.f_true[steady, i] ** 2)))
     bad = _first_nonfinite(result)
-    return PointOutcome(task.key, NONFINITE if bad else OK, bad, joints)
+    return PointOutcome(task.key, NONFINITE if bad else OK, bad, joints, run_s)

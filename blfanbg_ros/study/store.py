@@ -1,9 +1,14 @@
 """A results directory: Parquet parts (pyarrow), one row per point and joint, read back as one table.
 
-Each batch of finished points is written to a temporary file and renamed to ``part-<id>.parquet``,
-so a part is either whole or absent: a killed sweep loses nothing it had recorded, and a rerun
-skips every key a part holds.  :func:`compact` merges the parts into one at the end of a sweep
-(rows a crash during compaction left twice are read once).  Columns: docs/sweep.md.
+Each batch of finished points is appended at once to a journal (``journal-<id>.jsonl``, one JSON line
+per batch, a single ``write`` on an O_APPEND descriptor: in the kernel when it returns, so a SIGKILL
+loses nothing; a torn last line is a batch not recorded).  Every :data:`FLUSH_POINTS` points the
+journal becomes one Parquet part, written to a temporary file and renamed to ``part-<id>.parquet`` (a
+part is whole or absent) before the journal is removed.  One part per batch cost 5.7 ms a point (the
+wide schema's Parquet metadata), over the 5 ms budget on its own; a journal line costs ~0.1 ms.
+A rerun skips every key a part or journal holds, and first turns leftover journals into parts.
+:func:`compact` merges the parts into one at the end of a sweep (rows a crash left twice, in a part
+and a journal or in two parts, are read once).  Columns: docs/sweep.md.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import json
 import os
 import uuid
 from dataclasses import dataclass
-from typing import Any, Dict, List, Sequence, Set
+from typing import Any, Dict, List, Optional, Sequence, Set, Tuple
 
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -27,6 +32,8 @@ from blfanbg_ros.study.run import OK, PointOutcome
 from blfanbg_ros.study.spec import SweepSpec
 
 PART_GLOB = "part-*.parquet"
+JOURNAL_GLOB = "journal-*.jsonl"
+FLUSH_POINTS = 1000   # points per Parquet part written from the journal during a sweep
 # the columns that say how and when a row was made, not what was run or measured
 BOOKKEEPING = ("sweep_run",)
 _ARROW = {"double": pa.float64(), "double_array": pa.list_(pa.float64()), "string": pa.string(),
@@ -104,6 +111,66 @@ def parts(out: str) -> List[str]:
     return sorted(glob.glob(os.path.join(out, PART_GLOB)))
 
 
+def journals(out: str) -> List[str]:
+    return sorted(glob.glob(os.path.join(out, JOURNAL_GLOB)))
+
+
+def journal_rows(path: str) -> List[Dict[str, Any]]:
+    """The rows of a journal's whole lines (a line without its newline was torn by a kill: not recorded)."""
+    with open(path, "rb") as stream:
+        data = stream.read()
+    return [row for line in data.split(b"\n")[:-1] for row in json.loads(line)]
+
+
+class Journal:
+    """Finished points' rows, appended batch by batch; every ``flush_points`` points (and at :meth:`close`)
+    they go to one Parquet part and a new journal starts."""
+
+    def __init__(self, out: str, schema: pa.Schema, flush_points: int = FLUSH_POINTS) -> None:
+        self.out, self.schema, self.flush_points = out, schema, flush_points
+        self.fd, self.path, self.rows, self.points = -1, "", [], 0
+
+    def append(self, rows: List[Dict[str, Any]], points: int) -> None:
+        if self.fd < 0:
+            os.makedirs(self.out, exist_ok=True)
+            self.path = os.path.join(self.out, f"journal-{uuid.uuid4().hex}.jsonl")
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_EXCL, 0o644)
+        os.write(self.fd, (json.dumps(rows) + "\n").encode("utf-8"))  # one write: a line is whole or torn
+        self.rows += rows
+        self.points += points
+        if self.points >= self.flush_points:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.fd < 0:
+            return
+        if self.rows:
+            write_part(self.out, self.rows, self.schema)  # the part is in place before the journal goes
+        os.close(self.fd)
+        os.remove(self.path)
+        self.fd, self.path, self.rows, self.points = -1, "", [], 0
+
+    close = flush
+
+
+def _journal_table(rows: List[Dict[str, Any]], schema: Optional[pa.Schema]) -> pa.Table:
+    """Journal rows as a table: with ``schema`` if they have exactly its columns (the sweep that wrote them had
+    this spec's), else with the types the values give (a sweep of another spec wrote them)."""
+    if schema is not None and all(set(r) == set(schema.names) for r in rows):
+        return pa.Table.from_pylist(rows, schema=schema)
+    return pa.Table.from_pylist(rows)
+
+
+def recover_journals(out: str, schema: pa.Schema) -> None:
+    """Turn the journals a killed sweep left into parts (each part before its journal goes)."""
+    for path in journals(out):
+        rows = journal_rows(path)
+        if rows:
+            table = _journal_table(rows, schema)
+            write_part(out, rows, table.schema)
+        os.remove(path)
+
+
 def check_results_dir(name: str, out: str) -> None:
     if os.path.exists(out) and not os.path.isdir(out):
         raise ResultsError(f"{name}: {out} is not a directory, rule: a sweep's results directory")
@@ -112,19 +179,35 @@ def check_results_dir(name: str, out: str) -> None:
 def done_keys(out: str) -> Set[str]:
     """The keys of every point the directory holds (finished, failed or non-finite)."""
     check_results_dir("--out", out)
-    keys: Set[str] = set()
-    for path in parts(out):
-        keys.update(pq.read_table(path, columns=["key"]).column("key").to_pylist())
+    tables, journal = _read_all(out, lambda path: pq.read_table(path, columns=["key"]))
+    keys: Set[str] = {row["key"] for row in journal}
+    for t in tables:
+        keys.update(t.column("key").to_pylist())
     return keys
+
+
+def _read_all(out: str, read_part) -> Tuple[List[pa.Table], List[Dict[str, Any]]]:
+    """Every part (by ``read_part``) and every journal row.  A sweep running in the directory may meanwhile turn
+    a journal into a part (the part first) or compact the parts (the new one first): a file gone under the
+    reader means the listing is stale, so it is listed and read again; journals before parts, so a row is
+    never missed (it may be read twice: readers take each key and joint once)."""
+    while True:
+        try:
+            rows = [row for path in journals(out) for row in journal_rows(path)]
+            return [read_part(path) for path in parts(out)], rows
+        except FileNotFoundError:
+            continue
 
 
 def read_results(out: str) -> pa.Table:
     """Every row of a results directory as one table, each (key, joint) once, ordered by point and joint."""
     check_results_dir("RESULTS", out)
-    files = parts(out)
-    if not files:
+    tables, journal = _read_all(out, pq.read_table)
+    if journal:  # a sweep running, or killed: its batches not yet in a part
+        tables.append(_journal_table(journal, tables[0].schema if tables else None))
+    if not tables:
         raise ResultsError(f"RESULTS: {out} holds no part-*.parquet, rule: a directory written by blfanbg sweep")
-    table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="default")
+    table = pa.concat_tables(tables, promote_options="default")
     first: Dict[tuple, int] = {}
     for i, k in enumerate(zip(table.column("key").to_pylist(), table.column("joint_index").to_pylist())):
         first.setdefault(k, i)

@@ -6,7 +6,7 @@ import subprocess
 import sys
 import time
 
-from blfanbg_ros.study.store import BOOKKEEPING, parts, read_results
+from blfanbg_ros.study.store import BOOKKEEPING, done_keys, read_results
 
 from conftest import config
 
@@ -87,7 +87,7 @@ def test_sigkill_halfway_then_rerun_loses_nothing_and_repeats_nothing(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 300
-        while len(parts(out)) < 3 and proc.poll() is None and time.monotonic() < deadline:
+        while len(done_keys(out)) < 3 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)
     finally:
         kill_all_but_the_tracker(proc)

@@ -23,6 +23,9 @@ class InProcess:
     def describe(self):
         return "in process"
 
+    def slots(self, tasks):
+        return 1
+
     def run(self, tasks):
         for t in tasks:
             yield [run_mod.run_point(t)]
@@ -130,3 +133,28 @@ def test_in_process_and_local_pool_give_the_same_table(tmp_path):
     run_sweep(path, str(tmp_path / "a"), InProcess(), progress=False)
     run_sweep(path, str(tmp_path / "b"), LocalBackend(2), progress=False)
     assert data_columns(read_results(str(tmp_path / "a"))).equals(data_columns(read_results(str(tmp_path / "b"))))
+
+
+def test_a_journal_line_torn_by_a_kill_is_not_recorded_and_a_left_journal_becomes_a_part(tmp_path):
+    from blfanbg_ros.study import store
+    from blfanbg_ros.study.run import OK, PointOutcome
+    spec = load_spec(tiny_spec(tmp_path))
+    points = expand(spec)
+    ctx = store.RowContext(spec, store.results_schema(spec, points), "test")
+    out = str(tmp_path / "res")
+    journal = store.Journal(out, ctx.schema, flush_points=3)
+    rows = [store.rows_for(ctx, p, PointOutcome(p.key, OK, None, [{"min_margin_rad": 0.1, "rise_time_s": None,
+                                                                    "overshoot_rad": 0.0, "peak_torque_nm": 1.0}] * 2))
+            for p in points]
+    journal.append(rows[0], 1)
+    journal.append(rows[1], 1)
+    with open(store.journals(out)[0], "ab") as stream:  # the next batch, killed half-way through its write
+        stream.write(b'[{"key": "' + points[2].key.encode())
+    assert store.parts(out) == [] and store.done_keys(out) == {points[0].key, points[1].key}
+    assert read_results(out).num_rows == 4
+    store.recover_journals(out, ctx.schema)  # what a rerun does first
+    assert store.journals(out) == [] and len(store.parts(out)) == 1
+    assert read_results(out).schema == ctx.schema and read_results(out).num_rows == 4
+    journal = store.Journal(out, ctx.schema, flush_points=2)
+    journal.append(rows[2] + rows[3], 2)  # reaches flush_points: a part, and the journal gone
+    assert store.journals(out) == [] and len(store.parts(out)) == 2 and read_results(out).num_rows == 8
