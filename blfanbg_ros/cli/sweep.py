@@ -51,6 +51,8 @@ def summary_parser() -> argparse.ArgumentParser:
     p.add_argument("results", metavar="RESULTS", help="a directory written by blfanbg sweep")
     p.add_argument("--out", metavar="FILE.png", help="also draw the box plots to this figure")
     p.add_argument("--markdown", metavar="FILE.md", help="also write the table and the answer as Markdown")
+    p.add_argument("--spec", metavar="SPEC.yaml", help="only the points of this spec (a directory a larger or "
+                   "another spec also wrote into holds more)")
     return p
 
 
@@ -75,7 +77,12 @@ def run(args) -> int:
 def summary(a) -> int:
     from blfanbg_ros.paper.report import LABELS
     from blfanbg_ros.study.summary import markdown, plot_summary, summarize
-    s = summarize(a.results)
+    keys = None
+    if a.spec:
+        from blfanbg_ros.study.points import expand
+        from blfanbg_ros.study.spec import load_spec
+        keys = [p.key for p in expand(load_spec(a.spec))]
+    s = summarize(a.results, keys)
     lines = markdown(s, LABELS)
     print(f"{s.results}: {s.points} points, controllers {', '.join(s.controllers)}")
     print("\n".join(lines))

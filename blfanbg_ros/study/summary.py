@@ -11,7 +11,7 @@ their swept values (every ``axis.*`` column): the spec's draws are the same for 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -21,8 +21,8 @@ from blfanbg_ros.study.store import read_results
 
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 # metric -> how a point's joints combine (its worst joint) and what the figure calls it
-METRICS = {"error_band_rad": (np.max, "steady error band, ±rad (worst joint)"),
-           "min_margin_rad": (np.min, "barrier margin, rad (worst joint)")}
+METRICS = {"error_band_rad": (np.max, "steady error band, ±rad"),
+           "min_margin_rad": (np.min, "barrier margin, rad")}
 WITH_NETWORK, WITHOUT_NETWORK = "blf_anbg", "blf_gss"   # the same controller with and without the network
 
 
@@ -91,9 +91,17 @@ def _worst(table, metric: str) -> Dict[str, Dict[tuple, float]]:
     return out
 
 
-def summarize(results: str) -> Summary:
-    """The summary of a results directory (``blfanbg sweep`` output); a missing metric is one line."""
+def summarize(results: str, keys: Optional[Sequence[str]] = None) -> Summary:
+    """The summary of a results directory (``blfanbg sweep`` output), or of the points of it whose key is in
+    ``keys`` (one spec's, where the directory holds more); a missing metric is one line."""
     table = read_results(results)
+    if keys is not None:
+        import pyarrow as pa
+        import pyarrow.compute as pc
+        table = table.filter(pc.is_in(table.column("key"), value_set=pa.array(list(keys), pa.string())))
+        if not table.num_rows:
+            raise ResultsError(f"--spec: {results} holds none of the spec's points, rule: the spec the results "
+                               "were swept with")
     for m in METRICS:
         if m not in table.column_names:
             raise ResultsError(f"RESULTS: {results} has no {m} column, rule: a sweep whose spec keeps "
@@ -166,6 +174,6 @@ def plot_summary(s: Summary, path: str, labels: Optional[Dict[str, str]] = None,
             if m == "min_margin_rad":
                 ax.axhline(0.0, color="0.35", lw=0.8, ls="--")
         axes[-1].set_xticks(range(1, len(ticks) + 1), ticks)
-        fig.suptitle(f"{s.points} points, drive.reading {', '.join(s.reading)}", fontsize=8)
+        fig.suptitle(f"{s.points} points, worst joint of each; drive.reading {', '.join(s.reading)}", fontsize=8)
         fig.savefig(path, dpi=dpi)
     return path

@@ -103,8 +103,10 @@ def test_a_tiny_montecarlo_gives_the_summary_table_figure_and_throughput(tmp_pat
         "No" if (a.mean() >= g.mean() and np.median(a) >= np.median(g)) else "Mixed"
     assert summ.answer().startswith(verdict + ": ") and "drive.reading rm_joint_side" in summ.answer()
 
+    first = {r["key"] for r in rows if r["point"] in (0, 4)}  # draw 0 of each: a subset, as of a smaller spec
+    assert summarize(out, first).points == 2 and summarize(out, first).paired.pairs == 1
     png, md = tmp_path / "mc.png", tmp_path / "mc.md"
-    assert main(["sweep", "summary", out, "--out", str(png), "--markdown", str(md)]) == 0
+    assert main(["sweep", "summary", out, "--out", str(png), "--markdown", str(md), "--spec", path]) == 0
     printed = capsys.readouterr().out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| BLF-ANBG | error_band_rad | 4 | 0 |" in printed and "Does the network help on average?" in printed

@@ -1,0 +1,63 @@
+"""The sweep throughput targets of issue 11 (docs/performance.md, *Sweep throughput*).
+
+``python tools/sweep_throughput.py [--draws 10000] [--workers 2] [--backend local,dask]`` runs
+config/sweeps/throughput.yaml (runs of 2 s at dt = 1e-4 s, 2-DOF, BLF-ANBG) with ``--draws`` points into a
+fresh temporary directory, on the local pool and on a Dask LocalCluster of ``--workers`` worker processes
+(one thread each) on this machine, one after the other, and prints each sweep's own throughput line and
+the load average before and after.  Nothing is asserted: the figures are to be read, beside the load.
+"""
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from blfanbg_ros.study.backends import DaskBackend, LocalBackend  # noqa: E402
+from blfanbg_ros.study.sweep import run_sweep  # noqa: E402
+
+SPEC = os.path.join(ROOT, "config", "sweeps", "throughput.yaml")
+
+
+def spec_with(draws: int, folder: str) -> str:
+    """The shipped spec with ``draws`` points (the first draws of its seed), base path made absolute."""
+    text = open(SPEC, encoding="utf-8").read()
+    text = text.replace("base: ../step.yaml", f"base: {os.path.join(ROOT, 'config', 'step.yaml')}")
+    text = text.replace("draws: 10000", f"draws: {draws}")
+    path = os.path.join(folder, "throughput.yaml")
+    with open(path, "w", encoding="utf-8") as stream:
+        stream.write(text)
+    return path
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--draws", type=int, default=10000, help="points (default 10000)")
+    p.add_argument("--workers", type=int, default=2, help="local pool processes and Dask workers (default 2)")
+    p.add_argument("--backend", default="local,dask", help="comma-separated: local, dask (default both)")
+    a = p.parse_args()
+    folder = tempfile.mkdtemp(prefix="blfanbg-throughput-")
+    try:
+        spec = spec_with(a.draws, folder)
+        for name in a.backend.split(","):
+            print(f"{name}: load average before {os.getloadavg()}", flush=True)
+            out = os.path.join(folder, name)
+            if name == "local":
+                s = run_sweep(spec, out, LocalBackend(a.workers))
+            else:
+                from distributed import LocalCluster
+                with LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  host="127.0.0.1") as cluster:
+                    s = run_sweep(spec, out, DaskBackend(cluster.scheduler_address))
+            print(f"{name}: throughput: {s.throughput()}", flush=True)
+            print(f"{name}: load average after {os.getloadavg()}", flush=True)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
