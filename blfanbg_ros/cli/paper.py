@@ -19,6 +19,10 @@ def add_arguments(p) -> None:
     p.add_argument("--noise", choices=("on", "off"), default="on",
                    help="the sensor-noise section: Table 3's jitter runs again with motor encoders and a differenced "
                         "velocity, under both feasible drive readings (default on)")
+    p.add_argument("--montecarlo", metavar="RESULTS", help="add the Monte Carlo robustness section from a results "
+                   "directory of blfanbg sweep (config/sweeps/montecarlo_table5.yaml; docs/montecarlo.md). Not run "
+                   "by default: 1,000 draws x 4 controllers cost minutes, and a draw count that fits the report's "
+                   "60 s is too few for the quantiles it prints")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
 
 
@@ -27,6 +31,10 @@ def run(args) -> int:
     from blfanbg_ros.paper.report import run_all, write_report
     if not 10 <= args.dpi <= 2400:
         raise ParameterError(f"--dpi: {args.dpi}, rule: must be in [10, 2400]")
+    montecarlo = None
+    if args.montecarlo:  # read (and refused if unusable) before any run starts
+        from blfanbg_ros.study.summary import summarize
+        montecarlo = summarize(args.montecarlo)
     t0 = time.perf_counter()
     specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True)
     wall = time.perf_counter() - t0
@@ -42,6 +50,7 @@ def run(args) -> int:
         noise = run_noise_study(args.duration, args.jobs, progress=True)
         extra += f"; noise: {len(noise.runs)} runs, {noise.wall:.1f} s wall"
     path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
-                        fmt=args.fig_format, dpi=args.dpi, sensitivity=sens, noise=noise)
+                        fmt=args.fig_format, dpi=args.dpi, sensitivity=sens, noise=noise,
+                        montecarlo=montecarlo)
     print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es){extra})")
     return 0
