@@ -190,9 +190,9 @@ def test_literal_reading_cannot_move_the_arm():
 
 
 def test_rm_joint_side_reading_equals_the_motor_damping_workaround():
-    """drive.reading rm_joint_side (C_bar = mu C + R_m) is the default reading with R_m / mu as motor_damping."""
+    """drive.reading rm_joint_side (C_bar = mu C + R_m) is joint_side_damping with R_m / mu as motor_damping."""
     named = {"drive.reading": "rm_joint_side"}
-    magic = {"drive.motor_damping": [6.0 / 0.01, 6.0 / 0.01]}
+    magic = {"drive.reading": "joint_side_damping", "drive.motor_damping": [6.0 / 0.01, 6.0 / 0.01]}
     a, b = drive_of(named), drive_of(magic)
     assert (a.damping_gain * a.motor_damping).tolist() == pytest.approx((b.damping_gain * b.motor_damping).tolist(),
                                                                         rel=1e-15)
@@ -201,8 +201,10 @@ def test_rm_joint_side_reading_equals_the_motor_damping_workaround():
             for o in (named, magic)]
     for series in ("q", "dq", "tau_sat"):
         np.testing.assert_allclose(getattr(runs[0], series), getattr(runs[1], series), rtol=1e-9, atol=1e-12)
-    default = simulate(load_scenario(config("step.yaml")), "blf_anbg", duration=0.1)
-    assert not np.allclose(default.q, runs[0].q)  # 100x the damping of the default reading: a different run
+    other = {"drive.reading": "joint_side_damping"}
+    default = simulate(load_scenario(config("step.yaml"), {"sim": other, "controller": other}), "blf_anbg",
+                       duration=0.1)
+    assert not np.allclose(default.q, runs[0].q)  # 100x the damping of joint_side_damping: a different run
 
 
 def drive_of(values):
