@@ -59,7 +59,7 @@ def state_qos(reliability: str) -> QoSProfile:
 # loud, not cured).  A history of 20000 cured it in a flood but stalled lockstep under load in 3 of 9 test
 # runs (a state re-sent 526 times never reached the controller while the writers repaired a slow recorder),
 # so the depth stays 1000.
-PUBLISHED_DEPTH = 1000
+PUBLISHED_DEPTH = 20000
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHED_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 # How long a node leaving after its run waits, in all, for its readers to acknowledge what it published: the
