@@ -54,11 +54,10 @@ def state_qos(reliability: str) -> QoSProfile:
 # Publishers keep a deep history, so a slower reliable reader (a recorder, an echo) is repaired from it
 # instead of losing samples the writer already replaced.  A sample a reader missed (Fast DDS's shared-memory
 # port full while the reader's process waited for a CPU) is re-sent only after the reader NACKs it, on the
-# writer's next heartbeat (Fast DDS default: every 3 s); at lockstep rates a history of 1000 can be replaced
-# before that, which is the recorder's residual loss under load (docs/recording.md, "Guarantees"; counted and
-# loud, not cured).  A history of 20000 cured it in a flood but stalled lockstep under load in 3 of 9 test
-# runs (a state re-sent 526 times never reached the controller while the writers repaired a slow recorder),
-# so the depth stays 1000.
+# writer's next heartbeat (Fast DDS default: every 3 s); at lockstep rates a history of 1000 was replaced
+# before that under load (1-27 % of a flood lost), a history of 20000 (~2 s of the fastest topic) lost nothing
+# (docs/recording.md, "Guarantees").  Its stalls seen at first were the test fixture's unlinking of live
+# shared-memory segments (docs/safety.md, Known problems), since fixed.
 PUBLISHED_DEPTH = 20000
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHED_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
