@@ -29,7 +29,7 @@ from typing import Dict, NamedTuple, Tuple
 
 import numpy as np
 
-from blfanbg_ros.core.jit import njit
+from blfanbg_ros.core.jit import njit, njit_noalloc
 
 BLOCK = 4096  # steps per block of noise draws
 CHANNELS = 2  # rows of one step's draws: 0 angle, 1 velocity
@@ -107,7 +107,7 @@ def new_memory(n: int) -> np.ndarray:
     return np.zeros(n + 1)
 
 
-@njit(inline="always")
+@njit_noalloc   # a call, not inline="always": inlined, it slowed the 2-DOF closed loop from 1.55 to 2.6 us/step
 def measure_into(sensor, dt, x, noise, memory, q_out, dq_out):
     """What the controller sees of x = [q; dq] at this step, into q_out, dq_out (rad, rad/s).
 
