@@ -70,6 +70,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -166,6 +167,7 @@ class ControllerNode(Node):
         self.time_base = TimeBase(self.options["timing.time_source"], self.dt, self.options["timing.max_dt"])
         self.computed = 0
         self.dropped_states = 0
+        self.lost_states = 0            # states DDS lost before this node took them (sample-lost events)
         self.non_finite_outputs = 0
         self.breached_steps = 0
         self.command_matched = False
@@ -187,8 +189,12 @@ class ControllerNode(Node):
         self.checked_start = False
         self.network_resets = 0
 
+        # Fast DDS's sample-lost events count what never reached this node (issue 12 item 4: a burst into a
+        # full queue used to vanish without a counter moving)
         self.state_sub = self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self.on_state,
-                                                  state_qos(self.options["joint_states.reliability"]))
+                                                  state_qos(self.options["joint_states.reliability"]),
+                                                  event_callbacks=SubscriptionEventCallbacks(
+                                                      message_lost=self.on_states_lost))
         self.add_on_set_parameters_callback(self.guard.check)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -358,11 +364,15 @@ class ControllerNode(Node):
         self.command_matched = False  # a new simulator: hold the first command until it is matched
         self.flush_timer.reset()
 
+    def on_states_lost(self, status) -> None:
+        self.lost_states += status.total_count_change
+
     def reset_run_counters(self) -> None:
         """A new run: its counters start at 0 (commands, drops, breaches, ...: the summary and /diagnostics
         describe this run); what describes the node (new runs, re-bases, network resets, watchdog outages) is kept."""
         self.computed = 0
         self.dropped_states = 0
+        self.lost_states = 0
         self.non_finite_outputs = 0
         self.breached_steps = 0
         self.repeated_states = 0
@@ -464,6 +474,7 @@ class ControllerNode(Node):
             "last_step": str(self.timeline.last_k if self.timeline.last_k is not None else -1),
             "steps_per_second": f"{self.computed / wall:.1f}" if wall > 0 else "0",
             "dropped_states": str(self.dropped_states),
+            "lost_states": str(self.lost_states),
             "repeated_states": str(self.repeated_states),
             "new_runs": str(self.new_runs),
             "stamp_rebases": str(self.rebases),
@@ -483,9 +494,11 @@ class ControllerNode(Node):
                                     values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         faults = self.input_faults
         bad = sum(faults[k] for k in INPUT_FAULTS if k not in ("reordered", "unknown_joint"))
-        inp = status("input", DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
-                     f"{bad} states dropped" if bad else "ok",
-                     {**faults, "repeated_states": self.repeated_states})  # re-sent and answered again: no fault
+        lost = self.lost_states
+        inp = status("input", DiagnosticStatus.WARN if bad or lost else DiagnosticStatus.OK,
+                     ", ".join([f"{bad} states dropped"] * bool(bad) + [f"{lost} states lost (DDS)"] * bool(lost))
+                     or "ok",
+                     {**faults, "repeated_states": self.repeated_states, "lost_states": lost})  # re-sent and answered again: no fault
         wdog = self.watchdog
         if wdog.timed_out:
             silent = wdog.silent_for(time.monotonic())
@@ -642,7 +655,7 @@ class ControllerNode(Node):
         return (f"stopped: {s['computed']} commands ({s['steps_per_second']} /s, {s['cpu_us_per_command']} us CPU "
                 f"each), {s['dropped_states']} states "
                 f"dropped, {s['non_finite_outputs']} non-finite torques withheld, barrier breached at "
-                f"{s['barrier_breached_steps']} steps")
+                f"{s['barrier_breached_steps']} steps, {s['lost_states']} states lost before they were taken (DDS)")
 
 
 def main(args=None) -> int:

@@ -130,3 +130,43 @@ def test_sigusr1_prints_the_python_stacks_and_the_node_runs_on(ros_env, tmp_path
     rc, _, _ = stop(controller)
     assert rc == 0, log.read_text()
     assert "stopped: 0 commands" in log.read_text()
+
+
+def _wait_line(proc, prefix, timeout=60.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if line.startswith(prefix):
+            return line
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError(f"no {prefix!r} from {proc.args}: rc={proc.poll()}")
+
+
+def test_states_lost_before_the_controller_took_them_are_counted(ros_env):
+    """Issue 12 item 4: a burst of 3000 states while the controller cannot take them (SIGSTOP), from a writer
+    whose history of 10 is overwritten before the controller can ask for what it missed.  The old controller
+    counted nothing; now Fast DDS's sample-lost events reach its summary and /diagnostics, and every state is
+    accounted for: taken (answered or dropped) or lost."""
+    import re
+    import sys
+    pub_script = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bagtool_pub.py")
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml")))
+    pub = ros_env.spawn([sys.executable, pub_script, "--topics", topics.JOINT_STATES, "--count", "3000",
+                         "--rate", "1e9", "--depth", "10", "--dt", "0.0001",
+                         "--linger", "4.0"])  # linger > Fast DDS's 3 s heartbeat: the loss is announced
+    _wait_line(pub, "MATCHED")
+    os.kill(controller.pid, signal.SIGSTOP)
+    try:
+        _wait_line(pub, "PUBLISHED")
+    finally:
+        os.kill(controller.pid, signal.SIGCONT)
+    assert pub.wait(timeout=30) == 0, pub.stderr.read()
+    rc, _, err = stop(controller)
+    assert rc == 0, err
+    summary = next(line for line in err.splitlines() if "stopped: " in line)
+    m = re.search(r"stopped: (\d+) commands .*?, (\d+) states dropped, .*, (\d+) states lost before", summary)
+    assert m, summary
+    answered, dropped, lost = (int(g) for g in m.groups())
+    assert lost > 0, summary
+    assert answered + dropped + lost == 3000, summary
