@@ -54,11 +54,13 @@ def state_qos(reliability: str) -> QoSProfile:
 # Publishers keep a deep history, so a slower reliable reader (a recorder, an echo) is repaired from it
 # instead of losing samples the writer already replaced.  A sample a reader missed (Fast DDS's shared-memory
 # port full while the reader's process waited for a CPU) is re-sent only after the reader NACKs it, on the
-# writer's next heartbeat (Fast DDS default: every 3 s); at lockstep rates a history of 1000 was replaced
-# before that under load (1-27 % of a flood lost), a history of 20000 (~2 s of the fastest topic) lost nothing
-# (docs/recording.md, "Guarantees").  Its stalls seen at first were the test fixture's unlinking of live
-# shared-memory segments (docs/safety.md, Known problems), since fixed.
-PUBLISHED_DEPTH = 20000
+# writer's next heartbeat (Fast DDS default: every 3 s); at lockstep rates a history of 1000 can be replaced
+# before that under load, which is the recorder's residual loss (docs/recording.md, "Guarantees"; counted and
+# loud, not cured).  A history of 20000 cured it in a flood and in lockstep, but in realtime it lets a slow
+# reliable reader be repaired with samples up to 2 s old: a controller behind on a loaded machine answered
+# states 0.2 s old and tripped timing.max_lag (a clean-clone CI run), so the depth stays 1000 until the loop
+# topics get a shallow history of their own in realtime.
+PUBLISHED_DEPTH = 1000
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHED_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 # How long a node leaving after its run waits, in all, for its readers to acknowledge what it published: the

@@ -118,8 +118,8 @@ Q_TOL, DQ_TOL = 1e-10, 1e-8  # rad, rad/s
 DURATION = 0.5  # s, 5000 periods at dt = 1e-4
 
 
-def run_both(cfg, **mujoco_kw):
-    sc = load_scenario(cfg)
+def run_both(cfg, overrides=None, **mujoco_kw):
+    sc = load_scenario(cfg, overrides)
     builtin = simulate(sc, duration=DURATION)
     mj = simulate_stepwise(sc, duration=DURATION, runner=MP.MujocoPlantRunner(sc.sim, sc.plant, **mujoco_kw))
     return sc, builtin, mj
@@ -146,12 +146,13 @@ def test_blf_anbg_on_mujoco_keeps_constraints_and_follows_the_builtin_plant(cfg)
 def test_blf_anbg_on_mujoco_paper_arm_reproduces_the_builtin_run_violation_included():
     """The paper arm (config/step.yaml) under MuJoCo follows the builtin trajectory to Q_TOL / DQ_TOL.
 
-    The paper's step overshoots the upper bound with this package's plant (README: "CONSTRAINT
-    VIOLATED" is a finding, min margin about -0.27 rad); gains are not tuned to hide it.  So here the
-    constraint check is that MuJoCo keeps the constraints at exactly the steps the builtin plant does,
+    Under drive.reading joint_side_damping the paper's step overshoots the upper bound with this package's
+    plant (README, *What reproduces*: min margin about -0.27 rad); gains are not tuned to hide it.  So here
+    the constraint check is that MuJoCo keeps the constraints at exactly the steps the builtin plant does,
     with the same minimum margin: the finding is reproduced by an independent plant.
     """
-    _, builtin, mj = run_both(PAPER)
+    reading = {"drive.reading": "joint_side_damping"}
+    _, builtin, mj = run_both(PAPER, {"sim": reading, "controller": reading})
     assert np.max(np.abs(mj.q - builtin.q)) <= Q_TOL
     assert np.max(np.abs(mj.dq - builtin.dq)) <= DQ_TOL
     np.testing.assert_array_equal(inside(mj), inside(builtin))

@@ -98,8 +98,9 @@ def test_two_namespaced_pairs_on_one_domain_run_side_by_side(ros_env, tmp_path):
     (s1, f1), (s2, f2) = ((logged_at(logs[ns], "controller matched"), logged_at(logs[ns], "finished: "))
                           for ns in runs)
     assert s1 < f2 and s2 < f1, (s1, f1, s2, f2)
-    # the two scenarios differ, so each equal to its own offline run is a check of independence
-    a, b = (load_series(procs[ns][2])["q"] for ns in runs)
+    # the two scenarios differ (each controller tracks its own reference; in 0.2 s both arms are still driven
+    # at the +20 N*m limit, so their q are alike), so each equal to its own offline run checks independence
+    a, b = (load_series(procs[ns][3])["q_d"] for ns in runs)
     assert np.max(np.abs(a - b)) > 0.1
 
 
