@@ -25,7 +25,7 @@ run: $(VENV)
 	$(BIN)/blfanbg bringup $(SCENARIO) --duration $(DURATION)
 
 test: $(VENV)
-	$(BIN)/python -m pytest -q test
+	$(BIN)/python -m pytest -q --durations=15 test
 
 # the tests that start no ROS process and take seconds
 test-fast: $(VENV)

@@ -127,8 +127,17 @@ def config(name):
 
 
 def pytest_sessionstart(session):
-    """Fill the kernel's compile cache once, before any test starts node processes that would each compile."""
-    subprocess.run([sys.executable, "-m", "blfanbg_ros.core.warmup"], check=True, timeout=900)
+    """Fill the kernel's compile cache once, before any test starts node processes that would each compile: the
+    2-DOF closed form (core.warmup) and a serial chain (a 3-joint planar run, the kernels the URDF and planar
+    arms use), side by side on two cores (cold, each takes ~2 min; one after the other, the chain's compile fell
+    inside the first test that used it)."""
+    warmups = [subprocess.Popen([sys.executable, "-m", "blfanbg_ros.core.warmup"]),
+               subprocess.Popen([sys.executable, "-m", "blfanbg_ros.cli.main", "simulate",
+                                 os.path.join(CONFIG, "planar3_step.yaml"), "--duration", "0.001"],
+                                stdout=subprocess.DEVNULL)]
+    for proc in warmups:
+        if proc.wait(timeout=900) != 0:
+            raise RuntimeError(f"kernel warm-up failed: {proc.args} exited {proc.returncode}")
 
 
 def pytest_configure(config):
