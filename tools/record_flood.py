@@ -24,7 +24,7 @@ sys.path.insert(0, ROOT)
 
 from blfanbg_ros import bag as B  # noqa: E402
 from blfanbg_ros.core import topics as T  # noqa: E402
-from blfanbg_ros.ros.runtime import PUBLISHED_DEPTH  # noqa: E402
+from blfanbg_ros.ros.runtime import RECORDED_DEPTH  # noqa: E402
 
 PUB = os.path.join(ROOT, "test", "bagtool_pub.py")
 JOINT_STATE_TOPICS = [t for t in T.RECORDED if T.TYPES[t] == "sensor_msgs/msg/JointState"]
@@ -52,8 +52,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--count", type=int, default=20000, help="messages per topic (default 20000)")
     ap.add_argument("--topics", type=int, default=len(JOINT_STATE_TOPICS), help="how many JointState topics")
-    ap.add_argument("--depth", type=int, default=PUBLISHED_DEPTH,
-                    help=f"publisher keep-last depth (default {PUBLISHED_DEPTH}, the nodes' runtime.PUBLISHED)")
+    ap.add_argument("--depth", type=int, default=RECORDED_DEPTH,
+                    help=f"publisher keep-last depth (default {RECORDED_DEPTH}, the nodes' runtime.RECORDED)")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--domain", type=int, default=150 + os.getpid() % 50)
     ap.add_argument("--keep", metavar="DIR", help="keep the bags in DIR (default: a temporary directory)")

@@ -80,7 +80,7 @@ from blfanbg_ros.core import topics
 from blfanbg_ros.core.command_gate import new_session
 from blfanbg_ros.core.controllers import Controller
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import (PUBLISHED, LogThrottle, StampedJointState, contract_names, node_label,
+from blfanbg_ros.ros.runtime import (PUBLISHED, RECORDED, LogThrottle, StampedJointState, contract_names, node_label,
                                      run_node, state_qos, step_of_stamp, wait_for_acks)
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
@@ -151,7 +151,7 @@ class ControllerNode(Node):
         self.command_msg.layout.dim = [self.command_dim, self.session_dim]
         self.answered: Optional[Tuple[int, List[float], List[float]]] = None  # (k, q, dq) of the last command sent
         self.repeated_states = 0        # re-sent states answered again
-        self.outputs = {name: StampedJointState(self.create_publisher(JointState, topics.relative(name), PUBLISHED),
+        self.outputs = {name: StampedJointState(self.create_publisher(JointState, topics.relative(name), RECORDED),
                                                   self.joints)
                         for name in (topics.REFERENCE, topics.BOUNDS_LOWER, topics.BOUNDS_UPPER, topics.ERROR,
                                      topics.GAINS, topics.NETWORK, topics.TORQUE)}

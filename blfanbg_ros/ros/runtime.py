@@ -51,18 +51,27 @@ def state_qos(reliability: str) -> QoSProfile:
                           durability=DurabilityPolicy.VOLATILE)
     return INPUT
 
-# Publishers keep a deep history, so a slower reliable reader (a recorder, an echo) is repaired from it
-# instead of losing samples the writer already replaced.  A sample a reader missed (Fast DDS's shared-memory
-# port full while the reader's process waited for a CPU) is re-sent only after the reader NACKs it, on the
-# writer's next heartbeat (Fast DDS default: every 3 s); at lockstep rates a history of 1000 can be replaced
-# before that under load, which is the recorder's residual loss (docs/recording.md, "Guarantees"; counted and
-# loud, not cured).  A history of 20000 cured it in a flood and in lockstep, but in realtime it lets a slow
-# reliable reader be repaired with samples up to 2 s old: a controller behind on a loaded machine answered
-# states 0.2 s old and tripped timing.max_lag (a clean-clone CI run), so the depth stays 1000 until the loop
-# topics get a shallow history of their own in realtime.
+# Publishers keep a history, so a slower reliable reader (a recorder, an echo) is repaired from it instead of
+# losing samples the writer already replaced.  A sample a reader missed (Fast DDS's shared-memory port full
+# while the reader's process waited for a CPU) is re-sent only after the reader NACKs it, on the writer's next
+# heartbeat (Fast DDS default: every 3 s).  At lockstep rates a history of 1000 (< 0.5 s) was replaced before
+# that under load: the recorder's residual loss (1-27 % of a flood at load 12-18; docs/recording.md,
+# "Guarantees").  A history of RECORDED_DEPTH (~2 s of the fastest topic) lost nothing, but on a loop topic in
+# realtime it lets a slow reader be repaired with states up to 2 s old (a controller answered 0.2 s old states
+# and tripped timing.max_lag).  So: RECORDED for what only recorders read (the controller's outputs) and for
+# every topic in lockstep, where one sample is in flight; PUBLISHED for the loop's topics in realtime, where a
+# reader that falls behind should skip to the newest rather than be repaired.
 PUBLISHED_DEPTH = 1000
+RECORDED_DEPTH = 20000
 PUBLISHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PUBLISHED_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+RECORDED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDED_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_topic_qos(lockstep: bool) -> QoSProfile:
+    """The history of a topic the control loop reads (states, commands): deep in lockstep, shallow in realtime."""
+    return RECORDED if lockstep else PUBLISHED
 # How long a node leaving after its run waits, in all, for its readers to acknowledge what it published: the
 # last samples a reader missed are repaired only at the next heartbeat (3 s, see above).
 ACK_BUDGET_S = 3.5

@@ -73,7 +73,7 @@ from std_msgs.msg import Float64MultiArray, String
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.plant import plant_from_params
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import (INPUT, LATCHED, PUBLISHED, LogThrottle, StampedJointState, contract_names,
+from blfanbg_ros.ros.runtime import (INPUT, LATCHED, PUBLISHED, RECORDED, loop_topic_qos, LogThrottle, StampedJointState, contract_names,
                                      node_label, run_node, stamp_of_step, wait_for_acks)
 from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.sensor import SensorStage, sensor_from_params
@@ -148,11 +148,12 @@ class SimNode(Node):
                                          self.options["timing.realtime_period"] * self.options["timing.real_time_factor"])
 
         # outputs
-        self.state_out = StampedJointState(self.create_publisher(JointState, topics.relative(topics.JOINT_STATES), PUBLISHED),
+        loop_qos = loop_topic_qos(self.lockstep)   # runtime: deep in lockstep, shallow in realtime
+        self.state_out = StampedJointState(self.create_publisher(JointState, topics.relative(topics.JOINT_STATES), loop_qos),
                                            self.joints)
-        self.disturbance_out = StampedJointState(self.create_publisher(JointState, topics.relative(topics.DISTURBANCE), PUBLISHED),
+        self.disturbance_out = StampedJointState(self.create_publisher(JointState, topics.relative(topics.DISTURBANCE), RECORDED),
                                                  self.joints)
-        self.clock_pub = self.create_publisher(ClockMsg, topics.relative(topics.CLOCK), PUBLISHED)
+        self.clock_pub = self.create_publisher(ClockMsg, topics.relative(topics.CLOCK), loop_qos)
         self.clock_msg = ClockMsg()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.relative(topics.DIAGNOSTICS), PUBLISHED)
         urdf_text = robot_description(self.params)
