@@ -126,11 +126,15 @@ def config(name):
     return os.path.join(CONFIG, name)
 
 
+_SHM_AT_START: set = set()
+
+
 def pytest_sessionstart(session):
     """Fill the kernel's compile cache once, before any test starts node processes that would each compile: the
     2-DOF closed form (core.warmup) and a serial chain (a 3-joint planar run, the kernels the URDF and planar
     arms use), side by side on two cores (cold, each takes ~2 min; one after the other, the chain's compile fell
     inside the first test that used it)."""
+    _SHM_AT_START.update(shm_files())
     warmups = [subprocess.Popen([sys.executable, "-m", "blfanbg_ros.core.warmup"]),
                subprocess.Popen([sys.executable, "-m", "blfanbg_ros.cli.main", "simulate",
                                  os.path.join(CONFIG, "planar3_step.yaml"), "--duration", "0.001"],
@@ -138,6 +142,13 @@ def pytest_sessionstart(session):
     for proc in warmups:
         if proc.wait(timeout=900) != 0:
             raise RuntimeError(f"kernel warm-up failed: {proc.args} exited {proc.returncode}")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The per-test clean-up keeps a file that some process still used when that test ended (a node still
+    exiting, the test process's own probe); three such files were left after a clean-clone CI run.  Once the
+    session is over, what appeared during it and no live process uses goes too (the same rule)."""
+    remove_stale_shm(_SHM_AT_START)
 
 
 def pytest_configure(config):
