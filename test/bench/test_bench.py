@@ -47,8 +47,8 @@ def test_quick_bench_json_has_every_figure(quick_report):
             assert r["note"].startswith("not available"), r
             continue
         assert r["value"] > 0 or (r["value"] == 0 and r["unit"] in COUNTS), r  # a count of misses may be 0
-        if r["ceiling"] is not None and r["ratio"] is not None:
-            assert r["ratio"] > 0
+        if r["ceiling"] is not None and r["ratio"] is not None:  # a count's ratio (misses / steps) may be 0 too
+            assert r["ratio"] > 0 or (r["value"] == 0 and r["unit"] in COUNTS), r
     offline = [r for r in rows if r["section"] in ("controller", "plant", "loop") and r["value"] is not None]
     periods = [r for r in offline if r["unit"] == "us/step"]
     assert periods and all(r["ceiling"] == 100.0 and r["ratio"] == pytest.approx(100.0 / r["value"], rel=1e-2)
