@@ -175,16 +175,23 @@ def with_sim_options(tmp_path, **options):
 
 def test_a_stopped_controller_trips_max_lag_in_realtime(ros_env, tmp_path):
     """Realtime, the controller SIGSTOPped mid-run: once the applied torque is older than timing.max_lag the
-    sim runs the step on zero torque, stops, and exits 1 naming the rule."""
-    cfg = config("step.yaml")
+    sim runs the step on zero torque, stops, and exits 1 naming the rule.
+
+    The 1 kHz config and a 1 s max_lag keep the trip caused by the stop alone: at 10 kHz with 0.2 s, three Python
+    processes on a loaded 2-core CI machine let the running controller fall 0.2 s behind before any stop (the
+    clean-clone CI of 4fc8a34: 381 of 557 commands late, loop latency p99 49 ms, tripped at t = 1.65 s)."""
+    cfg = config("step_1khz.yaml")
     series = str(tmp_path / "sim.npz")
     controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0))
-    sim = ros_env.python(SIM, *ros_args(cfg, timing__mode="realtime", timing__duration=30.0, timing__max_lag=0.2,
+    sim = ros_env.python(SIM, *ros_args(cfg, timing__mode="realtime", timing__duration=60.0, timing__max_lag=1.0,
                                         output__series=series))
     with Probe() as probe:
         states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
-        assert probe.spin_until(lambda: len(states) > 0 and step_of(states[-1]) > 1000, 120, [sim, controller])
+        def sim_time(msg):
+            return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec   # s
+        assert probe.spin_until(lambda: len(states) > 0 and sim_time(states[-1]) > 0.5, 120, [sim, controller])
         os.kill(controller.pid, signal.SIGSTOP)
+        stopped_at = sim_time(states[-1])    # s of sim time the probe had seen when the controller stopped
         try:
             rc, _, err = wait_exit(sim, timeout=60)
         finally:
@@ -192,9 +199,10 @@ def test_a_stopped_controller_trips_max_lag_in_realtime(ros_env, tmp_path):
     stop(controller)
     assert rc == 1, err
     line = re.search(r"timing\.max_lag: the torque applied at t = ([\d.]+) s answers the state of t = ([\d.]+) s, "
-                     r"([\d.]+) s old; rule: <= 0\.2 s; applied zero torque and stopped the run", err)
+                     r"([\d.]+) s old; rule: <= 1 s; applied zero torque and stopped the run", err)
     assert line, err[-2000:]
-    assert float(line.group(3)) > 0.2
+    assert float(line.group(3)) > 1.0
+    assert float(line.group(1)) > stopped_at + 1.0 - 0.1   # tripped by the stop, not by lag before it
     assert "blfanbg_sim: error: timing.max_lag:" in err  # the last line, as run_node prints a fatal end
     assert "EXCEEDED" in err and "commands late, command lag p50" in err
     run = load_series(series)
