@@ -6,7 +6,7 @@ test and ``ROS_LOG_DIR`` in the test's temp dir.  ``ros_env`` yields that
 environment; processes started with ``ros_env.spawn`` are stopped (SIGINT,
 then SIGKILL) after the test, and Fast DDS shared-memory files the test left
 in /dev/shm are removed: those that appeared during the test and that no live
-process uses (``bench.remove_stale_shm``; unlinking the live files of another
+process uses (``ros.shm.remove_stale_shm``; unlinking the live files of another
 run on the machine stalled it for good).  That clean-up is a safety net for tests that kill
 with SIGKILL on purpose; test_ros_bringup's
 ``test_bringup_leaves_no_process_and_no_shm_file_behind`` checks without it
@@ -25,7 +25,7 @@ import time
 
 import pytest
 
-from blfanbg_ros.bench.bench import remove_stale_shm, shm_files  # noqa: F401 - shm_files: test_ros_bringup
+from blfanbg_ros.ros.shm import remove_stale_shm, shm_files  # noqa: F401 - shm_files: test_ros_bringup
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config")

@@ -13,6 +13,8 @@ import shutil
 import sys
 import tempfile
 
+import yaml
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
@@ -24,12 +26,13 @@ SPEC = os.path.join(ROOT, "config", "sweeps", "throughput.yaml")
 
 def spec_with(draws: int, folder: str) -> str:
     """The shipped spec with ``draws`` points (the first draws of its seed), base path made absolute."""
-    text = open(SPEC, encoding="utf-8").read()
-    text = text.replace("base: ../step.yaml", f"base: {os.path.join(ROOT, 'config', 'step.yaml')}")
-    text = text.replace("draws: 10000", f"draws: {draws}")
+    with open(SPEC, encoding="utf-8") as stream:
+        doc = yaml.safe_load(stream)
+    doc["base"] = os.path.join(ROOT, "config", "step.yaml")
+    doc["random"]["draws"] = draws
     path = os.path.join(folder, "throughput.yaml")
     with open(path, "w", encoding="utf-8") as stream:
-        stream.write(text)
+        yaml.safe_dump(doc, stream, sort_keys=False)
     return path
 
 

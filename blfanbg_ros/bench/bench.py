@@ -40,7 +40,6 @@ removed.  This module is also the children's entry point
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import os
 import re
@@ -53,6 +52,8 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+from blfanbg_ros.ros.shm import remove_stale_shm, shm_files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIG = os.path.join(ROOT, "config")
@@ -302,54 +303,6 @@ def ros_env(log_dir: str) -> Dict[str, str]:
     })
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     return env
-
-
-def shm_files() -> set:
-    return set(glob.glob("/dev/shm/fastrtps_*") + glob.glob("/dev/shm/sem.fastrtps_*")
-               + glob.glob("/dev/shm/fast_datasharing*"))
-
-
-def _referenced_shm() -> set:
-    """Paths under /dev/shm that some live process maps or has open."""
-    used = set()
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/maps", "r", encoding="utf-8", errors="replace") as f:
-                for line in f:
-                    i = line.find("/dev/shm/")
-                    if i >= 0:
-                        used.add(line[i:].strip().replace(" (deleted)", ""))
-        except OSError:
-            pass
-        try:
-            for fd in os.listdir(f"/proc/{pid}/fd"):
-                try:
-                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
-                except OSError:
-                    continue
-                if target.startswith("/dev/shm/"):
-                    used.add(target)
-        except OSError:
-            pass
-    return used
-
-
-def remove_stale_shm(before: set) -> int:
-    """Remove Fast DDS files that appeared since ``before`` and that no live process uses."""
-    new = shm_files() - before
-    if not new:
-        return 0
-    used = _referenced_shm()
-    removed = 0
-    for path in new - used:
-        try:
-            os.unlink(path)
-            removed += 1
-        except OSError:
-            pass
-    return removed
 
 
 class Children:

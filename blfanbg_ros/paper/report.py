@@ -8,6 +8,7 @@ which hold Table 1/2/5 and Section 5 values and our documented readings.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -35,8 +36,11 @@ READING_TEXT = {"rm_joint_side": "C_bar = mu C + R_m (Table 1's R_m taken as the
                 "literal": "C_bar = mu C + R_m / mu (eq. 8 as printed)"}
 
 
+@functools.lru_cache(maxsize=None)
 def configs_reading() -> str:
-    """The drive reading of the report's runs: ``drive.reading`` of config/step.yaml (the paper configs agree)."""
+    """The drive reading of the report's runs: ``drive.reading`` of config/step.yaml (the paper configs agree).
+
+    Parsed once per process: a report asks for it about a dozen times."""
     from blfanbg_ros.core.schema import load_params_file
     return load_params_file(os.path.join(CONFIG_DIR, "step.yaml"))["sim"]["drive.reading"]
 

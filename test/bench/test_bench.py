@@ -9,6 +9,7 @@ import time
 import pytest
 
 from blfanbg_ros.bench import bench
+from blfanbg_ros.ros import shm
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ROW_KEYS = {"section", "name", "value", "unit", "ceiling", "ceiling_name", "ratio", "ratio_meaning", "path",
@@ -19,7 +20,7 @@ COUNTS = ("steps", "commands")  # the realtime rows' counts of misses and late c
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
-    before = bench.shm_files()
+    before = shm.shm_files()
     p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli.main", "bench", "--quick", "--json", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
@@ -100,18 +101,18 @@ def test_quick_bench_prints_a_table_and_leaves_nothing_behind(quick_report):
     report, stdout, before = quick_report
     assert "== controller" in stdout and "== ros" in stdout and "ratio" in stdout
     assert "--quick" in stdout
-    stale = (bench.shm_files() - before) - bench._referenced_shm()
+    stale = (shm.shm_files() - before) - shm.referenced_shm()
     if stale and not other_dds_users():
         # other sessions' ROS tests come and go on this machine: only judge when none is running
         time.sleep(3.0)
-        stale = {f for f in stale if os.path.exists(f)} - bench._referenced_shm()
+        stale = {f for f in stale if os.path.exists(f)} - shm.referenced_shm()
         assert not stale or other_dds_users(), f"stale Fast DDS files left behind: {sorted(stale)}"
     assert not [cmd for cmd in command_lines() if "blfanbg_ros.bench.bench" in cmd and "-m" in cmd], "bench child left"
 
 
 def other_dds_users():
     """True if some live process maps a Fast DDS file (another session's ROS test, say)."""
-    return any("fastrtps" in path for path in bench._referenced_shm())
+    return any("fastrtps" in path for path in shm.referenced_shm())
 
 
 def command_lines():
@@ -131,17 +132,6 @@ def test_paper_row_says_it_is_short():
     text = bench.format_table({"rows": [vars(row)], "quick": True, "wall_s": 1.0,
                                "machine": {"load_average": [0.0], "cpus": 2}})
     assert "0.3" in text and "n/a" not in text
-
-
-def test_stale_shm_removal_spares_files_in_use(tmp_path):
-    path = f"/dev/shm/fastrtps_blfanbg_bench_test_{os.getpid()}"
-    before = bench.shm_files()
-    with open(path, "wb") as f:
-        f.write(b"x")
-        f.flush()
-        bench.remove_stale_shm(before)
-        assert os.path.exists(path)  # open in this process: kept
-    assert bench.remove_stale_shm(before) >= 1 and not os.path.exists(path)
 
 
 def test_domain_id_is_outside_the_test_fixture_range():

@@ -11,6 +11,7 @@ import pytest
 from conftest import CONFIG
 from blfanbg_ros.core import topics as T
 from blfanbg_ros.core.topics import RECORDED
+from blfanbg_ros.ros import shm
 from ros_probe import wait_exit
 
 CONFIGS = sorted(os.path.basename(p) for p in glob.glob(os.path.join(CONFIG, "*.yaml")))
@@ -215,7 +216,6 @@ def _processes_in_domain(domain_id):
 def test_bringup_leaves_no_process_and_no_shm_file_behind(ros_env, tmp_path):
     """Checked here without the fixture's clean-up: the nodes exit on their own and remove their Fast DDS
     segments (the fixture's SIGKILL and unlink are only a safety net for tests that kill on purpose)."""
-    from blfanbg_ros.bench import bench
     from conftest import shm_files
 
     before = shm_files()
@@ -224,5 +224,5 @@ def test_bringup_leaves_no_process_and_no_shm_file_behind(ros_env, tmp_path):
     rc, out, err = wait_exit(proc, timeout=120)
     assert rc == 0, err
     assert _processes_in_domain(ros_env.domain_id) == []
-    left = (shm_files() - before) - bench._referenced_shm()  # files of other live processes are theirs
+    left = (shm_files() - before) - shm.referenced_shm()  # files of other live processes are theirs
     assert left == set(), left
