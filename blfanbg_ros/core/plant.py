@@ -292,13 +292,21 @@ def external_disturbance_into(plant, t, q, dq, ddq, ws, out):
     zero without Table 5 effects.  The simulator publishes this; see
     :func:`lumped_disturbance_into` for the full f.
     """
-    n = q.shape[0]
+    if plant.errors.active:
+        drive_terms_into(plant.drive, q, dq, ws)
+        error_terms_into(plant, t, q, dq, ws)
+    disturbance_from_terms(plant, ddq, ws, out)
+
+
+@njit(inline="always")
+def disturbance_from_terms(plant, ddq, ws, out):
+    """:func:`external_disturbance_into` from the Table 5 terms already in ws.extra_m and ws.force (those of
+    :func:`error_terms_into` at the same t, q, dq, as :func:`plant_acceleration_into` leaves them)."""
+    n = ddq.shape[0]
     if not plant.errors.active:
         for i in range(n):
             out[i] = 0.0
         return
-    drive_terms_into(plant.drive, q, dq, ws)
-    error_terms_into(plant, t, q, dq, ws)
     extra_m, force = ws.extra_m, ws.force
     for i in range(n):
         acc = 0.0
@@ -325,10 +333,16 @@ def rk4_step_into(plant, t, x, u, dt, ws, x_next):
     controller's DAC holds it.  Error per step is O(dt^5).  Leaves k1 = f(t, x, u)
     in ws.stages[0] (the true ddq for eq. 11).
     """
+    plant_dynamics_into(t, x, u, plant, ws, ws.stages[0])
+    rk4_rest_into(plant, t, x, u, dt, ws, x_next)
+
+
+@njit(inline="always")
+def rk4_rest_into(plant, t, x, u, dt, ws, x_next):
+    """Stages 2-4 and the update of :func:`rk4_step_into`, with k1 = f(t, x, u) already in ws.stages[0]."""
     k1, k2, k3, k4, xs = ws.stages[0], ws.stages[1], ws.stages[2], ws.stages[3], ws.stages[4]
     m = x.shape[0]
     h2 = 0.5 * dt
-    plant_dynamics_into(t, x, u, plant, ws, k1)
     for i in range(m):
         xs[i] = x[i] + h2 * k1[i]
     plant_dynamics_into(t + h2, xs, u, plant, ws, k2)
@@ -349,14 +363,17 @@ def plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext):
 
     The period is integrated by ``plant.substeps`` RK4 steps of h = dt / substeps under the same held torque
     (1, the default, is one step of dt: the arithmetic of a single step, bit for bit).  f_ext needs the true
-    ddq at t, which is the first sub-step's k1, so it is taken before the later sub-steps overwrite it.
+    ddq at t and Table 5's terms at (t, x): both are what the first stage k1 = f(t, x) leaves in ws, so f_ext
+    is taken from them before the later stages overwrite them (recomputing the arm's terms for it cost a fifth
+    of the plant's time with Table 5 effects on).
     """
     n = x.shape[0] // 2
     sub = plant.substeps
     h = dt / sub
     saturate_into(plant.drive, tau_cmd, tau_s)
-    rk4_step_into(plant, t, x, tau_s, h, ws, x_next)
-    external_disturbance_into(plant, t, x[:n], x[n:], ws.stages[0, n:], ws, f_ext)
+    plant_dynamics_into(t, x, tau_s, plant, ws, ws.stages[0])
+    disturbance_from_terms(plant, ws.stages[0, n:], ws, f_ext)
+    rk4_rest_into(plant, t, x, tau_s, h, ws, x_next)
     for j in range(1, sub):
         rk4_step_into(plant, t + j * h, x_next, tau_s, h, ws, x_next)  # in place: each entry reads its own old value
 
