@@ -847,33 +847,57 @@ def recorder_rows(quick: bool, progress) -> List[Row]:
 
 # =========================================================================== paper
 
+PAPER_RUNS_ONLY = ("--sensitivity", "off", "--noise", "off", "--montecarlo-draws", "0")
+
+
+def _paper_wall(duration: float, jobs: int, extra: Sequence[str]):
+    """(wall s, completed process) of one ``blfanbg paper`` into a temporary directory."""
+    out = tempfile.mkdtemp(prefix="blfanbg_bench_paper_")
+    try:
+        t0 = time.perf_counter()
+        p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli.main", "paper", "--out", out, "--duration",
+                            str(duration), "--jobs", str(jobs), *extra], cwd=ROOT, capture_output=True, text=True,
+                           timeout=1800)
+        return time.perf_counter() - t0, p
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
 def paper_rows(quick: bool, progress, loop_us: Optional[float]) -> List[Row]:
+    """``blfanbg paper``'s 24 runs alone (issue 9's target, beside the closed loops' own time), and, without
+    --quick, the whole default report with its sensitivity, noise and Monte Carlo sections (issue 11's)."""
     from blfanbg_ros.paper.report import all_specs
     duration = 0.3 if quick else 10.0
     jobs = os.cpu_count() or 1
     specs = all_specs()
-    out = tempfile.mkdtemp(prefix="blfanbg_bench_paper_")
-    progress(f"paper: --duration {duration:g} --jobs {jobs}")
-    try:
-        t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, "-m", "blfanbg_ros.cli.main", "paper", "--out", out, "--duration",
-                            str(duration), "--jobs", str(jobs)], cwd=ROOT, capture_output=True, text=True,
-                           timeout=1800)
-        wall = time.perf_counter() - t0
-    finally:
-        shutil.rmtree(out, ignore_errors=True)
+    rows: List[Row] = []
+    progress(f"paper: --duration {duration:g} --jobs {jobs} " + " ".join(PAPER_RUNS_ONLY))
+    wall, p = _paper_wall(duration, jobs, PAPER_RUNS_ONLY)
+    name = f"blfanbg paper --duration {duration:g} " + " ".join(PAPER_RUNS_ONLY)
     if p.returncode != 0:
-        return [Row("paper", "blfanbg paper", None, "s", None, "", None, "",
-                    note="failed: " + _tail(p.stderr or p.stdout))]
-    steps = int(round(duration / 1e-4))
-    ceiling = len(specs) * steps * loop_us * 1e-6 / jobs if loop_us else None
-    return [Row("paper", f"blfanbg paper --duration {duration:g}", round(wall, 2), "s wall",
-                round(ceiling, 2) if ceiling else None,
-                "closed loops alone: runs x steps x compiled closed-loop time / jobs",
-                round(ceiling / wall, 3) if ceiling else None, "ceiling / wall (1 = nothing but the closed loops)",
-                "kernel", "", ("--quick: 0.3 s per run instead of the paper's 10 s; " if quick else "")
-                + f"{len(specs)} runs, {jobs} jobs, includes process start, metrics and figures",
-                {"runs": len(specs), "steps_per_run": steps, "jobs": jobs})]
+        rows.append(Row("paper", name, None, "s", None, "", None, "", note="failed: " + _tail(p.stderr or p.stdout)))
+    else:
+        steps = int(round(duration / 1e-4))
+        ceiling = len(specs) * steps * loop_us * 1e-6 / jobs if loop_us else None
+        rows.append(Row("paper", name, round(wall, 2), "s wall", round(ceiling, 2) if ceiling else None,
+                        "closed loops alone: runs x steps x compiled closed-loop time / jobs",
+                        round(ceiling / wall, 3) if ceiling else None,
+                        "ceiling / wall (1 = nothing but the closed loops)", "kernel", "",
+                        ("--quick: 0.3 s per run instead of the paper's 10 s; " if quick else "")
+                        + f"{len(specs)} runs, {jobs} jobs, includes process start, metrics and figures; "
+                        "target <= 10 s at 10 s per run",
+                        {"runs": len(specs), "steps_per_run": steps, "jobs": jobs}))
+    if quick:
+        return rows
+    progress(f"paper: --duration {duration:g} --jobs {jobs}, every section")
+    wall, p = _paper_wall(duration, jobs, ())
+    name = f"blfanbg paper --duration {duration:g} (defaults: sensitivity, noise, Monte Carlo)"
+    if p.returncode != 0:
+        rows.append(Row("paper", name, None, "s", None, "", None, "", note="failed: " + _tail(p.stderr or p.stdout)))
+    else:
+        rows.append(Row("paper", name, round(wall, 2), "s wall", None, "", None, "", "kernel", "",
+                        f"{jobs} jobs; target <= 60 s", {"jobs": jobs}))
+    return rows
 
 
 # =========================================================================== report

@@ -19,10 +19,13 @@ def add_arguments(p) -> None:
     p.add_argument("--noise", choices=("on", "off"), default="on",
                    help="the sensor-noise section: Table 3's jitter runs again with motor encoders and a differenced "
                         "velocity, under both feasible drive readings (default on)")
-    p.add_argument("--montecarlo", metavar="RESULTS", help="add the Monte Carlo robustness section from a results "
-                   "directory of blfanbg sweep (config/sweeps/montecarlo_table5.yaml; docs/montecarlo.md). Not run "
-                   "by default: 1,000 draws x 4 controllers cost minutes, and a draw count that fits the report's "
-                   "60 s is too few for the quantiles it prints")
+    p.add_argument("--montecarlo", metavar="RESULTS", help="the Monte Carlo robustness section from a results "
+                   "directory of blfanbg sweep config/sweeps/montecarlo_table5.yaml (the full 1,000 draws; "
+                   "docs/montecarlo.md) instead of the report's own first --montecarlo-draws draws")
+    p.add_argument("--montecarlo-draws", type=int, default=None, metavar="N",
+                   help="without --montecarlo: run the first N draws of config/sweeps/montecarlo_table5.yaml "
+                        "(x 4 controllers) for the section, into OUT/montecarlo_results (default 50; 0 leaves "
+                        "the section out)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
 
 
@@ -31,6 +34,13 @@ def run(args) -> int:
     from blfanbg_ros.paper.report import run_all, write_report
     if not 10 <= args.dpi <= 2400:
         raise ParameterError(f"--dpi: {args.dpi}, rule: must be in [10, 2400]")
+    from blfanbg_ros.paper.montecarlo import DEFAULT_DRAWS, run_montecarlo
+    draws = DEFAULT_DRAWS if args.montecarlo_draws is None else args.montecarlo_draws
+    if draws < 0:
+        raise ParameterError(f"--montecarlo-draws: {draws}, rule: >= 0 (0 leaves the section out)")
+    if args.montecarlo and args.montecarlo_draws is not None:
+        raise ParameterError("--montecarlo-draws: goes without --montecarlo, rule: the section shows either the "
+                             "report's own draws or a results directory")
     montecarlo = None
     if args.montecarlo:  # read (and refused if unusable) before any run starts
         from blfanbg_ros.study.summary import summarize
@@ -49,6 +59,10 @@ def run(args) -> int:
         from blfanbg_ros.paper.noise_study import run_noise_study
         noise = run_noise_study(args.duration, args.jobs, progress=True)
         extra += f"; noise: {len(noise.runs)} runs, {noise.wall:.1f} s wall"
+    if montecarlo is None and draws:
+        t1 = time.perf_counter()
+        montecarlo = run_montecarlo(draws, args.jobs, args.out)
+        extra += f"; Monte Carlo: {montecarlo.points} points, {time.perf_counter() - t1:.1f} s wall"
     path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
                         fmt=args.fig_format, dpi=args.dpi, sensitivity=sens, noise=noise,
                         montecarlo=montecarlo)

@@ -27,6 +27,8 @@ DPI = 300
 DOUBLE_COLUMN = 7.0   # in
 SINGLE_COLUMN = 3.5   # in
 ROW_HEIGHT = 1.55     # in per row of panels
+PNG_COMPRESS_LEVEL = 1  # zlib level of the PNGs: the same pixels as the default 6, files ~18 % larger, and the
+#                         encoding, 0.19 s of a 1.1 s figure at 300 dpi, ~4x faster (blfanbg paper draws nine)
 SYMLOG_RANGE = 100.0  # symlog when max |y| exceeds this many times the typical |y| (median of |y|)
 
 # Okabe & Ito (2008), without yellow (too pale on white): the first colour is BLF-ANBG's
@@ -287,8 +289,9 @@ def save(fig, path: str, fmt: Optional[str] = None, dpi: int = DPI) -> str:
     fmt = figure_format(path, fmt)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     meta = {"CreationDate": None} if fmt == "pdf" else {}
+    extra = {"pil_kwargs": {"compress_level": PNG_COMPRESS_LEVEL}} if fmt == "png" else {}
     with _mpl().rc_context(RC):
-        fig.savefig(path, format=fmt, dpi=dpi, metadata=meta)
+        fig.savefig(path, format=fmt, dpi=dpi, metadata=meta, **extra)
     return path
 
 

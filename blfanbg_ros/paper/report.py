@@ -467,11 +467,23 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
         from blfanbg_ros.study.summary import markdown as montecarlo_markdown, plot_summary
         name = f"montecarlo.{fmt}"
         plot_summary(montecarlo, os.path.join(out_dir, name), LABELS, dpi=dpi)
+        results = os.path.abspath(montecarlo.results)
+        own = os.path.dirname(results) == os.path.abspath(out_dir)   # the report's own draws (paper.montecarlo)
+        where = f"`{os.path.basename(results)}/` beside this report" if own else f"`{montecarlo.results}`"
+        scope = (f"the first {montecarlo.points // max(1, len(montecarlo.controllers))} draws of "
+                 "config/sweeps/montecarlo_table5.yaml, the same points as the full study's first; the full "
+                 "1,000 draws: `blfanbg sweep` the spec and `blfanbg paper --montecarlo RESULTS`" if own
+                 else "config/sweeps/montecarlo_table5.yaml")
         lines += ["## Monte Carlo robustness", "",
-                  f"Table 5's error scales and load amplitude drawn at random ({montecarlo.points} points from "
-                  f"`{montecarlo.results}`, config/sweeps/montecarlo_table5.yaml; docs/montecarlo.md). Per "
-                  "controller, the worst joint of each point:", ""]
-        lines += montecarlo_markdown(montecarlo, LABELS) + ["", f"![Monte Carlo robustness]({name})", ""]
+                  f"Table 5's error scales and load amplitude drawn at random ({montecarlo.points} points in "
+                  f"{where}; {scope}; docs/montecarlo.md). Per controller, the worst joint of each point:", ""]
+        lines += montecarlo_markdown(montecarlo, LABELS)
+        draws = montecarlo.points // max(1, len(montecarlo.controllers))
+        if draws < 200:  # the tails of a small sample: say what it can carry
+            tail = max(1, round(0.05 * draws))
+            lines += ["", f"*{draws} draws: the 5 % and 95 % quantiles rest on about {tail} draw(s) each, so read the "
+                      "paired count and the median; the tails need the full 1,000 draws (`--montecarlo RESULTS`).*"]
+        lines += ["", f"![Monte Carlo robustness]({name})", ""]
     lines += ["## Tables", ""]
     lines += _table("Table 3: rise time and error range vs traditional backstepping", PAPER_TABLE_3, key_52,
                     ["blf_anbg", "backstepping_big", "backstepping_small"], ROWS_3, metrics)
@@ -503,6 +515,21 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     if noise is not None:
         from blfanbg_ros.paper import noise_study
         doc["noise"] = noise_study.as_json(noise)
+    if montecarlo is not None:
+        from blfanbg_ros.study.summary import QUANTILES
+
+        def number(v):
+            return float(v) if math.isfinite(v) else None
+        doc["montecarlo"] = {
+            "results": montecarlo.results, "points": montecarlo.points, "controllers": list(montecarlo.controllers),
+            "reading": list(montecarlo.reading), "quantiles_at": list(QUANTILES), "answer": montecarlo.answer(),
+            "paired": None if montecarlo.paired is None else {
+                "pairs": montecarlo.paired.pairs, "anbg_smaller": montecarlo.paired.anbg_smaller,
+                "median_ratio": number(montecarlo.paired.median_ratio)},
+            "distributions": [{"controller": d.controller, "metric": d.metric, "measured": int(len(d.values)),
+                               "failed": d.failed, "quantiles": [number(q) for q in d.quantiles],
+                               "mean": number(d.mean), "kept_fraction": number(d.kept_fraction)}
+                              for d in montecarlo.dists.values()]}
     with open(os.path.join(out_dir, "results.json"), "w", encoding="utf-8") as stream:
         json.dump(doc, stream, indent=2)
     return path

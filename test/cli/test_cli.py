@@ -49,12 +49,20 @@ def test_bad_input_is_one_line_not_a_traceback(tmp_path):
 
 def test_paper_writes_report_results_and_figures(tmp_path):
     out = tmp_path / "paper"
-    p = run("paper", "--out", str(out), "--duration", "0.6", "--jobs", "2")
+    p = run("paper", "--out", str(out), "--duration", "0.6", "--jobs", "2", "--montecarlo-draws", "2")
     assert p.returncode == 0, p.stderr
     report = (out / "report.md").read_text()
     for needle in ("Table 3", "Table 4", "Table 6", "## Verdicts", "Reading used",
-                   "## Sensor noise and quantisation", "| rm_joint_side | 2^17-count absolute encoder"):
+                   "## Sensor noise and quantisation", "| rm_joint_side | 2^17-count absolute encoder",
+                   "## Monte Carlo robustness", "(8 points in `montecarlo_results/` beside this report; the first 2 "
+                   "draws of config/sweeps/montecarlo_table5.yaml", "Does the network help on average?"):
         assert needle in report
+    mc = json.loads((out / "results.json").read_text())["montecarlo"]
+    assert "the 5 % and 95 % quantiles rest on about 1 draw(s) each" in report
+    assert mc["points"] == 8 and mc["controllers"] == ["blf_anbg", "blf_gss", "smc", "pd_gravity"]
+    assert mc["paired"]["pairs"] == 2 and len(mc["distributions"]) == 4 * 2   # 4 controllers x (band, margin)
+    from blfanbg_ros.study.store import read_results
+    assert read_results(str(out / "montecarlo_results")).num_rows == 8 * 2   # a row per point and joint
     noise = json.loads((out / "results.json").read_text())["noise"]
     assert len(noise["rows"]) == 6 and {r["reading"] for r in noise["rows"]} == {"joint_side_damping", "rm_joint_side"}
     verdicts = json.loads((out / "results.json").read_text())["verdicts"]
@@ -63,7 +71,7 @@ def test_paper_writes_report_results_and_figures(tmp_path):
                for v in verdicts)
     for name in ("fig4_switching_step.png", "fig5_step_backstepping.png", "fig6_periodic_backstepping.png",
                  "fig7_step_smc_pd.png", "fig8_periodic_smc_pd.png", "fig9_network.png", "fig10_step_table5.png",
-                 "fig11_periodic_table5.png", "noise_jitter.png"):
+                 "fig11_periodic_table5.png", "noise_jitter.png", "montecarlo.png"):
         data = (out / name).read_bytes()
         assert data[:4] == b"\x89PNG", name
         assert data[data.index(b"pHYs") + 4:][:9] == b"\x00\x00\x2e\x23" * 2 + b"\x01", name  # 300 dpi
