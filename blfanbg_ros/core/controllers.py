@@ -36,7 +36,7 @@ from blfanbg_ros.core import plant as P
 from blfanbg_ros.core import rbf
 from blfanbg_ros.core import references as R
 from blfanbg_ros.core.barrier import barrier_terms
-from blfanbg_ros.core.jit import njit, njit_noalloc
+from blfanbg_ros.core.jit import inlined, njit, njit_noalloc
 from blfanbg_ros.core.references import BoundsSample, RefSample
 
 BLF, BACKSTEPPING, SMC, PD = range(4)
@@ -307,6 +307,10 @@ def control_step(p, st, t, dt, q, dq, sample, diag, w):
             tau_prev[i] = tau_sat[i]
         st.flags[HAS_TAU] = 1
     return fault, breached
+
+
+# control_step as the offline closed loop calls it, once per step: compiled into the loop (core.jit.inlined)
+control_step_inlined = inlined(control_step)
 
 
 @njit

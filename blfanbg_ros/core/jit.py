@@ -93,6 +93,17 @@ def njit_noalloc(fn=None, **kwargs):
     return njit(fn, **kwargs)
 
 
+def inlined(kernel):
+    """The same source as ``kernel``, compiled into each compiled caller (numba ``inline="always"``).
+
+    For a kernel that a loop calls once per step with large NamedTuple arguments: a call passes every field
+    of every array in them on the stack (``ControllerParams`` holds 14 arrays and the drive), which cost the
+    2-DOF closed loop ~0.25 us a step against ~0.5 us for the control law itself.  ``kernel`` itself stays a
+    called function for its other callers (the node's ``controller_compute``), so their compile is unchanged.
+    """
+    return njit(getattr(kernel, "py_func", kernel), inline="always")
+
+
 def filled(kernel_into, shape, *args):
     """``kernel_into(*args, out)`` on a new float64 array ``out`` of ``shape``, returned: the allocating form of
     an ``_into`` kernel, for Python callers and tests (compiled loops pass their own scratch)."""

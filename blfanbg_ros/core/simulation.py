@@ -247,7 +247,7 @@ def closed_loop_into(plant, sensor, ctrl, state, traj, x, k0, dt, record, plant_
                 q[i] = x[i]
                 dq[i] = x[n + i]
         R.sample_trajectory(traj, t, sample)
-        fault, _ = C.control_step(ctrl, state, t, ctrl.dt, q, dq, sample, diag, ctrl_work)  # the fixed period
+        fault, _ = C.control_step_inlined(ctrl, state, t, ctrl.dt, q, dq, sample, diag, ctrl_work)  # fixed period
         if fault != C.OK:
             faults += 1
         for i in range(n):
