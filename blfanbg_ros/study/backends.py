@@ -9,6 +9,7 @@ Each backend's :meth:`run` yields the outcomes in batches as they finish, in any
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -17,6 +18,7 @@ from typing import Iterator, List, Optional, Sequence
 from blfanbg_ros.study.errors import BackendError, SweepError
 from blfanbg_ros.study.run import PointOutcome, PointTask, run_point
 
+IN_FLIGHT_PER_WORKER = 4   # points submitted ahead per worker: each worker always has its next point queued
 RERUN = "rule: points that did not finish are run by the next sweep with the same spec and --out"
 
 
@@ -40,11 +42,17 @@ class LocalBackend(_Backend):
 
     def run(self, tasks: Sequence[PointTask]) -> Iterator[List[PointOutcome]]:
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(tasks))), mp_context=ctx) as pool:
-            pending = {pool.submit(run_point, t) for t in tasks}
+        workers = min(self.workers, max(1, len(tasks)))
+        # a bounded window of points in flight: wait() installs a waiter on every pending future, so with all
+        # of a 10,000-point sweep submitted at once the parent spent ~20 ms a point in it (O(n^2) in all)
+        window = IN_FLIGHT_PER_WORKER * workers
+        queue = iter(tasks)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            pending = {pool.submit(run_point, t) for t in itertools.islice(queue, window)}
             try:
                 while pending:
                     done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    pending |= {pool.submit(run_point, t) for t in itertools.islice(queue, len(done))}
                     yield [_result(f) for f in done]
             finally:
                 for f in pending:
