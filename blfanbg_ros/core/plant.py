@@ -87,6 +87,7 @@ class Workspace(NamedTuple):
     force: np.ndarray      # (n,) Table 5 force
     stages: np.ndarray     # (5, 2n) RK4's k1..k4 and the stage state
     chain: np.ndarray      # (n, rigid_body.NW) the recursive algorithms' scratch
+    f_ext: np.ndarray      # (n,) N*m, the plant's part of eq. 11's f at the start of the last RK4 step
 
 
 @njit
@@ -94,7 +95,7 @@ def workspace(n):
     """A Workspace for an n-joint arm (from Python or from compiled code)."""
     return Workspace(np.empty((n, n)), np.zeros((n, n)), np.empty(n), np.empty(n), np.empty((n, n)), np.empty(n),
                      np.empty(n), np.empty(n), np.empty(n), np.empty((n, n + 1)), np.empty((n, n)), np.empty(n),
-                     np.empty((5, 2 * n)), np.empty((n, rb.NW)))
+                     np.empty((5, 2 * n)), np.empty((n, rb.NW)), np.zeros(n))
 
 
 # ---------------------------------------------------------------- eqs 2, 8, 9, 10
@@ -331,18 +332,16 @@ def rk4_step_into(plant, t, x, u, dt, ws, x_next):
     RK4 because the plant is smooth (Coulomb sgn is tanh-smoothed), the step is
     fixed by the paper's 1e-4 s sampling, and the torque is held as a digital
     controller's DAC holds it.  Error per step is O(dt^5).  Leaves k1 = f(t, x, u)
-    in ws.stages[0] (the true ddq for eq. 11).
+    in ws.stages[0] (the true ddq for eq. 11) and the plant's part of eq. 11's f at
+    (t, x) in ws.f_ext: both come from the first stage, whose Table 5 terms the
+    later stages overwrite (recomputing them for f_ext cost a fifth of the plant's
+    time with Table 5 effects on).
     """
-    plant_dynamics_into(t, x, u, plant, ws, ws.stages[0])
-    rk4_rest_into(plant, t, x, u, dt, ws, x_next)
-
-
-@njit(inline="always")
-def rk4_rest_into(plant, t, x, u, dt, ws, x_next):
-    """Stages 2-4 and the update of :func:`rk4_step_into`, with k1 = f(t, x, u) already in ws.stages[0]."""
     k1, k2, k3, k4, xs = ws.stages[0], ws.stages[1], ws.stages[2], ws.stages[3], ws.stages[4]
     m = x.shape[0]
     h2 = 0.5 * dt
+    plant_dynamics_into(t, x, u, plant, ws, k1)
+    disturbance_from_terms(plant, k1[m // 2:], ws, ws.f_ext)
     for i in range(m):
         xs[i] = x[i] + h2 * k1[i]
     plant_dynamics_into(t + h2, xs, u, plant, ws, k2)
@@ -362,18 +361,18 @@ def plant_period_into(plant, t, x, tau_cmd, dt, ws, x_next, tau_s, f_ext):
     """One sampling period: apply sat(tau_cmd) (eq. 9) over [t, t + dt]; x_next, tau_s and f_ext at t.
 
     The period is integrated by ``plant.substeps`` RK4 steps of h = dt / substeps under the same held torque
-    (1, the default, is one step of dt: the arithmetic of a single step, bit for bit).  f_ext needs the true
-    ddq at t and Table 5's terms at (t, x): both are what the first stage k1 = f(t, x) leaves in ws, so f_ext
-    is taken from them before the later stages overwrite them (recomputing the arm's terms for it cost a fifth
-    of the plant's time with Table 5 effects on).
+    (1, the default, is one step of dt: the arithmetic of a single step, bit for bit).  f_ext is the first
+    sub-step's (at t, from its k1), taken before the later sub-steps overwrite it.  One compiled RK4 step
+    serves every sub-step: a second, inlined copy of the four stages for the first one doubled the plant's
+    cold compile.
     """
     n = x.shape[0] // 2
     sub = plant.substeps
     h = dt / sub
     saturate_into(plant.drive, tau_cmd, tau_s)
-    plant_dynamics_into(t, x, tau_s, plant, ws, ws.stages[0])
-    disturbance_from_terms(plant, ws.stages[0, n:], ws, f_ext)
-    rk4_rest_into(plant, t, x, tau_s, h, ws, x_next)
+    rk4_step_into(plant, t, x, tau_s, h, ws, x_next)
+    for i in range(n):
+        f_ext[i] = ws.f_ext[i]
     for j in range(1, sub):
         rk4_step_into(plant, t + j * h, x_next, tau_s, h, ws, x_next)  # in place: each entry reads its own old value
 
