@@ -66,7 +66,7 @@ def generate_launch_description():
             package='blfanbg_ros', executable='controller_node', name='blfanbg_controller', output='screen',
             namespace=namespace,
             # our simulator publishes /clock; use_sim_time is false unless set (the ROS convention)
-            parameters=[params_file, {'timing.listeners': listeners, 'use_sim_time': True}]),
+            parameters=[params_file, {'timing.listeners': listeners, 'use_sim_time': True, 'timing.mode': mode}]),
         Node(
             package='blfanbg_ros', executable='sim_node', name='blfanbg_sim', output='screen',
             namespace=namespace,

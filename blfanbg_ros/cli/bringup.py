@@ -228,7 +228,7 @@ def run(args) -> int:
         sim_over["timing.progress_period"] = max(scenario.dt, args.duration / 10.0)
     # the simulator publishes /clock: the controller's clock (diagnostic stamps; the control time only with
     # timing.time_source clock) follows it; without this it is false, the ROS convention
-    controller_over = {"output.series": controller_series, "use_sim_time": True}
+    controller_over = {"output.series": controller_series, "use_sim_time": True, "timing.mode": args.mode}
     if args.mode == "lockstep":
         # the simulator ignores the state watchdog's fallback commands in lockstep; after the run they would
         # only reach a recorder (the simulator leaves before the controller is stopped)

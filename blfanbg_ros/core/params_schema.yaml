@@ -836,8 +836,8 @@ metrics.jitter_window:
 timing.mode:
   type: string
   default_value: "lockstep"
-  description: "lockstep: integrate one period only after the command for the latest state arrived (deterministic, equals blfanbg simulate); realtime: step on a wall timer, hold the last torque between commands."
-  nodes: [sim]
+  description: "lockstep: integrate one period only after the command for the latest state arrived (deterministic, equals blfanbg simulate); realtime: step on a wall timer, hold the last torque between commands. The controller reads it for its command topic's history: deep (every command reaches a recorder that falls behind) in lockstep with timing.time_source steps, shallow (a slow reader skips to the newest command) otherwise; blfanbg bringup and the launch file set it in both nodes."
+  nodes: [sim, controller]
   scope: node
   read_only: true
   validation:

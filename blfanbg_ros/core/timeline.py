@@ -186,3 +186,11 @@ class TimeBase:
                 "longest_gap_s": repr(self.longest_gap), "last_gap_s": repr(self.last_gap),
                 "min_spacing_s": repr(self.min_spacing) if self.max_spacing else "0",
                 "max_spacing_s": repr(self.max_spacing)}
+
+
+def one_command_in_flight(mode: str, time_source: str) -> bool:
+    """True when the controller runs against this package's simulator in lockstep (``timing.mode: lockstep``
+    with ``timing.time_source: steps``): each command answers the one pending state, so the command topic can
+    keep a deep history for a recorder that falls behind.  Against anything else (realtime, a robot's
+    wall-clock stamps, the node clock) a reader that falls behind must skip to the newest command instead."""
+    return mode == "lockstep" and time_source == "steps"

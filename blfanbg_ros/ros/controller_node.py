@@ -80,14 +80,14 @@ from blfanbg_ros.core import topics
 from blfanbg_ros.core.command_gate import new_session
 from blfanbg_ros.core.controllers import Controller
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
-from blfanbg_ros.ros.runtime import (PUBLISHED, RECORDED, LogThrottle, StampedJointState, contract_names, node_label,
-                                     run_node, state_qos, step_of_stamp, wait_for_acks)
+from blfanbg_ros.ros.runtime import (PUBLISHED, RECORDED, LogThrottle, StampedJointState, contract_names,
+                                     loop_topic_qos, node_label, run_node, state_qos, step_of_stamp, wait_for_acks)
 from blfanbg_ros.core.run_series import CONTROLLER_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core import timeline as TL
 from blfanbg_ros.core import watchdog as WD
 from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointMismatch, JointStateRejected, NameReport
-from blfanbg_ros.core.timeline import StampTimeline, TimeBase
+from blfanbg_ros.core.timeline import StampTimeline, TimeBase, one_command_in_flight
 from blfanbg_ros.core.watchdog import StateWatchdog
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import ControllerRunner
@@ -143,6 +143,9 @@ class ControllerNode(Node):
         # publisher: a lockstep simulator starts when it sees this publisher, and a state it sent before our
         # (volatile) subscription had matched it would be lost for good
         self.command_pub = None
+        # our simulator's lockstep: one command in flight, so a deep history only serves a recorder that fell
+        # behind; against anything else (realtime, wall-clock stamps) a reader must skip to the newest command
+        self.lockstep_commands = one_command_in_flight(self.options["timing.mode"], self.options["timing.time_source"])
         self.command_msg = Float64MultiArray()
         # the answer's step, "step:<k>": a lockstep simulator steps only on the answer to its pending state
         self.command_dim = MultiArrayDimension(label="", size=self.n, stride=self.n)
@@ -408,7 +411,8 @@ class ControllerNode(Node):
     def advertise_commands(self) -> None:
         """Create the command publisher once /joint_states has a matched publisher (the start handshake)."""
         if self.command_pub is None and self.state_sub.get_publisher_count() > 0:
-            self.command_pub = self.create_publisher(Float64MultiArray, topics.relative(topics.COMMANDS), PUBLISHED)
+            self.command_pub = self.create_publisher(Float64MultiArray, topics.relative(topics.COMMANDS),
+                                                     loop_topic_qos(self.lockstep_commands))
         if self.command_pub is not None:
             self.advertise_timer.cancel()
 

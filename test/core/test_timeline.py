@@ -95,3 +95,11 @@ def test_a_rebase_backwards_is_a_gap_and_a_new_run_starts_from_its_first_stamp()
 def test_unknown_source_is_refused_in_one_line():
     with pytest.raises(ValueError, match=r"timing.time_source: 'wall', rule: one of"):
         TimeBase("wall", DT)
+
+
+@pytest.mark.parametrize("mode, source, deep", [("lockstep", "steps", True), ("realtime", "steps", False),
+                                                ("lockstep", "stamps", False), ("lockstep", "clock", False),
+                                                ("realtime", "stamps", False)])
+def test_only_our_lockstep_has_one_command_in_flight(mode, source, deep):
+    """The controller's command history (controller_node): deep only against our lockstep simulator."""
+    assert TL.one_command_in_flight(mode, source) is deep

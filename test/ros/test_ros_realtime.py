@@ -10,7 +10,7 @@ from ros_probe import ros_args, stop, wait_exit
 
 def test_realtime_run_reports_missed_commands(ros_env, tmp_path):
     cfg = config("step.yaml")
-    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg, timing__mode="realtime"))
     sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__mode="realtime", timing__duration=0.3))
     rc, _, err = wait_exit(sim, timeout=60)
     assert rc == 0, err
@@ -32,7 +32,7 @@ def test_realtime_run_reports_missed_commands(ros_env, tmp_path):
 
 def test_realtime_paces_sim_time_to_wall_time(ros_env):
     cfg = config("step.yaml")
-    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg))
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(cfg, timing__mode="realtime"))
     sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__mode="realtime", timing__duration=0.2,
                                                           timing__real_time_factor=0.25))
     rc, _, err = wait_exit(sim, timeout=60)

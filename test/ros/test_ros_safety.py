@@ -281,7 +281,7 @@ def test_sim_command_watchdog_applies_zero_torque_in_realtime(ros_env):
         states, arrived = [], []
         probe.node.create_subscription(JointState, topics.JOINT_STATES,
                                        lambda m: (states.append(m), arrived.append(time.monotonic())), 1000)
-        ctl = ros_env.python(CONTROLLER, *ros_args(config("step.yaml")))
+        ctl = ros_env.python(CONTROLLER, *ros_args(config("step.yaml"), timing__mode="realtime"))
         sim = ros_env.python(SIM, *ros_args(config("step.yaml"), timing__mode="realtime",
                                             timing__real_time_factor=0.1, timing__command_timeout=0.3))
         assert probe.spin_until(lambda: len(states) > 100 and any(e != 0.0 for e in states[-1].effort), 30,

@@ -182,7 +182,7 @@ def test_a_stopped_controller_trips_max_lag_in_realtime(ros_env, tmp_path):
     clean-clone CI of 4fc8a34: 381 of 557 commands late, loop latency p99 49 ms, tripped at t = 1.65 s)."""
     cfg = config("step_1khz.yaml")
     series = str(tmp_path / "sim.npz")
-    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0))
+    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0, timing__mode="realtime"))
     sim = ros_env.python(SIM, *ros_args(cfg, timing__mode="realtime", timing__duration=60.0, timing__max_lag=1.0,
                                         output__series=series))
     with Probe() as probe:
