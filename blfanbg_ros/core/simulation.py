@@ -176,15 +176,24 @@ class ControllerRunner:
     """The controller's side: reference, bounds and control law at one instant."""
 
     def __init__(self, controller_params: Dict, controller_name: Optional[str] = None,
-                 controller: Optional[Controller] = None) -> None:
+                 controller: Optional[Controller] = None, bind_now: bool = True) -> None:
         self.params = controller_params
         self.controller = controller or make_controller(controller_params, controller_name)
         self.trajectory = trajectory_from_params(controller_params)
         self.sample = np.zeros((R.SAMPLE_ROWS, self.controller.n))
-        ctl, zeros = self.controller, np.zeros(self.controller.n)
-        # the compiled step for this controller's argument types, called without numba's per-call dispatch
-        self._compute = bind(C.controller_compute, ctl.kernel, C.initial_state(ctl.kernel), self.trajectory, 0.0, 0.0,
-                             zeros, zeros, np.zeros_like(self.sample), np.zeros_like(ctl._diag))
+        self._bound_compute = None
+        if bind_now:  # the node's runner: nothing is left to do at its first step
+            self._bind()
+
+    def _bind(self):
+        """controller_compute's entry point for this controller's argument types, called without numba's
+        per-call dispatch.  Bound at construction unless ``bind_now`` is false (the offline loop's runner,
+        which never calls it: binding types every argument, ~4.6 ms a run, measured in a sweep's point)."""
+        if self._bound_compute is None:
+            ctl, zeros = self.controller, np.zeros(self.controller.n)
+            self._bound_compute = bind(C.controller_compute, ctl.kernel, C.initial_state(ctl.kernel), self.trajectory,
+                                       0.0, 0.0, zeros, zeros, np.zeros_like(self.sample), np.zeros_like(ctl._diag))
+        return self._bound_compute
 
     def compute(self, t: float, q: Sequence[float], dq: Sequence[float], dt: Optional[float] = None):
         """Return (ref, bounds, ControlOutput) for the state measured at t, dt s after the previous one (default:
@@ -193,9 +202,9 @@ class ControllerRunner:
         qa = np.asarray(q, dtype=np.float64)
         dqa = np.asarray(dq, dtype=np.float64)
         try:
-            fault, breached = self._compute(ctl.kernel, ctl.state, self.trajectory, float(t),
-                                            ctl.dt if dt is None else float(dt), qa, dqa,
-                                            self.sample, ctl._diag)
+            step = self._bound_compute or self._bind()
+            fault, breached = step(ctl.kernel, ctl.state, self.trajectory, float(t), ctl.dt if dt is None else float(dt),
+                                   qa, dqa, self.sample, ctl._diag)
             out = C.diagnostics_of(ctl._diag, fault, breached)
         except (ArithmeticError, ValueError):  # only without the compiler (NUMBA_DISABLE_JIT=1)
             out = ctl._numeric_error(qa, self.sample)
@@ -275,7 +284,7 @@ class ClosedLoop:
     def __init__(self, scenario: Scenario, controller_name: Optional[str] = None) -> None:
         self.sc = scenario
         self.plant = PlantRunner(scenario.sim, scenario.plant)
-        self.ctrl = ControllerRunner(scenario.controller, controller_name)
+        self.ctrl = ControllerRunner(scenario.controller, controller_name, bind_now=False)
         self.controller = self.ctrl.controller
         self.sensor = S.SensorStage(S.sensor_from_params(scenario.sim), self.plant.n, self.plant.dt)
 
@@ -290,20 +299,30 @@ class ClosedLoop:
 
     def run(self, steps: int, progress: Optional[Callable[[int], None]] = None,
             chunk: int = 20000) -> np.ndarray:
-        """``steps`` periods in the compiled loop; returns the (len(SERIES), steps, n) record."""
+        """``steps`` periods in the compiled loop; returns the (len(SERIES), steps, n) record.
+
+        Without ``progress`` the loop writes the record in one call; with it, ``chunk`` steps at a time
+        through one reused block (the compiled loop takes C-contiguous arrays only, and a slice of the
+        record along its steps is not).  Either way the same steps run on the same state: chunking
+        changes no value (every piece of the loop's state lives in x, the controller state, the
+        workspace and the sensor memory, all carried from chunk to chunk).
+        """
         n = self.plant.n
         record = np.empty((len(SERIES), steps, n))
         ctl = self.controller
+        sensor = self.sensor.sensor
+        work = P.workspace(n)
+        todo = steps if progress is None else min(chunk, steps)
+        block = record if todo == steps else np.empty((len(SERIES), todo, n))
         done = 0
         while done < steps:
-            todo = min(chunk, steps - done)
-            part = record[:, done:done + todo]
-            block = np.empty((len(SERIES), todo, n))
-            sensor = self.sensor.sensor
+            todo = min(todo, steps - done)
+            out = block if todo == block.shape[1] else block[:, :todo].copy()
             closed_loop(self.plant.plant, sensor, ctl.kernel, ctl.state, self.ctrl.trajectory, self.plant.state,
-                        self.plant.k, self.plant.dt, block, P.workspace(self.plant.n), ctl.work,
+                        self.plant.k, self.plant.dt, out, work, ctl.work,
                         S.noise_rows(sensor, n, self.plant.k, todo), self.sensor.memory)
-            part[...] = block
+            if out is not record:
+                record[:, done:done + todo] = out
             self.plant.k += todo
             done += todo
             if progress is not None:
