@@ -48,6 +48,12 @@ class ParamDef:
     scope: str = "scenario"
 
 
+# libyaml's parser where PyYAML was built with it (the wheels are): the same documents as the pure-Python
+# SafeLoader (test_schema checks every shipped file), some 10x faster; the pure-Python parse of the schema and a
+# config was ~0.8 s of every process that loads parameters (cProfile of ``blfanbg paper``)
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 _TYPES = ("double", "double_array", "string", "string_array", "integer", "bool")
 SCOPES = ("scenario", "node")
 
@@ -56,7 +62,7 @@ SCOPES = ("scenario", "node")
 def load_schema() -> Dict[str, ParamDef]:
     """Return ``{name: ParamDef}`` in file order."""
     with open(SCHEMA_PATH, "r", encoding="utf-8") as stream:
-        raw = yaml.safe_load(stream)
+        raw = yaml.load(stream, Loader=SAFE_LOADER)  # noqa: S506 - a safe loader
     schema: Dict[str, ParamDef] = {}
     for name, entry in raw.items():
         if entry["type"] not in _TYPES:
@@ -380,7 +386,7 @@ def _flatten(prefix: str, tree: Any, out: Dict[str, Any]) -> None:
         out[prefix] = tree
 
 
-class _RclLoader(yaml.SafeLoader):
+class _RclLoader(SAFE_LOADER):
     """PyYAML's safe loader, reading numbers as rcl's params-file parser does.
 
     PyYAML follows YAML 1.1, where ``1e3`` (no dot) is a string; rcl reads it

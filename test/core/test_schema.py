@@ -118,6 +118,24 @@ def test_numbers_are_read_as_rcl_reads_them(tmp_path):
     assert all(type(v) is float for v in sim["torque.max"])
 
 
+def test_libyaml_reads_every_shipped_file_as_the_pure_python_loader_does():
+    """The schema and every config are parsed by libyaml where PyYAML has it (speed); the documents, rcl's
+    number rule included, must be exactly the pure-Python SafeLoader's."""
+    class PurePython(yaml.SafeLoader):
+        pass
+    PurePython.yaml_implicit_resolvers = {k: list(v) for k, v in schema._RclLoader.yaml_implicit_resolvers.items()}
+    files = [schema.SCHEMA_PATH] + sorted(glob.glob(os.path.join(ROOT, "config", "**", "*.yaml"), recursive=True))
+    assert len(files) > 10
+    for path in files:
+        text = open(path, encoding="utf-8").read()
+        assert yaml.load(text, Loader=schema._RclLoader) == yaml.load(text, Loader=PurePython), path  # noqa: S506
+    assert schema.load_schema() == schema.load_schema.__wrapped__()
+    doc = "a: 1e3\nb: [2.0e-1, 3]\nc: 'x'\nd: .5E+2\n"
+    assert yaml.load(doc, Loader=schema._RclLoader) == {"a": 1000.0, "b": [0.2, 3], "c": "x", "d": 50.0}  # noqa: S506
+    if getattr(yaml, "__with_libyaml__", False):
+        assert issubclass(schema._RclLoader, yaml.CSafeLoader)
+
+
 def test_output_file_must_be_creatable(tmp_path):
     """Checked by the nodes at start-up only (the offline tools never write it): validate_params accepts it."""
     assert validate_params("sim", {"output.series": "/nonexistent_blfanbg_dir/run.npz"})  # offline: ignored
