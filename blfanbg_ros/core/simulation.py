@@ -278,6 +278,21 @@ def closed_loop_into(plant, sensor, ctrl, state, traj, x, k0, dt, record, plant_
     return faults
 
 
+def record_buffer(steps: int, n: int, out: Optional[np.ndarray] = None) -> np.ndarray:
+    """A (len(SERIES), steps, n) record to fill: ``out`` after checking it, or a new array.
+
+    A caller that runs many short runs one after another (a sweep's worker) passes the same ``out`` each
+    time: a new record is fresh memory the kernel must zero on first touch, ~10 % of a 2 s run (perf).
+    """
+    shape = (len(SERIES), steps, n)
+    if out is None:
+        return np.empty(shape)
+    if out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous or not out.flags.writeable:
+        raise ValueError(f"out: a {out.dtype} array of shape {out.shape}, rule: a writeable C-contiguous float64 "
+                         f"array of shape {shape} (series, steps, joints)")
+    return out
+
+
 class ClosedLoop:
     """One plant, one controller, one period at a time (zero-order hold)."""
 
@@ -298,8 +313,9 @@ class ClosedLoop:
         return t, q, dq, ref, bnd, out, tau_s, f_true
 
     def run(self, steps: int, progress: Optional[Callable[[int], None]] = None,
-            chunk: int = 20000) -> np.ndarray:
-        """``steps`` periods in the compiled loop; returns the (len(SERIES), steps, n) record.
+            chunk: int = 20000, out: Optional[np.ndarray] = None) -> np.ndarray:
+        """``steps`` periods in the compiled loop; returns the (len(SERIES), steps, n) record: ``out`` if given
+        (a C-contiguous float64 array of that shape, overwritten), else a new array.
 
         Without ``progress`` the loop writes the record in one call; with it, ``chunk`` steps at a time
         through one reused block (the compiled loop takes C-contiguous arrays only, and a slice of the
@@ -308,7 +324,7 @@ class ClosedLoop:
         workspace and the sensor memory, all carried from chunk to chunk).
         """
         n = self.plant.n
-        record = np.empty((len(SERIES), steps, n))
+        record = record_buffer(steps, n, out)
         ctl = self.controller
         sensor = self.sensor.sensor
         work = P.workspace(n)
@@ -372,8 +388,12 @@ MAX_SERIES_BYTES = 8 * 2 ** 30  # a run whose series would not fit in this is re
 
 
 def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration: float = 10.0,
-             progress: bool = False) -> SimResult:
-    """Run the closed loop for ``duration`` seconds (steps = round(duration / dt)) in the compiled loop."""
+             progress: bool = False, out: Optional[np.ndarray] = None) -> SimResult:
+    """Run the closed loop for ``duration`` seconds (steps = round(duration / dt)) in the compiled loop.
+
+    ``out``: a record to reuse (see :func:`record_buffer`); the result's series are then views of it, valid
+    until the next run writes it.
+    """
     if not math.isfinite(duration):
         raise ParameterError(f"duration: {duration} s, rule: must be finite")
     steps = int(round(duration / scenario.dt))
@@ -391,7 +411,7 @@ def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration
     def report(done: int) -> None:
         sys.stderr.write(f"\r{label}: {100 * done // steps:3d}%")
         sys.stderr.flush()
-    record = loop.run(steps, report if show else None)
+    record = loop.run(steps, report if show else None, out=out)
     if show:
         sys.stderr.write("\r" + " " * 60 + "\r")
     return result_of_record(scenario, loop.controller.name, record)

@@ -8,6 +8,7 @@ sweep records it and goes on.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import threading
 import time
 from typing import Any, Dict, List, Optional, Tuple
 
@@ -46,14 +47,29 @@ def _first_nonfinite(result) -> Optional[str]:
     return None
 
 
+# each worker thread's record, reused from point to point (simulation.record_buffer: fresh memory costs the
+# kernel's zeroing, ~10 % of a 2 s run); per thread, because a Dask worker may run points in several threads
+_records = threading.local()
+
+
+def _record_for(sc, duration: float) -> np.ndarray:
+    from blfanbg_ros.core.simulation import SERIES
+    shape = (len(SERIES), int(round(duration / sc.dt)), len(sc.joints))
+    buf = getattr(_records, "buffer", None)
+    if buf is None or buf.shape != shape:
+        buf = _records.buffer = np.empty(shape)
+    return buf
+
+
 def run_point(task: PointTask) -> PointOutcome:
-    """Simulate one point and measure it; failures are returned, not raised."""
+    """Simulate one point and measure it; failures are returned, not raised.  Nothing returned refers to the
+    run's record, which the thread's next point overwrites."""
     from blfanbg_ros.core.metrics import run_metrics
     from blfanbg_ros.core.simulation import scenario_from_params, simulate
     start = time.perf_counter()
     try:
         sc = scenario_from_params("sweep", task.sim, task.ctl)
-        result = simulate(sc, duration=task.duration)
+        result = simulate(sc, duration=task.duration, out=_record_for(sc, task.duration))
         with np.errstate(all="ignore"):  # a non-finite run gives NaN metrics; it is reported as such
             m = run_metrics(result, task.ctl["metrics.steady_start"], task.ctl["metrics.jitter_window"])
     except Exception as exc:  # noqa: BLE001 - any failure of the point is the point's result

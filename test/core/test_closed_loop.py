@@ -97,3 +97,20 @@ def test_simulation_is_deterministic():
     a = simulate(scenario("periodic_table5"), "blf_anbg", duration=0.2)
     b = simulate(scenario("periodic_table5"), "blf_anbg", duration=0.2)
     assert np.array_equal(a.q, b.q) and np.array_equal(a.f_hat, b.f_hat)
+
+
+def test_simulate_into_a_reused_record_gives_the_same_run():
+    """A sweep worker passes one record to run after run; each run must still be exactly its own."""
+    from blfanbg_ros.core.simulation import SERIES
+    steps = 2000
+    out = np.full((len(SERIES), steps, 2), np.nan)
+    for name in ("periodic_table5", "step"):  # the second overwrites the first's record
+        fresh = simulate(scenario(name), "blf_anbg", duration=0.2)
+        again = simulate(scenario(name), "blf_anbg", duration=0.2, out=out)
+        assert np.shares_memory(again.q, out)
+        for k in SERIES:
+            assert np.array_equal(getattr(fresh, k), getattr(again, k)), k
+    for bad in (np.empty((len(SERIES), steps + 1, 2)), np.empty((len(SERIES), steps, 2), dtype=np.float32),
+                np.empty((len(SERIES), 2, steps)).transpose(0, 2, 1)):
+        with pytest.raises(ValueError, match=r"^out: .*rule: a writeable C-contiguous float64 array of shape"):
+            simulate(scenario("step"), "blf_anbg", duration=0.2, out=bad)

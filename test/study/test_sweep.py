@@ -158,3 +158,24 @@ def test_a_journal_line_torn_by_a_kill_is_not_recorded_and_a_left_journal_become
     journal = store.Journal(out, ctx.schema, flush_points=2)
     journal.append(rows[2] + rows[3], 2)  # reaches flush_points: a part, and the journal gone
     assert store.journals(out) == [] and len(store.parts(out)) == 2 and read_results(out).num_rows == 8
+
+
+def test_points_run_in_threads_of_one_worker_do_not_share_a_record(tmp_path):
+    """run_point reuses a record per thread (a Dask worker may run points in several): two threads running
+    different points at once get exactly what each gets alone."""
+    import threading
+    spec = load_spec(tiny_spec(tmp_path))
+    tasks = [run_mod.PointTask(p.key, p.sim, p.ctl, p.duration, spec.metrics) for p in expand(spec)][:2]
+    alone = [run_mod.run_point(t).joints for t in tasks]
+    got = {}
+
+    def worker(i):
+        for _ in range(10):
+            got.setdefault(i, []).append(run_mod.run_point(tasks[i]).joints)
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for i in range(2):
+        assert got[i] == [alone[i]] * 10
