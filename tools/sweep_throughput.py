@@ -13,27 +13,14 @@ import shutil
 import sys
 import tempfile
 
-import yaml
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from blfanbg_ros.study.backends import DaskBackend, LocalBackend  # noqa: E402
+from blfanbg_ros.study.spec import write_variant  # noqa: E402
 from blfanbg_ros.study.sweep import run_sweep  # noqa: E402
 
 SPEC = os.path.join(ROOT, "config", "sweeps", "throughput.yaml")
-
-
-def spec_with(draws: int, folder: str) -> str:
-    """The shipped spec with ``draws`` points (the first draws of its seed), base path made absolute."""
-    with open(SPEC, encoding="utf-8") as stream:
-        doc = yaml.safe_load(stream)
-    doc["base"] = os.path.join(ROOT, "config", "step.yaml")
-    doc["random"]["draws"] = draws
-    path = os.path.join(folder, "throughput.yaml")
-    with open(path, "w", encoding="utf-8") as stream:
-        yaml.safe_dump(doc, stream, sort_keys=False)
-    return path
 
 
 def main() -> int:
@@ -44,7 +31,7 @@ def main() -> int:
     a = p.parse_args()
     folder = tempfile.mkdtemp(prefix="blfanbg-throughput-")
     try:
-        spec = spec_with(a.draws, folder)
+        spec = write_variant(SPEC, folder, draws=a.draws)
         for name in a.backend.split(","):
             print(f"{name}: load average before {os.getloadavg()}", flush=True)
             out = os.path.join(folder, name)

@@ -863,6 +863,10 @@ def _paper_wall(duration: float, jobs: int, extra: Sequence[str]):
         shutil.rmtree(out, ignore_errors=True)
 
 
+def _failed_paper_row(name: str, p: subprocess.CompletedProcess) -> Row:
+    return Row("paper", name, None, "s", None, "", None, "", note="failed: " + _tail(p.stderr or p.stdout))
+
+
 def paper_rows(quick: bool, progress, loop_us: Optional[float]) -> List[Row]:
     """``blfanbg paper``'s 24 runs alone (issue 9's target, beside the closed loops' own time), and, without
     --quick, the whole default report with its sensitivity, noise and Monte Carlo sections (issue 11's)."""
@@ -875,7 +879,7 @@ def paper_rows(quick: bool, progress, loop_us: Optional[float]) -> List[Row]:
     wall, p = _paper_wall(duration, jobs, PAPER_RUNS_ONLY)
     name = f"blfanbg paper --duration {duration:g} " + " ".join(PAPER_RUNS_ONLY)
     if p.returncode != 0:
-        rows.append(Row("paper", name, None, "s", None, "", None, "", note="failed: " + _tail(p.stderr or p.stdout)))
+        rows.append(_failed_paper_row(name, p))
     else:
         steps = int(round(duration / 1e-4))
         ceiling = len(specs) * steps * loop_us * 1e-6 / jobs if loop_us else None
@@ -893,7 +897,7 @@ def paper_rows(quick: bool, progress, loop_us: Optional[float]) -> List[Row]:
     wall, p = _paper_wall(duration, jobs, ())
     name = f"blfanbg paper --duration {duration:g} (defaults: sensitivity, noise, Monte Carlo)"
     if p.returncode != 0:
-        rows.append(Row("paper", name, None, "s", None, "", None, "", note="failed: " + _tail(p.stderr or p.stdout)))
+        rows.append(_failed_paper_row(name, p))
     else:
         rows.append(Row("paper", name, round(wall, 2), "s wall", None, "", None, "", "kernel", "",
                         f"{jobs} jobs; target <= 60 s", {"jobs": jobs}))

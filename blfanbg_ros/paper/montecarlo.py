@@ -13,8 +13,6 @@ import os
 import shutil
 from typing import Optional
 
-import yaml
-
 from blfanbg_ros.paper import report
 
 SPEC = os.path.join(report.CONFIG_DIR, "sweeps", "montecarlo_table5.yaml")
@@ -22,18 +20,6 @@ SPEC = os.path.join(report.CONFIG_DIR, "sweeps", "montecarlo_table5.yaml")
 # paired count (does the network help, draw by draw) and the median, coarse for the 5 % / 95 % quantiles
 DEFAULT_DRAWS = 50
 RESULTS_DIR = "montecarlo_results"   # under the report's --out
-
-
-def spec_with_draws(draws: int, folder: str) -> str:
-    """The shipped spec with its first ``draws`` draws and its base made absolute, written into ``folder``."""
-    with open(SPEC, encoding="utf-8") as stream:
-        doc = yaml.safe_load(stream)
-    doc["base"] = os.path.normpath(os.path.join(os.path.dirname(SPEC), doc["base"]))
-    doc["random"]["draws"] = int(draws)
-    path = os.path.join(folder, "montecarlo_spec.yaml")
-    with open(path, "w", encoding="utf-8") as stream:
-        yaml.safe_dump(doc, stream, sort_keys=False)
-    return path
 
 
 def run_montecarlo(draws: int, jobs: int, out_dir: str, progress: Optional[bool] = None):
@@ -45,7 +31,8 @@ def run_montecarlo(draws: int, jobs: int, out_dir: str, progress: Optional[bool]
     os.makedirs(out_dir, exist_ok=True)
     results = os.path.join(out_dir, RESULTS_DIR)
     shutil.rmtree(results, ignore_errors=True)
-    summary = run_sweep(spec_with_draws(draws, out_dir), results, LocalBackend(jobs), progress=progress)
+    from blfanbg_ros.study.spec import write_variant
+    summary = run_sweep(write_variant(SPEC, out_dir, draws=draws), results, LocalBackend(jobs), progress=progress)
     if summary.errors:  # a run that raises is a defect; one that goes non-finite is a result the summary counts
         from blfanbg_ros.study.errors import SweepError
         raise SweepError(f"--montecarlo-draws: {summary.errors} point(s) raised (their errors are in {results}), "

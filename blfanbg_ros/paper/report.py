@@ -8,6 +8,7 @@ which hold Table 1/2/5 and Section 5 values and our documented readings.
 
 from __future__ import annotations
 
+import copy
 import functools
 import json
 import math
@@ -37,12 +38,20 @@ READING_TEXT = {"rm_joint_side": "C_bar = mu C + R_m (Table 1's R_m taken as the
 
 
 @functools.lru_cache(maxsize=None)
-def configs_reading() -> str:
-    """The drive reading of the report's runs: ``drive.reading`` of config/step.yaml (the paper configs agree).
-
-    Parsed once per process: a report asks for it about a dozen times."""
+def _config_blocks(config: str) -> Dict[str, Dict]:
     from blfanbg_ros.core.schema import load_params_file
-    return load_params_file(os.path.join(CONFIG_DIR, "step.yaml"))["sim"]["drive.reading"]
+    return load_params_file(os.path.join(CONFIG_DIR, config))
+
+
+def config_blocks(config: str) -> Dict[str, Dict]:
+    """The validated blocks of config/``config``, parsed once per process (a report asks for the same few
+    files dozens of times); a copy, free to change."""
+    return copy.deepcopy(_config_blocks(config))
+
+
+def configs_reading() -> str:
+    """The drive reading of the report's runs: ``drive.reading`` of config/step.yaml (the paper configs agree)."""
+    return _config_blocks("step.yaml")["sim"]["drive.reading"]
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,7 @@ model alike.  Nothing is tuned: the levels only choose durations and grid sizes.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import functools
 import math
 import os
 import shutil
@@ -31,7 +29,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from blfanbg_ros.core.schema import load_params_file, validate_params
+from blfanbg_ros.core.schema import validate_params
 from blfanbg_ros.paper import report
 from blfanbg_ros.study.points import point_key
 from blfanbg_ros.study.run import OK, PointTask, run_point
@@ -78,20 +76,13 @@ class Reading:
         return o
 
 
-@functools.lru_cache(maxsize=None)
-def _config_blocks(config: str) -> Dict[str, Dict]:
-    return load_params_file(os.path.join(report.CONFIG_DIR, config))
-
-
-def config_blocks(config: str) -> Dict[str, Dict]:
-    """The validated blocks of config/``config`` (parsed once: YAML parsing dominated the cost; a copy)."""
-    return copy.deepcopy(_config_blocks(config))
+config_blocks = report.config_blocks
 
 
 def joint_side_damping(reading: Reading) -> float:
     """c R_m of eq. 8 under ``reading``, joint 1 of config/step.yaml, N*m*s/rad."""
     from blfanbg_ros.core.plant import READINGS
-    sim = _config_blocks("step.yaml")["sim"]
+    sim = report.config_blocks("step.yaml")["sim"]
     rm = reading.motor_damping if reading.motor_damping is not None else sim["drive.motor_damping"][0]
     return float(READINGS[reading.drive_reading](np.asarray(sim["drive.gear_ratio"], dtype=float))[0] * rm)
 
@@ -231,7 +222,7 @@ def reading_metrics(readings: Sequence[Reading], duration: float, jobs: int) -> 
     specs = reading_specs()
     tasks = {(r.name, s.key): reading_task(s, r, duration) for r in readings for s in specs}
     done = _run(list(tasks.values()), jobs)
-    joints = {s.key: _config_blocks(s.config)["sim"]["joints"] for s in specs}
+    joints = {s.key: report.config_blocks(s.config)["sim"]["joints"] for s in specs}
     return ({r.name: {s.key: _metrics(done[tasks[(r.name, s.key)].key], joints[s.key]) for s in specs}
              for r in readings}, len(done))
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
+import yaml
 
 from blfanbg_ros.core.metrics import JointMetrics
 from blfanbg_ros.core.schema import ConfigFileError, load_schema, read_yaml_file
@@ -236,3 +237,30 @@ def load_spec(path: str) -> SweepSpec:
         if labels.count(lab) > 1:
             raise f.fail("axes", f"two axes are named {lab!r}", "axis names (name, or the single param) are unique")
     return SweepSpec(path, digest, base, tuple(controllers), duration, tuple(metrics), axes, random)
+
+
+def write_variant(spec_path: str, folder: str, draws: Optional[int] = None, duration: Optional[float] = None,
+                  controllers: Optional[List[str]] = None) -> str:
+    """A copy of the spec at ``spec_path`` written into ``folder`` under the same file name, its base made
+    absolute and the given fields replaced; returns its path.  ``draws`` keeps the first draws of the spec's
+    seed (the sweep draws point by point from one generator), so a smaller study is a prefix of the full one:
+    the same points, keys and rows."""
+    try:
+        doc = read_yaml_file(spec_path)
+    except ConfigFileError as exc:
+        raise SpecError(str(exc)) from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("base"), str):
+        raise SpecError(f"{spec_path}: base: missing, rule: the params file the points start from")
+    doc["base"] = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(spec_path)), doc["base"]))
+    if draws is not None:
+        if not isinstance(doc.get("random"), dict):
+            raise SpecError(f"{spec_path}: random: missing, rule: a spec with random draws to take the first of")
+        doc["random"]["draws"] = int(draws)
+    if duration is not None:
+        doc["duration"] = float(duration)
+    if controllers is not None:
+        doc["controllers"] = list(controllers)
+    path = os.path.join(folder, os.path.basename(spec_path))
+    with open(path, "w", encoding="utf-8") as stream:
+        yaml.safe_dump(doc, stream, sort_keys=False)
+    return path

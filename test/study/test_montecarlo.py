@@ -5,13 +5,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+import yaml
 
 from blfanbg_ros.cli.main import main
 from blfanbg_ros.core.schema import load_params_file
 from blfanbg_ros.study import run as run_mod
 from blfanbg_ros.study.errors import ResultsError
 from blfanbg_ros.study.points import expand
-from blfanbg_ros.study.spec import load_spec
+from blfanbg_ros.study.spec import load_spec, write_variant
 from blfanbg_ros.study.store import read_results
 from blfanbg_ros.study.summary import QUANTILES, summarize
 from blfanbg_ros.study.sweep import run_sweep
@@ -54,13 +55,7 @@ def test_the_shipped_spec_draws_table5_reproducibly_and_pairs_the_controllers():
 
 def tiny_montecarlo(tmp_path, draws=4):
     """The shipped spec with 4 draws of 0.2 s for BLF-ANBG and BLF-GSS (the summary's pair)."""
-    text = open(SPEC, encoding="utf-8").read()
-    text = text.replace("base: ../step_table5.yaml", f"base: {config('step_table5.yaml')}")
-    text = text.replace("controllers: [blf_anbg, blf_gss, smc, pd_gravity]", "controllers: [blf_anbg, blf_gss]")
-    text = text.replace("duration: 4.0", "duration: 0.2").replace("draws: 1000", f"draws: {draws}")
-    path = tmp_path / "mc.yaml"
-    path.write_text(text)
-    return str(path)
+    return write_variant(SPEC, str(tmp_path), draws=draws, duration=0.2, controllers=["blf_anbg", "blf_gss"])
 
 
 def test_a_tiny_montecarlo_gives_the_summary_table_figure_and_throughput(tmp_path, monkeypatch, capsys):
@@ -115,9 +110,11 @@ def test_a_tiny_montecarlo_gives_the_summary_table_figure_and_throughput(tmp_pat
 
 def test_a_results_directory_without_the_metrics_is_one_line(tmp_path):
     path, out = tiny_montecarlo(tmp_path, draws=1), str(tmp_path / "mc")
-    text = open(path).read().replace("metrics: [rise_time_s, overshoot_rad, error_band_rad, min_margin_rad,",
-                                     "metrics: [rise_time_s, overshoot_rad, min_margin_rad,")
-    open(path, "w").write(text)
+    with open(path) as stream:
+        doc = yaml.safe_load(stream)
+    doc["metrics"].remove("error_band_rad")
+    with open(path, "w") as stream:
+        yaml.safe_dump(doc, stream)
     run_sweep(path, out, InProcess(), progress=False)
     with pytest.raises(ResultsError, match=r"has no error_band_rad column, rule: a sweep whose spec keeps"):
         summarize(out)

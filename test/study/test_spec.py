@@ -139,3 +139,22 @@ def test_the_shipped_example_spec_expands(tmp_path):
     points = expand(spec)
     assert len(points) == spec.grid_size() == 2 * 8 * 4
     assert {p.sim["drive.reading"] for p in points} == {"rm_joint_side"}
+
+
+def test_a_variant_with_fewer_draws_is_a_prefix_of_the_full_study(tmp_path):
+    """write_variant (the report's Monte Carlo section, tools/sweep_throughput.py): base made absolute, fields
+    replaced, and the first draws of the seed kept, so a smaller study's points are a larger one's first."""
+    from blfanbg_ros.study.spec import write_variant
+    shipped = config("sweeps/montecarlo_table5.yaml")
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    small = load_spec(write_variant(shipped, str(tmp_path / "a"), draws=3, duration=0.5, controllers=["smc"]))
+    large = load_spec(write_variant(shipped, str(tmp_path / "b"), draws=5, duration=0.5, controllers=["smc"]))
+    full = load_spec(shipped)
+    assert os.path.isabs(small.base) and small.base == full.base
+    assert (small.duration, small.controllers, small.random.draws, large.random.draws) == (0.5, ("smc",), 3, 5)
+    assert small.random.seed == full.random.seed and small.axes == full.axes
+    a, b = expand(small), expand(large)
+    assert [p.key for p in a] == [p.key for p in b][:3] and len(set(p.key for p in b)) == 5
+    with pytest.raises(SpecError, match=r"random: missing, rule: a spec with random draws"):
+        write_variant(spec_file(tmp_path, "duration: 1.0\n"), str(tmp_path / "a"), draws=2)
