@@ -22,6 +22,7 @@ import hashlib
 import os
 
 import numba
+from numba.core.caching import UserProvidedCacheLocator
 
 JIT_DISABLED = bool(numba.config.DISABLE_JIT)
 
@@ -56,8 +57,36 @@ def cache_dir() -> str:
     return os.path.join(base, f"numba-{kernel_source_hash()}")
 
 
+class PackageCacheLocator(UserProvidedCacheLocator):
+    """numba's cache locator for this package's kernels: :func:`cache_dir` itself, whatever the package's path.
+
+    numba's own locator files a function's compiled code under a hash of its source file's absolute path, so a
+    second copy of the same sources (a colcon ``install/`` tree beside the checkout, a git worktree) compiled
+    everything again, minutes of a cold compile (``test_colcon``: 236 s).  The folder is already named by a hash
+    of every kernel module's contents, and numba stamps each file by the hash of its contents (0.68), so copies
+    with the same sources can share one cache safely.  Functions outside this package get numba's locators.
+    """
+
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(numba.config.CACHE_DIR, os.path.basename(_HERE))
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if os.path.dirname(os.path.abspath(py_file)) != _HERE:
+            return None
+        return super().from_function(py_func, py_file)
+
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+# numba's own list (numba.core.caching._CacheImpl), after ours; a user's NUMBA_CACHE_LOCATOR_CLASSES wins
+_NUMBA_LOCATORS = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator", "IPythonCacheLocator",
+                   "ZipCacheLocator")
+
 if not JIT_DISABLED:
     numba.config.CACHE_DIR = cache_dir()
+    if not numba.config.CACHE_LOCATOR_CLASSES:
+        numba.config.CACHE_LOCATOR_CLASSES = ",".join((f"{__name__}.PackageCacheLocator",) + _NUMBA_LOCATORS)
 
 
 def njit(fn=None, **kwargs):
