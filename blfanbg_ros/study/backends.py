@@ -79,12 +79,25 @@ class DaskBackend(_Backend):
                                "rule: the address of a running Dask scheduler, tcp://host:port") from None
         with client:
             self.workers = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
-            futures = client.map(run_point, list(tasks), key=[f"blfanbg-point-{t.key}" for t in tasks], pure=False)
+
+            def submit(t: PointTask):
+                return client.submit(run_point, t, key=f"blfanbg-point-{t.key}", pure=False)
+            # the same bounded window as the local pool: client.map of a 10,000-point sweep sent every task's
+            # parameters in one graph (distributed warned "Sending large graph of size ..."), held them all on
+            # the scheduler, and a cancelled sweep had all of them to cancel
+            queue = iter(tasks)
+            live = {submit(t) for t in itertools.islice(queue, IN_FLIGHT_PER_WORKER * max(1, self.workers))}
+            finished = as_completed(list(live))
             try:
-                for batch in as_completed(futures).batches():
+                for batch in finished.batches():
+                    live.difference_update(batch)
+                    for t in itertools.islice(queue, len(batch)):
+                        f = submit(t)
+                        live.add(f)
+                        finished.add(f)
                     yield [_result(f) for f in batch]
             finally:
-                client.cancel([f for f in futures if not f.done()])
+                client.cancel([f for f in live if not f.done()])
 
 
 def _result(future) -> PointOutcome:

@@ -46,3 +46,30 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path):
                                            r"running Dask scheduler"):
         run_sweep(tiny_spec(tmp_path), str(tmp_path / "r"), DaskBackend("tcp://127.0.0.1:9"), progress=False)
     assert not (tmp_path / "r").exists()
+
+
+def test_the_dask_backend_keeps_a_bounded_window_of_points_in_flight(tmp_path, monkeypatch):
+    """client.map of a whole sweep sent every point's parameters in one graph (a "large graph" warning at
+    10,000 points); the backend submits IN_FLIGHT_PER_WORKER points per worker thread, and more as they finish."""
+    import distributed
+    from distributed import LocalCluster
+    from blfanbg_ros.study.backends import IN_FLIGHT_PER_WORKER
+    submitted, live, most = [], set(), [0]
+    real = distributed.Client.submit
+
+    def counting(self, *args, **kwargs):
+        f = real(self, *args, **kwargs)
+        live.difference_update({g for g in live if g.done()})
+        live.add(f)
+        submitted.append(f.key)
+        most[0] = max(most[0], len(live))
+        return f
+    monkeypatch.setattr(distributed.Client, "submit", counting)
+    path = tiny_spec(tmp_path, damping=(6.0, 3.0, 1.0, 0.5, 0.3, 0.2, 0.1), duration=0.02)  # 14 points
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      host="127.0.0.1") as cluster:
+        s = run_sweep(path, str(tmp_path / "dask"), DaskBackend(cluster.scheduler_address), progress=False)
+    assert (s.points, s.ran, s.errors) == (14, 14, 0)
+    assert len(submitted) == len(set(submitted)) == 14
+    assert 1 <= most[0] <= IN_FLIGHT_PER_WORKER
+    assert read_results(str(tmp_path / "dask")).num_rows == 14 * 2
