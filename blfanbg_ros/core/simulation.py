@@ -333,12 +333,12 @@ class ClosedLoop:
         done = 0
         while done < steps:
             todo = min(todo, steps - done)
-            out = block if todo == block.shape[1] else block[:, :todo].copy()
+            part = block if todo == block.shape[1] else block[:, :todo].copy()  # the last, shorter chunk
             closed_loop(self.plant.plant, sensor, ctl.kernel, ctl.state, self.ctrl.trajectory, self.plant.state,
-                        self.plant.k, self.plant.dt, out, work, ctl.work,
+                        self.plant.k, self.plant.dt, part, work, ctl.work,
                         S.noise_rows(sensor, n, self.plant.k, todo), self.sensor.memory)
-            if out is not record:
-                record[:, done:done + todo] = out
+            if part is not record:
+                record[:, done:done + todo] = part
             self.plant.k += todo
             done += todo
             if progress is not None:

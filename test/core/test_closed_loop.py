@@ -114,3 +114,17 @@ def test_simulate_into_a_reused_record_gives_the_same_run():
                 np.empty((len(SERIES), 2, steps)).transpose(0, 2, 1)):
         with pytest.raises(ValueError, match=r"^out: .*rule: a writeable C-contiguous float64 array of shape"):
             simulate(scenario("step"), "blf_anbg", duration=0.2, out=bad)
+
+
+def test_a_run_in_chunks_for_progress_equals_one_call():
+    """With a progress callback the loop runs chunk by chunk through one reused block (a shorter last one);
+    the record must be the one-call record bit for bit, sensor noise and Table 5 effects included."""
+    from blfanbg_ros.core.simulation import ClosedLoop
+    noisy = {"sensor.position_noise": [1e-4, 1e-4], "sensor.encoder_counts": [4096.0, 4096.0],
+             "sensor.velocity": "differenced", "sensor.seed": 3}
+    sc = load_scenario(os.path.join(ROOT, "config", "periodic_table5.yaml"), {"sim": noisy})
+    whole = ClosedLoop(sc, "blf_anbg").run(2500)
+    seen = []
+    chunked = ClosedLoop(sc, "blf_anbg").run(2500, progress=seen.append, chunk=700)
+    assert seen == [700, 1400, 2100, 2500]
+    assert np.array_equal(whole, chunked)
