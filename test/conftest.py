@@ -131,14 +131,14 @@ _SHM_AT_START: set = set()
 
 def pytest_sessionstart(session):
     """Fill the kernel's compile cache once, before any test starts node processes that would each compile: the
-    2-DOF closed form (core.warmup) and a serial chain (a 3-joint planar run, the kernels the URDF and planar
-    arms use), side by side on two cores (cold, each takes ~2 min; one after the other, the chain's compile fell
-    inside the first test that used it)."""
+    2-DOF closed form and a serial chain (a 3-joint planar arm: the kernels the URDF and planar arms use), every
+    entry point of each (core.warmup), side by side on two cores (cold, each takes ~2 min; one after the other,
+    the chain's compile fell inside the first test that used it; warming the chain with a ``simulate`` run left
+    the node's controller_compute out, and its compile fell into test_safety_core: 59 s)."""
     _SHM_AT_START.update(shm_files())
     warmups = [subprocess.Popen([sys.executable, "-m", "blfanbg_ros.core.warmup"]),
-               subprocess.Popen([sys.executable, "-m", "blfanbg_ros.cli.main", "simulate",
-                                 os.path.join(CONFIG, "planar3_step.yaml"), "--duration", "0.001"],
-                                stdout=subprocess.DEVNULL)]
+               subprocess.Popen([sys.executable, "-m", "blfanbg_ros.core.warmup",
+                                 os.path.join(CONFIG, "planar3_step.yaml")])]
     for proc in warmups:
         if proc.wait(timeout=900) != 0:
             raise RuntimeError(f"kernel warm-up failed: {proc.args} exited {proc.returncode}")

@@ -10,19 +10,22 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import Optional
 
 from blfanbg_ros.core.schema import validate_params
 
 
-def warm_up(parts: str = "all") -> float:
+def warm_up(parts: str = "all", config: Optional[str] = None) -> float:
     """Run compiled entry points once on the default 2-DOF scenario; return the seconds it took.
 
     ``parts``: ``controller`` (what the controller node calls), ``plant`` (the
     sim node), or ``all`` (also the offline loop and the Python-facing step).
+    ``config``: with ``all``, a params file whose arm to warm up instead (a serial chain's kernels are other
+    specialisations than the 2-DOF closed form's).
     """
     import numpy as np
     from blfanbg_ros.core.sensor import CHANNELS, measure, new_memory, sensor_from_params
-    from blfanbg_ros.core.simulation import ClosedLoop, ControllerRunner, PlantRunner, scenario_from_params
+    from blfanbg_ros.core.simulation import ClosedLoop, ControllerRunner, PlantRunner, load_scenario, scenario_from_params
     t0 = time.perf_counter()
     sim, ctl = validate_params("sim", {}), validate_params("controller", {})
     if parts == "plant":
@@ -33,14 +36,16 @@ def warm_up(parts: str = "all") -> float:
     if parts == "controller":
         ControllerRunner(ctl).compute(0.0, [0.0, 0.0], [0.0, 0.0])  # controllers.controller_compute
         return time.perf_counter() - t0
-    sc = scenario_from_params("warmup", sim, ctl)
+    sc = load_scenario(config) if config else scenario_from_params("warmup", sim, ctl)
+    zeros = [0.0] * len(sc.joints)
     loop = ClosedLoop(sc)
     loop.step()      # controllers.controller_compute and plant.plant_period, as the nodes call them
     loop.run(1)      # simulation.closed_loop, as simulate runs it
-    loop.controller.step(0.0, [0.0, 0.0], [0.0, 0.0], sc.reference.sample(0.0), sc.bounds.sample(0.0))
+    loop.controller.step(0.0, zeros, zeros, sc.reference.sample(0.0), sc.bounds.sample(0.0))
     return time.perf_counter() - t0
 
 
 if __name__ == "__main__":
-    seconds = warm_up()
+    # python -m blfanbg_ros.core.warmup [PARAMS_FILE]: every entry point, on the default arm or that file's
+    seconds = warm_up("all", sys.argv[1] if len(sys.argv) > 1 else None)
     print(f"blfanbg_ros kernel ready in {seconds:.1f} s", file=sys.stderr)

@@ -6,8 +6,6 @@ namespaces are set the ROS way, ``--ros-args -r __ns:=/arm1``.
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 import rclpy
 from rclpy.context import Context
@@ -32,21 +30,17 @@ def in_namespace(ns, args):
     return [args[0], "-r", f"__ns:={ns}", *args[1:]]
 
 
-def logged_at(log, text):
-    """The wall time (s) of the rclpy log line containing ``text``."""
-    match = re.search(r"\[(\d+\.\d+)\] \[[^\]]*\]: " + re.escape(text), log)
-    assert match, f"no log line {text!r} in:\n{log[-2000:]}"
-    return float(match.group(1))
-
-
 def test_two_namespaced_pairs_on_one_domain_run_side_by_side(ros_env, tmp_path):
-    """Two sim + controller pairs in /arm1 and /arm2 on ONE domain, in lockstep at the same time: each
+    """Two sim + controller pairs in /arm1 and /arm2 on ONE domain, all four nodes up together: each
     run equals its own offline run (two scenarios with the same joint names, so any crossed message
     would show), and each controller saw only its own simulator's states.
 
-    Both simulators wait for one listener on their topics (``timing.listeners``: the probe here), and
-    the probe subscribes only once all four nodes are up, so the two runs start together; the log
-    times show that they overlapped."""
+    Both simulators wait for one listener on their topics (``timing.listeners``: the probe here), and the
+    probe subscribes only once all four nodes are up, so the runs usually overlap; but that is scheduling,
+    not something the test can make true (on CI's 2 cores the second pair once started 1.5 s after the first,
+    which had already finished), so it is not asserted. Isolation does not depend on it: both controllers
+    are subscribed from before either run to after both, so a state crossing namespaces at any time would
+    reach the other controller (its dropped count) and the other run (its offline equality)."""
     runs = {"/arm1": "step.yaml", "/arm2": "periodic.yaml"}
     procs = {}
     with Probe() as probe:
@@ -94,10 +88,6 @@ def test_two_namespaced_pairs_on_one_domain_run_side_by_side(ros_env, tmp_path):
         np.testing.assert_allclose(series["dq"], offline.dq, rtol=0, atol=1e-9, err_msg=ns)
         np.testing.assert_allclose(series["tau_s"], offline.tau_sat, rtol=0, atol=1e-9, err_msg=ns)
         assert states[ns], f"the probe got nothing on {ns}/joint_states"
-    # the runs overlapped in time
-    (s1, f1), (s2, f2) = ((logged_at(logs[ns], "controller matched"), logged_at(logs[ns], "finished: "))
-                          for ns in runs)
-    assert s1 < f2 and s2 < f1, (s1, f1, s2, f2)
     # the two scenarios differ (each controller tracks its own reference; in 0.2 s both arms are still driven
     # at the +20 N*m limit, so their q are alike), so each equal to its own offline run checks independence
     a, b = (load_series(procs[ns][3])["q_d"] for ns in runs)
