@@ -25,7 +25,8 @@ def warm_up(parts: str = "all", config: Optional[str] = None) -> float:
     """
     import numpy as np
     from blfanbg_ros.core.sensor import CHANNELS, measure, new_memory, sensor_from_params
-    from blfanbg_ros.core.simulation import ClosedLoop, ControllerRunner, PlantRunner, load_scenario, scenario_from_params
+    from blfanbg_ros.core.simulation import (ClosedLoop, ControllerRunner, PlantRunner, load_scenario,
+                                             scenario_from_params)
     t0 = time.perf_counter()
     sim, ctl = validate_params("sim", {}), validate_params("controller", {})
     if parts == "plant":

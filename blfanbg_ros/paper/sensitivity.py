@@ -76,13 +76,13 @@ class Reading:
         return o
 
 
-config_blocks = report.config_blocks
+config_blocks = report.config_blocks  # the report's one cache of the config files
 
 
 def joint_side_damping(reading: Reading) -> float:
     """c R_m of eq. 8 under ``reading``, joint 1 of config/step.yaml, N*m*s/rad."""
     from blfanbg_ros.core.plant import READINGS
-    sim = report.config_blocks("step.yaml")["sim"]
+    sim = config_blocks("step.yaml")["sim"]
     rm = reading.motor_damping if reading.motor_damping is not None else sim["drive.motor_damping"][0]
     return float(READINGS[reading.drive_reading](np.asarray(sim["drive.gear_ratio"], dtype=float))[0] * rm)
 
@@ -222,7 +222,7 @@ def reading_metrics(readings: Sequence[Reading], duration: float, jobs: int) -> 
     specs = reading_specs()
     tasks = {(r.name, s.key): reading_task(s, r, duration) for r in readings for s in specs}
     done = _run(list(tasks.values()), jobs)
-    joints = {s.key: report.config_blocks(s.config)["sim"]["joints"] for s in specs}
+    joints = {s.key: config_blocks(s.config)["sim"]["joints"] for s in specs}
     return ({r.name: {s.key: _metrics(done[tasks[(r.name, s.key)].key], joints[s.key]) for s in specs}
              for r in readings}, len(done))
 

@@ -190,6 +190,11 @@ def _axis(f: _Fields, field: str, raw: Any, random: bool) -> Axis:
                 per_joint=per_joint)
 
 
+def _resolved_base(spec_path: str, base: str) -> str:
+    """A spec's ``base`` as an absolute path: relative to the spec file's folder."""
+    return os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(spec_path)), base))
+
+
 def load_spec(path: str) -> SweepSpec:
     """Read and check a spec file (form only; the points are checked by ``points.expand``)."""
     try:
@@ -203,7 +208,7 @@ def load_spec(path: str) -> SweepSpec:
     base = doc.get("base")
     if not isinstance(base, str) or not base:
         raise f.fail("base", f"is {_show(base)}", "the params file the points start from")
-    base = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(path)), base))
+    base = _resolved_base(path, base)
     if not os.path.isfile(base):
         raise f.fail("base", f"{base} does not exist", "a params file, relative to the spec")
     controllers = doc.get("controllers")
@@ -251,7 +256,7 @@ def write_variant(spec_path: str, folder: str, draws: Optional[int] = None, dura
         raise SpecError(str(exc)) from None
     if not isinstance(doc, dict) or not isinstance(doc.get("base"), str):
         raise SpecError(f"{spec_path}: base: missing, rule: the params file the points start from")
-    doc["base"] = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(spec_path)), doc["base"]))
+    doc["base"] = _resolved_base(spec_path, doc["base"])
     if draws is not None:
         if not isinstance(doc.get("random"), dict):
             raise SpecError(f"{spec_path}: random: missing, rule: a spec with random draws to take the first of")
