@@ -1,6 +1,9 @@
 # The rosdep keys of package.xml that rosdistro does not define (checked against ros/rosdistro's
 # rosdep/python.yaml): PyPI packages (the *-pip keys) and Ubuntu packages.  Keys rosdistro has
-# (python3-numpy, python3-yaml, python3-matplotlib, python3-pytest, python3-hypothesis) are not repeated.  On a full Jazzy install, register this file once, then install the dependencies:
+# (python3-numpy, python3-yaml, python3-matplotlib, python3-pytest, python3-hypothesis) are not repeated.
+# python3-rosbags-pip stays: rosdistro's python.yaml (read at 000730dc) has no rosbags key, its keys run from
+# python3-rosdistro-modules straight to python3-rtree.  On a full Jazzy install, register this file once, then
+# install the dependencies:
 #   echo "yaml file://$PWD/rosdep/blfanbg_ros.yaml" | sudo tee /etc/ros/rosdep/sources.list.d/50-blfanbg_ros.list
 #   rosdep update && rosdep install --from-paths src --ignore-src -y
 python3-mcap-pip:

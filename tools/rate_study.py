@@ -1,7 +1,9 @@
 """The rate study of docs/rate_study.md: the paper's gains at dt = 1e-4 .. 2e-3 s, and the plant's own RK4 error.
 
-``python tools/rate_study.py`` prints the Markdown tables of docs/rate_study.md (about a minute once the
-kernel is compiled); ``--plot-commands`` prints the commands that draw its figures from the sweep.  "stable" is decided from the run alone, never from a target: every sample finite, and
+``python tools/rate_study.py [--reading NAME]`` prints the Markdown tables of docs/rate_study.md (about a
+minute once the kernel is compiled), under the configs' own drive reading or, with ``--reading``, under NAME
+(``drive.reading`` for both nodes; section 1 of the page was measured under ``joint_side_damping``);
+``--plot-commands`` prints the commands that draw its figures from the sweep.  "stable" is decided from the run alone, never from a target: every sample finite, and
 over the steady window (t >= metrics.steady_start) the applied torque changes from one period to the next by
 less than 1 % of the torque limit (:func:`chatter`).  The sampled loop's unstable mode has a real eigenvalue
 below -1 (it flips sign every period), so it shows as period-to-period torque chatter; eq. 19's rate gain
@@ -25,6 +27,7 @@ CONTROLLERS = (("blf_anbg", None), ("blf_gss", None), ("backstepping", "big"), (
                ("smc", None), ("pd_gravity", None))
 DURATION = 5.0
 CHATTER_LIMIT = 0.01  # of the torque limit
+READING = {}  # --reading NAME: {"drive.reading": NAME} for both nodes; empty = each config's own reading
 
 
 def chatter(r, steady):
@@ -34,10 +37,10 @@ def chatter(r, steady):
 
 
 def scenario(config, dt, preset=None):
-    ctrl = {"dt": dt}
+    ctrl = {"dt": dt, **READING}
     if preset:
         ctrl["backstepping.preset"] = preset
-    return load_scenario(os.path.join(ROOT, "config", config), {"sim": {"dt": dt}, "controller": ctrl})
+    return load_scenario(os.path.join(ROOT, "config", config), {"sim": {"dt": dt, **READING}, "controller": ctrl})
 
 
 def measure(config, dt, controller, preset):
@@ -142,9 +145,16 @@ def plot_commands(results="sweep_out/rate_gain"):
 
 
 def main():
-    if sys.argv[1:] == ["--plot-commands"]:
+    import argparse
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--plot-commands", action="store_true", help="print the commands that draw the figures")
+    p.add_argument("--reading", help="drive.reading for both nodes (default: each config's own)")
+    args = p.parse_args()
+    if args.plot_commands:
         print("\n".join(plot_commands()))
         return
+    if args.reading:
+        READING["drive.reading"] = args.reading
     rows = [measure(c, dt, name, preset) for c in ("step.yaml", "periodic.yaml") for dt in DTS
             for name, preset in CONTROLLERS]
     print("| config | dt s | controller | stable | constraints kept | rise s | overshoot rad | steady band rad "
@@ -183,4 +193,8 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    from blfanbg_ros.core.schema import ParameterError
+    try:
+        main()
+    except ParameterError as e:  # a bad --reading: one line naming the field and the rule
+        sys.exit(f"rate_study: {e}")

@@ -130,10 +130,11 @@ def inside(r):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("cfg", [UR5, PANDA], ids=["ur5_step", "panda_periodic"])
+@pytest.mark.parametrize("cfg", [PAPER, UR5, PANDA], ids=["step", "ur5_step", "panda_periodic"])
 def test_blf_anbg_on_mujoco_keeps_constraints_and_follows_the_builtin_plant(cfg):
-    """BLF-ANBG against MuJoCo on a 6- and a 7-DOF arm: q in [y_min, y_max] at every step, and the
-    trajectory equal to the builtin plant's to Q_TOL / DQ_TOL (derivation above)."""
+    """BLF-ANBG against MuJoCo on the paper arm (config/step.yaml, its shipped reading rm_joint_side: the
+    step's rise and overshoot fall inside the 0.5 s) and on a 6- and a 7-DOF arm: q in [y_min, y_max] at
+    every step, and the trajectory equal to the builtin plant's to Q_TOL / DQ_TOL (derivation above)."""
     _, builtin, mj = run_both(cfg)
     assert inside(mj).all(), np.argwhere(~inside(mj))[:5]
     assert np.max(np.abs(mj.q - builtin.q)) <= Q_TOL
