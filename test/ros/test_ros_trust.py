@@ -89,6 +89,54 @@ def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_pa
     np.testing.assert_allclose(run["dq"], offline.dq, rtol=0, atol=1e-9)
 
 
+HIJACK_TORQUE = [13.375, -7.625]  # N*m: inside the limits, a value no controller of the run would command
+
+
+def test_a_hijacker_in_realtime_never_reaches_the_plant_and_is_warned_about(ros_env, tmp_path):
+    """Realtime (1 kHz, step_1khz.yaml): a second publisher answers every state at once with a constant torque
+    labelled step:<k>.  Before: the sim applied whatever command came last, 677 steps were the hijacker's and
+    nothing was said.  Now: no applied torque is the hijacker's, its commands are counted on /diagnostics and in
+    the summary, and one warning names them."""
+    cfg = config("step_1khz.yaml")
+    dt = 1e-3
+    series = str(tmp_path / "sim.npz")
+    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0, timing__mode="realtime"))
+    sim = ros_env.python(SIM, *ros_args(cfg, timing__mode="realtime", timing__duration=1.0, output__series=series,
+                                        timing__listeners=1))
+    hijacked = 0
+    with Probe("hijacker") as probe:
+        states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
+        listen_to_the_rest(probe)
+        diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos=100)
+        assert probe.spin_until(lambda: len(states) > 0, 120, [sim, controller]), "the run did not start"
+        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 100)
+        answer = Float64MultiArray(data=HIJACK_TORQUE)
+        dim = MultiArrayDimension(label="", size=2, stride=2)
+        answer.layout.dim = [dim]
+        seen = 0
+        while sim.poll() is None:
+            probe.executor.spin_once(timeout_sec=0.001)
+            if len(states) > seen:
+                seen = len(states)
+                last = states[-1].header.stamp
+                dim.label = f"step:{step_of_stamp(last.sec, last.nanosec, dt)}"
+                pub.publish(answer)
+                hijacked += 1
+        rc, _, err = wait_exit(sim)
+        probe.spin_until(lambda: False, 0.3)
+    assert rc == 0, err
+    rc, _, cerr = stop(controller)
+    assert rc == 0, cerr
+    assert hijacked > 100, hijacked
+    foreign = int(re.search(r"; (\d+) foreign commands ignored \(not the session of the start handshake\)", err).group(1))
+    assert foreign > 0
+    assert sim_status(diagnostics)["foreign_commands"] == str(foreign)
+    assert err.count("ignored a command from another source than the controller") == 1  # warned once
+    applied = load_series(series)["tau_s"]
+    assert len(applied) > 100 and np.any(applied != 0.0)
+    assert not np.any(np.all(applied == np.array(HIJACK_TORQUE), axis=1))  # not one step on the hijacker's torque
+
+
 def test_the_handshake_is_not_satisfied_by_a_publisher_and_another_nodes_subscriber(ros_env):
     """A command publisher of one node and a /joint_states subscriber of another do not start the sim."""
     with Probe("spoof_publisher") as probe:
