@@ -40,7 +40,7 @@ class JointMetrics:
     rise_time_s: Optional[float]
     settling_time_s: float
     error_band_rad: float
-    jitter_rad: float
+    jitter_rad: Optional[float]   # None when not asked for (run_metrics(with_jitter=False))
     overshoot_rad: float
     min_margin_rad: float
     saturated_fraction: float
@@ -117,7 +117,10 @@ def steady_window(t: np.ndarray, steady_start: float) -> np.ndarray:
 
 
 def joint_metrics(name: str, t, q, q_d, y_min, y_max, tau, tau_sat, tau_min, tau_max, f_true, f_hat,
-                  steady_start: float, jitter_window: float, dt: float) -> JointMetrics:
+                  steady_start: float, jitter_window: float, dt: float, with_jitter: bool = True) -> JointMetrics:
+    """The metrics of one joint; ``with_jitter=False`` leaves the jitter out (None): its moving average is a
+    convolution of the steady window with ``jitter_window / dt`` taps, most of the metrics' cost (a 2 s sweep
+    point: ~2 of ~3 ms), and a sweep that does not keep it need not pay it."""
     e = q - q_d
     steady = steady_window(t, steady_start)
     es = e[steady]
@@ -128,7 +131,7 @@ def joint_metrics(name: str, t, q, q_d, y_min, y_max, tau, tau_sat, tau_min, tau
         rise_time_s=rise_time(t, e),
         settling_time_s=settling_time(t, e),
         error_band_rad=float(np.max(np.abs(es))),
-        jitter_rad=jitter(es, int(round(jitter_window / dt))),
+        jitter_rad=jitter(es, int(round(jitter_window / dt))) if with_jitter else None,
         overshoot_rad=overshoot(e),
         min_margin_rad=float(np.min(np.minimum(q - y_min, y_max - q))),
         saturated_fraction=float(np.mean(sat)),
@@ -137,14 +140,15 @@ def joint_metrics(name: str, t, q, q_d, y_min, y_max, tau, tau_sat, tau_min, tau
     )
 
 
-def run_metrics(result, steady_start: float = 2.0, jitter_window: float = 0.05) -> RunMetrics:
-    """Metrics of a :class:`~blfanbg_ros.core.simulation.SimResult` (or anything with its arrays)."""
+def run_metrics(result, steady_start: float = 2.0, jitter_window: float = 0.05, with_jitter: bool = True) -> RunMetrics:
+    """Metrics of a :class:`~blfanbg_ros.core.simulation.SimResult` (or anything with its arrays); without
+    ``with_jitter`` every joint's jitter_rad is None (:func:`joint_metrics`)."""
     joints = []
     for j, name in enumerate(result.joints):
         joints.append(joint_metrics(
             name, result.t, result.q[:, j], result.q_d[:, j], result.y_min[:, j], result.y_max[:, j],
             result.tau[:, j], result.tau_sat[:, j], result.tau_min[j], result.tau_max[j],
-            result.f_true[:, j], result.f_hat[:, j], steady_start, jitter_window, result.dt))
+            result.f_true[:, j], result.f_hat[:, j], steady_start, jitter_window, result.dt, with_jitter))
     return RunMetrics(result.scenario, result.controller, round(result.duration, 9), result.dt, joints)
 
 

@@ -71,7 +71,8 @@ def run_point(task: PointTask) -> PointOutcome:
         sc = scenario_from_params("sweep", task.sim, task.ctl)
         result = simulate(sc, duration=task.duration, out=_record_for(sc, task.duration))
         with np.errstate(all="ignore"):  # a non-finite run gives NaN metrics; it is reported as such
-            m = run_metrics(result, task.ctl["metrics.steady_start"], task.ctl["metrics.jitter_window"])
+            m = run_metrics(result, task.ctl["metrics.steady_start"], task.ctl["metrics.jitter_window"],
+                            with_jitter="jitter_rad" in task.metrics)  # the one costly metric, only when kept
     except Exception as exc:  # noqa: BLE001 - any failure of the point is the point's result
         text = " ".join(str(exc).split()) or "(no message)"
         return PointOutcome(task.key, ERROR, f"{type(exc).__name__}: {text}", [], time.perf_counter() - start)

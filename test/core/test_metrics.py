@@ -90,3 +90,26 @@ def test_steady_window_falls_back_to_the_second_half():
     assert steady_window(t, 0.5).tolist() == [False] * 5 + [True] * 5
     assert steady_window(t, 5.0).tolist() == [False] * 5 + [True] * 5  # the run ends before 5 s
     assert steady_window(t[:1], 5.0).tolist() == [True]
+
+
+def test_without_jitter_the_jitter_is_none_and_every_other_metric_the_same():
+    full = run_metrics(Fake(), steady_start=2.0, jitter_window=0.05).joints[0].as_dict()
+    lean = run_metrics(Fake(), steady_start=2.0, jitter_window=0.05, with_jitter=False).joints[0].as_dict()
+    assert full["jitter_rad"] is not None and lean.pop("jitter_rad") is None
+    full.pop("jitter_rad")
+    assert lean == full
+
+
+def test_a_sweep_point_computes_the_jitter_only_when_its_spec_keeps_it(monkeypatch):
+    from blfanbg_ros.core import metrics
+    from blfanbg_ros.core.schema import validate_params
+    from blfanbg_ros.study.run import OK, PointTask, run_point
+    calls = []
+    real = metrics.jitter
+    monkeypatch.setattr(metrics, "jitter", lambda e, w: calls.append(w) or real(e, w))
+    sim, ctl = validate_params("sim", {}), validate_params("controller", {})
+    lean = run_point(PointTask("a", sim, ctl, 0.05, ("rise_time_s", "overshoot_rad")))
+    assert lean.status == OK and calls == []
+    kept = run_point(PointTask("b", sim, ctl, 0.05, ("rise_time_s", "jitter_rad")))
+    assert kept.status == OK and len(calls) == 2 and all(j["jitter_rad"] >= 0.0 for j in kept.joints)
+    assert [j["rise_time_s"] for j in kept.joints] == [j["rise_time_s"] for j in lean.joints]
