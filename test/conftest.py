@@ -130,17 +130,19 @@ _SHM_AT_START: set = set()
 
 
 def pytest_sessionstart(session):
-    """Fill the kernel's compile cache once, before any test starts node processes that would each compile: the
-    2-DOF closed form and a serial chain (a 3-joint planar arm: the kernels the URDF and planar arms use), every
-    entry point of each (core.warmup), side by side on two cores (cold, each takes ~2 min; one after the other,
-    the chain's compile fell inside the first test that used it; warming the chain with a ``simulate`` run left
-    the node's controller_compute out, and its compile fell into test_safety_core: 59 s)."""
+    """Fill the kernel's compile cache once, before any test starts node processes that would each compile:
+    every entry point (core.warmup) of the 2-DOF closed form, then of a serial chain (a 3-joint planar arm: the
+    arm kind URDF and planar arms use).  The two arms are one numba type (test_jit), so the first compile
+    serves both and the second warm-up only loads it; one after the other, not side by side, since side by
+    side both compiled the same kernels cold (~4 min on two cores instead of ~3 on one).  Warming the chain
+    with a ``simulate`` run left the node's controller_compute out, and its compile fell into
+    test_safety_core: 59 s."""
     _SHM_AT_START.update(shm_files())
-    warmups = [subprocess.Popen([sys.executable, "-m", "blfanbg_ros.core.warmup"]),
-               subprocess.Popen([sys.executable, "-m", "blfanbg_ros.core.warmup",
-                                 os.path.join(CONFIG, "planar3_step.yaml")])]
-    for proc in warmups:
-        if proc.wait(timeout=900) != 0:
+    if hasattr(session.config, "workerinput"):
+        return  # a pytest-xdist worker: the controller process warmed up before it started the workers
+    for args in ([], [os.path.join(CONFIG, "planar3_step.yaml")]):
+        proc = subprocess.run([sys.executable, "-m", "blfanbg_ros.core.warmup", *args], timeout=900)
+        if proc.returncode != 0:
             raise RuntimeError(f"kernel warm-up failed: {proc.args} exited {proc.returncode}")
 
 
@@ -154,6 +156,8 @@ def pytest_sessionfinish(session, exitstatus):
 def pytest_configure(config):
     config.addinivalue_line("markers", "ros: starts ROS 2 processes over real DDS")
     config.addinivalue_line("markers", "slow: takes more than a few seconds")
+    config.addinivalue_line("markers", "serial: measures wall-clock timing, deadlines or DDS losses, or runs two "
+                                       "arms at once; make test runs these alone, after the parallel part")
 
 
 ROS_FOLDERS = ("ros", "bench")  # test/ros/ and test/bench/ start ROS 2 processes over DDS

@@ -168,7 +168,11 @@ def planar_chain(masses: Sequence[float], lengths: Sequence[float], gravity_: fl
 
 
 def chain_arm(chain: rb.SerialChain) -> Arm:
-    return Arm(CHAIN, np.zeros(5), chain)
+    # the closed form's slot, unused by a chain, read-only like the paper arm's: the two arms are then one numba
+    # type, so one compile of each kernel serves both (a writable slot made every kernel compile twice)
+    unused = np.zeros(5)
+    unused.setflags(write=False)
+    return Arm(CHAIN, unused, chain)
 
 
 def arm_from_params(p) -> Arm:

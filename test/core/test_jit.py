@@ -69,3 +69,16 @@ def test_only_this_packages_functions_take_the_package_locator(tmp_path):
     assert jit.PackageCacheLocator.from_function(rb.mass_matrix.py_func, str(outside)) is None
     import numba
     assert numba.config.CACHE_LOCATOR_CLASSES.split(",")[0] == "blfanbg_ros.core.jit.PackageCacheLocator"
+
+
+def test_the_paper_arm_and_a_serial_chain_are_one_numba_type():
+    """One specialisation of every kernel serves the closed form and the chains (URDF and planar arms): their
+    Arm, PlantModel and ControllerParams type alike.  A writable closed-form slot on the chain arm made each
+    kernel compile twice (about 3 min of cold compile each)."""
+    import numba
+    from blfanbg_ros.core.simulation import load_scenario
+    paper, *chains = (load_scenario(os.path.join(ROOT, "config", c))
+                      for c in ("step.yaml", "planar3_step.yaml", "ur5_step.yaml"))
+    for chain in chains:
+        assert numba.typeof(paper.plant.drive.arm) == numba.typeof(chain.plant.drive.arm)
+        assert numba.typeof(paper.plant) == numba.typeof(chain.plant)
