@@ -11,6 +11,8 @@ import pytest
 from blfanbg_ros.bench import bench
 from blfanbg_ros.ros import shm
 
+pytestmark = pytest.mark.serial  # wall-clock timing: run alone (conftest, make test)
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ROW_KEYS = {"section", "name", "value", "unit", "ceiling", "ceiling_name", "ratio", "ratio_meaning", "path",
             "executor", "note", "extra"}

@@ -201,6 +201,7 @@ def test_replay_scales_timing_by_rate_and_publishes_clock(ros_env, tmp_path):
     assert 1_000_000_000 <= values[0] and values[-1] <= 1_000_000_000 + 39 * 20_000_000 + 50_000_000
 
 
+@pytest.mark.serial
 def test_replay_waits_until_subscribers_have_the_tail(ros_env, tmp_path):
     """A burst of large messages: without the final wait_for_all_acked the replay process exits with
     samples unacknowledged and the subscriber misses the tail (seen: 29-327 of 800 arrived)."""
@@ -286,6 +287,7 @@ def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
     assert [got.get(f"step:{k}") for k in range(50)] == original
 
 
+@pytest.mark.serial
 def test_overwritten_samples_are_counted(ros_env, tmp_path):
     """Issue 12 item 4: a queue overflowed on purpose.  The recorder is stopped (SIGSTOP) while 3000 states are
     published into a writer history of 10, so most of them are overwritten before it can take them; the

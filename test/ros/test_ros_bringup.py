@@ -111,6 +111,7 @@ def test_bringup_interrupted_prints_the_run_so_far(ros_env):
     assert re.search(r"lockstep: \d+ steps", out)
 
 
+@pytest.mark.serial
 def test_bringup_record(ros_env, tmp_path):
     import importlib.util
 
@@ -183,6 +184,7 @@ def tiny_disk(tmp_path):
         subprocess.run(["umount", "-l", str(where)], check=False)
 
 
+@pytest.mark.serial
 def test_full_disk_fails_the_recording_not_the_run(ros_env, tiny_disk):
     """The disk fills mid-run: the recorder says so and exits 1, the run goes on to its end, bringup exits 1."""
     bag = tiny_disk / "bag"
@@ -213,6 +215,7 @@ def _processes_in_domain(domain_id):
     return pids
 
 
+@pytest.mark.serial
 def test_bringup_leaves_no_process_and_no_shm_file_behind(ros_env, tmp_path):
     """Checked here without the fixture's clean-up: the nodes exit on their own and remove their Fast DDS
     segments (the fixture's SIGKILL and unlink are only a safety net for tests that kill on purpose)."""

@@ -14,6 +14,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+import pytest
+
 from conftest import config
 from ros_probe import Probe, ros_args, stop, wait_exit
 
@@ -21,6 +23,8 @@ from blfanbg_ros.core import topics
 from blfanbg_ros.core.run_series import load_series
 from blfanbg_ros.core.simulation import load_scenario, simulate
 from blfanbg_ros.ros.runtime import namespaced_params_args
+
+pytestmark = pytest.mark.serial  # two arms at once: run alone (conftest, make test)
 
 DURATION = 0.2  # s of sim time: 2000 steps at dt = 1e-4 s
 

@@ -143,6 +143,7 @@ def _wait_line(proc, prefix, timeout=60.0):
     raise AssertionError(f"no {prefix!r} from {proc.args}: rc={proc.poll()}")
 
 
+@pytest.mark.serial
 def test_states_lost_before_the_controller_took_them_are_counted(ros_env):
     """Issue 12 item 4: a burst of 3000 states while the controller cannot take them (SIGSTOP), from a writer
     whose history of 10 is overwritten before the controller can ask for what it missed.  The old controller

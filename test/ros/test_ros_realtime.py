@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import re
 
+import pytest
+
 from conftest import config
 from ros_probe import ros_args, stop, wait_exit
+
+pytestmark = pytest.mark.serial  # wall-clock timing: run alone (conftest, make test)
 
 
 def test_realtime_run_reports_missed_commands(ros_env, tmp_path):

@@ -217,6 +217,7 @@ def test_start_outside_the_bounds_and_breach_are_reported(ros_env):
     assert "barrier breached" in err
 
 
+@pytest.mark.serial
 def test_state_watchdog_holds_and_resumes_without_touching_the_weights(ros_env):
     block = controller_block()
     offline = ControllerRunner(block)
@@ -247,6 +248,7 @@ def test_state_watchdog_holds_and_resumes_without_touching_the_weights(ros_env):
     assert "no valid /joint_states for" in err and "control resumed" in err
 
 
+@pytest.mark.serial
 def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
     block = controller_block()
     with Probe() as probe:
@@ -274,6 +276,7 @@ def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
     assert rc == 0, err
 
 
+@pytest.mark.serial
 def test_sim_command_watchdog_applies_zero_torque_in_realtime(ros_env):
     # real_time_factor 0.1: 1,000 states per wall second, which the probe reads without a backlog even on a
     # loaded machine, so arrival times measure the simulator (the timeout is in wall time either way)

@@ -3,6 +3,7 @@ best-effort, wall-clock-stamped, reordered joint states with time_source stamps 
 
 from __future__ import annotations
 
+import pytest
 import os
 import signal
 
@@ -122,6 +123,7 @@ def test_best_effort_wall_clock_stamps_in_any_order_with_time_source_stamps(ros_
     assert len(warnings) == 1 and "difference quotients restarted" in warnings[0], warnings  # the gap, only
 
 
+@pytest.mark.serial
 def test_a_1khz_jittered_dropping_reordering_best_effort_robot_through_a_bridge(ros_env):
     """Issue 10's done-when: config/step_1khz.yaml (the rate rule's 1 kHz gain set) keeps the constraints.
 

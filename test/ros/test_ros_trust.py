@@ -3,6 +3,7 @@ bounded time per message, and realtime runs account for their deadlines (timing.
 
 from __future__ import annotations
 
+import pytest
 import math
 import os
 import re
@@ -92,6 +93,7 @@ def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_pa
 HIJACK_TORQUE = [13.375, -7.625]  # N*m: inside the limits, a value no controller of the run would command
 
 
+@pytest.mark.serial
 def test_a_hijacker_in_realtime_never_reaches_the_plant_and_is_warned_about(ros_env, tmp_path):
     """Realtime (1 kHz, step_1khz.yaml): a second publisher answers every state at once with a constant torque
     labelled step:<k>.  Before: the sim applied whatever command came last, 677 steps were the hijacker's and
@@ -161,6 +163,7 @@ def test_the_handshake_is_not_satisfied_by_a_publisher_and_another_nodes_subscri
 FLOOD = 4  # NaN states published on /joint_states per new state seen (a burst well inside INPUT_DEPTH)
 
 
+@pytest.mark.serial
 def test_a_nan_flood_costs_each_message_its_own_check_not_a_lost_state(ros_env, tmp_path):
     """A flood of NaN joint states into the controller.  Before: each flood message could evict the real
     state from the controller's depth-1 queue, and each eviction cost a re-send (timing.resend_period);
@@ -221,6 +224,7 @@ def with_sim_options(tmp_path, **options):
     return str(path)
 
 
+@pytest.mark.serial
 def test_a_stopped_controller_trips_max_lag_in_realtime(ros_env, tmp_path):
     """Realtime, the controller SIGSTOPped mid-run: once the applied torque is older than timing.max_lag the
     sim runs the step on zero torque, stops, and exits 1 naming the rule.
@@ -258,6 +262,7 @@ def test_a_stopped_controller_trips_max_lag_in_realtime(ros_env, tmp_path):
     assert np.any(run["tau_s"][:-1] != 0.0)
 
 
+@pytest.mark.serial
 def test_bringup_exits_non_zero_when_max_lag_is_exceeded(ros_env, tmp_path):
     """max_lag of one period: a realtime batch of more than one step on one command exceeds it at once."""
     cfg = with_sim_options(tmp_path, max_lag=DT)
