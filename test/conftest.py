@@ -131,19 +131,26 @@ _SHM_AT_START: set = set()
 
 def pytest_sessionstart(session):
     """Fill the kernel's compile cache once, before any test starts node processes that would each compile:
-    every entry point (core.warmup) of the 2-DOF closed form, then of a serial chain (a 3-joint planar arm: the
-    arm kind URDF and planar arms use).  The two arms are one numba type (test_jit), so the first compile
-    serves both and the second warm-up only loads it; one after the other, not side by side, since side by
-    side both compiled the same kernels cold (~4 min on two cores instead of ~3 on one).  Warming the chain
-    with a ``simulate`` run left the node's controller_compute out, and its compile fell into
-    test_safety_core: 59 s."""
+    every entry point (core.warmup) of the 2-DOF closed form, which the chains share (one numba type,
+    test_jit), then the 3-joint planar chain's (a cache load that checks it).  Cold, the parts take ~40 s
+    (controller), ~80 s (plant) and ~85 s (the offline loop, which inlines the control law) on one core: the
+    plant warms in a second process while the controller does, and the offline loop after both, on their
+    cached callees (~2.7 min instead of ~3.4).  Warming the chain with a ``simulate`` run once left the node's
+    controller_compute out, and its compile fell into test_safety_core: 59 s."""
     _SHM_AT_START.update(shm_files())
     if hasattr(session.config, "workerinput"):
         return  # a pytest-xdist worker: the controller process warmed up before it started the workers
+
+    def warm(*args):
+        return [sys.executable, "-m", "blfanbg_ros.core.warmup", *args]
+    plant = subprocess.Popen(warm("--parts", "plant"))
+    steps = [subprocess.run(warm("--parts", "controller"), timeout=900)]
+    steps.append(subprocess.CompletedProcess(plant.args, plant.wait(timeout=900)))
     for args in ([], [os.path.join(CONFIG, "planar3_step.yaml")]):
-        proc = subprocess.run([sys.executable, "-m", "blfanbg_ros.core.warmup", *args], timeout=900)
-        if proc.returncode != 0:
-            raise RuntimeError(f"kernel warm-up failed: {proc.args} exited {proc.returncode}")
+        steps.append(subprocess.run(warm(*args), timeout=900))
+    for step in steps:
+        if step.returncode != 0:
+            raise RuntimeError(f"kernel warm-up failed: {step.args} exited {step.returncode}")
 
 
 def pytest_sessionfinish(session, exitstatus):

@@ -46,7 +46,21 @@ def warm_up(parts: str = "all", config: Optional[str] = None) -> float:
     return time.perf_counter() - t0
 
 
+def main(argv=None) -> int:
+    """``python -m blfanbg_ros.core.warmup [--parts controller|plant|all] [PARAMS_FILE]``: fill the cache (every
+    entry point by default, on the default arm or that file's).  Separate processes may warm separate parts at
+    once: numba writes each cache entry by an atomic rename."""
+    import argparse
+    p = argparse.ArgumentParser(prog="python -m blfanbg_ros.core.warmup", description=main.__doc__.split("\n")[0])
+    p.add_argument("--parts", choices=("controller", "plant", "all"), default="all")
+    p.add_argument("params_file", nargs="?", help="a params file whose arm to warm up (with --parts all)")
+    args = p.parse_args(argv)
+    if args.params_file and args.parts != "all":
+        p.error("PARAMS_FILE: goes with --parts all")
+    seconds = warm_up(args.parts, args.params_file)
+    print(f"blfanbg_ros kernel ({args.parts}) ready in {seconds:.1f} s", file=sys.stderr)
+    return 0
+
+
 if __name__ == "__main__":
-    # python -m blfanbg_ros.core.warmup [PARAMS_FILE]: every entry point, on the default arm or that file's
-    seconds = warm_up("all", sys.argv[1] if len(sys.argv) > 1 else None)
-    print(f"blfanbg_ros kernel ready in {seconds:.1f} s", file=sys.stderr)
+    sys.exit(main())
