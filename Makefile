@@ -33,7 +33,7 @@ test: $(VENV)
 
 # the tests that start no ROS process and take seconds
 test-fast: $(VENV)
-	$(BIN)/python -m pytest -q test -m "not ros and not slow"
+	$(BIN)/python -m pytest -q -n auto --dist load test -m "not ros and not slow"
 
 paper: $(VENV)
 	$(BIN)/blfanbg paper --out paper_out
