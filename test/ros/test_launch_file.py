@@ -131,3 +131,18 @@ def test_duration_reaches_the_simulator_as_a_double(monkeypatch, duration):
     assert type(given["timing.duration"]) is float and given["timing.duration"] == float(duration)
     for name, value in given.items():
         schema.validate_value(name, value, 2)
+
+
+def test_namespace_puts_every_node_under_it(monkeypatch):
+    """namespace:=/arm1 reaches every Node (issue 12 item 9's launch argument), and it defaults to none."""
+    _stand_ins(monkeypatch)
+    namespace = {}
+    exec(compile(open(LAUNCH, encoding="utf-8").read(), LAUNCH, "exec"), namespace)  # noqa: S102
+    description = namespace["generate_launch_description"]()
+    declared = {a.args[0]: a.kwargs.get("default_value") for a in description.args[0]
+                if type(a).__name__ == "DeclareLaunchArgument"}
+    assert declared["namespace"] == ""
+    launched = [a for a in description.args[0] if type(a).__name__ == "Node"]
+    assert {a.kwargs["name"] for a in launched} == set(NODE_NAMES.values())
+    for node in launched:
+        assert _perform(node.kwargs["namespace"], {"namespace": "/arm1"}) == "/arm1", node.kwargs["name"]
