@@ -9,7 +9,9 @@ import json
 import math
 import os
 import re
+import socket
 import struct
+import sys
 import time
 
 import pytest
@@ -134,3 +136,28 @@ def test_foxglove_view_serves_what_was_published(ros_env):
         assert [t["translation"][k] for k in "xyz"] == pytest.approx([0.0, y, 0.0], abs=1e-12), child
         assert [t["rotation"][k] for k in "xyzw"] == pytest.approx(
             [math.sin(angle / 2), 0.0, 0.0, math.cos(angle / 2)], abs=1e-12), child
+
+
+def test_bringup_foxglove_serves_the_running_arm(ros_env):
+    """``blfanbg bringup --foxglove``: while the run goes, a WebSocket client gets the sim's joint states, the
+    controller's bounds, the latched URDF and the link frames of the running arm; bringup ends with rc 0."""
+    with socket.socket() as s:  # a port free now (the bridge binds it below; port 0 would not be known here)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    deadline = time.monotonic() + 90.0
+    bringup = ros_env.spawn([sys.executable, "-m", "blfanbg_ros.cli.main", "bringup", config("step.yaml"),
+                             "--duration", "2.0", "--foxglove", "--foxglove-port", str(port)])
+    got = {}
+    while time.monotonic() < deadline and bringup.poll() is None and not got:
+        try:
+            got = asyncio.run(_view(port, lambda: None, min(deadline, time.monotonic() + 30.0)))
+        except OSError:   # not serving yet
+            time.sleep(0.2)
+    out, err = bringup.communicate(timeout=120)
+    assert bringup.returncode == 0, err[-3000:]
+    assert set(got) == set(WANTED), f"received only {sorted(got)}"
+    assert sorted(got["/joint_states"]["name"]) == ["joint1", "joint2"]
+    with open(os.path.join(ROOT, "urdf", "paper_2dof.urdf"), encoding="utf-8") as stream:
+        assert got["/robot_description"]["data"] == stream.read()
+    assert "link2" in {t["child_frame_id"] for t in got["/tf"]["transforms"]}
+    assert "step / blf_anbg" in out  # the run's metrics table, as without --foxglove
