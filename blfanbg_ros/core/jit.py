@@ -26,6 +26,8 @@ from numba.core.caching import UserProvidedCacheLocator
 
 JIT_DISABLED = bool(numba.config.DISABLE_JIT)
 
+_HERE = os.path.dirname(os.path.abspath(__file__))  # this package's core/ folder: its kernels' files live here
+
 # the modules whose compiled code calls into each other (and inlines each other)
 KERNEL_MODULES = ("jit", "linalg", "rigid_body", "arm", "gains", "barrier", "rbf", "references", "plant",
                   "controllers", "sensor", "simulation")
@@ -39,10 +41,9 @@ def kernel_source_hash() -> str:
     inlines); so the cache lives in a folder named by this hash, and an edit to
     any kernel module starts a fresh one instead of running stale code.
     """
-    here = os.path.dirname(os.path.abspath(__file__))
     digest = hashlib.sha256()
     for name in KERNEL_MODULES:
-        with open(os.path.join(here, name + ".py"), "rb") as f:
+        with open(os.path.join(_HERE, name + ".py"), "rb") as f:
             digest.update(f.read())
     return digest.hexdigest()[:16]
 
@@ -78,7 +79,6 @@ class PackageCacheLocator(UserProvidedCacheLocator):
         return super().from_function(py_func, py_file)
 
 
-_HERE = os.path.dirname(os.path.abspath(__file__))
 # numba's own list (numba.core.caching._CacheImpl), after ours; a user's NUMBA_CACHE_LOCATOR_CLASSES wins
 _NUMBA_LOCATORS = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator", "IPythonCacheLocator",
                    "ZipCacheLocator")

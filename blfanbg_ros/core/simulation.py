@@ -387,13 +387,10 @@ class SimResult:
 MAX_SERIES_BYTES = 8 * 2 ** 30  # a run whose series would not fit in this is refused before it starts
 
 
-def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration: float = 10.0,
-             progress: bool = False, out: Optional[np.ndarray] = None) -> SimResult:
-    """Run the closed loop for ``duration`` seconds (steps = round(duration / dt)) in the compiled loop.
-
-    ``out``: a record to reuse (see :func:`record_buffer`); the result's series are then views of it, valid
-    until the next run writes it.
-    """
+def run_steps(scenario: Scenario, duration: float) -> int:
+    """The periods of a run of ``duration`` s, round(duration / dt), refused in one line when the duration is
+    not finite, shorter than one period, or so long that the run's series would exceed MAX_SERIES_BYTES: what
+    :func:`simulate` runs, and what a caller that allocates the record itself must size it for."""
     if not math.isfinite(duration):
         raise ParameterError(f"duration: {duration} s, rule: must be finite")
     steps = int(round(duration / scenario.dt))
@@ -404,6 +401,17 @@ def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration
         raise ParameterError(f"duration: {duration} s is {steps} steps, whose series need "
                              f"{steps * n * len(SERIES) * 8 / 2 ** 30:.1f} GiB, rule: at most "
                              f"{MAX_SERIES_BYTES / 2 ** 30:.0f} GiB of series per run")
+    return steps
+
+
+def simulate(scenario: Scenario, controller_name: Optional[str] = None, duration: float = 10.0,
+             progress: bool = False, out: Optional[np.ndarray] = None) -> SimResult:
+    """Run the closed loop for ``duration`` seconds (steps = round(duration / dt)) in the compiled loop.
+
+    ``out``: a record to reuse (see :func:`record_buffer`); the result's series are then views of it, valid
+    until the next run writes it.
+    """
+    steps = run_steps(scenario, duration)
     loop = ClosedLoop(scenario, controller_name=controller_name)
     show = progress and sys.stderr.isatty()
     label = f"{scenario.name}/{loop.controller.name}"

@@ -53,8 +53,8 @@ _records = threading.local()
 
 
 def _record_for(sc, duration: float) -> np.ndarray:
-    from blfanbg_ros.core.simulation import SERIES
-    shape = (len(SERIES), int(round(duration / sc.dt)), len(sc.joints))
+    from blfanbg_ros.core.simulation import SERIES, run_steps
+    shape = (len(SERIES), run_steps(sc, duration), len(sc.joints))  # simulate's count and its memory refusal
     buf = getattr(_records, "buffer", None)
     if buf is None or buf.shape != shape:
         buf = _records.buffer = np.empty(shape)

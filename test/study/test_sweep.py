@@ -179,3 +179,17 @@ def test_points_run_in_threads_of_one_worker_do_not_share_a_record(tmp_path):
         th.join()
     for i in range(2):
         assert got[i] == [alone[i]] * 10
+
+
+def test_a_point_too_long_for_memory_is_refused_before_its_record_is_made(monkeypatch):
+    """The reusable record takes simulate's own step count and its memory refusal (simulation.run_steps), so a
+    point whose series could not fit comes back as an error naming the rule, with nothing allocated for it."""
+    from blfanbg_ros.core.schema import validate_params
+    records = []  # np.empty is numpy's own (patched for everyone): keep only the calls shaped like a record
+    real = np.empty
+    monkeypatch.setattr(np, "empty", lambda shape, *a, **k: (records.append(shape) if np.ndim(shape) == 1 and
+                                                             len(shape) == 3 else None) or real(shape, *a, **k))
+    sim, ctl = validate_params("sim", {}), validate_params("controller", {})
+    out = run_mod.run_point(run_mod.PointTask("huge", sim, ctl, 1e9, ("rise_time_s",)))
+    assert out.status == run_mod.ERROR and "GiB of series per run" in out.error, out.error
+    assert records == []
