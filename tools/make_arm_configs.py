@@ -1,7 +1,8 @@
 """Write config/ur5_step.yaml and config/panda_periodic.yaml from config/step.yaml and the gain rule, and the
 1 kHz sets (config/*_1khz.yaml) from those and the paper's files by the rate rule.
 
-``python tools/make_arm_configs.py`` (needs example-robot-data).  The rules are
+``python tools/make_arm_configs.py [--out DIR]`` (needs example-robot-data; DIR defaults to config/, and a 1 kHz
+set whose source this run wrote is made from that copy).  The rules are
 blfanbg_ros/core/gain_rule.py (the rate rule: docs/rate_study.md); test/core/test_arm_configs.py checks that
 the shipped files are what this script writes, so nobody edits a gain by hand.
 """
@@ -13,6 +14,7 @@ import numpy as np
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "config")  # where the files go (--out)
 sys.path.insert(0, ROOT)
 
 from blfanbg_ros.core import schema  # noqa: E402
@@ -115,7 +117,9 @@ def rate_file(source, dt, reading=None):
     rule (gain_rule.apply_rate_rule with the nominal M_bar at the start pose, docs/rate_study.md), the plant's RK4 sub-steps by plant.substeps_for (the
     stiffest velocity mode at the start pose, under the file's drive reading), drive.reading set if given
     (else the source's), everything else as it is."""
-    path = os.path.join(ROOT, "config", source)
+    path = os.path.join(OUT, source)
+    if not os.path.exists(path):  # a paper config, which this script does not write
+        path = os.path.join(ROOT, "config", source)
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f)
     reading = reading or load_scenario(path).sim["drive.reading"]
@@ -144,14 +148,19 @@ def rate_file(source, dt, reading=None):
 
 
 def write(name, doc, header):
-    """config/<name>: the header comment, then the params file (every list written out, keys in order)."""
+    """OUT/<name>: the header comment, then the params file (every list written out, keys in order)."""
     text = yaml.dump(doc, Dumper=NoAliases, sort_keys=False, default_flow_style=None, width=120)
-    with open(os.path.join(ROOT, "config", name), "w", encoding="utf-8") as f:
+    with open(os.path.join(OUT, name), "w", encoding="utf-8") as f:
         f.write(header + text)
     print("wrote", name)
 
 
 def main():
+    global OUT
+    import argparse
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", default=OUT, help="directory to write the files into (default: config/)")
+    OUT = os.path.abspath(p.parse_args().out)
     for name, (robot, q0, s, kind) in ARMS.items():
         write(name, build(robot, q0, s, kind),
               f"# {robot} from example-robot-data, BLF-ANBG on a {kind} of {s} rad; gains and drive by the rule of\n"

@@ -21,15 +21,15 @@ def cfg(name):
 
 
 def test_shipped_configs_are_what_the_rule_writes(tmp_path):
-    before = {name: open(cfg(name), encoding="utf-8").read() for name in CONFIGS}
-    p = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "make_arm_configs.py")], capture_output=True,
-                       text=True, timeout=300)
-    after = {name: open(cfg(name), encoding="utf-8").read() for name in CONFIGS}
-    for name, text in before.items():  # put back what was there, whatever the outcome
-        with open(cfg(name), "w", encoding="utf-8") as f:
-            f.write(text)
+    """The generator writes into a temporary folder, never over the shipped files: the tests that read them run
+    beside this one (make test's parallel pass), and a rewrite in place once handed one a half-written file."""
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "make_arm_configs.py"), "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
-    assert after == before, "a config differs from tools/make_arm_configs.py's output: regenerate it"
+    assert sorted(os.listdir(tmp_path)) == sorted(CONFIGS)
+    for name in CONFIGS:
+        with open(cfg(name), encoding="utf-8") as shipped, open(tmp_path / name, encoding="utf-8") as written:
+            assert written.read() == shipped.read(), f"{name} differs from tools/make_arm_configs.py's output: regenerate it"
 
 
 @pytest.mark.parametrize("name", URDF_CONFIGS)
