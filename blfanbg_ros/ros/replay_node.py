@@ -55,6 +55,19 @@ def publisher_qos(offered: List[Dict]) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
 
 
+def _publish(pub, msg) -> bool:
+    """Publish; False when rclpy's context went down first (a Ctrl-C between the loop's rclpy.ok() check and
+    this call: rclpy's signal handler shuts the context, and publishing then raises RCLError, a traceback and
+    exit 1 seen in CI's `replay --loop` test).  Any other failure is raised."""
+    try:
+        pub.publish(msg)
+    except Exception:  # noqa: BLE001 - rclpy raises its private RCLError here
+        if rclpy.ok():
+            raise
+        return False
+    return True
+
+
 class ReplayNode(Node):
     def __init__(self, bag: Optional[str] = None, rate: Optional[float] = None, clock: Optional[float] = None,
                  loop: Optional[bool] = None, topics: Optional[Sequence[str]] = None, delay: Optional[float] = None,
@@ -127,10 +140,10 @@ class ReplayNode(Node):
         """Where a recorded topic goes: a contract topic into our namespace, any other as recorded."""
         return T.resolve(name, self.namespace) if name in T.TYPES else name
 
-    def _publish_clock(self, bag_ns: int) -> None:
+    def _publish_clock(self, bag_ns: int) -> bool:
         m = self._Clock()
         m.clock.sec, m.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
-        self.clock_pub.publish(m)
+        return _publish(self.clock_pub, m)
 
     def play_once(self, should_stop=lambda: False) -> int:
         """Play the bag once; returns the number of messages published."""
@@ -151,7 +164,8 @@ class ReplayNode(Node):
                 now = time.monotonic()
                 if period is not None and now >= next_clock:
                     pos = first + int((now - start_wall) * self.rate * 1e9)
-                    self._publish_clock(min(pos, log_time))
+                    if not self._publish_clock(min(pos, log_time)):
+                        return count
                     next_clock = now + period
                 if now >= target:
                     break
@@ -160,7 +174,8 @@ class ReplayNode(Node):
                     wait = min(wait, max(0.0, next_clock - now))
                 if wait > 0:
                     time.sleep(wait)
-            self.pubs[topic].publish(bytes(data))
+            if not _publish(self.pubs[topic], bytes(data)):
+                return count
             self.published[topic] += 1
             count += 1
         if self.clock_pub is not None and first is not None:
