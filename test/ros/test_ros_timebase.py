@@ -203,3 +203,132 @@ def test_a_1khz_jittered_dropping_reordering_best_effort_robot_through_a_bridge(
     assert "0 non-finite torques withheld" in err and "produced a non-finite torque" not in err
     print(f"bridge: {answered} commands, {dropped} dropped, {reordered} reordered, {lost} lost; min margin {margin} rad")
 
+
+
+def controller_summary(err: str) -> dict:
+    """The counts in the controller's last 'stopped:' line (ros/controller_node.py close())."""
+    import re
+    line = [l for l in err.splitlines() if "stopped:" in l][-1]
+    numbers = re.search(r"stopped: (\d+) commands .* (\d+) states dropped, (\d+) non-finite torques withheld.* "
+                        r"(\d+) states lost before", line)
+    assert numbers, line
+    return dict(zip(("computed", "dropped", "non_finite", "lost"), map(int, numbers.groups())))
+
+
+@pytest.mark.serial
+def test_a_wall_clock_paced_1khz_robot_through_a_bridge_keeps_the_constraints(ros_env):
+    """Issue 10's done-when with the robot paced by the wall clock, as a ros2_control loop is: nothing waits
+    for the controller.  Sample i leaves when the wall clock reaches its stamp (spacing 0.8 .. 1.2 ms, 1 %
+    dropped, 1 % sent after the next one, stamps ~1.8e9 s, best effort, joints reversed); each period the
+    plant (builtin, 1e-4 s steps) integrates on the newest command that has arrived by the period's end, so a
+    late answer costs a period on the previous command, as on a robot.  step_1khz.yaml with time_source
+    stamps keeps the constraints, and every command is finite and within the torque limits.
+
+    Like a ros2_control effort controller's realtime buffer, the bridge takes every command that has arrived
+    at each period's end, also when it is behind its schedule.  (A first version read its inbox only while
+    waiting for the next period, so once it fell behind under load it read nothing; the 100-deep reader
+    overwrote answers the controller had sent: 1196 of 1475 arrived in one CI run, 1373 of 1475 here with one
+    busy core beside it.)  So every command the controller computed reaches the bridge, and every sample
+    sent is either answered, dropped by the controller as stale (the reordered ones) or counted as lost."""
+    import random
+    import time
+    from blfanbg_ros.core.simulation import PlantRunner
+
+    rng = random.Random(11)
+    cfg = config("step_1khz.yaml")
+    blocks = schema.load_params_file(cfg)
+    sim_block, ctl_block = dict(blocks["sim"]), dict(blocks["controller"])
+    scenario = load_scenario(cfg)
+    plant = PlantRunner(dict(sim_block, dt=1e-4), scenario.plant)
+    sub = plant.dt                        # s, the plant's step
+    # load the compiled plant and bounds before the clock starts: their first calls took ~60 ms, and the
+    # bridge then sent that backlog in one burst, which the controller's 16-deep input queue partly dropped
+    PlantRunner(dict(sim_block, dt=1e-4), scenario.plant).advance([0.0] * len(ctl_block["joints"]))
+    scenario.bounds.sample(0.0)
+    names = list(ctl_block["joints"])[::-1]
+    lo, hi = np.array(ctl_block["torque.min"]), np.array(ctl_block["torque.max"])
+    samples = 1500                        # 1.5 s: the step's rise and its approach to the upper bound
+    latest = {"tau": [0.0] * len(lo)}
+    values = []
+
+    def on_command(msg):
+        latest["tau"] = list(msg.data)
+        values.append(list(msg.data))
+
+    with Probe() as probe:
+        # deeper than the run: the return link is reliable, a command can be lost only if this reader's history
+        # overflows, and it cannot
+        probe.node.create_subscription(Float64MultiArray, topics.COMMANDS, on_command, samples + 100)
+        pub = probe.node.create_publisher(JointState, topics.JOINT_STATES, qos_profile_sensor_data)
+        proc = ros_env.python(CONTROLLER, *ros_args(cfg, joint_states__reliability="best_effort",
+                                                    timing__time_source="stamps", state_timeout=0.0))
+        probe.wait_matched(pub, procs=[proc])
+        assert probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
+
+        def message(q, dq):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(WALL_NS + round(plant.k * sub * 1e9), 1_000_000_000)
+            m.name, m.position, m.velocity = names, q[::-1], dq[::-1]
+            return m
+
+        def take_arrived():
+            """Run every callback that is ready now (spin_once runs one; a non-command callback ends it early,
+            the next period takes the rest)."""
+            for _ in range(samples):
+                seen = len(values)
+                probe.executor.spin_once(timeout_sec=0.0)
+                if len(values) == seen:
+                    return
+
+        first_error = np.abs(np.array(plant.q) - np.array(scenario.reference.sample(0.0).x_d))  # rad
+        margins, held_back, sent, dropped, reordered, late, behind = [], None, 0, 0, 0, 0, 0.0
+        start = time.monotonic() + 0.05   # s (wall): sample 0 leaves then
+        for i in range(samples):
+            if i > 0:
+                period = rng.randint(8, 12)                   # plant steps: 1 ms +-20 %
+                due = start + (plant.k + period) * sub
+                seen = len(values)
+                while (now := time.monotonic()) < due:
+                    probe.executor.spin_once(timeout_sec=min(2e-4, due - now))
+                take_arrived()
+                behind = max(behind, time.monotonic() - due)
+                late += len(values) == seen                   # no answer arrived within the period
+                for _ in range(period):
+                    plant.advance(latest["tau"])
+            q, dq = plant.q, plant.dq
+            b = scenario.bounds.sample(plant.t)
+            margins.append([min(qi - a, c - qi) for qi, a, c in zip(q, b.y_min, b.y_max)])
+            if i > 0 and rng.random() < 0.01:
+                dropped += 1
+            elif i > 0 and held_back is None and rng.random() < 0.01:
+                held_back = message(q, dq)
+                reordered += 1
+            else:
+                pub.publish(message(q, dq))
+                sent += 1
+                if held_back is not None:
+                    pub.publish(held_back)
+                    sent += 1
+                    held_back = None
+        error = np.abs(np.array(plant.q) - np.array(scenario.reference.sample(plant.t).x_d))
+        done = controller_summary  # the controller's own count, once it has stopped
+        assert probe.spin_until(lambda: False, 0.3) is False  # the last answers arrive
+        rc, _, err = stop(proc)
+    assert rc == 0, err
+    counts = done(err)
+    print(f"wall-clock bridge: {len(values)} commands for {sent} samples sent ({dropped} not sent, {reordered} "
+          f"reordered), controller {counts}, {late} periods without a new answer, the loop at most "
+          f"{behind * 1e3:.2f} ms behind; error {first_error} rad at the start, {error} rad at the end, min margin {np.array(margins).min(axis=0)} rad")
+    assert dropped and reordered
+    assert len(values) == counts["computed"]  # every command computed reached the robot
+    # every sample sent was answered, dropped by the controller (the stale reordered ones) or lost; the 16-deep
+    # best-effort input queue may overwrite samples unreported when the controller falls behind: at most
+    assert counts["computed"] + counts["dropped"] + counts["lost"] <= sent
+    assert counts["dropped"] <= reordered
+    commands = np.array(values)
+    assert np.isfinite(commands).all() and counts["non_finite"] == 0
+    assert (commands >= lo).all() and (commands <= hi).all()
+    margin = np.array(margins).min(axis=0)
+    assert (margin > 0.0).all(), margin  # the constraints kept, every joint, every sample
+    assert (error < 0.1 * first_error).all(), (error, first_error)  # and it tracked: the step has risen
+    assert "produced a non-finite torque" not in err
