@@ -135,8 +135,9 @@ def pytest_sessionstart(session):
     test_jit), then the 3-joint planar chain's (a cache load that checks it).  Cold, the parts take ~40 s
     (controller), ~80 s (plant) and ~85 s (the offline loop, which inlines the control law) on one core: the
     plant warms in a second process while the controller does, and the offline loop after both, on their
-    cached callees (~2.7 min instead of ~3.4).  Warming the chain with a ``simulate`` run once left the node's
-    controller_compute out, and its compile fell into test_safety_core: 59 s."""
+    cached callees (session 9: 144 s instead of 201 s one after the other).  Warming the chain with a
+    ``simulate`` run once left the node's controller_compute out, and its compile fell into test_safety_core:
+    59 s."""
     _SHM_AT_START.update(shm_files())
     if hasattr(session.config, "workerinput"):
         return  # a pytest-xdist worker: the controller process warmed up before it started the workers

@@ -28,10 +28,6 @@ DT = 1e-4
 SIM, CONTROLLER = "blfanbg_ros.ros.sim_node", "blfanbg_ros.ros.controller_node"
 
 
-def step_of(msg):
-    return step_of_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec, DT)
-
-
 def sim_status(diagnostics):
     values = [{kv.key: kv.value for kv in s.values} for a in diagnostics for s in a.status
               if s.name == "blfanbg_sim: timing"]
@@ -46,15 +42,13 @@ def listen_to_the_rest(probe) -> None:
     probe.collect(Clock, topics.CLOCK, qos=100)
 
 
-def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_path):
-    """A second publisher answers every state first with a full-scale torque, labelled step:<k> as read off
-    /joint_states.  Before: it won the lockstep race.  Now: ignored, counted, the run equals the offline one."""
-    cfg = config("step.yaml")
-    duration = 0.2
-    series = str(tmp_path / "sim.npz")
-    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0))
+def run_with_a_hijacker(ros_env, cfg, torque, dt, sim_params, controller_params, poll=0.01):
+    """Run cfg's simulator and controller while a second publisher (the probe) answers every state at once
+    with ``torque``, labelled step:<k> as read off the state's stamp (period dt).  Both nodes exit 0; returns
+    the simulator's stderr and the /diagnostics it published."""
+    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0, **controller_params))
     # timing.listeners: the simulator starts once the probe is matched, so the probe sees the run from state 0
-    sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, output__series=series, timing__listeners=1))
+    sim = ros_env.python(SIM, *ros_args(cfg, timing__listeners=1, **sim_params))
     hijacked = 0
     with Probe("hijacker") as probe:
         states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
@@ -62,15 +56,16 @@ def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_pa
         diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos=100)
         assert probe.spin_until(lambda: len(states) > 0, 120, [sim, controller]), "the run did not start"
         pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 100)  # after the handshake
-        answer = Float64MultiArray(data=[20.0, -20.0])
-        dim = MultiArrayDimension(label="", size=2, stride=2)
+        answer = Float64MultiArray(data=list(torque))
+        dim = MultiArrayDimension(label="", size=len(torque), stride=len(torque))
         answer.layout.dim = [dim]
         seen = 0
         while sim.poll() is None:
-            probe.executor.spin_once(timeout_sec=0.01)
+            probe.executor.spin_once(timeout_sec=poll)
             if len(states) > seen:
                 seen = len(states)
-                dim.label = f"step:{step_of(states[-1])}"
+                last = states[-1].header.stamp
+                dim.label = f"step:{step_of_stamp(last.sec, last.nanosec, dt)}"
                 pub.publish(answer)
                 hijacked += 1
         rc, _, err = wait_exit(sim)
@@ -78,11 +73,28 @@ def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_pa
     assert rc == 0, err
     rc, _, cerr = stop(controller)
     assert rc == 0, cerr
-    assert hijacked > 100
+    assert hijacked > 100, hijacked
+    return err, diagnostics
+
+
+def assert_foreign_counted(err, diagnostics) -> None:
+    """The hijacker's commands were counted in the summary and on /diagnostics (its final status, published at
+    the end), and one warning named them."""
     foreign = int(re.search(r"; (\d+) foreign commands ignored \(not the session of the start handshake\)", err).group(1))
     assert foreign > 0
-    assert sim_status(diagnostics)["foreign_commands"] == str(foreign)  # the final status, published at the end
+    assert sim_status(diagnostics)["foreign_commands"] == str(foreign)
     assert err.count("ignored a command from another source than the controller") == 1  # warned once
+
+
+def test_a_hijacker_answering_step_labels_is_ignored_and_counted(ros_env, tmp_path):
+    """A second publisher answers every state first with a full-scale torque, labelled step:<k> as read off
+    /joint_states.  Before: it won the lockstep race.  Now: ignored, counted, the run equals the offline one."""
+    cfg = config("step.yaml")
+    duration = 0.2
+    series = str(tmp_path / "sim.npz")
+    err, diagnostics = run_with_a_hijacker(ros_env, cfg, [20.0, -20.0], DT,
+                                           dict(timing__duration=duration, output__series=series), {})
+    assert_foreign_counted(err, diagnostics)
     offline = simulate(load_scenario(cfg), duration=duration)
     run = load_series(series)
     assert list(run["k"]) == list(range(int(round(duration / DT))))
@@ -99,41 +111,12 @@ def test_a_hijacker_in_realtime_never_reaches_the_plant_and_is_warned_about(ros_
     labelled step:<k>.  Before: the sim applied whatever command came last, 677 steps were the hijacker's and
     nothing was said.  Now: no applied torque is the hijacker's, its commands are counted on /diagnostics and in
     the summary, and one warning names them."""
-    cfg = config("step_1khz.yaml")
-    dt = 1e-3
     series = str(tmp_path / "sim.npz")
-    controller = ros_env.python(CONTROLLER, *ros_args(cfg, state_timeout=0.0, timing__mode="realtime"))
-    sim = ros_env.python(SIM, *ros_args(cfg, timing__mode="realtime", timing__duration=1.0, output__series=series,
-                                        timing__listeners=1))
-    hijacked = 0
-    with Probe("hijacker") as probe:
-        states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
-        listen_to_the_rest(probe)
-        diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos=100)
-        assert probe.spin_until(lambda: len(states) > 0, 120, [sim, controller]), "the run did not start"
-        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 100)
-        answer = Float64MultiArray(data=HIJACK_TORQUE)
-        dim = MultiArrayDimension(label="", size=2, stride=2)
-        answer.layout.dim = [dim]
-        seen = 0
-        while sim.poll() is None:
-            probe.executor.spin_once(timeout_sec=0.001)
-            if len(states) > seen:
-                seen = len(states)
-                last = states[-1].header.stamp
-                dim.label = f"step:{step_of_stamp(last.sec, last.nanosec, dt)}"
-                pub.publish(answer)
-                hijacked += 1
-        rc, _, err = wait_exit(sim)
-        probe.spin_until(lambda: False, 0.3)
-    assert rc == 0, err
-    rc, _, cerr = stop(controller)
-    assert rc == 0, cerr
-    assert hijacked > 100, hijacked
-    foreign = int(re.search(r"; (\d+) foreign commands ignored \(not the session of the start handshake\)", err).group(1))
-    assert foreign > 0
-    assert sim_status(diagnostics)["foreign_commands"] == str(foreign)
-    assert err.count("ignored a command from another source than the controller") == 1  # warned once
+    err, diagnostics = run_with_a_hijacker(
+        ros_env, config("step_1khz.yaml"), HIJACK_TORQUE, 1e-3,
+        dict(timing__mode="realtime", timing__duration=1.0, output__series=series), dict(timing__mode="realtime"),
+        poll=0.001)
+    assert_foreign_counted(err, diagnostics)
     applied = load_series(series)["tau_s"]
     assert len(applied) > 100 and np.any(applied != 0.0)
     assert not np.any(np.all(applied == np.array(HIJACK_TORQUE), axis=1))  # not one step on the hijacker's torque
