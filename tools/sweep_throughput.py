@@ -3,7 +3,7 @@
 ``python tools/sweep_throughput.py [--draws 10000] [--workers 2] [--backend local,dask]`` runs
 config/sweeps/throughput.yaml (runs of 2 s at dt = 1e-4 s, 2-DOF, BLF-ANBG) with ``--draws`` points into a
 fresh temporary directory, on the local pool and on a Dask LocalCluster of ``--workers`` worker processes
-(one thread each) on this machine, one after the other, and prints each sweep's own throughput line and
+(one thread each, started without MALLOC_TRIM_THRESHOLD_: study.backends.local_cluster) on this machine, one after the other, and prints each sweep's own throughput line and
 the load average before and after.  Nothing is asserted: the figures are to be read, beside the load.
 """
 
@@ -16,7 +16,7 @@ import tempfile
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from blfanbg_ros.study.backends import DaskBackend, LocalBackend  # noqa: E402
+from blfanbg_ros.study.backends import DaskBackend, LocalBackend, local_cluster  # noqa: E402
 from blfanbg_ros.study.spec import write_variant  # noqa: E402
 from blfanbg_ros.study.sweep import run_sweep  # noqa: E402
 
@@ -38,9 +38,7 @@ def main() -> int:
             if name == "local":
                 s = run_sweep(spec, out, LocalBackend(a.workers))
             else:
-                from distributed import LocalCluster
-                with LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  host="127.0.0.1") as cluster:
+                with local_cluster(a.workers) as cluster:
                     s = run_sweep(spec, out, DaskBackend(cluster.scheduler_address))
             print(f"{name}: throughput: {s.throughput()}", flush=True)
             print(f"{name}: load average after {os.getloadavg()}", flush=True)

@@ -100,6 +100,33 @@ class DaskBackend(_Backend):
                 client.cancel([f for f in live if not f.done()])
 
 
+# Dask's nanny starts each worker with MALLOC_TRIM_THRESHOLD_=65536 (distributed's default
+# ``distributed.nanny.pre-spawn-environ``).  Setting it fixes glibc's mmap threshold at 128 KiB, so every array
+# of a point's metrics (a 2 s run: 20,000 x 2 doubles, 320 KB) is mapped, faulted in page by page and unmapped
+# again: ~1,040 minor page faults a point inside a Dask worker against none in the local pool, whose glibc
+# raises the threshold after the first such array (measured with getrusage around run_point, session 10).
+# Sweep workers start better without it; the other variables stay as distributed sets them.
+UNTRIMMED = "MALLOC_TRIM_THRESHOLD_"
+
+
+def sweep_worker_environ() -> dict:
+    """distributed's pre-spawn environment for worker processes, without MALLOC_TRIM_THRESHOLD_."""
+    import dask
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    environ.pop(UNTRIMMED, None)
+    return environ
+
+
+def local_cluster(workers: int):
+    """A Dask LocalCluster of ``workers`` single-threaded worker processes on 127.0.0.1, no dashboard, whose
+    workers start with :func:`sweep_worker_environ` (a context manager, like LocalCluster itself)."""
+    import dask
+    from distributed import LocalCluster
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": sweep_worker_environ()}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                            host="127.0.0.1")
+
+
 def _result(future) -> PointOutcome:
     try:
         return future.result()

@@ -3,7 +3,7 @@
 import psutil
 import pytest
 
-from blfanbg_ros.study.backends import DaskBackend, LocalBackend
+from blfanbg_ros.study.backends import DaskBackend, LocalBackend, local_cluster
 from blfanbg_ros.study.errors import BackendError
 from blfanbg_ros.study.store import read_results
 from blfanbg_ros.study.sweep import run_sweep
@@ -24,14 +24,23 @@ def children():
     return out
 
 
+def worker_environ(name):
+    import os
+    return os.environ.get(name)
+
+
 def test_dask_local_cluster_equals_the_local_backend_and_leaves_no_process(tmp_path):
-    from distributed import LocalCluster
+    """On study.backends.local_cluster, whose workers start without distributed's MALLOC_TRIM_THRESHOLD_
+    (and keep its other variables)."""
+    from distributed import Client
     path = tiny_spec(tmp_path)
     before = children()
     run_sweep(path, str(tmp_path / "local"), LocalBackend(2), progress=False)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      host="127.0.0.1") as cluster:
+    with local_cluster(2) as cluster:
         assert len(cluster.workers) == 2
+        with Client(cluster) as client:
+            assert set(client.run(worker_environ, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
+            assert set(client.run(worker_environ, "OMP_NUM_THREADS").values()) == {"1"}
         s = run_sweep(path, str(tmp_path / "dask"), DaskBackend(cluster.scheduler_address), progress=False)
     assert (s.points, s.ran, s.errors) == (4, 4, 0)
     local, dask = read_results(str(tmp_path / "local")), read_results(str(tmp_path / "dask"))
