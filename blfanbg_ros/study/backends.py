@@ -16,9 +16,20 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Iterator, List, Optional, Sequence
 
 from blfanbg_ros.study.errors import BackendError, SweepError
-from blfanbg_ros.study.run import PointOutcome, PointTask, run_point
+from blfanbg_ros.study.run import PointOutcome, PointTask, run_point, run_points
 
-IN_FLIGHT_PER_WORKER = 4   # points submitted ahead per worker: each worker always has its next point queued
+IN_FLIGHT_PER_WORKER = 4   # tasks submitted ahead per worker: each worker always has its next task queued
+# Points in one Dask task, at most.  Each task costs the scheduler and client (in the sweep's process)
+# ~6 ms of CPU beyond the point itself: 7.1-9.4 s of the parent's CPU for 1,000 single-point tasks, 3.2-4.8 s
+# with 8 points a task, and the sweep 0.78-0.86x the wall (paired 1,000-point runs, session 10).  A sweep
+# too small to give every worker TASKS_PER_WORKER tasks of that size gets smaller ones, down to one point.
+POINTS_PER_TASK = 8
+TASKS_PER_WORKER = 16
+
+
+def points_per_task(points: int, workers: int, most: int = POINTS_PER_TASK) -> int:
+    """Points in each Dask task: up to ``most``, while every worker still gets TASKS_PER_WORKER tasks."""
+    return max(1, min(most, points // (TASKS_PER_WORKER * max(1, workers))))
 RERUN = "rule: points that did not finish are run by the next sweep with the same spec and --out"
 
 
@@ -63,8 +74,9 @@ class DaskBackend(_Backend):
     """The workers of a Dask distributed scheduler at ``address`` (tcp://host:port); they need this package."""
     name = "dask"
 
-    def __init__(self, address: str) -> None:
+    def __init__(self, address: str, max_points_per_task: int = POINTS_PER_TASK) -> None:
         self.address = address
+        self.max_points_per_task = max_points_per_task
         self.workers = 0   # the cluster's worker threads, counted at the start of run
 
     def describe(self) -> str:
@@ -80,22 +92,23 @@ class DaskBackend(_Backend):
         with client:
             self.workers = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
 
-            def submit(t: PointTask):
-                return client.submit(run_point, t, key=f"blfanbg-point-{t.key}", pure=False)
+            def submit(chunk: List[PointTask]):
+                return client.submit(run_points, chunk, key=f"blfanbg-points-{chunk[0].key}", pure=False)
             # the same bounded window as the local pool: client.map of a 10,000-point sweep sent every task's
             # parameters in one graph (distributed warned "Sending large graph of size ..."), held them all on
             # the scheduler, and a cancelled sweep had all of them to cancel
-            queue = iter(tasks)
-            live = {submit(t) for t in itertools.islice(queue, IN_FLIGHT_PER_WORKER * max(1, self.workers))}
+            size = points_per_task(len(tasks), self.workers, self.max_points_per_task)
+            queue = (list(tasks[i:i + size]) for i in range(0, len(tasks), size))
+            live = {submit(c) for c in itertools.islice(queue, IN_FLIGHT_PER_WORKER * max(1, self.workers))}
             finished = as_completed(list(live))
             try:
                 for batch in finished.batches():
                     live.difference_update(batch)
-                    for t in itertools.islice(queue, len(batch)):
-                        f = submit(t)
+                    for c in itertools.islice(queue, len(batch)):
+                        f = submit(c)
                         live.add(f)
                         finished.add(f)
-                    yield [_result(f) for f in batch]
+                    yield [o for f in batch for o in _result(f)]
             finally:
                 client.cancel([f for f in live if not f.done()])
 

@@ -86,3 +86,8 @@ def run_point(task: PointTask) -> PointOutcome:
             row["network_f_rms_nm"] = float(np.sqrt(np.mean(result.f_true[steady, i] ** 2)))
     bad = _first_nonfinite(result)
     return PointOutcome(task.key, NONFINITE if bad else OK, bad, joints, run_s)
+
+
+def run_points(tasks: List[PointTask]) -> List[PointOutcome]:
+    """:func:`run_point` of each task in turn (one Dask task of several points: fewer tasks to schedule)."""
+    return [run_point(t) for t in tasks]

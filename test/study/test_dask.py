@@ -3,7 +3,7 @@
 import psutil
 import pytest
 
-from blfanbg_ros.study.backends import DaskBackend, LocalBackend, local_cluster
+from blfanbg_ros.study.backends import DaskBackend, LocalBackend, local_cluster, points_per_task
 from blfanbg_ros.study.errors import BackendError
 from blfanbg_ros.study.store import read_results
 from blfanbg_ros.study.sweep import run_sweep
@@ -82,3 +82,32 @@ def test_the_dask_backend_keeps_a_bounded_window_of_points_in_flight(tmp_path, m
     assert len(submitted) == len(set(submitted)) == 14
     assert 1 <= most[0] <= IN_FLIGHT_PER_WORKER
     assert read_results(str(tmp_path / "dask")).num_rows == 14 * 2
+
+
+def test_points_per_task_batches_only_sweeps_big_enough_for_every_worker():
+    assert points_per_task(10000, 2) == 8          # the most
+    assert points_per_task(64, 1) == 4             # every worker still gets 16 tasks
+    assert points_per_task(14, 1) == points_per_task(31, 2) == 1
+    assert points_per_task(10000, 2, most=1) == 1
+
+
+def test_a_batched_dask_sweep_equals_the_local_backend(tmp_path, monkeypatch):
+    """64 points on one worker: 16 Dask tasks of 4 points (points_per_task), the table bit for bit the local
+    backend's, no point run twice."""
+    import distributed
+    keys, tasks = [], []
+    real = distributed.Client.submit
+
+    def counting(self, fn, chunk, *args, **kwargs):
+        tasks.append(len(chunk))
+        keys.extend(t.key for t in chunk)
+        return real(self, fn, chunk, *args, **kwargs)
+    path = tiny_spec(tmp_path, damping=tuple(0.1 * (k + 1) for k in range(32)), duration=0.02)
+    run_sweep(path, str(tmp_path / "local"), LocalBackend(2), progress=False)
+    monkeypatch.setattr(distributed.Client, "submit", counting)
+    with local_cluster(1) as cluster:
+        s = run_sweep(path, str(tmp_path / "dask"), DaskBackend(cluster.scheduler_address), progress=False)
+    assert (s.points, s.ran, s.errors) == (64, 64, 0)
+    assert tasks == [4] * 16 and len(keys) == len(set(keys)) == 64
+    local, dask = read_results(str(tmp_path / "local")), read_results(str(tmp_path / "dask"))
+    assert dask.num_rows == 128 and data_columns(local.sort_by("key")).equals(data_columns(dask.sort_by("key")))
