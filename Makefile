@@ -27,8 +27,8 @@ run: $(VENV)
 # Two passes: the tests not marked serial on every core (pytest-xdist), then the serial ones alone (they measure
 # wall-clock timing, deadlines or DDS losses, or run two arms at once).  Both always run; either failing fails.
 test: $(VENV)
-	$(BIN)/python -m pytest -q -n auto --dist loadfile --durations=15 -m "not serial" test; a=$$?; \
-	$(BIN)/python -m pytest -q --durations=5 -m serial test; b=$$?; \
+	$(BIN)/python -m pytest -q -rs -n auto --dist loadfile --durations=15 -m "not serial" test; a=$$?; \
+	$(BIN)/python -m pytest -q -rs --durations=5 -m serial test; b=$$?; \
 	[ $$a -eq 0 ] && [ $$b -eq 0 ]
 
 # the tests that start no ROS process and take seconds

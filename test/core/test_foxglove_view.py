@@ -114,7 +114,6 @@ def test_ur5_frames_are_the_sims_kinematics_and_every_link_has_one_parent():
 
 
 def test_the_shipped_layout_is_what_the_tool_writes():
-    pytest.importorskip("foxglove")
     spec = importlib.util.spec_from_file_location("make_foxglove_layout",
                                                   os.path.join(ROOT, "tools", "make_foxglove_layout.py"))
     tool = importlib.util.module_from_spec(spec)

@@ -5,7 +5,7 @@ closed-form 2-link dynamics (eq. 51 of the paper), physics (energy
 conservation, skew symmetry of dM/dt - 2C) and a no-JIT run of the same code.
 Nothing here compares against numbers produced earlier by our own code.
 
-Run: /work/rb/.venv/bin/python -m pytest -q /work/rb/test_rigid_body.py
+Run: python -m pytest -q test/core/test_rigid_body.py
 """
 import json
 import math
@@ -25,7 +25,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 from blfanbg_ros.core import rigid_body as rb  # noqa: E402
 from blfanbg_ros.core.urdf import EXAMPLE_ROBOTS, load_chain, resolve_source  # noqa: E402
 
-pin = pytest.importorskip("pinocchio")
+import pinocchio as pin  # noqa: E402  (the oracle, a test dependency: missing, the test fails, not skips)
 
 ARMS = ["ur5", "panda", "kinova", "xarm7"]  # 6, 7, 6 (3 continuous), 7 revolute joints
 TOL = 1e-9

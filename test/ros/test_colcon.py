@@ -24,8 +24,8 @@ PACKAGE_FILES = ("blfanbg_ros", "config", "launch", "urdf", "resource", "package
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
-    if not os.path.exists(COLCON):
-        pytest.skip("colcon is not installed next to this Python")
+    # colcon-common-extensions is a test dependency (requirements-dev.txt): missing, the test fails, not skips
+    assert os.path.exists(COLCON), f"{COLCON} not found: pip install -r requirements-dev.txt"
     ws = tmp_path_factory.mktemp("colcon_ws")
     src = ws / "src" / "blfanbg_ros"
     src.mkdir(parents=True)

@@ -18,8 +18,8 @@ import pytest
 
 from conftest import ROOT, config
 
-websockets = pytest.importorskip("websockets")
-pytest.importorskip("foxglove")
+import foxglove  # noqa: F401  (a test dependency, requirements-dev.txt: missing, the test fails, not skips)
+import websockets
 
 # foxglove-sdk 0.30 speaks the Foxglove WebSocket protocol as "foxglove.sdk.v1" (it refuses a handshake that
 # offers only the older name "foxglove.websocket.v1"); the frames are the same: JSON text ops, binary data

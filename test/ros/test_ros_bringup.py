@@ -113,10 +113,6 @@ def test_bringup_interrupted_prints_the_run_so_far(ros_env):
 
 @pytest.mark.serial
 def test_bringup_record(ros_env, tmp_path):
-    import importlib.util
-
-    if importlib.util.find_spec("blfanbg_ros.ros.recorder_node") is None:
-        pytest.skip("blfanbg_ros.ros.recorder_node is not in this tree")
     import yaml
 
     bag = tmp_path / "bag"
