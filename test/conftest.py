@@ -25,7 +25,7 @@ import time
 
 import pytest
 
-from blfanbg_ros.ros.shm import remove_stale_shm, shm_files  # noqa: F401 - shm_files: test_ros_bringup
+from blfanbg_ros.ros.shm import remove_stale_shm, shm_files, tracing_wait_files  # noqa: F401 - shm_files: test_ros_bringup
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config")
@@ -127,6 +127,7 @@ def config(name):
 
 
 _SHM_AT_START: set = set()
+_TRACING_AT_START: set = set()
 
 
 def pytest_sessionstart(session):
@@ -139,6 +140,7 @@ def pytest_sessionstart(session):
     ``simulate`` run once left the node's controller_compute out, and its compile fell into test_safety_core:
     59 s."""
     _SHM_AT_START.update(shm_files())
+    _TRACING_AT_START.update(tracing_wait_files())
     if hasattr(session.config, "workerinput"):
         return  # a pytest-xdist worker: the controller process warmed up before it started the workers
 
@@ -157,8 +159,11 @@ def pytest_sessionstart(session):
 def pytest_sessionfinish(session, exitstatus):
     """The per-test clean-up keeps a file that some process still used when that test ended (a node still
     exiting, the test process's own probe); three such files were left after a clean-clone CI run.  Once the
-    session is over, what appeared during it and no live process uses goes too (the same rule)."""
+    session is over, what appeared during it and no live process uses goes too (the same rule), and so do
+    LTTng-UST's wait files that the node processes' rclpy created (``ros.shm.tracing_wait_files``; two were
+    left after the clean-clone CI of session 11)."""
     remove_stale_shm(_SHM_AT_START)
+    remove_stale_shm(_TRACING_AT_START, tracing_wait_files, exiting_pid=os.getpid())
 
 
 def pytest_configure(config):

@@ -17,11 +17,22 @@ def shm_files() -> set:
                + glob.glob("/dev/shm/fast_datasharing*"))
 
 
-def referenced_shm() -> set:
-    """Paths under /dev/shm that some live process maps or has open."""
+def tracing_wait_files() -> set:
+    """LTTng-UST's two wait files (``lttng-ust-wait-<abi>`` and ``-<abi>-<uid>``).
+
+    The ROS wheels link liblttng-ust (ros2_tracing's tracepoints); every process that imports rclpy creates
+    these files on load, maps them while it lives and never removes them, by LTTng's design (they are how a
+    session daemon started later wakes the process).  They are not Fast DDS's and stay one pair per user, so
+    ``shm_files`` leaves them out; the test session removes them at its end by the same rule, its own
+    mapping aside (several test modules import rclpy in the session's process)."""
+    return set(glob.glob("/dev/shm/lttng-ust-wait-*"))
+
+
+def referenced_shm(exiting_pid: int = 0) -> set:
+    """Paths under /dev/shm that some live process maps or has open (``exiting_pid``'s own do not count)."""
     used = set()
     for pid in os.listdir("/proc"):
-        if not pid.isdigit():
+        if not pid.isdigit() or int(pid) == exiting_pid:
             continue
         try:
             with open(f"/proc/{pid}/maps", "r", encoding="utf-8", errors="replace") as f:
@@ -44,12 +55,14 @@ def referenced_shm() -> set:
     return used
 
 
-def remove_stale_shm(before: set) -> int:
-    """Remove Fast DDS files that appeared since ``before`` and that no live process uses."""
-    new = shm_files() - before
+def remove_stale_shm(before: set, files=shm_files, exiting_pid: int = 0) -> int:
+    """Remove the files (``files()``: Fast DDS's by default) that appeared since ``before`` and that no live
+    process uses, not counting ``exiting_pid`` (a process about to exit, e.g. the test session that imported
+    rclpy itself)."""
+    new = files() - before
     if not new:
         return 0
-    used = referenced_shm()
+    used = referenced_shm(exiting_pid)
     removed = 0
     for path in new - used:
         try:
