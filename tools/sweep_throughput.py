@@ -1,6 +1,6 @@
 """The sweep throughput targets of issue 11 (docs/performance.md, *Sweep throughput*).
 
-``python tools/sweep_throughput.py [--draws 10000] [--workers 2] [--backend local,dask]`` runs
+``python tools/sweep_throughput.py [--draws 10000] [--workers 2] [--backend local,dask,dask,local]`` runs
 config/sweeps/throughput.yaml (runs of 2 s at dt = 1e-4 s, 2-DOF, BLF-ANBG) with ``--draws`` points into a
 fresh temporary directory, on the local pool and on a Dask LocalCluster of ``--workers`` worker processes
 (one thread each, started without MALLOC_TRIM_THRESHOLD_: study.backends.local_cluster) on this machine, one after the other, and prints each sweep's own throughput line and
@@ -27,14 +27,16 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--draws", type=int, default=10000, help="points (default 10000)")
     p.add_argument("--workers", type=int, default=2, help="local pool processes and Dask workers (default 2)")
-    p.add_argument("--backend", default="local,dask", help="comma-separated: local, dask (default both)")
+    p.add_argument("--backend", default="local,dask",
+                   help="comma-separated legs, each a fresh sweep: local, dask (default local,dask; "
+                        "local,dask,dask,local pairs them against drift)")
     a = p.parse_args()
     folder = tempfile.mkdtemp(prefix="blfanbg-throughput-")
     try:
         spec = write_variant(SPEC, folder, draws=a.draws)
-        for name in a.backend.split(","):
+        for leg, name in enumerate(a.backend.split(",")):
             print(f"{name}: load average before {os.getloadavg()}", flush=True)
-            out = os.path.join(folder, name)
+            out = os.path.join(folder, f"{leg}-{name}")  # its own table: local,dask,dask,local runs four sweeps
             if name == "local":
                 s = run_sweep(spec, out, LocalBackend(a.workers))
             else:
