@@ -16,7 +16,7 @@ import tempfile
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from blfanbg_ros.study.backends import DaskBackend, LocalBackend, local_cluster  # noqa: E402
+from blfanbg_ros.study.backends import POINTS_PER_TASK, DaskBackend, LocalBackend, local_cluster  # noqa: E402
 from blfanbg_ros.study.spec import write_variant  # noqa: E402
 from blfanbg_ros.study.sweep import run_sweep  # noqa: E402
 
@@ -28,8 +28,8 @@ def main() -> int:
     p.add_argument("--draws", type=int, default=10000, help="points (default 10000)")
     p.add_argument("--workers", type=int, default=2, help="local pool processes and Dask workers (default 2)")
     p.add_argument("--backend", default="local,dask",
-                   help="comma-separated legs, each a fresh sweep: local, dask (default local,dask; "
-                        "local,dask,dask,local pairs them against drift)")
+                   help="comma-separated legs, each a fresh sweep: local, dask, dask1 (one point a task) "
+                        "(default local,dask; local,dask,dask,local pairs them against drift)")
     a = p.parse_args()
     folder = tempfile.mkdtemp(prefix="blfanbg-throughput-")
     try:
@@ -40,8 +40,9 @@ def main() -> int:
             if name == "local":
                 s = run_sweep(spec, out, LocalBackend(a.workers))
             else:
+                most = 1 if name == "dask1" else POINTS_PER_TASK  # dask1: one point a task, as before session 10
                 with local_cluster(a.workers) as cluster:
-                    s = run_sweep(spec, out, DaskBackend(cluster.scheduler_address))
+                    s = run_sweep(spec, out, DaskBackend(cluster.scheduler_address, max_points_per_task=most))
             print(f"{name}: throughput: {s.throughput()}", flush=True)
             print(f"{name}: load average after {os.getloadavg()}", flush=True)
     finally:
