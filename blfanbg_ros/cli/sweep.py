@@ -21,6 +21,8 @@ def run_parser() -> argparse.ArgumentParser:
                    help="local process pool (default) or a Dask distributed scheduler")
     p.add_argument("--workers", type=int, metavar="N", help="local: worker processes (default: every core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="dask: the scheduler's address, tcp://host:port")
+    p.add_argument("--connect-timeout", type=float, metavar="SECONDS",
+                   help="dask: how long to wait for the scheduler before giving up (default 10)")
     return p
 
 
@@ -97,7 +99,7 @@ def summary(a) -> int:
 def sweep(a) -> int:
     from blfanbg_ros.study.backends import make_backend
     from blfanbg_ros.study.sweep import run_sweep
-    s = run_sweep(a.spec, a.out, make_backend(a.backend, a.scheduler, a.workers))
+    s = run_sweep(a.spec, a.out, make_backend(a.backend, a.scheduler, a.workers, a.connect_timeout))
     print(f"{s.out}: {s.points} points ({s.skipped} were there, {s.ran} run now: {s.errors} with an error, "
           f"{s.nonfinite} non-finite)")
     print(f"throughput: {s.throughput()}")

@@ -10,6 +10,7 @@ Each backend's :meth:`run` yields the outcomes in batches as they finish, in any
 from __future__ import annotations
 
 import itertools
+import math
 import multiprocessing
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -70,13 +71,18 @@ class LocalBackend(_Backend):
                     f.cancel()
 
 
+CONNECT_TIMEOUT = 10.0  # s, distributed's own default for Client(timeout=)
+
+
 class DaskBackend(_Backend):
     """The workers of a Dask distributed scheduler at ``address`` (tcp://host:port); they need this package."""
     name = "dask"
 
-    def __init__(self, address: str, max_points_per_task: int = POINTS_PER_TASK) -> None:
+    def __init__(self, address: str, max_points_per_task: int = POINTS_PER_TASK,
+                 connect_timeout: float = CONNECT_TIMEOUT) -> None:
         self.address = address
         self.max_points_per_task = max_points_per_task
+        self.connect_timeout = connect_timeout  # s, how long to wait for the scheduler before giving up
         self.workers = 0   # the cluster's worker threads, counted at the start of run
 
     def describe(self) -> str:
@@ -85,10 +91,11 @@ class DaskBackend(_Backend):
     def run(self, tasks: Sequence[PointTask]) -> Iterator[List[PointOutcome]]:
         from distributed import Client, as_completed
         try:
-            client = Client(self.address, timeout="10s")
+            client = Client(self.address, timeout=self.connect_timeout)
         except (OSError, TimeoutError) as exc:
-            raise BackendError(f"--scheduler: cannot reach {self.address} ({' '.join(str(exc).split())}), "
-                               "rule: the address of a running Dask scheduler, tcp://host:port") from None
+            raise BackendError(f"--scheduler: cannot reach {self.address} within {self.connect_timeout:g} s "
+                               f"({' '.join(str(exc).split())}), rule: the address of a running Dask scheduler, "
+                               "tcp://host:port (--connect-timeout to wait longer)") from None
         with client:
             self.workers = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
 
@@ -148,10 +155,15 @@ def _result(future) -> PointOutcome:
                            f"{RERUN}") from None
 
 
-def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[int] = None):
+def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[int] = None,
+                 connect_timeout: Optional[float] = None):
+    if connect_timeout is not None and not (math.isfinite(connect_timeout) and connect_timeout > 0.0):
+        raise SweepError(f"--connect-timeout: {connect_timeout}, rule: a finite number of seconds > 0")
     if name == "local":
         if scheduler:
             raise SweepError("--scheduler: goes with --backend dask, rule: the local backend has no scheduler")
+        if connect_timeout is not None:
+            raise SweepError("--connect-timeout: goes with --backend dask, rule: the local backend connects to nothing")
         if workers is not None and workers < 1:
             raise SweepError(f"--workers: {workers}, rule: >= 1")
         return LocalBackend(workers)
@@ -160,5 +172,5 @@ def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[i
             raise SweepError("--scheduler: missing, rule: --backend dask needs the scheduler's address (tcp://host:port)")
         if workers is not None:
             raise SweepError("--workers: goes with --backend local, rule: a Dask cluster has its own workers")
-        return DaskBackend(scheduler)
+        return DaskBackend(scheduler, connect_timeout=CONNECT_TIMEOUT if connect_timeout is None else connect_timeout)
     raise SweepError(f"--backend: {name!r}, rule: one of local, dask")

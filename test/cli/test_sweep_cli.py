@@ -37,6 +37,12 @@ def test_a_bad_spec_is_one_line_and_exit_2(tmp_path):
         "blfanbg_sim: drive.motor_damping: element 0 is -1.0, rule element_gt_eq<>: must be >= 0.0"]
     p = run("sweep", spec(tmp_path, [6.0], 0.05), "--out", str(tmp_path / "r"), "--backend", "dask")
     assert p.returncode == 2 and "--scheduler: missing, rule: --backend dask needs" in p.stderr
+    for extra, said in ((["--backend", "dask", "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0"],
+                         "--connect-timeout: 0.0, rule: a finite number of seconds > 0"),
+                        (["--connect-timeout", "5"], "--connect-timeout: goes with --backend dask")):
+        p = run("sweep", spec(tmp_path, [6.0], 0.05), "--out", str(tmp_path / "r"), *extra)
+        assert p.returncode == 2 and "Traceback" not in p.stderr and said in p.stderr, p.stderr
+    assert not (tmp_path / "r").exists()
 
 
 def test_sweep_then_plot(tmp_path):

@@ -51,9 +51,10 @@ def test_dask_local_cluster_equals_the_local_backend_and_leaves_no_process(tmp_p
 
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path):
-    with pytest.raises(BackendError, match=r"--scheduler: cannot reach tcp://127.0.0.1:9 .*rule: the address of a "
-                                           r"running Dask scheduler"):
-        run_sweep(tiny_spec(tmp_path), str(tmp_path / "r"), DaskBackend("tcp://127.0.0.1:9"), progress=False)
+    with pytest.raises(BackendError, match=r"--scheduler: cannot reach tcp://127.0.0.1:9 within 1 s .*rule: the "
+                                           r"address of a running Dask scheduler"):
+        run_sweep(tiny_spec(tmp_path), str(tmp_path / "r"), DaskBackend("tcp://127.0.0.1:9", connect_timeout=1.0),
+                  progress=False)
     assert not (tmp_path / "r").exists()
 
 
