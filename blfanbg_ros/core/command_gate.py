@@ -11,8 +11,13 @@ the message.  Instead:
   publisher of one node plus a state subscriber of another does not start it;
 * :class:`CommandGate`: the controller draws a random session token at start
   and sends it with every command (``layout.dim[1].label = "session:<token>"``);
-  the simulator binds the token of the first command it accepts after the
-  handshake and ignores (and counts) every command with another token, or none.
+  it also holds it in a read-only parameter, ``command_session``.  Once the
+  graph handshake holds, the simulator reads that parameter of the handshake's
+  node (:class:`SessionLookup`) and binds the token before it publishes state 0,
+  so whichever command arrives first does not decide it; a peer without the
+  parameter (ros2_control's forward command controller, a test probe) binds the
+  token of the first command the simulator accepts, as before.  Every command
+  with another token, or none, is then ignored and counted.
 
 This is a guard against a second command source (a stray tool, another
 controller, a process racing the controller with ``step:<k>`` labels read off
@@ -26,6 +31,8 @@ import secrets
 from typing import Iterable, Optional, Sequence, Tuple
 
 SESSION_PREFIX = "session:"
+SESSION_PARAMETER = "command_session"  # the controller node's read-only parameter holding its session label
+SESSION_WAIT = 2.0  # s (wall): how long the simulator waits for the peer's answer before the first-command rule
 ACCEPT, FOREIGN = "accept", "foreign"
 
 Endpoint = Tuple[str, str]  # (node namespace, node name)
@@ -72,6 +79,50 @@ def handshake_refusal(command_publishers: Sequence[Endpoint], state_subscribers:
         return (f"the command publisher's node {node_text(peer)} does not subscribe the joint states; rule: the "
                 "controller both subscribes the states and publishes the commands")
     return None
+
+
+def is_session(label: str) -> bool:
+    """A session label as :func:`new_session` makes them."""
+    token = label[len(SESSION_PREFIX):]
+    return label.startswith(SESSION_PREFIX) and len(token) == 16 and all(c in "0123456789abcdef" for c in token)
+
+
+class SessionLookup:
+    """The session to bind at the start: the handshake peer's ``command_session`` parameter.
+
+    Before, the simulator bound the session of the first command it accepted; in realtime (and in lockstep, when
+    the controller was slower than another process answering state 0) a second command source that answered
+    first was bound, and the controller's own commands were all refused as foreign.  The node asks the peer
+    once the graph handshake holds and starts when :attr:`outcome` is set: a session label (bind it now), or
+    ``""`` (the peer has no such parameter, its value is not a session label, or no answer came within
+    ``wait`` s: the first accepted command binds, as before).
+    """
+
+    def __init__(self, wait: float = SESSION_WAIT) -> None:
+        self.wait = wait                       # s
+        self.peer: Optional[Endpoint] = None
+        self.asked_at = 0.0                    # s (monotonic)
+        self.outcome: Optional[str] = None     # None: waiting for the answer
+        self.timed_out = False
+
+    def ask(self, peer: Endpoint, now: float) -> bool:
+        """Start asking ``peer`` (True: a new lookup, the node makes its request) or go on asking it."""
+        if peer == self.peer:
+            return False
+        self.peer, self.asked_at, self.outcome, self.timed_out = peer, now, None, False
+        return True
+
+    def answer(self, value: Optional[str]) -> None:
+        """The peer's parameter value (None: not set or not a string)."""
+        if self.outcome is None:
+            self.outcome = value if value is not None and is_session(value) else ""
+
+    def expire(self, now: float) -> bool:
+        """Give up waiting after ``wait`` s: True when the lookup ended now by timing out."""
+        if self.outcome is None and now - self.asked_at >= self.wait:
+            self.outcome, self.timed_out = "", True
+            return True
+        return False
 
 
 class CommandGate:

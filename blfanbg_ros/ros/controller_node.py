@@ -71,13 +71,14 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 from blfanbg_ros.core import topics
-from blfanbg_ros.core.command_gate import new_session
+from blfanbg_ros.core.command_gate import SESSION_PARAMETER, new_session
 from blfanbg_ros.core.controllers import Controller
 from blfanbg_ros.ros.params import ParameterGuard, declare_schema_parameters
 from blfanbg_ros.ros.runtime import (PUBLISHED, RECORDED, LogThrottle, StampedJointState, contract_names,
@@ -151,6 +152,11 @@ class ControllerNode(Node):
         self.command_dim = MultiArrayDimension(label="", size=self.n, stride=self.n)
         # and our session (core.command_gate): the simulator takes commands from this controller only
         self.session_dim = MultiArrayDimension(label=new_session(), size=1, stride=1)
+        # read-only, not a setting: the simulator reads it at the start handshake and binds this session before
+        # state 0, so a faster second command source cannot be bound instead (core.command_gate.SessionLookup)
+        self.declare_parameter(SESSION_PARAMETER, self.session_dim.label, ParameterDescriptor(
+            description="the session label this controller sends with every command (layout.dim[1].label); "
+                        "drawn at start, read by the simulator at the start handshake", read_only=True))
         self.command_msg.layout.dim = [self.command_dim, self.session_dim]
         self.answered: Optional[Tuple[int, List[float], List[float]]] = None  # (k, q, dq) of the last command sent
         self.repeated_states = 0        # re-sent states answered again

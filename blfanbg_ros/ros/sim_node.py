@@ -65,6 +65,8 @@ from typing import Dict, List, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -79,7 +81,8 @@ from blfanbg_ros.core.run_series import SIM_COLUMNS, SeriesBuffer
 from blfanbg_ros.core.sensor import SensorStage, sensor_from_params
 from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core.urdf import robot_description
-from blfanbg_ros.core.command_gate import FOREIGN, CommandGate, handshake_refusal, session_of
+from blfanbg_ros.core.command_gate import (FOREIGN, SESSION_PARAMETER, CommandGate, SessionLookup, handshake_refusal,
+                                           node_text, session_of)
 from blfanbg_ros.core.pacing import CommandTimeout, DeadlineMonitor, LoopLatency, RealtimePacer
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.plants import plant_runner
@@ -140,7 +143,10 @@ class SimNode(Node):
         self.warned_unlabelled = False
         self.resent_states = 0
         self.stale_commands = 0         # lockstep: labelled answers to a state no longer pending
-        self.gate = CommandGate()       # the controller's session, bound at its first accepted command
+        self.gate = CommandGate()       # the controller's session, bound at the start handshake
+        self.session_lookup = SessionLookup()  # ... read from the handshake peer's command_session parameter
+        self.session_client = None
+        self.session_future = None
         self.handshake_refused: Optional[str] = None  # the last reason logged for not starting
         self.fatal: Optional[str] = None  # why the node ended itself (one line, printed by run_node)
         # realtime: late and missed commands, lags, and timing.max_lag (core.pacing.DeadlineMonitor)
@@ -209,8 +215,10 @@ class SimNode(Node):
         if (self.state_out.publisher.get_subscription_count() < 1 + self.listeners
                 or self.command_sub.get_publisher_count() < 1):
             return
+        publishers = [(e.node_namespace, e.node_name)
+                      for e in self.get_publishers_info_by_topic(self.shown[topics.COMMANDS])]
         refusal = handshake_refusal(
-            [(e.node_namespace, e.node_name) for e in self.get_publishers_info_by_topic(self.shown[topics.COMMANDS])],
+            publishers,
             [(e.node_namespace, e.node_name) for e in self.get_subscriptions_info_by_topic(self.shown[topics.JOINT_STATES])])
         if refusal is not None:
             if refusal != self.handshake_refused:  # once per reason
@@ -230,6 +238,10 @@ class SimNode(Node):
                 self.listeners_ready_since = now
             if now - self.listeners_ready_since < LISTENER_SETTLE_S:
                 return
+        if not self.peer_session_known(publishers[0]):
+            return
+        if self.session_lookup.outcome:
+            self.gate.bind(self.session_lookup.outcome)
         self.started = True
         self.start_timer.cancel()
         self.get_logger().info("controller matched; starting at t = 0")
@@ -244,6 +256,38 @@ class SimNode(Node):
             self.publish_state()
             self.step_timer = self.create_timer(self.options["timing.realtime_period"], self.on_realtime_tick,
                                                 clock=self.wall)
+
+    def peer_session_known(self, peer) -> bool:
+        """Ask the handshake peer for its ``command_session`` parameter (core.command_gate.SessionLookup); True
+        once the lookup has an outcome: a session to bind now, or none (the first accepted command binds it)."""
+        lookup, now = self.session_lookup, time.monotonic()
+        if lookup.ask(peer, now):  # a new peer: a new request
+            if self.session_client is not None:
+                self.destroy_client(self.session_client)
+            self.session_client = self.create_client(GetParameters, f"{node_text(peer)}/get_parameters")
+            self.session_future = None
+        if lookup.outcome is not None:
+            return True
+        if self.session_future is None:
+            if self.session_client.service_is_ready():
+                self.session_future = self.session_client.call_async(GetParameters.Request(names=[SESSION_PARAMETER]))
+        elif self.session_future.done():
+            response = self.session_future.result()
+            value = response.values[0] if response is not None and response.values else None
+            lookup.answer(value.string_value if value is not None and value.type == ParameterType.PARAMETER_STRING
+                          else None)
+        if lookup.outcome is None and not lookup.expire(now):
+            return False
+        if lookup.outcome:
+            self.get_logger().info(f"bound the session of {node_text(peer)} at the start handshake "
+                                   f"(its {SESSION_PARAMETER} parameter)")
+        else:
+            why = f"did not answer within {lookup.wait:g} s" if lookup.timed_out else f"has no {SESSION_PARAMETER} parameter"
+            self.get_logger().info(f"{node_text(peer)} {why}: the first command accepted binds its session "
+                                   "(docs/safety.md, Trust model)")
+        self.destroy_client(self.session_client)
+        self.session_client = self.session_future = None
+        return True
 
     # ------------------------------------------------------------------ commands
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from blfanbg_ros.core.command_gate import (ACCEPT, FOREIGN, SESSION_PREFIX, CommandGate, handshake_refusal,
-                                           new_session, session_of)
+from blfanbg_ros.core.command_gate import (ACCEPT, FOREIGN, SESSION_PREFIX, CommandGate, SessionLookup,
+                                           handshake_refusal, is_session, new_session, session_of)
 from blfanbg_ros.core.pacing import DeadlineMonitor
 
 CTL = ("/", "blfanbg_controller")
@@ -36,6 +36,52 @@ def test_a_controller_without_a_session_binds_the_empty_one():
     gate = CommandGate()
     gate.bind("")
     assert gate.admit("") == ACCEPT and gate.admit(new_session()) == FOREIGN
+
+
+def test_session_labels_are_what_new_session_makes():
+    assert is_session(new_session())
+    for bad in ("", "session:", "session:0123", "session:0123456789ABCDEF", "x" + new_session(),
+                new_session() + "0", "step:3"):
+        assert not is_session(bad), bad
+
+
+def test_the_lookup_binds_the_peers_parameter_before_any_command():
+    """The race of the realtime hijacker test: whoever answered state 0 first was bound.  With the peer's
+    parameter read at the handshake, a faster foreign command is refused from the first one on."""
+    ours, theirs = new_session(), new_session()
+    lookup, gate = SessionLookup(wait=2.0), CommandGate()
+    assert lookup.ask(CTL, now=10.0) and lookup.outcome is None
+    assert not lookup.ask(CTL, now=10.5)           # the same peer: the same lookup goes on
+    assert not lookup.expire(11.9) and lookup.outcome is None
+    lookup.answer(ours)
+    lookup.answer(theirs)                            # a later answer does not move it
+    assert lookup.outcome == ours and not lookup.timed_out
+    gate.bind(lookup.outcome)                        # at the start, before state 0
+    assert gate.admit(theirs) == FOREIGN and gate.admit("") == FOREIGN and gate.admit(ours) == ACCEPT
+
+
+def test_a_peer_without_a_session_or_silent_falls_back_to_the_first_command():
+    for value in (None, "", "not a session", "session:xyz"):
+        lookup = SessionLookup()
+        lookup.ask(CTL, 0.0)
+        lookup.answer(value)
+        assert lookup.outcome == "" and not lookup.timed_out, value
+    lookup = SessionLookup(wait=2.0)
+    lookup.ask(CTL, 5.0)
+    assert not lookup.expire(6.99)
+    assert lookup.expire(7.0) and lookup.outcome == "" and lookup.timed_out
+    assert not lookup.expire(8.0)                    # ended once
+    lookup.answer(new_session())                     # too late: the outcome stays
+    assert lookup.outcome == ""
+
+
+def test_a_new_peer_starts_a_new_lookup():
+    lookup = SessionLookup(wait=2.0)
+    lookup.ask(OTHER, 0.0)
+    lookup.expire(3.0)
+    assert lookup.outcome == ""
+    assert lookup.ask(CTL, 4.0) and lookup.outcome is None and not lookup.timed_out
+    assert not lookup.expire(5.0)
 
 
 def test_the_handshake_needs_one_command_publisher_that_also_subscribes_the_states():

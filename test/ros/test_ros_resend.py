@@ -68,6 +68,8 @@ def test_a_lost_answer_costs_a_resend_not_the_run(ros_env, tmp_path):
     lost = [arrivals[i] for i, m in enumerate(states) if steps([m]) == [LOST]]
     assert len(lost) >= 2 and lost[1] - lost[0] >= 0.9 * RESEND
     assert "no answer to the state of step 3 for 0.2 s (timing.resend_period); published it again" in err
+    # a probe for a controller has no command_session parameter: the first command it sends binds (its empty) session
+    assert "has no command_session parameter: the first command accepted binds its session" in err
     resent, ignored = map(int, re.search(r"; (\d+) states re-sent for want of an answer, (\d+) repeated answers "
                                          r"ignored", err).groups())
     assert resent >= 1 and ignored >= 2

@@ -74,6 +74,9 @@ def run_with_a_hijacker(ros_env, cfg, torque, dt, sim_params, controller_params,
     rc, _, cerr = stop(controller)
     assert rc == 0, cerr
     assert hijacked > 100, hijacked
+    # bound before state 0, from the controller's own parameter: before, the first command to arrive was bound,
+    # and in one clean-clone CI run the hijacker's answer to state 0 came first and drove 999 of 1,000 steps
+    assert "bound the session of /blfanbg_controller at the start handshake (its command_session parameter)" in err
     return err, diagnostics
 
 
