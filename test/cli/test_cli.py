@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BLFANBG = [sys.executable, "-m", "blfanbg_ros.cli.main"]
 
@@ -47,6 +49,7 @@ def test_bad_input_is_one_line_not_a_traceback(tmp_path):
         assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow  # ~20 s: the whole report, every section, a dozen figures
 def test_paper_writes_report_results_and_figures(tmp_path):
     out = tmp_path / "paper"
     p = run("paper", "--out", str(out), "--duration", "0.6", "--jobs", "2", "--montecarlo-draws", "2")

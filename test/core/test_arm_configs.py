@@ -20,6 +20,7 @@ def cfg(name):
     return os.path.join(ROOT, "config", name)
 
 
+@pytest.mark.slow  # ~10 s: writes every shipped config again from the rule
 def test_shipped_configs_are_what_the_rule_writes(tmp_path):
     """The generator writes into a temporary folder, never over the shipped files: the tests that read them run
     beside this one (make test's parallel pass), and a rewrite in place once handed one a half-written file."""
