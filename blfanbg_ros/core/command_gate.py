@@ -15,14 +15,14 @@ the message.  Instead:
   graph handshake holds, the simulator reads that parameter of the handshake's
   node (:class:`SessionLookup`) and binds the token before it publishes state 0,
   so whichever command arrives first does not decide it; a peer without the
-  parameter (ros2_control's forward command controller, a test probe) binds the
+  parameter (a third-party or rclcpp controller, a test probe) binds the
   token of the first command the simulator accepts, as before.  Every command
   with another token, or none, is then ignored and counted.
 
 This is a guard against a second command source (a stray tool, another
 controller, a process racing the controller with ``step:<k>`` labels read off
-``/joint_states``), not authentication: a process that reads the command topic
-can copy the token.  docs/safety.md, "Trust model".
+``/joint_states``), not authentication: a process that reads the command topic,
+or the parameter, can copy the token.  docs/safety.md, "Trust model".
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ from typing import Iterable, Optional, Sequence, Tuple
 
 SESSION_PREFIX = "session:"
 SESSION_PARAMETER = "command_session"  # the controller node's read-only parameter holding its session label
-SESSION_WAIT = 2.0  # s (wall): how long the simulator waits for the peer's answer before the first-command rule
+SESSION_WAIT = 3.0   # s (wall): how long the simulator asks the peer before the first-command rule
+SESSION_RETRY = 0.5  # s (wall): a request unanswered this long is sent again
 ACCEPT, FOREIGN = "accept", "foreign"
 
 Endpoint = Tuple[str, str]  # (node namespace, node name)
@@ -93,34 +94,61 @@ class SessionLookup:
     Before, the simulator bound the session of the first command it accepted; in realtime (and in lockstep, when
     the controller was slower than another process answering state 0) a second command source that answered
     first was bound, and the controller's own commands were all refused as foreign.  The node asks the peer
-    once the graph handshake holds and starts when :attr:`outcome` is set: a session label (bind it now), or
-    ``""`` (the peer has no such parameter, its value is not a session label, or no answer came within
-    ``wait`` s: the first accepted command binds, as before).
+    while the graph handshake holds (:meth:`request_due`: at once, and again every ``retry`` s while no answer
+    came, since a request sent as the service appears can be lost) and starts when :attr:`outcome` is set: a
+    session label (bind it now), or ``""`` (the first accepted command binds, as before), with :attr:`reason`
+    saying why.  ``peer`` is whatever identifies the peer's endpoint (the node's name and its publisher's GID):
+    another endpoint, or :meth:`forget` when the handshake stops holding, starts over.
     """
 
-    def __init__(self, wait: float = SESSION_WAIT) -> None:
-        self.wait = wait                       # s
-        self.peer: Optional[Endpoint] = None
-        self.asked_at = 0.0                    # s (monotonic)
+    def __init__(self, wait: float = SESSION_WAIT, retry: float = SESSION_RETRY) -> None:
+        self.wait = wait                       # s, from the first ask to giving up
+        self.retry = retry                     # s between requests that got no answer
+        self.forget()
+
+    def forget(self) -> None:
+        self.peer = None
+        self.asked_at = 0.0                    # s (monotonic), when this peer was first asked
+        self.sent_at: Optional[float] = None   # s (monotonic), the last request
+        self.requests = 0
         self.outcome: Optional[str] = None     # None: waiting for the answer
+        self.reason = ""                       # with outcome "": why there is no session to bind
         self.timed_out = False
 
-    def ask(self, peer: Endpoint, now: float) -> bool:
-        """Start asking ``peer`` (True: a new lookup, the node makes its request) or go on asking it."""
+    def ask(self, peer, now: float) -> bool:
+        """Start asking ``peer`` (True: a new lookup, the node makes a new client) or go on asking it."""
         if peer == self.peer:
             return False
-        self.peer, self.asked_at, self.outcome, self.timed_out = peer, now, None, False
+        self.forget()
+        self.peer, self.asked_at = peer, now
         return True
 
-    def answer(self, value: Optional[str]) -> None:
-        """The peer's parameter value (None: not set or not a string)."""
-        if self.outcome is None:
-            self.outcome = value if value is not None and is_session(value) else ""
+    def request_due(self, now: float) -> bool:
+        """Send a request now: none sent yet, or the last one unanswered for ``retry`` s."""
+        return self.outcome is None and (self.sent_at is None or now - self.sent_at >= self.retry)
+
+    def sent(self, now: float) -> None:
+        self.sent_at = now
+        self.requests += 1
+
+    def answer(self, value) -> None:
+        """The peer's parameter value: a str, or None when the parameter is not set or not a string."""
+        if self.outcome is not None:
+            return
+        if value is not None and is_session(value):
+            self.outcome = value
+        else:
+            self.outcome = ""
+            self.reason = (f"has no {SESSION_PARAMETER} parameter" if value is None
+                           else f"has a {SESSION_PARAMETER} parameter that is not a session label ({value!r})")
 
     def expire(self, now: float) -> bool:
         """Give up waiting after ``wait`` s: True when the lookup ended now by timing out."""
         if self.outcome is None and now - self.asked_at >= self.wait:
             self.outcome, self.timed_out = "", True
+            self.reason = (f"answered none of {self.requests} request(s) for its {SESSION_PARAMETER} parameter "
+                           f"within {self.wait:g} s" if self.requests
+                           else f"offered no parameter service within {self.wait:g} s")
             return True
         return False
 

@@ -156,7 +156,8 @@ class ControllerNode(Node):
         # state 0, so a faster second command source cannot be bound instead (core.command_gate.SessionLookup)
         self.declare_parameter(SESSION_PARAMETER, self.session_dim.label, ParameterDescriptor(
             description="the session label this controller sends with every command (layout.dim[1].label); "
-                        "drawn at start, read by the simulator at the start handshake", read_only=True))
+                        "drawn at start, read by the simulator at the start handshake", read_only=True),
+            ignore_override=True)  # a params file's value (a `ros2 param dump`) is not this run's session
         self.command_msg.layout.dim = [self.command_dim, self.session_dim]
         self.answered: Optional[Tuple[int, List[float], List[float]]] = None  # (k, q, dq) of the last command sent
         self.repeated_states = 0        # re-sent states answered again

@@ -25,6 +25,7 @@ from typing import Any, Dict, List, Mapping, Sequence, Tuple
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 
+from blfanbg_ros.core.command_gate import SESSION_PARAMETER
 from blfanbg_ros.core import schema
 from blfanbg_ros.core.schema import ParameterError
 
@@ -40,6 +41,9 @@ _ROS_TYPES = {
 # Parameters rclpy itself declares or interprets; a params file may set them.
 _ROS_BUILTIN = ("use_sim_time", "start_type_description_service")
 _ROS_BUILTIN_PREFIXES = ("qos_overrides.",)
+# parameters a node declares itself, read-only and drawn at start (not settings, so not in the schema): a params
+# file may carry one (a `ros2 param dump` of a running node) and it is ignored
+RUNTIME_PARAMETERS = {"controller": (SESSION_PARAMETER,)}
 
 _RULE_TEXT = {
     "gt<>": "> {0}",
@@ -193,7 +197,7 @@ def declare_schema_parameters(node, block: str, argv: Sequence[str] = None) -> T
     for name, value in overrides.items():
         if name in known:
             given[name] = value
-        elif not _is_builtin(name):
+        elif not _is_builtin(name) and name not in RUNTIME_PARAMETERS.get(block, ()):
             raise schema.unknown_parameter(name, block)
     values, options = schema.validate_block(block, given)
     for name, p in known.items():

@@ -178,7 +178,7 @@ class SimNode(Node):
         self.rejected_commands = 0
         self.dropped_commands = 0
         self.log_throttle = LogThrottle()  # warnings on per-step paths: at most one per key and period
-        self.unexpected_commands = 0                    # lockstep: a command with no state waiting for it
+        self.unexpected_commands = 0                    # a command with no state waiting for it (before the start, ...)
         self.max_lag = 0.0                              # realtime: s, wall time ahead of sim time
         self.wall_start = 0.0
         self.cpu_start = 0.0
@@ -214,18 +214,23 @@ class SimNode(Node):
             return
         if (self.state_out.publisher.get_subscription_count() < 1 + self.listeners
                 or self.command_sub.get_publisher_count() < 1):
+            self.forget_peer_session()
             return
-        publishers = [(e.node_namespace, e.node_name)
-                      for e in self.get_publishers_info_by_topic(self.shown[topics.COMMANDS])]
+        endpoints = self.get_publishers_info_by_topic(self.shown[topics.COMMANDS])
+        publishers = [(e.node_namespace, e.node_name) for e in endpoints]
         refusal = handshake_refusal(
             publishers,
             [(e.node_namespace, e.node_name) for e in self.get_subscriptions_info_by_topic(self.shown[topics.JOINT_STATES])])
         if refusal is not None:
+            self.forget_peer_session()
             if refusal != self.handshake_refused:  # once per reason
                 self.handshake_refused = refusal
                 self.get_logger().warning(f"not starting: {refusal} ({self.shown[topics.COMMANDS]}, "
                                           f"{self.shown[topics.JOINT_STATES]}); waiting")
             return
+        # asked from the first tick the handshake holds, while the listeners settle; the publisher's GID in the
+        # key: a controller restarted under the same name is asked again
+        session_known = self.peer_session_known(publishers[0], tuple(endpoints[0].endpoint_gid))
         if self.listeners and (self.disturbance_out.publisher.get_subscription_count() < self.listeners
                                or self.clock_pub.get_subscription_count() < self.listeners):
             return
@@ -238,7 +243,7 @@ class SimNode(Node):
                 self.listeners_ready_since = now
             if now - self.listeners_ready_since < LISTENER_SETTLE_S:
                 return
-        if not self.peer_session_known(publishers[0]):
+        if not session_known:
             return
         if self.session_lookup.outcome:
             self.gate.bind(self.session_lookup.outcome)
@@ -257,37 +262,46 @@ class SimNode(Node):
             self.step_timer = self.create_timer(self.options["timing.realtime_period"], self.on_realtime_tick,
                                                 clock=self.wall)
 
-    def peer_session_known(self, peer) -> bool:
+    def peer_session_known(self, peer, gid) -> bool:
         """Ask the handshake peer for its ``command_session`` parameter (core.command_gate.SessionLookup); True
         once the lookup has an outcome: a session to bind now, or none (the first accepted command binds it)."""
         lookup, now = self.session_lookup, time.monotonic()
-        if lookup.ask(peer, now):  # a new peer: a new request
-            if self.session_client is not None:
-                self.destroy_client(self.session_client)
+        if lookup.ask((peer, gid), now):  # a new peer: a new client
+            self.drop_session_client()
             self.session_client = self.create_client(GetParameters, f"{node_text(peer)}/get_parameters")
-            self.session_future = None
         if lookup.outcome is not None:
             return True
-        if self.session_future is None:
-            if self.session_client.service_is_ready():
-                self.session_future = self.session_client.call_async(GetParameters.Request(names=[SESSION_PARAMETER]))
-        elif self.session_future.done():
+        if self.session_future is not None and self.session_future.done():
             response = self.session_future.result()
             value = response.values[0] if response is not None and response.values else None
             lookup.answer(value.string_value if value is not None and value.type == ParameterType.PARAMETER_STRING
                           else None)
+        elif self.session_client.service_is_ready() and lookup.request_due(now):
+            if self.session_future is not None:  # unanswered: a request sent as the service appeared can be lost
+                self.session_client.remove_pending_request(self.session_future)
+            self.session_future = self.session_client.call_async(GetParameters.Request(names=[SESSION_PARAMETER]))
+            lookup.sent(now)
         if lookup.outcome is None and not lookup.expire(now):
             return False
         if lookup.outcome:
             self.get_logger().info(f"bound the session of {node_text(peer)} at the start handshake "
                                    f"(its {SESSION_PARAMETER} parameter)")
         else:
-            why = f"did not answer within {lookup.wait:g} s" if lookup.timed_out else f"has no {SESSION_PARAMETER} parameter"
-            self.get_logger().info(f"{node_text(peer)} {why}: the first command accepted binds its session "
+            self.get_logger().info(f"{node_text(peer)} {lookup.reason}: the first command accepted binds its session "
                                    "(docs/safety.md, Trust model)")
-        self.destroy_client(self.session_client)
-        self.session_client = self.session_future = None
+        self.drop_session_client()
         return True
+
+    def forget_peer_session(self) -> None:
+        """The handshake no longer holds: a lookup started for it begins again when it holds again."""
+        if self.session_lookup.peer is not None:
+            self.session_lookup.forget()
+            self.drop_session_client()
+
+    def drop_session_client(self) -> None:
+        if self.session_client is not None:
+            self.destroy_client(self.session_client)
+        self.session_client = self.session_future = None
 
     # ------------------------------------------------------------------ commands
 
@@ -330,7 +344,11 @@ class SimNode(Node):
                                       "commands 'step:<k>' in layout.dim[0].label, or set timing.resend_period 0)")
         back = self.commands.command(time.monotonic())
         if not self.lockstep:
-            if self.started and not self.finished:
+            if not self.started:
+                # before state 0 no command answers anything, and the session is not bound yet: not held
+                self.unexpected_commands += 1
+                return
+            if not self.finished:
                 self.gate.bind(session_of([d.label for d in dims]))
                 answered = int(label[5:]) - self.stamp_base if label.startswith("step:") and label[5:].isdigit() else None
                 self.deadlines.command(self.runner.k, answered)
@@ -482,6 +500,7 @@ class SimNode(Node):
             "resent_states": str(self.resent_states),
             "stale_commands_ignored": str(self.stale_commands),
             "foreign_commands": str(self.gate.foreign),
+            "unexpected_commands": str(self.unexpected_commands),
             "cpu_us_per_step": f"{1e6 * cpu / steps:.1f}" if steps else "0",
         } | ({} if self.lockstep else self.deadline_status())
 

@@ -49,39 +49,57 @@ def test_the_lookup_binds_the_peers_parameter_before_any_command():
     """The race of the realtime hijacker test: whoever answered state 0 first was bound.  With the peer's
     parameter read at the handshake, a faster foreign command is refused from the first one on."""
     ours, theirs = new_session(), new_session()
-    lookup, gate = SessionLookup(wait=2.0), CommandGate()
+    lookup, gate = SessionLookup(wait=3.0, retry=0.5), CommandGate()
     assert lookup.ask(CTL, now=10.0) and lookup.outcome is None
     assert not lookup.ask(CTL, now=10.5)           # the same peer: the same lookup goes on
-    assert not lookup.expire(11.9) and lookup.outcome is None
+    assert lookup.request_due(10.5)
+    lookup.sent(10.5)
+    assert not lookup.request_due(10.9) and lookup.request_due(11.0)  # unanswered for retry s: ask again
+    lookup.sent(11.0)
+    assert not lookup.expire(12.9) and lookup.outcome is None
     lookup.answer(ours)
     lookup.answer(theirs)                            # a later answer does not move it
-    assert lookup.outcome == ours and not lookup.timed_out
+    assert lookup.outcome == ours and not lookup.timed_out and not lookup.request_due(20.0)
     gate.bind(lookup.outcome)                        # at the start, before state 0
     assert gate.admit(theirs) == FOREIGN and gate.admit("") == FOREIGN and gate.admit(ours) == ACCEPT
 
 
 def test_a_peer_without_a_session_or_silent_falls_back_to_the_first_command():
-    for value in (None, "", "not a session", "session:xyz"):
+    for value, reason in ((None, "has no command_session parameter"),
+                          ("", "has a command_session parameter that is not a session label ('')"),
+                          ("session:xyz", "has a command_session parameter that is not a session label ('session:xyz')")):
         lookup = SessionLookup()
         lookup.ask(CTL, 0.0)
         lookup.answer(value)
-        assert lookup.outcome == "" and not lookup.timed_out, value
-    lookup = SessionLookup(wait=2.0)
-    lookup.ask(CTL, 5.0)
-    assert not lookup.expire(6.99)
-    assert lookup.expire(7.0) and lookup.outcome == "" and lookup.timed_out
-    assert not lookup.expire(8.0)                    # ended once
-    lookup.answer(new_session())                     # too late: the outcome stays
-    assert lookup.outcome == ""
+        assert (lookup.outcome, lookup.reason, lookup.timed_out) == ("", reason, False), value
+    silent = SessionLookup(wait=3.0)
+    silent.ask(CTL, 5.0)
+    silent.sent(5.0)
+    silent.sent(5.5)
+    assert not silent.expire(7.99)
+    assert silent.expire(8.0) and silent.outcome == "" and silent.timed_out
+    assert silent.reason == "answered none of 2 request(s) for its command_session parameter within 3 s"
+    assert not silent.expire(9.0)                    # ended once
+    silent.answer(new_session())                     # too late: the outcome stays
+    assert silent.outcome == ""
+    no_service = SessionLookup(wait=3.0)
+    no_service.ask(CTL, 0.0)
+    assert no_service.expire(3.0) and no_service.reason == "offered no parameter service within 3 s"
 
 
-def test_a_new_peer_starts_a_new_lookup():
-    lookup = SessionLookup(wait=2.0)
-    lookup.ask(OTHER, 0.0)
-    lookup.expire(3.0)
-    assert lookup.outcome == ""
-    assert lookup.ask(CTL, 4.0) and lookup.outcome is None and not lookup.timed_out
+def test_a_new_peer_or_a_broken_handshake_starts_a_new_lookup():
+    """Keyed by the peer's endpoint (name and publisher GID): a controller restarted under the same name, or a
+    handshake that stopped holding, is asked again, never answered from the last lookup."""
+    first, restarted = (CTL, (1, 2)), (CTL, (3, 4))
+    lookup = SessionLookup(wait=3.0)
+    lookup.ask(first, 0.0)
+    lookup.answer(new_session())
+    assert lookup.ask(restarted, 4.0) and lookup.outcome is None and lookup.request_due(4.0)
     assert not lookup.expire(5.0)
+    lookup.sent(4.0)
+    lookup.forget()                                  # the handshake broke for longer than wait
+    assert lookup.peer is None and lookup.requests == 0
+    assert lookup.ask(restarted, 100.0) and not lookup.expire(101.0)  # the clock starts again
 
 
 def test_the_handshake_needs_one_command_publisher_that_also_subscribes_the_states():

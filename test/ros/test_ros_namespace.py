@@ -83,6 +83,8 @@ def test_two_namespaced_pairs_on_one_domain_run_side_by_side(ros_env, tmp_path):
         assert "0 states dropped" in cerr, cerr  # no state of the other arm ever reached this controller
         assert f"waiting for {ns}/joint_states" in cerr
         assert f"{ns}/effort_controller/commands" in logs[ns]  # the simulator's log names its own topics
+        # its own controller's session, read from that node's parameter service in its namespace
+        assert f"bound the session of {ns}/blfanbg_controller at the start handshake" in logs[ns]
         assert "publishers on" not in logs[ns]  # no second command source on either simulator
         scenario = load_scenario(config(runs[ns]))
         offline = simulate(scenario, duration=DURATION)

@@ -47,6 +47,22 @@ def test_params_file_reads_back(ros_env, probe, cfg, block, module, node_name):
     assert rc == 0, err
 
 
+def test_the_controllers_session_parameter_is_its_own_and_a_dumped_value_is_ignored(ros_env, probe):
+    """command_session (read-only, drawn at start) is what the simulator binds at the handshake; a params file
+    that carries one, such as a `ros2 param dump` of an earlier run, starts the node and is not taken."""
+    from blfanbg_ros.core.command_gate import is_session, new_session
+    dumped = new_session()
+    proc = start(ros_env, "blfanbg_ros.ros.controller_node", config("step.yaml"), command_session=dumped)
+    client = probe.parameter_client("blfanbg_controller", procs=[proc])
+    session = probe.get_parameters(client, ["command_session"])["command_session"]
+    assert is_session(session) and session != dumped
+    refused = probe.set_parameters(client, {"command_session": new_session()})
+    assert not refused.successful and "read-only" in refused.reason, refused.reason
+    assert probe.get_parameters(client, ["command_session"])["command_session"] == session
+    rc, _, err = stop(proc)
+    assert rc == 0, err
+
+
 NODE_OPTIONS = {
     "sim": {"timing": {"command_timeout": 3.5, "resend_period": 0.5, "realtime_period": 0.002,
                        "real_time_factor": 0.5, "max_batch": 7, "clock_period": 0.002, "progress_period": 2.0,

@@ -8,6 +8,7 @@ import math
 import os
 import re
 import signal
+import time
 
 import numpy as np
 import rclpy
@@ -123,6 +124,55 @@ def test_a_hijacker_in_realtime_never_reaches_the_plant_and_is_warned_about(ros_
     applied = load_series(series)["tau_s"]
     assert len(applied) > 100 and np.any(applied != 0.0)
     assert not np.any(np.all(applied == np.array(HIJACK_TORQUE), axis=1))  # not one step on the hijacker's torque
+
+
+def command(k: int, torque, session: str = "") -> Float64MultiArray:
+    msg = Float64MultiArray(data=list(torque))
+    msg.layout.dim = [MultiArrayDimension(label=f"step:{k}", size=len(torque), stride=len(torque))]
+    if session:
+        msg.layout.dim.append(MultiArrayDimension(label=session, size=1, stride=1))
+    return msg
+
+
+def test_a_foreign_answer_to_state_0_that_arrives_first_is_refused(ros_env, tmp_path):
+    """Deterministic form of the race: the handshake's peer (a probe with a command_session parameter) answers
+    every state, but state 0 is answered first, 0.3 s earlier, by another node with no session.  Before, the
+    first accepted command bound its session: the plant took the foreign torque at step 0 and then refused the
+    controller's answers for good (the run stalled).  Now the peer's session is bound before state 0."""
+    from blfanbg_ros.core.command_gate import new_session
+    ours, foreign, steps_ = [1.5, -0.5], [13.375, -7.625], 5
+    session = new_session()
+    series = str(tmp_path / "sim.npz")
+    with Probe("stand_in_controller") as probe:
+        probe.node.declare_parameter("command_session", session)
+        states = probe.collect(JointState, topics.JOINT_STATES, qos=100)
+        pub = probe.node.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
+        sim = ros_env.python(SIM, *ros_args(config("step.yaml"), timing__duration=steps_ * DT,
+                                            timing__resend_period=0.0, output__series=series))
+        assert probe.spin_until(lambda: len(states) > 0, 120, [sim]), "the run did not start"
+        other = rclpy.create_node("first_answer", context=probe.context)
+        probe.executor.add_node(other)
+        first = other.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
+        assert probe.spin_until(lambda: first.get_subscription_count() > 0, 20, [sim])
+        first.publish(command(0, foreign))          # state 0's first answer, from a node with no session
+        probe.spin_until(lambda: False, 0.3, [sim])
+        answered, deadline = 0, time.monotonic() + 30
+        while sim.poll() is None and answered < steps_ and time.monotonic() < deadline:
+            if answered < len(states):  # lockstep: state k comes after the answer to state k - 1 was taken
+                m = states[answered].header.stamp
+                pub.publish(command(step_of_stamp(m.sec, m.nanosec, DT), ours, session))
+                answered += 1
+            else:
+                probe.executor.spin_once(timeout_sec=0.01)
+        probe.spin_until(lambda: sim.poll() is not None, 10)
+        rc, _, err = stop(sim)
+        other.destroy_node()
+    assert rc == 0, err
+    assert "bound the session of /stand_in_controller at the start handshake (its command_session parameter)" in err
+    assert "; 1 foreign commands ignored (not the session of the start handshake)" in err
+    run = load_series(series)
+    assert list(run["k"]) == list(range(steps_))
+    np.testing.assert_array_equal(run["tau_s"], np.array([ours] * steps_))
 
 
 def test_the_handshake_is_not_satisfied_by_a_publisher_and_another_nodes_subscriber(ros_env):
