@@ -29,19 +29,23 @@ from blfanbg_ros.ros.shm import remove_stale_shm, shm_files, tracing_wait_files 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config")
-_domain_ids = itertools.count(1 + (os.getpid() % 40) * 5)
+# 1..80 (and blfanbg bench 81..101): above 101 Fast DDS's ports (7400 + 250 * id + ...) fall in Linux's
+# ephemeral range (32768-60999), where any socket of the machine may already hold one (the ROS 2 docs' advice
+# for Linux); these went up to 200 before
+MAX_DOMAIN_ID = 80
+_domain_ids = itertools.count(1 + (os.getpid() % 16) * 5)
 _LOCK_DIR = os.path.join("/tmp", "blfanbg_ros_domains")
 
 
 def _claim_domain_id():
-    """A ROS_DOMAIN_ID in 1..200 that no other test on this machine holds (flock'd file per id).
+    """A ROS_DOMAIN_ID in 1..MAX_DOMAIN_ID that no other test on this machine holds (flock'd file per id).
 
     Two test runs at once (a developer's and CI's, or parallel helpers) would otherwise share a
     domain and see each other's messages.
     """
     os.makedirs(_LOCK_DIR, exist_ok=True)
-    for _ in range(200):
-        candidate = next(_domain_ids) % 200 + 1
+    for _ in range(MAX_DOMAIN_ID):
+        candidate = next(_domain_ids) % MAX_DOMAIN_ID + 1
         handle = open(os.path.join(_LOCK_DIR, f"{candidate}.lock"), "w")
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -49,7 +53,7 @@ def _claim_domain_id():
             handle.close()
             continue
         return candidate, handle
-    raise RuntimeError("no free ROS_DOMAIN_ID in 1..200")
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in 1..{MAX_DOMAIN_ID}")
 
 
 

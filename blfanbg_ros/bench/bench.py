@@ -288,8 +288,9 @@ def compile_rows(quick: bool) -> List[Row]:
 
 
 def domain_id() -> int:
-    """201 + pid % 31: above the 1..200 that test/conftest.py hands out, below Fast DDS's limit of 232."""
-    return 201 + os.getpid() % 31
+    """81 + pid % 21: above the 1..80 that test/conftest.py hands out, and at most 101, above which Fast DDS's
+    ports (7400 + 250 * id + ...) fall in Linux's ephemeral port range."""
+    return 81 + os.getpid() % 21
 
 
 def ros_env(log_dir: str) -> Dict[str, str]:

@@ -67,6 +67,7 @@ from blfanbg_ros.core.timeline import ns_of_step
 
 NODE_NAME = "blfanbg_recorder"
 PARAM_NODES = ("blfanbg_sim", "blfanbg_controller")
+PARAM_RETRY_S = 1.0  # s: a parameter request unanswered this long is sent again
 
 
 def message_class(msgtype: str):
@@ -191,6 +192,7 @@ class RecorderNode(Node):
         self._param_clients = {}
         self._param_results: Dict[str, Dict] = {}
         self._pending = {}
+        self._sent_at = {}   # node -> monotonic s of its pending request
         self._discovery = self.create_timer(0.5, self._discover)
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.clock import Clock, ClockType
@@ -252,16 +254,26 @@ class RecorderNode(Node):
             if client is None:
                 client = self._param_clients[node] = AsyncParameterClient(self, node)
             state = self._pending.get(node)
+            now = time.monotonic()
+            if state is not None and not state[1].done() and now - self._sent_at[node] >= PARAM_RETRY_S:
+                # unanswered: a request sent just as the service appeared can be lost; ask that step again (the
+                # lost one stays a pending future of the client: a few at most)
+                state = self._pending[node] = (state[0], state[3](), *state[2:])
+                self._sent_at[node] = now
             if state is None:
                 if client.services_are_ready():
-                    self._pending[node] = ("list", client.list_parameters([], 0))
+                    ask = lambda c=client: c.list_parameters([], 0)  # noqa: E731
+                    self._pending[node] = ("list", ask(), None, ask)
+                    self._sent_at[node] = now
             elif state[0] == "list" and state[1].done():
                 res = state[1].result()
                 # the node's own parameters (the schema's, both scopes), not rclpy's use_sim_time & co.
                 from blfanbg_ros.core.schema import params_for
                 known = set(params_for("sim" if node == "blfanbg_sim" else "controller"))
                 pnames = [n for n in res.result.names if n in known] if res else []
-                self._pending[node] = ("get", client.get_parameters(pnames), pnames)
+                ask = lambda c=client, names=pnames: c.get_parameters(names)  # noqa: E731
+                self._pending[node] = ("get", ask(), pnames, ask)
+                self._sent_at[node] = now
             elif state[0] == "get" and state[1].done():
                 res = state[1].result()
                 values = {}

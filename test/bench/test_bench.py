@@ -137,4 +137,5 @@ def test_paper_row_says_it_is_short():
 
 
 def test_domain_id_is_outside_the_test_fixture_range():
-    assert 200 < bench.domain_id() <= 232
+    from conftest import MAX_DOMAIN_ID
+    assert MAX_DOMAIN_ID < bench.domain_id() <= 101

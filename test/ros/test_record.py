@@ -68,6 +68,7 @@ def counts(meta):
     return {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
 
 
+@pytest.mark.serial  # asserts the publisher kept its 1 kHz pace (elapsed), which another test's load can break
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_finalises_a_complete_bag_without_drops(ros_env, tmp_path, sig):
     """5 topics x 1000 Hz for 2 s (5000 messages/s): every published message is in the bag."""
@@ -178,6 +179,7 @@ def small_bag(path, n=40, spacing_ns=20_000_000):
     w.close()
 
 
+@pytest.mark.serial  # wall-clock pacing, measured at arrival: a delayed listener beside another test breaks it
 def test_replay_scales_timing_by_rate_and_publishes_clock(ros_env, tmp_path):
     d = str(tmp_path / "small")
     small_bag(d)

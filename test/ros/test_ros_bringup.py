@@ -100,10 +100,17 @@ def test_docs_list_every_topic_and_node_parameter():
 
 def test_bringup_interrupted_prints_the_run_so_far(ros_env):
     import signal
-    import time
+
+    from sensor_msgs.msg import JointState
+    from ros_probe import Probe
 
     proc = ros_env.python("blfanbg_ros.cli.main", "bringup", os.path.join(CONFIG, "step.yaml"), "--duration", "0")
-    time.sleep(4.0)
+    # interrupt once the run has stepped (a fixed 4 s sleep was not always enough beside another test's nodes:
+    # with no step recorded there is no table to print), plus a moment so that both nodes hold a step
+    with Probe() as probe:
+        states = probe.collect(JointState, T.JOINT_STATES, qos=10)
+        assert probe.spin_until(lambda: len(states) >= 3, 120, [proc]), "the run did not step"
+        probe.spin_until(lambda: False, 0.2)
     os.killpg(proc.pid, signal.SIGINT)  # bringup's own group: it stops the nodes itself, in order
     rc, out, err = wait_exit(proc, timeout=60)
     assert rc == 130, err
