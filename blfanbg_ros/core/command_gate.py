@@ -32,7 +32,7 @@ from typing import Iterable, Optional, Sequence, Tuple
 
 SESSION_PREFIX = "session:"
 SESSION_PARAMETER = "command_session"  # the controller node's read-only parameter holding its session label
-SESSION_WAIT = 3.0   # s (wall): how long the simulator asks the peer before the first-command rule
+SESSION_WAIT = 3.0   # s (wall): how long the peer may offer no parameter service before the first-command rule
 SESSION_RETRY = 0.5  # s (wall): a request unanswered this long is sent again
 ACCEPT, FOREIGN = "accept", "foreign"
 
@@ -102,7 +102,7 @@ class SessionLookup:
     """
 
     def __init__(self, wait: float = SESSION_WAIT, retry: float = SESSION_RETRY) -> None:
-        self.wait = wait                       # s, from the first ask to giving up
+        self.wait = wait                       # s, from the first ask to giving up on a peer with no service
         self.retry = retry                     # s between requests that got no answer
         self.forget()
 
@@ -143,12 +143,13 @@ class SessionLookup:
                            else f"has a {SESSION_PARAMETER} parameter that is not a session label ({value!r})")
 
     def expire(self, now: float) -> bool:
-        """Give up waiting after ``wait`` s: True when the lookup ended now by timing out."""
-        if self.outcome is None and now - self.asked_at >= self.wait:
+        """Give up after ``wait`` s if the peer offered no parameter service in that time (a node that runs none):
+        True when the lookup ended now by timing out.  A peer that offers the service is asked until it answers,
+        however long that takes: giving up on elapsed time would hand the start back to the first-command race
+        on exactly the loaded machine where answers are slow."""
+        if self.outcome is None and self.requests == 0 and now - self.asked_at >= self.wait:
             self.outcome, self.timed_out = "", True
-            self.reason = (f"answered none of {self.requests} request(s) for its {SESSION_PARAMETER} parameter "
-                           f"within {self.wait:g} s" if self.requests
-                           else f"offered no parameter service within {self.wait:g} s")
+            self.reason = f"offered no parameter service within {self.wait:g} s"
             return True
         return False
 

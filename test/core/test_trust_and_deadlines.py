@@ -72,19 +72,21 @@ def test_a_peer_without_a_session_or_silent_falls_back_to_the_first_command():
         lookup.ask(CTL, 0.0)
         lookup.answer(value)
         assert (lookup.outcome, lookup.reason, lookup.timed_out) == ("", reason, False), value
-    silent = SessionLookup(wait=3.0)
-    silent.ask(CTL, 5.0)
-    silent.sent(5.0)
-    silent.sent(5.5)
-    assert not silent.expire(7.99)
-    assert silent.expire(8.0) and silent.outcome == "" and silent.timed_out
-    assert silent.reason == "answered none of 2 request(s) for its command_session parameter within 3 s"
-    assert not silent.expire(9.0)                    # ended once
-    silent.answer(new_session())                     # too late: the outcome stays
-    assert silent.outcome == ""
+    slow = SessionLookup(wait=3.0, retry=0.5)        # a peer whose service is there but slow: asked until it answers
+    slow.ask(CTL, 5.0)
+    slow.sent(5.0)
+    assert not slow.expire(60.0) and slow.outcome is None and slow.request_due(60.0)
+    ours = new_session()
+    slow.answer(ours)
+    assert slow.outcome == ours and not slow.timed_out
     no_service = SessionLookup(wait=3.0)
     no_service.ask(CTL, 0.0)
-    assert no_service.expire(3.0) and no_service.reason == "offered no parameter service within 3 s"
+    assert not no_service.expire(2.99)
+    assert no_service.expire(3.0) and no_service.outcome == "" and no_service.timed_out
+    assert no_service.reason == "offered no parameter service within 3 s"
+    assert not no_service.expire(9.0)                # ended once
+    no_service.answer(new_session())                 # too late: the outcome stays
+    assert no_service.outcome == ""
 
 
 def test_a_new_peer_or_a_broken_handshake_starts_a_new_lookup():
@@ -96,10 +98,10 @@ def test_a_new_peer_or_a_broken_handshake_starts_a_new_lookup():
     lookup.answer(new_session())
     assert lookup.ask(restarted, 4.0) and lookup.outcome is None and lookup.request_due(4.0)
     assert not lookup.expire(5.0)
-    lookup.sent(4.0)
     lookup.forget()                                  # the handshake broke for longer than wait
     assert lookup.peer is None and lookup.requests == 0
     assert lookup.ask(restarted, 100.0) and not lookup.expire(101.0)  # the clock starts again
+    assert lookup.expire(103.0)
 
 
 def test_the_handshake_needs_one_command_publisher_that_also_subscribes_the_states():

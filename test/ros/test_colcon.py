@@ -41,27 +41,18 @@ def workspace(tmp_path_factory):
                           cwd=ws, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     # the installed copy has the checkout's sources at another path: it loads the code the test session's
-    # warm-up compiled (core.jit.PackageCacheLocator) instead of compiling it all again, so the cache gains no file
-    from blfanbg_ros.core.jit import cache_dir
-    before = cache_files(cache_dir())
+    # warm-up compiled (core.jit.PackageCacheLocator) instead of compiling it all again.  numba's own cache log
+    # of that one process says so (a snapshot of the shared cache folder would also see another test compiling)
     warm = subprocess.run(sourced(ws, f"{sys.executable} -m blfanbg_ros.core.warmup"), cwd=ws,
-                          capture_output=True, text=True, timeout=900, env=env)
+                          capture_output=True, text=True, timeout=900, env=dict(env, NUMBA_DEBUG_CACHE="1"))
     assert warm.returncode == 0, warm.stderr[-4000:]
-    assert cache_files(cache_dir()) == before, "the installed copy compiled instead of loading the cached kernel"
+    log = warm.stdout + warm.stderr
+    assert "[cache] data loaded from" in log, log[-4000:]
+    assert "[cache] data saved to" not in log, "the installed copy compiled instead of loading the cached kernel"
     where = subprocess.run(sourced(ws, f"{sys.executable} -c 'import blfanbg_ros.core.jit as j; print(j.__file__)'"),
                            cwd=ws, capture_output=True, text=True, timeout=120, env=env)
     assert str(ws / "install") in where.stdout, where.stdout + where.stderr
     return ws
-
-
-def cache_files(folder):
-    """Every file of the compile cache, with its size and modification time."""
-    out = {}
-    for dirpath, _, names in os.walk(folder):
-        for name in names:
-            st = os.stat(os.path.join(dirpath, name))
-            out[os.path.join(dirpath, name)] = (st.st_size, st.st_mtime_ns)
-    return out
 
 
 def test_install_layout(workspace):

@@ -49,28 +49,33 @@ def test_controller_remaps_names_and_drops_bad_states(ros_env):
         probe.wait_matched(pub, procs=[proc])
         probe.spin_until(lambda: probe.node.count_publishers(topics.COMMANDS) > 0, 20, [proc])
 
-        def send(msg, expect, repeat=False):
-            before = len(commands)
+        def answers(k):
+            """The commands answering the state of step k (labelled step:<k>): a copy of state 0 sent again
+            is answered again, and that answer may come late, while a later state is being tried."""
+            return [c for c in commands if c.layout.dim and c.layout.dim[0].label == f"step:{k}"]
+
+        def send(k, msg, expect, repeat=False):
+            before = len(answers(k))
             pub.publish(msg)
-            if repeat:  # the first state may reach the controller before its subscription matched us: resend
+            if repeat:  # the first exchange may be lost while discovery completes (the answer, or the state): resend
                 for _ in range(40):
-                    if probe.spin_until(lambda: len(commands) > before, 0.25, [proc]):
+                    if probe.spin_until(lambda: len(answers(k)) > before, 0.25, [proc]):
                         break
-                    pub.publish(msg)  # the same stamp: the controller answers it once
+                    pub.publish(msg)
             if expect:
-                assert probe.spin_until(lambda: len(commands) > before, 10, [proc]), "no command"
+                assert probe.spin_until(lambda: len(answers(k)) > before, 10, [proc]), "no command"
             else:
-                probe.spin_until(lambda: len(commands) > before, 0.4, [proc])
-                assert len(commands) == before, "a bad state produced a command"
+                probe.spin_until(lambda: len(answers(k)) > before, 0.4, [proc])
+                assert len(answers(k)) == before, "a bad state produced a command"
 
         q, dq = [0.1, 0.2], [0.3, -0.4]
-        send(state(0, ["joint2", "joint1"], q[::-1], dq[::-1]), True, repeat=True)  # reversed, remapped by name
-        assert list(commands[-1].data) == offline.compute(0.0, q, dq)[2].tau_sat
-        send(state(1, ["joint1"], [0.1], [0.3]), False)                        # a joint missing
-        send(state(1, ["joint1", "joint2"], [0.1], [0.3, 0.4]), False)         # wrong length
-        send(state(1, ["joint1", "joint2"], [math.nan, 0.2], [0.3, 0.4]), False)  # non-finite
-        send(state(1, ["joint1", "joint2", "extra"], [0.1, 0.2, 9.0], [0.3, 0.4, 9.0]), True)  # extra joint ignored
-        assert list(commands[-1].data) == offline.compute(DT, [0.1, 0.2], [0.3, 0.4])[2].tau_sat
+        send(0, state(0, ["joint2", "joint1"], q[::-1], dq[::-1]), True, repeat=True)  # reversed, remapped by name
+        assert list(answers(0)[-1].data) == offline.compute(0.0, q, dq)[2].tau_sat
+        send(1, state(1, ["joint1"], [0.1], [0.3]), False)                        # a joint missing
+        send(1, state(1, ["joint1", "joint2"], [0.1], [0.3, 0.4]), False)         # wrong length
+        send(1, state(1, ["joint1", "joint2"], [math.nan, 0.2], [0.3, 0.4]), False)  # non-finite
+        send(1, state(1, ["joint1", "joint2", "extra"], [0.1, 0.2, 9.0], [0.3, 0.4, 9.0]), True)  # extra joint ignored
+        assert list(answers(1)[-1].data) == offline.compute(DT, [0.1, 0.2], [0.3, 0.4])[2].tau_sat
         assert all(math.isfinite(v) for c in commands for v in c.data)
         rc, _, err = stop(proc)
     assert rc == 0, err

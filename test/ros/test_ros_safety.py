@@ -313,10 +313,17 @@ def test_lockstep_sim_waits_without_commands_and_ignores_watchdog_ones(ros_env):
         assert probe.spin_until(lambda: len(states) == 1, 20, [sim])
         fallback = Float64MultiArray(data=[0.0, 0.0])
         fallback.layout.dim = [MultiArrayDimension(label="watchdog", size=2, stride=2)]
+        diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos=10)
         pub.publish(fallback)
-        probe.spin_until(lambda: False, 0.8, [sim])
+
+        def ignored():  # the simulator's own count: the fallback has been taken, and was not an answer
+            return any(values(st).get("watchdog_commands_ignored") == "1" for a in diagnostics for st in a.status
+                       if st.name == "blfanbg_sim: timing")
+        assert probe.spin_until(ignored, 20, [sim]), "the watchdog command was not counted as ignored"
+        seen = len(states)
+        assert probe.spin_until(lambda: len(states) >= seen + 2, 20, [sim])  # re-sent meanwhile, not stepped
         # lockstep waits: nothing is integrated without the answer to state 0, which is re-sent meanwhile
-        assert len(states) >= 3 and {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states} == {(0, 0)}
+        assert {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states} == {(0, 0)}
         pub.publish(Float64MultiArray(data=[1.0, -1.0]))  # unlabelled: advances, but later states are not re-sent
         assert probe.spin_until(lambda: steps(states) == [0, 1], 10, [sim])
         probe.spin_until(lambda: False, 0.6, [sim])
