@@ -43,6 +43,7 @@ def test_a_lost_answer_costs_a_resend_not_the_run(ros_env, tmp_path):
             config("step.yaml"), timing__duration=STEPS * DT, timing__resend_period=RESEND, output__series=series))
         probe.wait_matched(pub, procs=[sim])
         seen, skipped = 0, False
+        answered_at = {}  # k -> monotonic s of our first answer to state k
         while sim.poll() is None:
             if not probe.spin_until(lambda: len(states) > seen or sim.poll() is not None, 20, []) \
                     or len(states) <= seen:
@@ -56,6 +57,7 @@ def test_a_lost_answer_costs_a_resend_not_the_run(ros_env, tmp_path):
                 skipped = True        # no answer: the simulator must publish state LOST again
                 continue
             pub.publish(answer(k))    # (a state re-sent for another reason, e.g. a start-up loss, gets it again)
+            answered_at.setdefault(k, time.monotonic())
             if k == LOST:
                 # the simulator's command subscription keeps the latest message only: space these out
                 for extra in (answer(k), answer(k - 2)):  # a second answer to the re-sent state, an old one
@@ -66,7 +68,9 @@ def test_a_lost_answer_costs_a_resend_not_the_run(ros_env, tmp_path):
     assert rc == 0, err
     assert steps(states) == list(range(STEPS + 1))
     lost = [arrivals[i] for i, m in enumerate(states) if steps([m]) == [LOST]]
-    assert len(lost) >= 2 and lost[1] - lost[0] >= 0.9 * RESEND
+    # state LOST was first sent after our answer to the state before it, and sent again RESEND s after that;
+    # measured from our own answer, so a late take of the first copy here does not shrink the gap
+    assert len(lost) >= 2 and lost[1] - answered_at[LOST - 1] >= RESEND
     assert "no answer to the state of step 3 for 0.2 s (timing.resend_period); published it again" in err
     # a probe for a controller has no command_session parameter: the first command it sends binds (its empty) session
     assert "has no command_session parameter: the first command accepted binds its session" in err

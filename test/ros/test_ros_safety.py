@@ -342,10 +342,12 @@ def test_reset_network_service(ros_env):
         s = h.wait_status("blfanbg_controller: watchdog", lambda s: float(values(s)["weights_norm"]) > 0)
         client = probe.node.create_client(Trigger, "/blfanbg_controller/reset_network")
         assert probe.spin_until(client.service_is_ready, 20, [h.proc])
-        response = probe.wait(client.call_async(Trigger.Request()))
+        # Probe.call sends again while unanswered: a request sent as the service appears can be lost.  A second
+        # reset of weights already at zero gives the same answer, so a repeat cannot change what is checked
+        response = probe.call(lambda: client.call_async(Trigger.Request()))
         assert response.success, response.message
         assert response.message.endswith("-> 0)")  # network.initial_weight is 0 in step.yaml
-        s = h.wait_status("blfanbg_controller: watchdog", lambda s: values(s)["network_resets"] == "1")
+        s = h.wait_status("blfanbg_controller: watchdog", lambda s: int(values(s)["network_resets"]) >= 1)
         assert float(values(s)["weights_norm"]) == 0.0
         assert saturated(h.send(state(20, J, [0.02, 0.0], [0.1, 0.0])), controller_block())
         rc, _, err = stop(h.proc)

@@ -11,6 +11,25 @@ from blfanbg_ros.study.sweep import run_sweep
 from .helpers import data_columns, tiny_spec
 
 
+def assert_no_process_left(before):
+    """Wait up to 10 s for the descendants started since ``before`` to exit, then none may be left.  A process
+    can exit between listing it and reading it (a worker ending as the cluster shuts down): that one is gone."""
+    procs = []
+    for pid in children() - before:
+        try:
+            procs.append(psutil.Process(pid))
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(procs, timeout=10)
+    left = []
+    for pid in children() - before:  # listed again: one started meanwhile counts too
+        try:
+            left.append(psutil.Process(pid).cmdline())
+        except psutil.NoSuchProcess:
+            pass
+    assert left == [], left
+
+
 def children():
     """This process's descendants, less multiprocessing's resource tracker (one per interpreter, started by the
     first spawn context and ended with its parent: not something a sweep leaves behind)."""
@@ -45,9 +64,7 @@ def test_dask_local_cluster_equals_the_local_backend_and_leaves_no_process(tmp_p
     assert (s.points, s.ran, s.errors) == (4, 4, 0)
     local, dask = read_results(str(tmp_path / "local")), read_results(str(tmp_path / "dask"))
     assert local.num_rows == 8 and data_columns(local).equals(data_columns(dask))
-    psutil.wait_procs([psutil.Process(p) for p in children() - before if psutil.pid_exists(p)], timeout=10)
-    left = [psutil.Process(p).cmdline() for p in children() - before]
-    assert left == [], left
+    assert_no_process_left(before)
 
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path):
