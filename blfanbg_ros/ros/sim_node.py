@@ -612,7 +612,8 @@ class SimNode(Node):
         take it for us, core.watchdog.simulator_present), then let the subscribers acknowledge the final
         state (runtime.wait_for_acks: up to 3.5 s in all) and write the series."""
         self.destroy_subscription(self.command_sub)
-        wait_for_acks((self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub))
+        # /diagnostics too: its final status (the run's counts, published by finish) must not leave with us
+        wait_for_acks((self.state_out.publisher, self.disturbance_out.publisher, self.clock_pub, self.diagnostics_pub))
         self.save_series()
 
     def save_series(self) -> None:
