@@ -62,6 +62,12 @@ def kill_all_but_the_tracker(proc) -> None:
     unlinks the pool's semaphores in /dev/shm as it does for any killed parent, and exits; killing it too
     left five sem.mp-* files behind per run."""
     pgid = proc.pid
+    # freeze the session first (one signal, no /proc walk before it), so no point finishes after the caller
+    # decided to kill; the tracker is let go again once the rest are dead
+    try:
+        os.killpg(pgid, signal.SIGSTOP)
+    except ProcessLookupError:  # the whole session already ended (the assertions after it say why)
+        pass
     tracker = []
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
@@ -78,6 +84,8 @@ def kill_all_but_the_tracker(proc) -> None:
         else:
             os.kill(int(pid), signal.SIGKILL)
     proc.wait()
+    for pid in tracker:
+        os.kill(pid, signal.SIGCONT)
     deadline = time.monotonic() + 30
     while tracker and time.monotonic() < deadline:  # it leaves when the pipes of its clients close
         tracker = [pid for pid in tracker if os.path.exists(f"/proc/{pid}") and
@@ -87,8 +95,10 @@ def kill_all_but_the_tracker(proc) -> None:
 
 
 def test_sigkill_halfway_then_rerun_loses_nothing_and_repeats_nothing(tmp_path):
+    # points of 2 s (~40 ms each): the 9 after the third take ~0.4 s, far more than the poll below needs to see
+    # the third and freeze the sweep (with 0.5 s points a stalled test process could see all 12 finished)
     values = [round(0.5 + 0.25 * i, 2) for i in range(12)]
-    path, out, whole = spec(tmp_path, values, 0.5), str(tmp_path / "killed"), str(tmp_path / "whole")
+    path, out, whole = spec(tmp_path, values, 2.0), str(tmp_path / "killed"), str(tmp_path / "whole")
     proc = subprocess.Popen(BLFANBG + ["sweep", path, "--out", out, "--workers", "1"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:

@@ -102,8 +102,13 @@ def test_no_watchdog_torque_after_the_simulator_left(ros_env):
         rc, _, cerr = stop(controller)
     assert rc == 0, cerr
     labels = [c.layout.dim[0].label for c in commands if c.layout.dim]
-    assert labels and all(label.startswith("step:") for label in labels), [x for x in labels if "step" not in x]
-    assert "publishing zero torque" not in cerr
+    # after the answer to the final state, nothing (a 0.5 s stall of a loaded machine in the middle of the run
+    # is a real state timeout, and its watchdog command there is right)
+    last = max((i for i, label in enumerate(labels) if label.startswith("step:")), default=-1)
+    assert last >= 0 and labels[last + 1:] == [], labels[last + 1:]
+    assert labels[last] == "step:500"  # the final state's step (0.05 s at 1e-4 s)
+    if "watchdog" not in labels:
+        assert "publishing zero torque" not in cerr
 
 
 def test_sigusr1_prints_the_python_stacks_and_the_node_runs_on(ros_env, tmp_path):
