@@ -30,7 +30,10 @@ from __future__ import annotations
 import secrets
 from typing import Iterable, Optional, Sequence, Tuple
 
+from blfanbg_ros.core.pacing import Resend
+
 SESSION_PREFIX = "session:"
+TOKEN_BYTES = 8  # a session label's random part: 16 hex digits
 SESSION_PARAMETER = "command_session"  # the controller node's read-only parameter holding its session label
 SESSION_WAIT = 3.0   # s (wall): how long the peer may offer no parameter service before the first-command rule
 SESSION_RETRY = 0.5  # s (wall): a request unanswered this long is sent again
@@ -44,7 +47,7 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 def new_session() -> str:
     """A fresh session label, ``session:<16 hex digits>``."""
-    return SESSION_PREFIX + secrets.token_hex(8)
+    return SESSION_PREFIX + secrets.token_hex(TOKEN_BYTES)
 
 
 def session_of(labels: Sequence[str]) -> str:
@@ -85,7 +88,8 @@ def handshake_refusal(command_publishers: Sequence[Endpoint], state_subscribers:
 def is_session(label: str) -> bool:
     """A session label as :func:`new_session` makes them."""
     token = label[len(SESSION_PREFIX):]
-    return label.startswith(SESSION_PREFIX) and len(token) == 16 and all(c in "0123456789abcdef" for c in token)
+    return (label.startswith(SESSION_PREFIX) and len(token) == 2 * TOKEN_BYTES
+            and all(c in "0123456789abcdef" for c in token))
 
 
 class SessionLookup:
@@ -109,8 +113,7 @@ class SessionLookup:
     def forget(self) -> None:
         self.peer = None
         self.asked_at = 0.0                    # s (monotonic), when this peer was first asked
-        self.sent_at: Optional[float] = None   # s (monotonic), the last request
-        self.requests = 0
+        self.resend = Resend(self.retry)       # the request, sent again while unanswered
         self.outcome: Optional[str] = None     # None: waiting for the answer
         self.reason = ""                       # with outcome "": why there is no session to bind
         self.timed_out = False
@@ -125,11 +128,10 @@ class SessionLookup:
 
     def request_due(self, now: float) -> bool:
         """Send a request now: none sent yet, or the last one unanswered for ``retry`` s."""
-        return self.outcome is None and (self.sent_at is None or now - self.sent_at >= self.retry)
+        return self.outcome is None and self.resend.due(now)
 
     def sent(self, now: float) -> None:
-        self.sent_at = now
-        self.requests += 1
+        self.resend.sent(now)
 
     def answer(self, value) -> None:
         """The peer's parameter value: a str, or None when the parameter is not set or not a string."""
@@ -147,7 +149,7 @@ class SessionLookup:
         True when the lookup ended now by timing out.  A peer that offers the service is asked until it answers,
         however long that takes: giving up on elapsed time would hand the start back to the first-command race
         on exactly the loaded machine where answers are slow."""
-        if self.outcome is None and self.requests == 0 and now - self.asked_at >= self.wait:
+        if self.outcome is None and self.resend.sent_at is None and now - self.asked_at >= self.wait:
             self.outcome, self.timed_out = "", True
             self.reason = f"offered no parameter service within {self.wait:g} s"
             return True

@@ -5,6 +5,8 @@
   the run's length.
 * :class:`CommandTimeout`: realtime mode applies zero torque once no command
   came for ``timeout`` s (wall), until one comes again.
+* :class:`Resend`: when to send a service request again that got no answer (the
+  simulator's session lookup, the recorder's parameter requests).
 """
 
 from __future__ import annotations
@@ -41,6 +43,22 @@ class RealtimePacer:
         if self.total_steps is not None:
             target = min(target, self.total_steps)
         return max(0, min(target - k, self.max_batch))
+
+
+class Resend:
+    """A service request to send again while unanswered: due at once, then ``period`` s after each send.  A request
+    sent just as the service appears can be lost (the server's reader has not matched ours yet, and it is
+    volatile), and nothing else would ever send it again."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period                  # s (wall)
+        self.sent_at: Optional[float] = None  # monotonic s of the last send; None: never sent
+
+    def due(self, now: float) -> bool:
+        return self.sent_at is None or now - self.sent_at >= self.period
+
+    def sent(self, now: float) -> None:
+        self.sent_at = now
 
 
 class CommandTimeout:

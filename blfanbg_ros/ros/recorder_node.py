@@ -63,11 +63,25 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
+from blfanbg_ros.core.pacing import Resend
 from blfanbg_ros.core.timeline import ns_of_step
 
 NODE_NAME = "blfanbg_recorder"
 PARAM_NODES = ("blfanbg_sim", "blfanbg_controller")
 PARAM_RETRY_S = 1.0  # s: a parameter request unanswered this long is sent again
+
+
+class _ParamRequest:
+    """One step of reading a node's parameters ("list", then "get" of ``names``), sent again while unanswered."""
+
+    def __init__(self, kind: str, ask, now: float, names: Optional[List[str]] = None) -> None:
+        self.kind, self.ask, self.names = kind, ask, names
+        self.resend = Resend(PARAM_RETRY_S)
+        self.send(now)
+
+    def send(self, now: float) -> None:
+        self.future = self.ask()  # an earlier, lost request stays a pending future of the client: a few at most
+        self.resend.sent(now)
 
 
 def message_class(msgtype: str):
@@ -191,8 +205,7 @@ class RecorderNode(Node):
             self._sub_of[topic] = sub
         self._param_clients = {}
         self._param_results: Dict[str, Dict] = {}
-        self._pending = {}
-        self._sent_at = {}   # node -> monotonic s of its pending request
+        self._pending: Dict[str, _ParamRequest] = {}
         self._discovery = self.create_timer(0.5, self._discover)
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.clock import Clock, ClockType
@@ -255,30 +268,24 @@ class RecorderNode(Node):
                 client = self._param_clients[node] = AsyncParameterClient(self, node)
             state = self._pending.get(node)
             now = time.monotonic()
-            if state is not None and not state[1].done() and now - self._sent_at[node] >= PARAM_RETRY_S:
-                # unanswered: a request sent just as the service appeared can be lost; ask that step again (the
-                # lost one stays a pending future of the client: a few at most)
-                state = self._pending[node] = (state[0], state[3](), *state[2:])
-                self._sent_at[node] = now
+            if state is not None and not state.future.done() and state.resend.due(now):
+                state.send(now)  # unanswered: a request sent just as the service appeared can be lost
             if state is None:
                 if client.services_are_ready():
-                    ask = lambda c=client: c.list_parameters([], 0)  # noqa: E731
-                    self._pending[node] = ("list", ask(), None, ask)
-                    self._sent_at[node] = now
-            elif state[0] == "list" and state[1].done():
-                res = state[1].result()
+                    self._pending[node] = _ParamRequest("list", lambda c=client: c.list_parameters([], 0), now)
+            elif state.kind == "list" and state.future.done():
+                res = state.future.result()
                 # the node's own parameters (the schema's, both scopes), not rclpy's use_sim_time & co.
                 from blfanbg_ros.core.schema import params_for
                 known = set(params_for("sim" if node == "blfanbg_sim" else "controller"))
                 pnames = [n for n in res.result.names if n in known] if res else []
-                ask = lambda c=client, names=pnames: c.get_parameters(names)  # noqa: E731
-                self._pending[node] = ("get", ask(), pnames, ask)
-                self._sent_at[node] = now
-            elif state[0] == "get" and state[1].done():
-                res = state[1].result()
+                self._pending[node] = _ParamRequest("get", lambda c=client, names=pnames: c.get_parameters(names),
+                                                    now, pnames)
+            elif state.kind == "get" and state.future.done():
+                res = state.future.result()
                 values = {}
                 if res is not None:
-                    for n, v in zip(state[2], res.values):
+                    for n, v in zip(state.names, res.values):
                         values[n] = parameter_value_to_python(v)
                 self._param_results[node] = values
         if all(n in self._param_results for n in PARAM_NODES):

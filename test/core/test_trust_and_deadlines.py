@@ -6,7 +6,7 @@ import pytest
 
 from blfanbg_ros.core.command_gate import (ACCEPT, FOREIGN, SESSION_PREFIX, CommandGate, SessionLookup,
                                            handshake_refusal, is_session, new_session, session_of)
-from blfanbg_ros.core.pacing import DeadlineMonitor
+from blfanbg_ros.core.pacing import DeadlineMonitor, Resend
 
 CTL = ("/", "blfanbg_controller")
 OTHER = ("/", "intruder")
@@ -43,6 +43,15 @@ def test_session_labels_are_what_new_session_makes():
     for bad in ("", "session:", "session:0123", "session:0123456789ABCDEF", "x" + new_session(),
                 new_session() + "0", "step:3"):
         assert not is_session(bad), bad
+
+
+def test_a_request_is_due_at_once_and_again_after_each_unanswered_period():
+    r = Resend(0.5)
+    assert r.due(100.0)                      # never sent
+    r.sent(100.0)
+    assert not r.due(100.49) and r.due(100.5)
+    r.sent(100.7)                            # the period counts from the last send
+    assert not r.due(101.1) and r.due(101.2)
 
 
 def test_the_lookup_binds_the_peers_parameter_before_any_command():
@@ -99,7 +108,7 @@ def test_a_new_peer_or_a_broken_handshake_starts_a_new_lookup():
     assert lookup.ask(restarted, 4.0) and lookup.outcome is None and lookup.request_due(4.0)
     assert not lookup.expire(5.0)
     lookup.forget()                                  # the handshake broke for longer than wait
-    assert lookup.peer is None and lookup.requests == 0
+    assert lookup.peer is None and lookup.resend.sent_at is None
     assert lookup.ask(restarted, 100.0) and not lookup.expire(101.0)  # the clock starts again
     assert lookup.expire(103.0)
 
