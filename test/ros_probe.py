@@ -19,6 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 
 class Probe:
@@ -137,6 +138,16 @@ def stop(proc, timeout: float = 10.0):
         os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
+
+
+def command(label: str, torque, session: str = "") -> Float64MultiArray:
+    """An effort command as a controller sends it: ``label`` in layout.dim[0] (``step:<k>``, ``watchdog``), then
+    the session label as dim[1] if given (core.command_gate)."""
+    msg = Float64MultiArray(data=list(torque))
+    msg.layout.dim = [MultiArrayDimension(label=label, size=len(msg.data), stride=len(msg.data))]
+    if session:
+        msg.layout.dim.append(MultiArrayDimension(label=session, size=1, stride=1))
+    return msg
 
 
 def ros_args(config: str, **params) -> List[str]:

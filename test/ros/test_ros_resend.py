@@ -8,10 +8,10 @@ import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from conftest import config
-from ros_probe import Probe, ros_args, steps, stop, wait_exit
+from ros_probe import Probe, command, ros_args, steps, stop, wait_exit
 
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.run_series import load_series
@@ -26,9 +26,7 @@ RESEND = 0.2    # s, timing.resend_period
 
 
 def answer(k):
-    msg = Float64MultiArray(data=[0.5 + 0.1 * k, -0.5])
-    msg.layout.dim = [MultiArrayDimension(label=f"step:{k}", size=2, stride=2)]
-    return msg
+    return command(f"step:{k}", [0.5 + 0.1 * k, -0.5])
 
 
 def test_a_lost_answer_costs_a_resend_not_the_run(ros_env, tmp_path):

@@ -12,11 +12,11 @@ import time
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from conftest import config
-from ros_probe import Probe, ros_args, steps, stop, wait_exit
+from ros_probe import Probe, command, ros_args, steps, stop, wait_exit
 
 from blfanbg_ros.core import schema
 from blfanbg_ros.core import topics
@@ -311,8 +311,7 @@ def test_lockstep_sim_waits_without_commands_and_ignores_watchdog_ones(ros_env):
         sim = ros_env.python(SIM, *ros_args(config("step.yaml"), timing__command_timeout=0.3))
         probe.wait_matched(pub, procs=[sim])
         assert probe.spin_until(lambda: len(states) == 1, 20, [sim])
-        fallback = Float64MultiArray(data=[0.0, 0.0])
-        fallback.layout.dim = [MultiArrayDimension(label="watchdog", size=2, stride=2)]
+        fallback = command("watchdog", [0.0, 0.0])
         diagnostics = probe.collect(DiagnosticArray, topics.DIAGNOSTICS, qos=10)
         pub.publish(fallback)
 

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from conftest import config
-from ros_probe import Probe, ros_args, stop, wait_exit
+from ros_probe import Probe, command, ros_args, stop, wait_exit
 
 from blfanbg_ros.core import topics
 from blfanbg_ros.core.run_series import load_series
@@ -126,14 +126,6 @@ def test_a_hijacker_in_realtime_never_reaches_the_plant_and_is_warned_about(ros_
     assert not np.any(np.all(applied == np.array(HIJACK_TORQUE), axis=1))  # not one step on the hijacker's torque
 
 
-def command(k: int, torque, session: str = "") -> Float64MultiArray:
-    msg = Float64MultiArray(data=list(torque))
-    msg.layout.dim = [MultiArrayDimension(label=f"step:{k}", size=len(torque), stride=len(torque))]
-    if session:
-        msg.layout.dim.append(MultiArrayDimension(label=session, size=1, stride=1))
-    return msg
-
-
 def test_a_foreign_answer_to_state_0_that_arrives_first_is_refused(ros_env, tmp_path):
     """Deterministic form of the race: the handshake's peer (a probe with a command_session parameter) answers
     every state, but state 0 is answered first, 0.3 s earlier, by another node with no session.  Before, the
@@ -154,13 +146,13 @@ def test_a_foreign_answer_to_state_0_that_arrives_first_is_refused(ros_env, tmp_
         probe.executor.add_node(other)
         first = other.create_publisher(Float64MultiArray, topics.COMMANDS, 10)
         assert probe.spin_until(lambda: first.get_subscription_count() > 0, 20, [sim])
-        first.publish(command(0, foreign))          # state 0's first answer, from a node with no session
+        first.publish(command("step:0", foreign))          # state 0's first answer, from a node with no session
         probe.spin_until(lambda: False, 0.3, [sim])
         answered, deadline = 0, time.monotonic() + 30
         while sim.poll() is None and answered < steps_ and time.monotonic() < deadline:
             if answered < len(states):  # lockstep: state k comes after the answer to state k - 1 was taken
                 m = states[answered].header.stamp
-                pub.publish(command(step_of_stamp(m.sec, m.nanosec, DT), ours, session))
+                pub.publish(command(f"step:{step_of_stamp(m.sec, m.nanosec, DT)}", ours, session))
                 answered += 1
             else:
                 probe.executor.spin_once(timeout_sec=0.01)
