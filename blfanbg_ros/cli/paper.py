@@ -31,7 +31,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from blfanbg_ros.core.schema import ParameterError
-    from blfanbg_ros.paper.report import run_all, write_report
+    from blfanbg_ros.paper.report import FigurePlan, run_all, write_report
     if not 10 <= args.dpi <= 2400:
         raise ParameterError(f"--dpi: {args.dpi}, rule: must be in [10, 2400]")
     from blfanbg_ros.paper.montecarlo import DEFAULT_DRAWS, run_montecarlo
@@ -46,7 +46,9 @@ def run(args) -> int:
         from blfanbg_ros.study.summary import summarize
         montecarlo = summarize(args.montecarlo)
     t0 = time.perf_counter()
-    specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True)
+    # the figures are drawn on the run workers as their runs finish (the wall below includes them)
+    specs, metrics, series, walls = run_all(args.duration, args.jobs, progress=True,
+                                            figures=FigurePlan(args.out, args.fig_format, args.dpi))
     wall = time.perf_counter() - t0
     sens, extra = None, ""
     if args.sensitivity != "off":
@@ -65,6 +67,6 @@ def run(args) -> int:
         extra += f"; Monte Carlo: {montecarlo.points} points, {time.perf_counter() - t1:.1f} s wall"
     path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
                         fmt=args.fig_format, dpi=args.dpi, sensitivity=sens, noise=noise,
-                        montecarlo=montecarlo)
-    print(f"wrote {path} ({len(specs)} runs, {wall:.1f} s wall on {args.jobs} process(es){extra})")
+                        montecarlo=montecarlo, figures_drawn=True)
+    print(f"wrote {path} ({len(specs)} runs and their figures, {wall:.1f} s wall on {args.jobs} process(es){extra})")
     return 0

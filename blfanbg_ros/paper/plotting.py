@@ -129,19 +129,29 @@ def _style(k: int, marks: bool = True) -> dict:
     return s
 
 
-def _constraint_band(ax, r, j, lo, hi):
-    ax.plot(r.t, r.y_min[:, j], label="constraints", **BOUND)
-    ax.plot(r.t, r.y_max[:, j], **BOUND)
-    ax.fill_between(r.t, r.y_max[:, j], hi, color=FORBIDDEN, lw=0, zorder=1)
-    ax.fill_between(r.t, lo, r.y_min[:, j], color=FORBIDDEN, lw=0, zorder=1)
+def shown(t: np.ndarray, xmax: Optional[float]) -> slice:
+    """The samples of ``t`` (ascending) a panel ending at ``xmax`` shows: up to the first one past its edge, so the
+    line still reaches the edge.  The zoomed panels draw a tenth of each run instead of the whole run clipped."""
+    if xmax is None:
+        return slice(None)
+    return slice(0, int(np.searchsorted(t, xmax, side="right")) + 1)
+
+
+def _constraint_band(ax, r, j, lo, hi, upto=slice(None)):
+    t = r.t[upto]
+    ax.plot(t, r.y_min[upto, j], label="constraints", **BOUND)
+    ax.plot(t, r.y_max[upto, j], **BOUND)
+    ax.fill_between(t, r.y_max[upto, j], hi, color=FORBIDDEN, lw=0, zorder=1)
+    ax.fill_between(t, lo, r.y_min[upto, j], color=FORBIDDEN, lw=0, zorder=1)
 
 
 def _tracking(ax, ref, runs, j, xmax=None):
     lo = min(np.min(ref.y_min[:, j]), min(np.min(r.q[:, j]) for r in runs))
     hi = max(np.max(ref.y_max[:, j]), max(np.max(r.q[:, j]) for r in runs))
     pad = 0.08 * (hi - lo) + 1e-9
-    _constraint_band(ax, ref, j, lo - 2 * pad, hi + 2 * pad)
-    ax.plot(ref.t, ref.q_d[:, j], label="reference q_d", **REFERENCE)
+    upto = shown(ref.t, xmax)
+    _constraint_band(ax, ref, j, lo - 2 * pad, hi + 2 * pad, upto)
+    ax.plot(ref.t[upto], ref.q_d[upto, j], label="reference q_d", **REFERENCE)
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlim(0.0, xmax if xmax else ref.t[-1])
     ax.set_ylabel("q (rad)")
@@ -184,7 +194,8 @@ def compare_figure(results: Sequence, title: str, labels: Sequence[str] = None, 
         for k in reversed(range(len(results))):  # run 0 last: on top
             r = results[k]
             ax_t.plot(r.t, r.q[:, j], label=labels[k], **_style(k))
-            ax_z.plot(r.t, r.q[:, j], **_style(k))
+            z = shown(r.t, zoom)
+            ax_z.plot(r.t[z], r.q[z, j], **_style(k))
             ax_e.plot(r.t, errors[j][k], **_style(k))
             ax_u.plot(r.t, r.tau_sat[:, j], **_style(k, marks=False))
         ax_t.set_title(f"{name}: tracking within the constraints")

@@ -2,8 +2,10 @@
 
 Runs are independent, so they go to a process pool (both cores).  Each worker
 computes the metrics at full rate and returns the series decimated to 1 ms for
-the figures.  Nothing here is tuned: every run uses the shipped config files,
-which hold Table 1/2/5 and Section 5 values and our documented readings.
+the figures, which the same pool draws as soon as their runs are done
+(:func:`run_all` with a :class:`FigurePlan`).  Nothing here is tuned: every run
+uses the shipped config files, which hold Table 1/2/5 and Section 5 values and
+our documented readings.
 """
 
 from __future__ import annotations
@@ -15,9 +17,9 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -171,33 +173,131 @@ def run_spec(spec: RunSpec, duration: float, every: int = 10):
     return spec.key, m, d, time.perf_counter() - t0
 
 
-def run_all(duration: float, jobs: int, progress: bool, specs=None):
+@dataclass(frozen=True)
+class PaperFigure:
+    """One of the report's figures: the runs it shows and how it is drawn (a ``paper.plotting`` function)."""
+    stem: str                 # file name without the extension
+    heading: str              # its heading in report.md
+    title: str                # the figure's own title
+    keys: Tuple[str, ...]     # the runs it shows (RunSpec keys), in legend order
+    labels: Tuple[str, ...]   # their legend labels
+    plot: str = "plot_compare"
+
+
+def _label(key: str) -> str:
+    return LABELS.get(key.split("/")[1], key.split("/")[1])
+
+
+def _compare(stem: str, keys, title: str, labels=None) -> PaperFigure:
+    return PaperFigure(stem, title, title, tuple(keys), tuple(labels or [_label(k) for k in keys]))
+
+
+def paper_figures() -> List[PaperFigure]:
+    """The report's figures in report order: Figs 4-11 of Section 5 and the conditions figure."""
+    figures = [_compare("fig4_switching_step", [s.key for s in SECTION_5_1],
+                        "Fig. 4: unit step, smooth switching vs single gain functions")]
+    for sig, num in (("step", 5), ("periodic", 6)):
+        figures.append(_compare(f"fig{num}_{sig}_backstepping",
+                                [f"{sig}/blf_anbg", f"{sig}/backstepping_big", f"{sig}/backstepping_small"],
+                                f"Fig. {num}: {sig}, BLF-ANBG vs fixed-gain backstepping"))
+    for sig, num in (("step", 7), ("periodic", 8)):
+        figures.append(_compare(f"fig{num}_{sig}_smc_pd", [f"{sig}/blf_anbg", f"{sig}/smc", f"{sig}/pd_gravity"],
+                                f"Fig. {num}: {sig}, BLF-ANBG vs SMC and PD"))
+    for sig, num in (("step", 10), ("periodic", 11)):
+        figures.append(_compare(f"fig{num}_{sig}_table5",
+                                [f"{sig}_table5/{c}" for c in ("blf_anbg", "blf_gss", "smc", "pd_gravity")],
+                                f"Fig. {num}: {sig} with Table 5 errors and loads"))
+    figures.append(PaperFigure("fig9_network", "Fig. 9: network estimate vs true f",
+                               "Fig. 9: network estimate vs true f (Table 5)",
+                               ("step_table5/blf_anbg", "periodic_table5/blf_anbg"), ("step", "periodic"),
+                               "plot_network"))
+    figures.append(_compare("conditions_step", ["step/blf_anbg", "step/blf_anbg/unsaturated", "step/blf_anbg/literal"],
+                            "Conditions: ±20 N·m (default reading), unsaturated, literal eq. 8",
+                            ["±20 N·m", "unsaturated", "literal eq. 8"]))
+    return figures
+
+
+@dataclass(frozen=True)
+class FigurePlan:
+    """Where and how the report's figures are written (all of them, unless ``figures`` names some)."""
+    out_dir: str
+    fmt: str = "png"
+    dpi: int = 300
+    figures: Tuple[PaperFigure, ...] = field(default_factory=lambda: tuple(paper_figures()))
+
+    def file_name(self, figure: PaperFigure) -> str:
+        return f"{figure.stem}.{self.fmt}"
+
+    def drawing(self, figure: PaperFigure, series) -> Tuple:
+        """The worker's task for ``figure`` (see :func:`_draw`), from the decimated series by key."""
+        return (figure.plot, ([series[k] for k in figure.keys], os.path.join(self.out_dir, self.file_name(figure)),
+                              figure.title, list(figure.labels)), {"fmt": self.fmt, "dpi": self.dpi})
+
+
+def run_all(duration: float, jobs: int, progress: bool, specs=None, figures: Optional[FigurePlan] = None):
     """Run ``specs`` (default :func:`all_specs`; anything with ``key``, ``config`` and ``overrides()``) on ``jobs``
-    processes: (specs, metrics, series, walls), each dict by key."""
+    processes: (specs, metrics, series, walls), each dict by key.
+
+    ``figures``: also draw that plan's figures on the same processes, each as soon as the runs it shows are done,
+    ahead of the runs still waiting.  Drawing only after every run (a second pool) left a core idle at the end
+    of the runs and again at the end of the figures (nine figures of ~1.2 s on two cores)."""
     specs = all_specs() if specs is None else list(specs)
+    waiting = list(figures.figures) if figures is not None else []
+    keys = {s.key for s in specs}
+    for f in waiting:
+        missing = [k for k in f.keys if k not in keys]
+        if missing:
+            raise ValueError(f"figures: {f.stem} shows {missing[0]}, rule: every run a figure shows must be run")
     metrics: Dict[str, Dict] = {}
     series: Dict[str, Decimated] = {}
     walls: Dict[str, float] = {}
     show = progress and sys.stderr.isatty()
-    done = 0
+    total, done = len(specs) + len(waiting), 0
+
+    def finished(label):
+        nonlocal done
+        done += 1
+        if show:
+            sys.stderr.write(f"\r[{done}/{total}] {label:<45}")
+            sys.stderr.flush()
+
+    def took(key, m, d, w) -> List[PaperFigure]:
+        """Keep one run's results; the figures whose runs are now all done."""
+        metrics[key], series[key], walls[key] = m, d, w
+        finished(key)
+        ready = [f for f in waiting if all(k in series for k in f.keys)]
+        for f in ready:
+            waiting.remove(f)
+        return ready
+
     if jobs <= 1:
-        results = (run_spec(s, duration) for s in specs)
-        for key, m, d, w in results:
-            metrics[key], series[key], walls[key] = m, d, w
-            done += 1
-            if show:
-                sys.stderr.write(f"\r[{done}/{len(specs)}] {key:<45}")
-                sys.stderr.flush()
+        for s in specs:
+            for f in took(*run_spec(s, duration)):
+                _draw(figures.drawing(f, series))
+                finished(f.stem)
     else:
+        todo, draws, running = list(specs), [], {}
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = [pool.submit(run_spec, s, duration) for s in specs]
-            for fut in as_completed(futures):
-                key, m, d, w = fut.result()
-                metrics[key], series[key], walls[key] = m, d, w
-                done += 1
-                if show:
-                    sys.stderr.write(f"\r[{done}/{len(specs)}] {key:<45}")
-                    sys.stderr.flush()
+            def submit():
+                # one task queued behind each worker's, so no worker waits for the parent; a ready figure first
+                while len(running) < jobs + 1 and (draws or todo):
+                    if draws:
+                        f = draws.pop(0)
+                        running[pool.submit(_draw, figures.drawing(f, series))] = f
+                    else:
+                        s = todo.pop(0)
+                        running[pool.submit(run_spec, s, duration)] = s
+            submit()
+            while running:
+                complete, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in complete:
+                    task = running.pop(fut)
+                    result = fut.result()
+                    if isinstance(task, PaperFigure):
+                        finished(task.stem)
+                    else:
+                        draws += took(*result)
+                submit()
     if show:
         sys.stderr.write("\r" + " " * 60 + "\r")
     return specs, metrics, series, walls
@@ -408,8 +508,11 @@ def draw_all(drawings: List[Tuple], jobs: int) -> None:
 
 
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
-                 fmt: str = "png", dpi: int = 300, sensitivity=None, noise=None, montecarlo=None) -> str:
+                 fmt: str = "png", dpi: int = 300, sensitivity=None, noise=None, montecarlo=None,
+                 figures_drawn: bool = False) -> str:
     """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``.
+
+    ``figures_drawn``: :func:`run_all` has already drawn them (``FigurePlan(out_dir, fmt, dpi)``).
 
     ``sensitivity`` (a ``paper.sensitivity.Sensitivity``, or None): its section follows the verdicts, and
     each headline verdict gets a sentence naming the reading it rests on; without it the report is as before.
@@ -417,41 +520,15 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     ``montecarlo`` (a ``study.summary.Summary``, or None): the Monte Carlo robustness section and its figure.
     """
     os.makedirs(out_dir, exist_ok=True)
-    figs = []
-    drawings: List[Tuple] = []     # (plotting function name, args, kwargs), drawn below on the workers
-
-    def fig(stem, keys, title, labels=None, zoom=None):
-        name = f"{stem}.{fmt}"
-        drawings.append(("plot_compare", ([series[k] for k in keys], os.path.join(out_dir, name), title, labels,
-                                          zoom), {"fmt": fmt, "dpi": dpi}))
-        figs.append((name, title))
-
-    lab = lambda keys: [LABELS.get(k.split("/")[1], k.split("/")[1]) for k in keys]  # noqa: E731
-    k51 = [s.key for s in SECTION_5_1]
-    fig("fig4_switching_step", k51, "Fig. 4: unit step, smooth switching vs single gain functions", lab(k51))
-    for sig, num in (("step", 5), ("periodic", 6)):
-        keys = [f"{sig}/blf_anbg", f"{sig}/backstepping_big", f"{sig}/backstepping_small"]
-        fig(f"fig{num}_{sig}_backstepping", keys, f"Fig. {num}: {sig}, BLF-ANBG vs fixed-gain backstepping",
-            lab(keys))
-    for sig, num in (("step", 7), ("periodic", 8)):
-        keys = [f"{sig}/blf_anbg", f"{sig}/smc", f"{sig}/pd_gravity"]
-        fig(f"fig{num}_{sig}_smc_pd", keys, f"Fig. {num}: {sig}, BLF-ANBG vs SMC and PD", lab(keys))
-    for sig, num in (("step", 10), ("periodic", 11)):
-        keys = [f"{sig}_table5/{c}" for c in ("blf_anbg", "blf_gss", "smc", "pd_gravity")]
-        fig(f"fig{num}_{sig}_table5", keys, f"Fig. {num}: {sig} with Table 5 errors and loads", lab(keys))
-    drawings.append(("plot_network", ([series["step_table5/blf_anbg"], series["periodic_table5/blf_anbg"]],
-                                      os.path.join(out_dir, f"fig9_network.{fmt}"),
-                                      "Fig. 9: network estimate vs true f (Table 5)", ["step", "periodic"]),
-                     {"fmt": fmt, "dpi": dpi}))
-    figs.append((f"fig9_network.{fmt}", "Fig. 9: network estimate vs true f"))
-    keys = ["step/blf_anbg", "step/blf_anbg/unsaturated", "step/blf_anbg/literal"]
-    fig("conditions_step", keys, "Conditions: ±20 N·m (default reading), unsaturated, literal eq. 8",
-        ["±20 N·m", "unsaturated", "literal eq. 8"])
-    draw_all(drawings, jobs)
+    plan = FigurePlan(out_dir, fmt, dpi)
+    if not figures_drawn:
+        draw_all([plan.drawing(f, series) for f in plan.figures], jobs)
+    figs = [(plan.file_name(f), f.heading) for f in plan.figures]
 
     lines = ["# BLF-ANBG, Section 5 rerun", "",
              f"blfanbg_ros {__version__}; {duration:g} s per run at dt = 1e-4 s, RK4, zero-order-hold torque; "
-             f"{len(metrics)} runs on {jobs} process(es) in {wall_total:.1f} s wall.", "",
+             f"{len(metrics)} runs on {jobs} process(es) in {wall_total:.1f} s wall"
+             f"{' with their figures' if figures_drawn else ''}.", "",
              "**Reading used** (README, *Paper notes*): mu = 0.01 (Table 1's eta); M_bar = mu M + J_m/mu; "
              f"{READING_TEXT[configs_reading()]} (`drive.reading: {configs_reading()}`; the literal mu C + R_m/mu is "
              "run below and fails); Delta_G = 0.2 G(q); eq. 19 with xi the magnification and zeta the scale; "

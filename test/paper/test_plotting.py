@@ -216,3 +216,17 @@ def test_png_chunk_reader_sees_a_wrong_dpi(tmp_path):
     path = tmp_path / "low.png"
     P.save(P.run_figure(synthetic()), str(path), "png", 72)
     assert round(png_size_and_dpi(path)[2]) == 72
+
+
+def test_a_zoomed_panel_draws_its_window_and_the_first_sample_past_its_edge():
+    t = np.linspace(0.0, 1.0, 11)
+    assert P.shown(t, None) == slice(None)
+    assert t[P.shown(t, 0.5)].tolist() == t[:7].tolist()     # 0 .. 0.5 and 0.6, so the line reaches the edge
+    assert t[P.shown(t, 0.55)].tolist() == t[:7].tolist()
+    assert t[P.shown(t, 2.0)].tolist() == t.tolist()
+    fig = compare()   # zoom=0.5 of 400 samples over 1 s: the zoom row plots 201 + 1 of them
+    zoomed = fig.axes[2:4]   # row 2 (the first 0.5 s) of the 2-column grid
+    for ax in zoomed:
+        assert ax.get_xlim() == (0.0, 0.5)
+        assert {len(line.get_xdata()) for line in ax.lines} == {P.shown(synthetic().t, 0.5).stop}
+        assert all(line.get_xdata()[-1] > 0.5 >= line.get_xdata()[-2] for line in ax.lines)
