@@ -18,7 +18,8 @@ product ``C dq``, which :func:`coriolis_torque` gets from RNEA in O(n).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from functools import lru_cache
+from typing import NamedTuple, Sequence, Tuple
 
 import numpy as np
 
@@ -149,8 +150,15 @@ def planar_chain(masses: Sequence[float], lengths: Sequence[float], gravity_: fl
     """n-link planar arm, point mass m_k at the tip of link k, joint angles relative, from the horizontal.
 
     Joint k turns about the base's -y axis, links lie along x, gravity is -z:
-    a positive angle raises the link, as in eq. 51.
+    a positive angle raises the link, as in eq. 51.  Built once per set of numbers (a SerialChain is read-only):
+    a sweep's points share their arm, and building it was a quarter of validating a point.
     """
+    m, l, g = tuple(float(x) for x in masses), tuple(float(x) for x in lengths), float(gravity_)
+    return _planar_chain(repr((m, l, g)), m, l, g)   # repr: -0.0 is not 0.0 here
+
+
+@lru_cache(maxsize=256)
+def _planar_chain(key: str, masses: Tuple[float, ...], lengths: Tuple[float, ...], gravity_: float) -> rb.SerialChain:
     n = len(masses)
     if n == 0 or len(lengths) != n:
         raise ValueError("arm.link_lengths: one length per link mass, rule: size_of arm.link_masses")

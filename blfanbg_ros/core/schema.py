@@ -17,6 +17,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from functools import lru_cache
+from types import MappingProxyType
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import yaml
@@ -85,11 +86,13 @@ def load_schema() -> Dict[str, ParamDef]:
     return schema
 
 
-def params_for(node: str, scope: Optional[str] = None) -> Dict[str, ParamDef]:
+@lru_cache(maxsize=None)
+def params_for(node: str, scope: Optional[str] = None) -> Mapping[str, ParamDef]:
     """The parameters one node block carries (``node`` is ``sim`` or ``controller``), of one
-    ``scope`` (``scenario`` or ``node``) or of both (None)."""
-    return {name: p for name, p in load_schema().items()
-            if node in p.nodes and (scope is None or p.scope == scope)}
+    ``scope`` (``scenario`` or ``node``) or of both (None); read-only, made once (a sweep validates thousands of
+    blocks)."""
+    return MappingProxyType({name: p for name, p in load_schema().items()
+                             if node in p.nodes and (scope is None or p.scope == scope)})
 
 
 def defaults(node: str, scope: Optional[str] = "scenario") -> Dict[str, Any]:
@@ -235,8 +238,26 @@ def _finite_check(p: ParamDef, value: Any) -> None:
                 raise ParameterError(f"{p.name}: {where} {v}, rule finite: must be a finite number")
 
 
+# (name, joint count, repr of the value) -> its canonical form, for values that passed.  A sweep's points share
+# all but their swept values, so each of those is checked once, not once a point; repr tells 1 from 1.0 and
+# True, and -0.0 from 0.0, which == and hash do not.
+_PASSED: Dict[Tuple[str, Optional[int], str], Any] = {}
+_PASSED_MAX = 200_000
+
+
 def validate_value(name: str, value: Any, n_joints: Optional[int]) -> Any:
     """Type-check and rule-check one value; return it in canonical form."""
+    key = (name, n_joints, repr(value))
+    if key in _PASSED:
+        return _copy(_PASSED[key])
+    canonical = _validate_value(name, value, n_joints)
+    if len(_PASSED) >= _PASSED_MAX:
+        _PASSED.clear()
+    _PASSED[key] = _copy(canonical)
+    return canonical
+
+
+def _validate_value(name: str, value: Any, n_joints: Optional[int]) -> Any:
     schema = load_schema()
     if name not in schema:
         raise ParameterError(f"{name}: unknown parameter")

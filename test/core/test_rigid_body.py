@@ -600,3 +600,16 @@ def test_numba_cache_reused_across_processes(tmp_path):
     _, _, stats = _run_sub(tmp_path, False, "cache")
     for name, (hits, misses) in stats.items():
         assert misses == 0 and hits >= 1, (name, hits, misses)
+
+
+def test_a_planar_chain_is_built_once_per_set_of_numbers_and_cannot_be_changed():
+    """arm.planar_chain shares one SerialChain between the same numbers (a sweep's points), so none may change it."""
+    from blfanbg_ros.core.arm import planar_chain
+    a = planar_chain([2.0, 0.85], [0.35, 0.31], 9.81)
+    assert planar_chain((2.0, 0.85), np.array([0.35, 0.31]), 9.81) is a
+    assert planar_chain([2.0, 0.85], [0.35, 0.31], 9.8) is not a
+    assert planar_chain([2.0, 0.0], [0.35, 0.31], 9.81) is not planar_chain([2.0, -0.0], [0.35, 0.31], 9.81)
+    for name, value in a._asdict().items():
+        if isinstance(value, np.ndarray):
+            with pytest.raises(ValueError, match="read-only"):
+                value.flat[0] = 1.0

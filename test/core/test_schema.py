@@ -1,6 +1,7 @@
 """The parameter schema: configs load, every rule names the parameter and the rule."""
 
 import glob
+import math
 import os
 
 import pytest
@@ -167,3 +168,23 @@ def test_schema_entries_are_complete():
 def test_generated_docs_are_current():
     with open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8") as stream:
         assert stream.read() == schema.render_docs(), "run `make docs` (blfanbg docs --out docs/parameters.md)"
+
+
+def test_a_value_checked_once_is_answered_the_same_way_again():
+    """validate_value remembers the values that passed (a sweep checks the same base values at every point):
+    a repeat gets the same canonical value, a fresh list each time, and what == confuses stays apart."""
+    first = schema.validate_value("torque.max", [20.0, 20.0], 2)
+    again = schema.validate_value("torque.max", [20.0, 20.0], 2)
+    assert first == again == [20.0, 20.0] and first is not again
+    again.append(1.0)   # a caller's change to its copy reaches no one else
+    assert schema.validate_value("torque.max", [20.0, 20.0], 2) == [20.0, 20.0]
+    for _ in range(2):  # 20 == 20.0 and hashes alike, but rclpy refuses an integer for a double
+        with pytest.raises(ParameterError, match="torque.max: expected double_array"):
+            schema.validate_value("torque.max", [20, 20], 2)
+    for _ in range(2):  # a failure is not remembered as a pass
+        with pytest.raises(ParameterError, match="dt: value is -0.001"):
+            schema.validate_value("dt", -1e-3, 2)
+    with pytest.raises(ParameterError, match="has 2 elements"):   # the joint count is part of the question
+        schema.validate_value("torque.max", [20.0, 20.0], 3)
+    signs = [math.copysign(1.0, schema.validate_value("reference.offset", [z, 1.0], 2)[0]) for z in (0.0, -0.0)]
+    assert signs == [1.0, -1.0]   # 0.0 == -0.0 too
