@@ -19,8 +19,10 @@ move to ``NS/joint_states`` and so on (``/clock`` and ``/diagnostics`` stay
 global), so several bringups can share one ROS domain.
 
 ``--foxglove`` also starts ``blfanbg_ros.ros.foxglove_bridge_node`` (first, so it sees the run from
-its start), a live Foxglove WebSocket view on ``ws://localhost:PORT`` (``--foxglove-port``, default 8765);
-it needs foxglove-sdk, and without it bringup refuses with one line before anything starts.  A lockstep
+its start), a live Foxglove WebSocket view on ``ws://127.0.0.1:PORT`` (``--foxglove-port``, default 8765;
+0 picks a free port); the nodes start once it serves, and bringup prints its address
+(``blfanbg bringup: Foxglove view on ws://127.0.0.1:PORT``; on a terminal the bridge's own log line says it).
+It needs foxglove-sdk, and without it bringup refuses with one line before anything starts.  A lockstep
 run may end before Foxglove connects: ``--mode realtime --duration 0`` runs until Ctrl-C at wall speed.
 
 On a terminal the nodes' log lines (including the simulator's progress line
@@ -33,6 +35,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -50,6 +53,8 @@ from blfanbg_ros.core.topics import check_namespace, resolve
 GRACE_S = 5.0        # s, after SIGINT before SIGTERM
 TERM_GRACE_S = 2.0   # s, after SIGTERM before SIGKILL
 RECORDER_READY_S = 15.0  # s, how long to wait for the recorder's subscriptions
+FOXGLOVE_READY_S = 30.0  # s, how long to wait for the Foxglove bridge to serve
+_SERVING = re.compile(r"Foxglove WebSocket on (ws://[^\s]+:\d+)")  # the bridge's log line once it serves
 
 
 class BringupError(RuntimeError):
@@ -70,7 +75,7 @@ def add_arguments(p) -> None:
     p.add_argument("--foxglove", action="store_true",
                    help="also serve a live Foxglove WebSocket view (needs foxglove-sdk; README: Live view)")
     p.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
-                   help="the view's port (default 8765; 0: any free port, logged by the bridge)")
+                   help="the view's port (default 8765; 0: any free port; bringup prints the address)")
 
 
 def _set_parent_death_signal() -> None:  # pragma: no cover - runs in the child before exec
@@ -150,6 +155,24 @@ def _wait_for_recorder(recorder: NodeProcess, topics_to_record, namespace: str =
         rclpy.try_shutdown(context=context)
     if not recorder.running():
         raise BringupError(f"recorder exited with status {recorder.returncode} before the run started")
+
+
+def _wait_for_foxglove(bridge: NodeProcess) -> Optional[str]:
+    """The bridge's address once it serves, from its log; None when its log goes to the terminal (its own line
+    says it there).  A bridge that exits first, or stays silent for FOXGLOVE_READY_S, is a BringupError."""
+    if not bridge.log_path:
+        return None
+    deadline = time.monotonic() + FOXGLOVE_READY_S
+    while True:
+        with open(bridge.log_path, encoding="utf-8", errors="replace") as stream:
+            found = _SERVING.search(stream.read())
+        if found:
+            return found.group(1)
+        if not bridge.running():
+            raise BringupError(f"the Foxglove bridge exited with status {bridge.returncode} before it served")
+        if time.monotonic() > deadline:
+            raise BringupError(f"the Foxglove bridge did not serve within {FOXGLOVE_READY_S:g} s")
+        time.sleep(0.05)
 
 
 RECORDER_LOG = "recorder.log"  # the recorder's log, kept in the bag directory (its per-topic summary)
@@ -262,6 +285,9 @@ def run(args) -> int:
             processes["foxglove"] = NodeProcess(
                 "foxglove", python("blfanbg_ros.ros.foxglove_bridge_node", "-p", f"port:={args.foxglove_port}"),
                 log_file("foxglove"), env)
+            address = _wait_for_foxglove(processes["foxglove"])   # a viewer can connect before the run starts
+            if address:
+                print(f"blfanbg bringup: Foxglove view on {address}", file=sys.stderr, flush=True)
         processes["controller"] = NodeProcess("controller", python("blfanbg_ros.ros.controller_node", *controller_args),
                                               log_file("controller"), env)
         processes["sim"] = NodeProcess("sim", python("blfanbg_ros.ros.sim_node", *sim_args), log_file("sim"), env)

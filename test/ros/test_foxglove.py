@@ -9,6 +9,7 @@ import json
 import math
 import os
 import re
+import shutil
 import socket
 import struct
 import sys
@@ -30,18 +31,19 @@ UPPER = [1.25, -0.5]  # rad, on /blfanbg_controller/bounds/upper
 WANTED = ("/joint_states", "/blfanbg_controller/bounds/upper", "/robot_description", "/tf")
 
 
-def _port_of(proc, deadline):
-    """The bridge logs its address once it serves (port 0: the OS picked a free one)."""
+def _port_of(proc, deadline, line_pattern=r".*ws://127\.0\.0\.1:(\d+).*"):
+    """The port in the first line of ``proc``'s stderr that matches ``line_pattern`` (the bridge's log line once it
+    serves; port 0: the OS picked a free one)."""
     seen = []
     while time.monotonic() < deadline:
         line = proc.stderr.readline()
         if not line:
             break
         seen.append(line)
-        m = re.search(r"ws://127\.0\.0\.1:(\d+)", line)
+        m = re.fullmatch(line_pattern, line.rstrip("\n"))
         if m:
             return int(m.group(1))
-    raise AssertionError("the bridge never said where it serves:\n" + "".join(seen))
+    raise AssertionError("never said where the view is served:\n" + "".join(seen))
 
 
 async def _view(port, publish, deadline):
@@ -140,19 +142,16 @@ def test_foxglove_view_serves_what_was_published(ros_env):
 
 def test_bringup_foxglove_serves_the_running_arm(ros_env):
     """``blfanbg bringup --foxglove``: while the run goes, a WebSocket client gets the sim's joint states, the
-    controller's bounds, the latched URDF and the link frames of the running arm; bringup ends with rc 0."""
-    with socket.socket() as s:  # a port free now (the bridge binds it below; port 0 would not be known here)
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    controller's bounds, the latched URDF and the link frames of the running arm; bringup ends with rc 0.
+
+    Port 0: the bridge picks a free port, and bringup prints the address once the bridge serves, before it
+    starts the nodes, so the client connects before the run begins (a port probed here and bound later by the
+    bridge could be taken in between, and a client that connected late could miss a short run)."""
     deadline = time.monotonic() + 90.0
     bringup = ros_env.spawn([sys.executable, "-m", "blfanbg_ros.cli.main", "bringup", config("step.yaml"),
-                             "--duration", "2.0", "--foxglove", "--foxglove-port", str(port)])
-    got = {}
-    while time.monotonic() < deadline and bringup.poll() is None and not got:
-        try:
-            got = asyncio.run(_view(port, lambda: None, min(deadline, time.monotonic() + 30.0)))
-        except OSError:   # not serving yet
-            time.sleep(0.2)
+                             "--duration", "2.0", "--foxglove", "--foxglove-port", "0"])
+    port = _port_of(bringup, deadline, r"blfanbg bringup: Foxglove view on ws://127\.0\.0\.1:(\d+)")
+    got = asyncio.run(_view(port, lambda: None, deadline))
     out, err = bringup.communicate(timeout=120)
     assert bringup.returncode == 0, err[-3000:]
     assert set(got) == set(WANTED), f"received only {sorted(got)}"
@@ -161,3 +160,23 @@ def test_bringup_foxglove_serves_the_running_arm(ros_env):
         assert got["/robot_description"]["data"] == stream.read()
     assert "link2" in {t["child_frame_id"] for t in got["/tf"]["transforms"]}
     assert "step / blf_anbg" in out  # the run's metrics table, as without --foxglove
+
+
+def test_bringup_stops_before_the_run_when_the_bridge_cannot_serve(ros_env):
+    """A port already taken: the bridge exits with its one-line reason, bringup says so and starts no node."""
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        bringup = ros_env.spawn([sys.executable, "-m", "blfanbg_ros.cli.main", "bringup", config("step.yaml"),
+                                 "--duration", "0.5", "--foxglove", "--foxglove-port", str(port)])
+        out, err = bringup.communicate(timeout=120)
+    assert bringup.returncode == 1, err[-3000:]
+    assert "blfanbg bringup: error: the Foxglove bridge exited with status" in err and "before it served" in err
+    assert f"port: cannot serve on 127.0.0.1:{port}" in err   # the bridge's own line, from its log
+    kept = re.search(r"\(node logs kept in (\S+)\)", err).group(1)
+    try:
+        assert sorted(os.listdir(kept)) == ["foxglove.log", "overrides.yaml"]   # neither node was started
+    finally:
+        shutil.rmtree(kept)
+    assert "step / blf_anbg" not in out
