@@ -262,7 +262,7 @@ def closed_loop_into(plant, sensor, ctrl, state, traj, x, k0, dt, record, plant_
         for i in range(n):
             tau_cmd[i] = diag[C.TAU_SAT, i]
             tau[i] = diag[C.TAU, i]
-        P.plant_period_into(plant, t, x, tau_cmd, dt, plant_work, x_next, tau_s, f_ext)
+        P.plant_period_inlined(plant, t, x, tau_cmd, dt, plant_work, x_next, tau_s, f_ext)  # compiled in
         P.lumped_disturbance_into(f_ext, tau, tau_s, f_true)
         for i in range(n):
             record[0, j, i] = x[i]
