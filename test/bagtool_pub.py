@@ -2,7 +2,8 @@
 
     python bagtool_pub.py --topics /a /b --count N --rate HZ [--wait-subs 1]
 
-Waits until every publisher has ``--wait-subs`` matched subscriptions, then
+Waits until every publisher has ``--wait-subs`` matched subscriptions, prints ``MATCHED`` (and, with
+``--go-on-stdin``, waits for a line on stdin: a test that stops a reader first says go once it has), then
 publishes ``count`` messages per topic, message i stamped i*dt (dt = --dt),
 paced at ``rate`` rounds per second, and prints ``PUBLISHED <total>``.
 """
@@ -24,6 +25,7 @@ def main():
     ap.add_argument("--wait-subs", type=int, default=1)
     ap.add_argument("--depth", type=int, default=1000)
     ap.add_argument("--linger", type=float, default=1.0)
+    ap.add_argument("--go-on-stdin", action="store_true", help="after MATCHED, wait for a line on stdin")
     ap.add_argument("--fake-nodes", metavar="PARAMS.yaml",
                     help="also run stand-ins named blfanbg_sim and blfanbg_controller that declare that "
                          "file's parameters (for the recorder's manifest)")
@@ -83,6 +85,8 @@ def publish(a, node):
         time.sleep(0.05)
     time.sleep(0.2)
     print("MATCHED", flush=True)
+    if a.go_on_stdin:
+        sys.stdin.readline()
     js = JointState()
     js.name = ["joint1", "joint2"]
     clk = Clock()

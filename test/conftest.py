@@ -130,6 +130,19 @@ def config(name):
     return os.path.join(CONFIG, name)
 
 
+def freeze(pid, timeout=10.0):
+    """SIGSTOP ``pid`` and return once the kernel shows it stopped (/proc state T): kill() only queues the
+    signal, and a process running on the other core goes on until it next enters the kernel."""
+    os.kill(pid, signal.SIGSTOP)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as stream:
+            if stream.read().rsplit(")", 1)[1].split()[0] in ("T", "t"):
+                return
+        time.sleep(0.001)
+    raise AssertionError(f"process {pid} did not stop within {timeout:g} s of SIGSTOP")
+
+
 _SHM_AT_START: set = set()
 _TRACING_AT_START: set = set()
 

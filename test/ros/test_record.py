@@ -16,6 +16,8 @@ import time
 import numpy as np
 import pytest
 
+from conftest import freeze
+
 from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
 
@@ -298,10 +300,13 @@ def test_overwritten_samples_are_counted(ros_env, tmp_path):
     out = str(tmp_path / "lossy")
     rec = start_recorder(ros_env, out, [T.JOINT_STATES])
     pub = ros_env.spawn([sys.executable, PUB, "--topics", T.JOINT_STATES, "--count", "3000", "--rate", "1e9",
-                         "--depth", "10", "--linger", "4.0"])  # linger > Fast DDS's 3 s heartbeat: lost is known
+                         "--depth", "10", "--linger", "4.0", "--go-on-stdin"],  # linger > the 3 s heartbeat
+                        stdin=subprocess.PIPE)
     wait_line(pub, "MATCHED", timeout=60)
-    os.kill(rec.pid, signal.SIGSTOP)
+    freeze(rec.pid)   # stopped before the burst starts (a burst read before the stop landed loses nothing)
     try:
+        pub.stdin.write("go\n")
+        pub.stdin.flush()
         wait_line(pub, "PUBLISHED", timeout=60)
     finally:
         os.kill(rec.pid, signal.SIGCONT)

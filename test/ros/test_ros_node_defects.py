@@ -15,7 +15,7 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from conftest import config
+from conftest import config, freeze
 from ros_probe import Probe, ros_args, stop, wait_exit
 
 from blfanbg_ros.core import topics
@@ -160,11 +160,13 @@ def test_states_lost_before_the_controller_took_them_are_counted(ros_env):
     pub_script = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bagtool_pub.py")
     controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(config("step.yaml")))
     pub = ros_env.spawn([sys.executable, pub_script, "--topics", topics.JOINT_STATES, "--count", "3000",
-                         "--rate", "1e9", "--depth", "10", "--dt", "0.0001",
-                         "--linger", "4.0"])  # linger > Fast DDS's 3 s heartbeat: the loss is announced
+                         "--rate", "1e9", "--depth", "10", "--dt", "0.0001", "--go-on-stdin",
+                         "--linger", "4.0"], stdin=subprocess.PIPE)  # linger > Fast DDS's 3 s heartbeat
     _wait_line(pub, "MATCHED")
-    os.kill(controller.pid, signal.SIGSTOP)
+    freeze(controller.pid)   # stopped before the burst starts (a burst read before the stop landed loses nothing)
     try:
+        pub.stdin.write("go\n")
+        pub.stdin.flush()
         _wait_line(pub, "PUBLISHED")
     finally:
         os.kill(controller.pid, signal.SIGCONT)
