@@ -67,6 +67,6 @@ def run(args) -> int:
         extra += f"; Monte Carlo: {montecarlo.points} points, {time.perf_counter() - t1:.1f} s wall"
     path = write_report(args.out, args.duration, metrics, series, walls, wall, args.jobs,
                         fmt=args.fig_format, dpi=args.dpi, sensitivity=sens, noise=noise,
-                        montecarlo=montecarlo, figures_drawn=True)
+                        montecarlo=montecarlo)
     print(f"wrote {path} ({len(specs)} runs and their figures, {wall:.1f} s wall on {args.jobs} process(es){extra})")
     return 0

@@ -495,24 +495,10 @@ def _draw(drawing: Tuple) -> str:
     return getattr(plotting, name)(*args, **kwargs)
 
 
-def draw_all(drawings: List[Tuple], jobs: int) -> None:
-    """Every figure, on ``jobs`` processes: matplotlib's layout and PNG encoding are single-threaded and took
-    two thirds of ``blfanbg paper --sensitivity off``'s wall time drawn one after another (cProfile)."""
-    if jobs <= 1 or len(drawings) <= 1:
-        for d in drawings:
-            _draw(d)
-        return
-    with ProcessPoolExecutor(max_workers=min(jobs, len(drawings))) as pool:
-        for _ in pool.map(_draw, drawings):
-            pass
-
-
 def write_report(out_dir: str, duration: float, metrics, series, walls, wall_total: float, jobs: int,
-                 fmt: str = "png", dpi: int = 300, sensitivity=None, noise=None, montecarlo=None,
-                 figures_drawn: bool = False) -> str:
-    """report.md, results.json and the figures, as ``fmt`` (png at ``dpi``, or pdf), in ``out_dir``.
-
-    ``figures_drawn``: :func:`run_all` has already drawn them (``FigurePlan(out_dir, fmt, dpi)``).
+                 fmt: str = "png", dpi: int = 300, sensitivity=None, noise=None, montecarlo=None) -> str:
+    """report.md and results.json in ``out_dir``, naming the figures (``fmt``: png at ``dpi``, or pdf) that
+    :func:`run_all` drew there with ``figures=FigurePlan(out_dir, fmt, dpi)``; ``wall_total`` is that call's wall.
 
     ``sensitivity`` (a ``paper.sensitivity.Sensitivity``, or None): its section follows the verdicts, and
     each headline verdict gets a sentence naming the reading it rests on; without it the report is as before.
@@ -521,14 +507,11 @@ def write_report(out_dir: str, duration: float, metrics, series, walls, wall_tot
     """
     os.makedirs(out_dir, exist_ok=True)
     plan = FigurePlan(out_dir, fmt, dpi)
-    if not figures_drawn:
-        draw_all([plan.drawing(f, series) for f in plan.figures], jobs)
     figs = [(plan.file_name(f), f.heading) for f in plan.figures]
 
     lines = ["# BLF-ANBG, Section 5 rerun", "",
              f"blfanbg_ros {__version__}; {duration:g} s per run at dt = 1e-4 s, RK4, zero-order-hold torque; "
-             f"{len(metrics)} runs on {jobs} process(es) in {wall_total:.1f} s wall"
-             f"{' with their figures' if figures_drawn else ''}.", "",
+             f"{len(metrics)} runs on {jobs} process(es) in {wall_total:.1f} s wall with their figures.", "",
              "**Reading used** (README, *Paper notes*): mu = 0.01 (Table 1's eta); M_bar = mu M + J_m/mu; "
              f"{READING_TEXT[configs_reading()]} (`drive.reading: {configs_reading()}`; the literal mu C + R_m/mu is "
              "run below and fails); Delta_G = 0.2 G(q); eq. 19 with xi the magnification and zeta the scale; "

@@ -34,9 +34,9 @@ def _pixels(path):
 
 def test_figures_drawn_beside_the_runs_are_the_figures_the_report_draws_after_them(tmp_path):
     """run_all draws a figure on its workers once that figure's runs are done: the same pixels as drawing it after
-    the runs (write_report's way when the figures are not drawn yet), with a pool and without."""
+    the runs, with a pool and without."""
     import numpy as np
-    from blfanbg_ros.paper.report import FigurePlan, paper_figures, run_all, write_report
+    from blfanbg_ros.paper.report import FigurePlan, paper_figures, run_all
     chosen = tuple(f for f in paper_figures() if f.stem in ("fig4_switching_step", "fig9_network"))
     specs = [s for s in all_specs() if any(s.key in f.keys for f in chosen)]
     assert len(chosen) == 2 and len(specs) == 5
