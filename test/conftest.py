@@ -130,15 +130,24 @@ def config(name):
     return os.path.join(CONFIG, name)
 
 
+def process_state(pid):
+    """The kernel's one-letter state of ``pid`` (R, S, T, Z, ...; /proc/PID/stat), or None once it is gone.  The
+    name before it is in parentheses and may hold spaces, so the state is the first field after the last ')'."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as stream:
+            return stream.read().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return None
+
+
 def freeze(pid, timeout=10.0):
     """SIGSTOP ``pid`` and return once the kernel shows it stopped (/proc state T): kill() only queues the
     signal, and a process running on the other core goes on until it next enters the kernel."""
     os.kill(pid, signal.SIGSTOP)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as stream:
-            if stream.read().rsplit(")", 1)[1].split()[0] in ("T", "t"):
-                return
+        if process_state(pid) in ("T", "t"):
+            return
         time.sleep(0.001)
     raise AssertionError(f"process {pid} did not stop within {timeout:g} s of SIGSTOP")
 

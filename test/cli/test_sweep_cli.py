@@ -8,7 +8,7 @@ import time
 
 from blfanbg_ros.study.store import BOOKKEEPING, done_keys, read_results
 
-from conftest import config
+from conftest import config, process_state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BLFANBG = [sys.executable, "-m", "blfanbg_ros.cli.main"]
@@ -88,8 +88,7 @@ def kill_all_but_the_tracker(proc) -> None:
         os.kill(pid, signal.SIGCONT)
     deadline = time.monotonic() + 30
     while tracker and time.monotonic() < deadline:  # it leaves when the pipes of its clients close
-        tracker = [pid for pid in tracker if os.path.exists(f"/proc/{pid}") and
-                   open(f"/proc/{pid}/stat").read().split()[2] != "Z"]
+        tracker = [pid for pid in tracker if process_state(pid) not in (None, "Z")]
         time.sleep(0.05)
     assert not tracker, "the resource tracker did not exit"
 
