@@ -55,7 +55,8 @@ from blfanbg_ros.bag.cdr import (_STAMPED, CdrBuilder, CdrTrimmer, cdr_end, enco
 from blfanbg_ros.bag.errors import BagDamagedError, BagError, MessageTypeError, OutputPathError
 from blfanbg_ros.bag.info import bag_info, format_info
 from blfanbg_ros.bag.integrity import FileCheck, check_bag, check_file
-from blfanbg_ros.bag.manifest import MANIFEST_NAME, build_manifest, canonical_json, manifest_custom_data, params_hash
+from blfanbg_ros.bag.manifest import (CUSTOM_DATA_NAME, MANIFEST_NAME, build_manifest, canonical_json,
+                                      manifest_custom_data, params_hash)
 from blfanbg_ros.bag.metadata import (METADATA_VERSION, ROS_DISTRO, bag_metadata, read_metadata_yaml,
                                       write_metadata_yaml)
 from blfanbg_ros.bag.msgdefs import (REPLAY_PACKAGES, _msg_text, check_replay_types, message_definition,
@@ -88,7 +89,7 @@ __all__ = [
     "CdrBuilder", "encode_joint_state", "encode_clock", "encode_float64_multi_array", "cdr_end", "CdrTrimmer",
     "stamp_ns_of", "command_step_of", "frame_id_of",
     # manifest
-    "MANIFEST_NAME", "canonical_json", "params_hash", "build_manifest", "manifest_custom_data",
+    "MANIFEST_NAME", "CUSTOM_DATA_NAME", "canonical_json", "params_hash", "build_manifest", "manifest_custom_data",
     # metadata
     "ROS_DISTRO", "METADATA_VERSION", "bag_metadata", "write_metadata_yaml", "read_metadata_yaml",
     # writer

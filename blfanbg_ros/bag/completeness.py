@@ -114,19 +114,23 @@ def recording_gaps(path: str, last_step: Optional[int] = None, verify: bool = Tr
     recorded = {t["topic_metadata"]["name"] for t in meta.get("topics_with_message_count", [])}
     steps, end, _ = steps_by_topic(path, verify=verify)
     steps = {t: v for t, v in steps.items() if t in recorded}
+    # bag recover kept a cut file up to the cut: the step being written there is torn (some of its topics in
+    # the file, some not), on the simulator's topics and on the controller's alike, and a cut tears no earlier
+    # step; recover counted the loss itself (its lost bytes)
+    torn = 1 if end is None and custom.get("blfanbg.recovered") == "true" else 0
     if last_step is None:
         last_step = end
     if last_step is None:
         seen = steps.get(T.JOINT_STATES) or set().union(*steps.values())
         if not seen:
             return []
-        last_step = max(seen)
+        last_step = max(seen) - torn
     expected = expected_steps(steps, last_step, offline, lockstep, int(custom.get("blfanbg.decimation", 1) or 1))
     if lockstep and end is None:  # an interrupted run: the controller may not have answered the last state yet
         answered = set().union(*(steps.get(t, set()) for t in CONTROLLER_TOPICS))
         for t in CONTROLLER_TOPICS:
             if t in expected:
-                expected[t] = set(range(max(answered) + 1)) if answered else set()
+                expected[t] = set(range(max(answered) + 1 - torn)) if answered else set()
     lines = []
     for topic in T.RECORDED:
         if topic not in expected:

@@ -11,6 +11,10 @@ import numpy as np
 from blfanbg_ros import __version__
 
 MANIFEST_NAME = "blfanbg_manifest"
+# metadata record holding the bag's custom_data as it stood when written (at open and at each change), so that
+# a file whose metadata.yaml is lost (a killed recorder) gets it back from ``bag recover``: the gap check and the
+# report read the run's shape from it (blfanbg.log_time, blfanbg.timing.mode, blfanbg.decimation)
+CUSTOM_DATA_NAME = "blfanbg_custom_data"
 
 
 def canonical_json(obj) -> str:

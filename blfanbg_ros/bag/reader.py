@@ -152,13 +152,22 @@ def read_bag(path: str, topics: Optional[Iterable[str]] = None) -> Dict[str, Lis
     return out
 
 
+def _custom_data(path: str) -> Dict[str, str]:
+    """metadata.yaml's custom_data ({} without a readable metadata.yaml)."""
+    try:
+        return dict(read_metadata_yaml(path).get("custom_data") or {})
+    except BagError:
+        return {}
+
+
 def result_from_bag(path: str):
     """A :class:`~blfanbg_ros.core.simulation.SimResult` rebuilt from a bag, so ``metrics.run_metrics`` works on it.
 
     Rows are the sim instants present on every needed topic (by header
     stamp).  f_true = f_ext - (tau - tau_s) from the disturbance and torque
     topics; dt, scenario, controller and torque limits come from the
-    manifest (dt falls back to the median stamp step, limits to +-inf).
+    manifest (dt falls back to the median stamp step, limits to +-inf); the
+    result's dt is the series' spacing, dt times ``blfanbg.decimation``.
     ``extra`` holds ddq_d, dy_min, dy_max, e2, the parameters and the manifest.
     """
     from blfanbg_ros.core.simulation import SimResult
@@ -204,6 +213,10 @@ def result_from_bag(path: str):
         k = np.rint(common / (dt * 1e9))
         if np.all(np.abs(k * dt * 1e9 - common) <= 1.0):
             t = k * dt
+    # the series' spacing: a decimated offline bag (simulate --bag-every N) holds every N-th period, and the
+    # metrics' windows (the jitter's moving average) and the run's duration count samples of this spacing
+    every = int(_custom_data(path).get("blfanbg.decimation", 1) or 1)
+    dt = float(dt) * every
     tau_min = np.asarray(sim_p.get("torque.min") or ctrl_p.get("torque.min") or [-np.inf] * n, dtype=float)
     tau_max = np.asarray(sim_p.get("torque.max") or ctrl_p.get("torque.max") or [np.inf] * n, dtype=float)
     tau, tau_sat = col(T.TORQUE, 0), col(T.TORQUE, 2)

@@ -12,7 +12,7 @@ import yaml
 
 from blfanbg_ros.bag.errors import BagError
 from blfanbg_ros.bag.integrity import Summary, read_summary
-from blfanbg_ros.bag.manifest import MANIFEST_NAME
+from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME
 from blfanbg_ros.bag.metadata import read_metadata_yaml, write_metadata_yaml
 from blfanbg_ros.bag.reader import find_mcap_files
 from blfanbg_ros.bag.writer import BagWriter
@@ -29,11 +29,38 @@ class RecoverReport:
     note: str = ""
 
 
+# where a recovered bag's custom_data comes from, by trust: the manifest's run identity, the file's custom-data
+# records (the whole of it, at open and at each change), its rosbag2 record (written at close); metadata.yaml,
+# when there is one, outranks them all
+_CUSTOM_RANK = {MANIFEST_NAME: 0, CUSTOM_DATA_NAME: 1, "rosbag2": 2}
+_FROM_YAML = 3
+
+
+def _custom_data_of(rec) -> Optional[Dict[str, str]]:
+    """The custom_data a Metadata record carries, or None."""
+    if rec.name == CUSTOM_DATA_NAME:
+        return dict(rec.metadata)
+    if rec.name == MANIFEST_NAME:
+        return {"blfanbg.version": rec.metadata.get("version", ""),
+                "blfanbg.controller": rec.metadata.get("controller", ""),
+                "blfanbg.scenario": rec.metadata.get("scenario", ""),
+                "blfanbg.params_sha256": rec.metadata.get("params_sha256", "")}
+    if rec.name == "rosbag2":
+        try:
+            meta = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or {}
+            meta = meta.get("rosbag2_bagfile_information", meta)  # rosbag2 may wrap it, as metadata.yaml does
+            return {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
+        except (yaml.YAMLError, AttributeError):
+            return None
+    return None
+
+
 class _Rebuild:
     """The new, indexed file being written from the records read out of a damaged one."""
 
     def __init__(self, tmp_dir: str, name: str, compression: Optional[str], custom: Dict[str, str]) -> None:
-        self.tmp_dir, self.name, self.compression, self.custom = tmp_dir, name, compression, custom
+        self.tmp_dir, self.name, self.compression, self.custom = tmp_dir, name, compression, dict(custom)
+        self.custom_rank = _FROM_YAML if custom else -1
         self.w: Optional[BagWriter] = None
         self.schemas: Dict[int, object] = {}
         self.id_map: Dict[int, int] = {}
@@ -41,8 +68,7 @@ class _Rebuild:
 
     def writer(self, comp: str) -> BagWriter:
         if self.w is None:
-            self.w = BagWriter(self.tmp_dir, name=self.name, compression=self.compression or comp,
-                               custom_data=self.custom)
+            self.w = BagWriter(self.tmp_dir, name=self.name, compression=self.compression or comp)
         return self.w
 
     def record(self, r, comp: str) -> None:
@@ -65,14 +91,14 @@ class _Rebuild:
                 self.messages += 1
 
     def metadata(self, rec) -> None:
-        """A Metadata record: the manifest fills custom_data (if metadata.yaml gave none); rosbag2's is rebuilt."""
+        """A Metadata record, copied (rosbag2's is rebuilt at close); custom_data is taken from the most trusted
+        record that carries it (``_CUSTOM_RANK``; a later record of the same rank is newer)."""
+        found = _custom_data_of(rec)
+        rank = _CUSTOM_RANK.get(rec.name, -1)
+        if found is not None and rank >= self.custom_rank:
+            self.custom, self.custom_rank = found, rank
         if rec.name == "rosbag2":
             return  # regenerated at close
-        if rec.name == MANIFEST_NAME and not self.custom:
-            self.custom.update({"blfanbg.version": rec.metadata.get("version", ""),
-                                "blfanbg.controller": rec.metadata.get("controller", ""),
-                                "blfanbg.scenario": rec.metadata.get("scenario", ""),
-                                "blfanbg.params_sha256": rec.metadata.get("params_sha256", "")})
         self.writer("zstd").add_metadata(rec.name, dict(rec.metadata))
 
 
@@ -195,8 +221,7 @@ def recover(path: str, keep_backup: bool = True, compression: Optional[str] = No
     w = out.w
     if w is None:
         raise BagError(f"{src}: no MCAP records could be read; nothing to recover")
-    w.custom_data = dict(custom)
-    w.custom_data["blfanbg.recovered"] = "true"
+    w.update_custom_data({**out.custom, "blfanbg.recovered": "true"})
     meta = w.close()
     if w.error:
         raise BagError(w.error)

@@ -25,7 +25,7 @@ import yaml
 from blfanbg_ros import __version__
 from blfanbg_ros.bag.cdr import CdrTrimmer
 from blfanbg_ros.bag.errors import BagError
-from blfanbg_ros.bag.manifest import MANIFEST_NAME
+from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME
 from blfanbg_ros.bag.metadata import bag_metadata, write_metadata_yaml
 from blfanbg_ros.bag.msgdefs import message_definition, type_description_hash
 from blfanbg_ros.bag.qos import _dump_qos_string, default_offered_qos
@@ -123,8 +123,11 @@ class BagWriter:
         self._guard(self._start)
         if self.error:
             raise BagError(self.error)
+        if self.custom_data:
+            self.add_metadata(CUSTOM_DATA_NAME, self.custom_data)
         if manifest:
             self.add_metadata(MANIFEST_NAME, manifest)
+        if self.custom_data or manifest:
             self.flush()
             if self.error:
                 raise BagError(self.error)
@@ -263,6 +266,12 @@ class BagWriter:
         if self._guard(self._raw_write, rec):
             self._metadata_indexes.append(MetadataIndex(offset=offset, length=len(rec), name=name))
             self._metadata_count += 1
+
+    def update_custom_data(self, values: Dict[str, str]) -> None:
+        """Add ``values`` to metadata.yaml's custom_data, and record the whole of it in the file
+        (``CUSTOM_DATA_NAME``), where ``bag recover`` finds it if the process dies before :meth:`close`."""
+        self.custom_data.update({str(k): str(v) for k, v in values.items()})
+        self.add_metadata(CUSTOM_DATA_NAME, self.custom_data)
 
     def write(self, channel: int, data, log_time: int, publish_time: Optional[int] = None,
               sequence: Optional[int] = None) -> bool:

@@ -306,7 +306,7 @@ class RecorderNode(Node):
             mode = split["blfanbg_sim"][1].get("timing.mode")
             if mode:
                 custom["blfanbg.timing.mode"] = str(mode)
-            self.writer.call(lambda w, c: w.custom_data.update(c), custom)
+            self.writer.call(lambda w, c: w.update_custom_data(c), custom)
             self.get_logger().info(f"manifest: parameters of {', '.join(PARAM_NODES)} "
                                    f"(sha256 {self._manifest['params_sha256'][:12]})")
 
@@ -369,7 +369,7 @@ class RecorderNode(Node):
         self._discovery.cancel()
         self._diagnostics_timer.cancel()
         self.drain()
-        self.writer.call(lambda w, c: w.custom_data.update(c), self.loss_record())
+        self.writer.call(lambda w, c: w.update_custom_data(c), self.loss_record())
         meta = self.writer.close()
         w = self.writer.writer
         written = w.counts()

@@ -10,11 +10,12 @@ from blfanbg_ros.bag.completeness import ranges_text, recording_gaps
 from blfanbg_ros.core import topics as T
 
 
-def copy_without(src, dst, drop):
-    """A copy of bag ``src`` (manifest, custom data, every message) without the messages ``drop(topic, step)``
-    names: a recording that missed them."""
+def copy_without(src, dst, drop, custom=None):
+    """A copy of bag ``src`` (manifest, custom data updated by ``custom``, every message) without the messages
+    ``drop(topic, step)`` names: a recording that missed them."""
     meta = B.read_metadata_yaml(src)
-    w = B.BagWriter(dst, manifest=B.read_manifest(src), custom_data=dict(meta.get("custom_data") or {}))
+    w = B.BagWriter(dst, manifest=B.read_manifest(src),
+                    custom_data={**(meta.get("custom_data") or {}), **(custom or {})})
     channels = {}
     for topic, msgtype, log_time, publish_time, data in B.iter_raw(src):
         if topic not in channels:
@@ -62,6 +63,23 @@ def test_bringup_prints_one_line_per_topic_with_a_gap(offline, tmp_path, capsys)
         f"blfanbg bringup: error: {lacking}: {T.TORQUE}: 1 of 3000 steps missing (steps 2999); the recording has a gap"]
     # the run's own step count finds a loss at the very end that the bag alone cannot show
     assert print_recording_gaps(offline[0], 3000) is True
+
+
+def test_a_recovered_bag_may_lack_only_its_torn_last_step(offline, tmp_path):
+    """A recovered recording of a lockstep run, cut inside its last step: that step is on some topics only
+    (simulator's and controller's alike), which is not a gap; a step before it still is."""
+    recovered = {"blfanbg.log_time": "receive", "blfanbg.timing.mode": "lockstep", "blfanbg.recovered": "true"}
+    torn = copy_without(offline[0], str(tmp_path / "torn"),
+                        lambda topic, k: k == 2999 and topic in (T.DISTURBANCE, T.TORQUE, T.GAINS), recovered)
+    assert recording_gaps(torn) == []
+    lacking = copy_without(offline[0], str(tmp_path / "lacking"),
+                           lambda topic, k: (k == 2999 and topic == T.TORQUE) or (k == 2998 and topic == T.ERROR),
+                           recovered)
+    assert recording_gaps(lacking) == [f"{T.ERROR}: 1 of 2999 steps missing (steps 2998); the recording has a gap"]
+    # not recovered: the same bag's last step is a gap
+    assert recording_gaps(copy_without(offline[0], str(tmp_path / "live"), lambda topic, k: k == 2999
+                                       and topic == T.TORQUE, {**recovered, "blfanbg.recovered": "false"})) == [
+        f"{T.TORQUE}: 1 of 3000 steps missing (steps 2999); the recording has a gap"]
 
 
 def test_ranges_text():

@@ -82,4 +82,5 @@ def test_decimation_keeps_every_nth_step(run, tmp_path):
     assert meta["message_count"] == len(range(0, len(result.t), 10)) * len(T.RECORDED)
     r2 = B.result_from_bag(str(tmp_path / "dec"))
     np.testing.assert_array_equal(r2.q, result.q[::10])
-    assert r2.dt == result.dt
+    assert r2.dt == 10 * result.dt  # the series' spacing, which the metrics' windows and the duration count in
+    assert r2.duration == result.duration

@@ -110,3 +110,67 @@ def test_recover_through_the_index_skips_only_the_damaged_chunk(offline, tmp_pat
     assert rep.chunks == len(per_chunk) - 1 and "chunk 2" in rep.note
     B.verify_bag(str(bad))
     assert B.read_metadata_yaml(str(bad))["message_count"] == rep.messages
+
+
+def _truncate_without_metadata(src, dst):
+    """A copy of bag ``src`` as a killed writer leaves it: no metadata.yaml, the file cut inside its last chunk."""
+    from mcap.reader import make_reader
+    shutil.copytree(src, dst)
+    os.unlink(os.path.join(dst, "metadata.yaml"))
+    path = mcap_path(str(dst))
+    with open(path, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 2
+    with open(path, "r+b") as f:
+        f.truncate(chunks[-1].chunk_start_offset + chunks[-1].chunk_length // 2)
+
+
+def test_recover_restores_custom_data_so_a_decimated_bag_reports(run, tmp_path):
+    """custom_data lives in the file too (CUSTOM_DATA_NAME), so a bag that lost metadata.yaml gets back what the
+    gap check and the report read from it; before, recover rebuilt only the manifest's identity, and the gap
+    check then took every other step of a decimated bag for a gap."""
+    from blfanbg_ros.bag.completeness import recording_gaps
+    sc, result = run
+    whole = tmp_path / "dec"
+    meta = B.write_result_bag(result, sc, str(whole), every=2)
+    bad = tmp_path / "killed" / "dec"
+    _truncate_without_metadata(whole, bad)
+    B.recover(str(bad))
+    custom = B.read_metadata_yaml(str(bad))["custom_data"]
+    assert custom == {**meta["custom_data"], "blfanbg.recovered": "true"}
+    assert custom["blfanbg.decimation"] == "2"
+    assert recording_gaps(str(bad)) == []
+    r2 = B.result_from_bag(str(bad))
+    assert r2.dt == 2 * result.dt
+    assert 0 < len(r2.t) < len(result.t[::2])
+    np.testing.assert_array_equal(r2.q, result.q[::2][:len(r2.t)])
+
+
+def test_recover_takes_the_newest_custom_data_record(tmp_path):
+    """A recorder's custom_data (log_time, timing mode at open; the manifest's identity later) survives a kill,
+    the later record winning; without metadata.yaml the gap check would read the bag as an offline one."""
+    from blfanbg_ros.core import topics as T
+    d = tmp_path / "rec"
+    w = B.BagWriter(str(d), chunk_size=4096, custom_data={"blfanbg.log_time": "receive",
+                                                           "blfanbg.timing.mode": "lockstep"})
+    ch = w.add_topic(T.CLOCK, "rosgraph_msgs/msg/Clock")
+    for k in range(2000):
+        w.write(ch, B.encode_clock(k * 100_000), k * 100_000)
+        if k == 500:
+            w.update_custom_data({"blfanbg.controller": "blf_anbg", "blfanbg.timing.mode": "realtime"})
+    w.flush()  # no close: the process dies here
+    assert not os.path.exists(d / "metadata.yaml")
+    B.recover(str(d))
+    assert B.read_metadata_yaml(str(d))["custom_data"] == {
+        "blfanbg.log_time": "receive", "blfanbg.timing.mode": "realtime", "blfanbg.controller": "blf_anbg",
+        "blfanbg.recovered": "true"}
+
+
+def test_recover_of_a_whole_file_takes_custom_data_from_its_rosbag2_record(offline, tmp_path):
+    """A closed file whose metadata.yaml alone is lost: the rosbag2 record (written at close) has it all."""
+    d, meta = offline
+    bag = tmp_path / "lost_yaml" / os.path.basename(d)
+    shutil.copytree(d, bag)
+    os.unlink(bag / "metadata.yaml")
+    B.recover(str(bag))
+    assert B.read_metadata_yaml(str(bag))["custom_data"] == {**meta["custom_data"], "blfanbg.recovered": "true"}

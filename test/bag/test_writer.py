@@ -34,7 +34,9 @@ def test_mcap_records_summary_and_crcs(offline):
         seq = [m.sequence for _, c, m in reader.iter_messages(topics=[T.JOINT_STATES])]
         assert seq == list(range(len(seq)))
         names = [m.name for m in reader.iter_metadata()]
-        assert names == [B.MANIFEST_NAME, "rosbag2"]
+        assert names == [B.CUSTOM_DATA_NAME, B.MANIFEST_NAME, "rosbag2"]
+        custom = [m for m in reader.iter_metadata() if m.name == B.CUSTOM_DATA_NAME][0]
+        assert dict(custom.metadata) == meta["custom_data"]
         rosbag2 = [m for m in reader.iter_metadata() if m.name == "rosbag2"][0]
         assert yaml.safe_load(rosbag2.metadata["serialized_metadata"]) == meta
 
