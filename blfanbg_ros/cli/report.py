@@ -33,9 +33,18 @@ def run(args) -> int:
     from blfanbg_ros import bag as B
     from blfanbg_ros.bag.outputs import confined_path, prepare_output_dir
     from blfanbg_ros.core.metrics import format_table, run_metrics
+    from blfanbg_ros.core.schema import ParameterError, validate_value
     if not 10 <= args.dpi <= 2400:
         print(f"blfanbg report: error: --dpi: {args.dpi}, rule: must be in [10, 2400]", file=sys.stderr)
         return 2
+    for option, name in (("--steady-start", "metrics.steady_start"), ("--jitter-window", "metrics.jitter_window")):
+        value = getattr(args, name.split(".")[1])
+        if value is not None:
+            try:  # the parameter's own rules, from the one schema
+                validate_value(name, value, None)
+            except ParameterError as exc:
+                print(f"blfanbg report: error: {option}: {exc}", file=sys.stderr)
+                return 2
     try:
         if args.out is not None:
             prepare_output_dir(args.out)

@@ -179,6 +179,19 @@ def test_report_to_an_unwritable_out_fails_before_reading_the_bag(bag, tmp_path,
         assert f"--out {out}: cannot write there" in line, line
 
 
+@pytest.mark.parametrize("option, value, rule", [("--steady-start", "-1", ">= 0.0"), ("--steady-start", "nan", "finite"),
+                                                 ("--jitter-window", "0", "> 0.0"), ("--jitter-window", "-5", "> 0.0")])
+def test_report_checks_its_metric_options_by_the_schema_before_reading_the_bag(bag, monkeypatch, capsys, option,
+                                                                             value, rule):
+    def must_not_run(path):
+        raise AssertionError("the bag was read before the option was checked")
+
+    monkeypatch.setattr(B, "result_from_bag", must_not_run)
+    assert cli.main(["report", bag, option, value]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert line.startswith(f"blfanbg report: error: {option}: metrics.") and rule in line, line
+
+
 # -- item 2: replay imports only message types of the ROS index
 
 
