@@ -31,6 +31,8 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from blfanbg_ros.bench.bench import Progress, format_table, run_bench
+    from blfanbg_ros.core.schema import check_output_file
+    check_output_file("--json", args.json)  # before minutes of measuring, not after
     sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
     executors = args.executor or (["events"] if args.quick else ["events", "single_threaded"])
     report = run_bench(args.quick, sections, executors, Progress(sys.stderr.isatty()))

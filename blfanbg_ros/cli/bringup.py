@@ -46,7 +46,8 @@ from typing import Dict, List, Optional
 
 from blfanbg_ros.core.metrics import format_table, run_metrics
 from blfanbg_ros.core.run_series import SeriesError, load_series, merge_series
-from blfanbg_ros.core.schema import ParameterError, write_overrides_file
+from blfanbg_ros.cli.simulate import check_bag_dir
+from blfanbg_ros.core.schema import ParameterError, check_output_file, write_overrides_file
 from blfanbg_ros.core.simulation import load_scenario
 from blfanbg_ros.core.topics import check_namespace, resolve
 
@@ -216,6 +217,9 @@ def run(args) -> int:
         raise ParameterError(str(exc)) from None
     if args.duration < 0 or (0 < args.duration < scenario.dt):
         raise ParameterError(f"--duration: {args.duration} s, rule: 0 (until Ctrl-C) or >= dt = {scenario.dt} s")
+    check_output_file("--json", args.json)  # the outputs, before any node starts (not found out after the run)
+    if args.record:
+        check_bag_dir("--record", args.record)
     if args.foxglove:
         from blfanbg_ros.ros.foxglove_bridge_node import foxglove_available
         if not foxglove_available():

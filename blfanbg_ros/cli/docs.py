@@ -3,7 +3,7 @@ into FILE (``make docs`` writes docs/parameters.md)."""
 
 from __future__ import annotations
 
-from blfanbg_ros.core.schema import render_docs
+from blfanbg_ros.core.schema import check_output_file, render_docs
 
 
 def add_arguments(p) -> None:
@@ -12,6 +12,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    check_output_file("--out", args.out)
     text = render_docs()
     if args.out:
         with open(args.out, "w", encoding="utf-8") as stream:

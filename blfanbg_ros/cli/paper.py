@@ -30,10 +30,13 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from blfanbg_ros.core.schema import ParameterError
+    from blfanbg_ros.core.schema import ParameterError, check_output_dir
     from blfanbg_ros.paper.report import FigurePlan, run_all, write_report
     if not 10 <= args.dpi <= 2400:
         raise ParameterError(f"--dpi: {args.dpi}, rule: must be in [10, 2400]")
+    if args.jobs < 1:
+        raise ParameterError(f"--jobs: {args.jobs}, rule: >= 1")
+    check_output_dir("--out", args.out)
     from blfanbg_ros.paper.montecarlo import DEFAULT_DRAWS, run_montecarlo
     draws = DEFAULT_DRAWS if args.montecarlo_draws is None else args.montecarlo_draws
     if draws < 0:

@@ -7,7 +7,7 @@ import os
 import time
 
 from blfanbg_ros.core.metrics import format_table, run_metrics
-from blfanbg_ros.core.schema import ParameterError, check_output_file
+from blfanbg_ros.core.schema import ParameterError, check_output_dir, check_output_file
 from blfanbg_ros.core.simulation import load_scenario, simulate
 
 
@@ -28,23 +28,14 @@ def add_arguments(p) -> None:
                    help="with --bag: chunk compression (default zstd)")
 
 
-def check_output_dir(name: str, path: str) -> None:
-    """A directory the run will create or fill (``--bag``): checked before the run, not found out after it."""
+def check_bag_dir(name: str, path: str) -> None:
+    """A bag directory the run will create or fill (``--bag``, bringup's ``--record``): checked before the run,
+    not found out after it."""
     rule = "must be a new or empty directory that can be created"
     path = os.path.abspath(path)
-    if os.path.exists(path) and not os.path.isdir(path):
-        raise ParameterError(f"{name}: {path} exists and is not a directory, rule: {rule}")
     if os.path.isdir(path) and any(f == "metadata.yaml" or f.endswith(".mcap") for f in os.listdir(path)):
         raise ParameterError(f"{name}: {path} already holds a bag, rule: {rule}")
-    parent = path
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent):
-        raise ParameterError(f"{name}: {parent} is not a directory, rule: {rule}")
-    try:
-        check_output_file(name, os.path.join(parent, "probe"))  # creates and removes a probe file there
-    except ParameterError:
-        raise ParameterError(f"{name}: directory {parent} is not writable, rule: {rule}") from None
+    check_output_dir(name, path, rule)
 
 
 def check_figure_options(path, fmt, dpi) -> None:
@@ -59,14 +50,10 @@ def check_figure_options(path, fmt, dpi) -> None:
 def check_outputs(args) -> None:
     """Every output the run writes can be written: one line naming the option, before anything runs."""
     for name, path in (("--json", args.json), ("--plot", args.plot)):
-        if path and os.path.isdir(path):
-            raise ParameterError(f"{name}: {path} is a directory, rule: must be a file in an existing, writable "
-                                 "directory")
-        if path:
-            check_output_file(name, path)
+        check_output_file(name, path)
     check_figure_options(args.plot, getattr(args, "fig_format", None), getattr(args, "dpi", 300))
     if args.bag:
-        check_output_dir("--bag", args.bag)
+        check_bag_dir("--bag", args.bag)
 
 
 def run(args) -> int:

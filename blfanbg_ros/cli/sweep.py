@@ -77,7 +77,10 @@ def run(args) -> int:
 
 
 def summary(a) -> int:
+    from blfanbg_ros.core.schema import check_output_file
     from blfanbg_ros.paper.report import LABELS
+    check_output_file("--markdown", a.markdown)
+    check_output_file("--out", a.out)
     from blfanbg_ros.study.summary import markdown, plot_summary, summarize
     keys = None
     if a.spec:
@@ -107,7 +110,9 @@ def sweep(a) -> int:
 
 
 def plot(a) -> int:
+    from blfanbg_ros.core.schema import check_output_file
     from blfanbg_ros.study.plot import plot_results
+    check_output_file("--out", a.out)
     where = {}
     for item in a.where:
         name, sep, value = item.partition("=")

@@ -439,23 +439,54 @@ def read_yaml_file(path: str) -> Any:
 
 
 def check_output_file(name: str, path: str) -> None:
-    """A node's output file (``output.series``) must be creatable: checked at start-up, not found out at exit.
+    """An output file must be creatable: a node's (``output.series``) checked at start-up, a command's
+    (``--json``, ``--out``) before any work, not found out at the end.
 
-    Only the nodes call this; the offline tools validate node options without writing them.
+    The offline tools validate node options without writing them, so only the nodes check those.
     A probe file is created and removed, so a read-only filesystem is caught even as root.
     """
     if not path:
         return
     parent = os.path.dirname(os.path.abspath(path))
-    rule = "must be empty or a file in an existing, writable directory"
+    # a node option (output.series) may be empty, which writes nothing; a command's --option names a file
+    rule = ("must be a file in an existing, writable directory" if name.startswith("--")
+            else "must be empty or a file in an existing, writable directory")
+    if os.path.isdir(path):
+        raise ParameterError(f"{name}: {path} is a directory, rule: {rule}")
     if not os.path.isdir(parent):
         raise ParameterError(f"{name}: directory {parent} does not exist, rule: {rule}")
+    problem = _not_writable(parent)
+    if problem:
+        raise ParameterError(f"{name}: directory {parent} is not writable ({problem}), rule: {rule}")
+
+
+def check_output_dir(name: str, path: str, rule: str = "must be a directory that exists or can be created, "
+                                                        "and is writable") -> None:
+    """An output directory a command will create or fill: it is one, or the nearest existing folder above it is
+    a writable directory.  Checked before any work starts; nothing is created."""
+    path = os.path.abspath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ParameterError(f"{name}: {path} exists and is not a directory, rule: {rule}")
+    parent = path
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise ParameterError(f"{name}: {parent} is not a directory, rule: {rule}")
+    problem = _not_writable(parent)
+    if problem:
+        raise ParameterError(f"{name}: directory {parent} is not writable ({problem}), rule: {rule}")
+
+
+def _not_writable(directory: str) -> str:
+    """Why a file cannot be created in ``directory`` ('' if it can).  A probe file is created and removed, so
+    a read-only filesystem is caught even as root."""
     try:
         import tempfile
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=".blfanbg_write_test_"):
+        with tempfile.NamedTemporaryFile(dir=directory, prefix=".blfanbg_write_test_"):
             pass
     except OSError as exc:
-        raise ParameterError(f"{name}: directory {parent} is not writable ({exc.strerror}), rule: {rule}") from None
+        return exc.strerror or str(exc)
+    return ""
 
 
 def check_uniform_arrays(path: str, doc: Any) -> None:

@@ -9,6 +9,7 @@ import uuid
 from dataclasses import dataclass
 from typing import Optional
 
+from blfanbg_ros.core.schema import check_output_dir
 from blfanbg_ros.study import store
 from blfanbg_ros.study.points import expand
 from blfanbg_ros.study.run import ERROR, NONFINITE, PointTask
@@ -61,6 +62,7 @@ def run_sweep(spec_path: str, out: str, backend, progress: Optional[bool] = None
     t0 = time.perf_counter()
     spec = load_spec(spec_path)
     store.check_results_dir("--out", out)
+    check_output_dir("--out", out, "a sweep's results directory, existing or creatable, and writable")
     points = expand(spec)  # every point validated before anything runs
     validate_s = time.perf_counter() - t0
     ctx = store.RowContext(spec, store.results_schema(spec, points), uuid.uuid4().hex)

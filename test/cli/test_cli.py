@@ -143,3 +143,45 @@ def test_docs_prints_or_writes_and_says_which(tmp_path):
     help_text = " ".join(run("--help").stdout.split())  # argparse wraps the line
     assert "docs print the parameter reference generated from the schema (--out FILE writes it)" in help_text
     assert "blfanbg docs --out docs/parameters.md" in open(os.path.join(ROOT, "Makefile"), encoding="utf-8").read()
+
+
+def test_every_command_checks_its_outputs_before_any_work(tmp_path, monkeypatch, capsys):
+    """bringup, bench, paper, sweep and docs refuse an output they could not write in one line, exit 2, before
+    their work starts (each work entry point is replaced by one that fails the test); they used to find out at
+    the end, with a traceback, after a full ROS run or the paper's runs."""
+    from blfanbg_ros.bench import bench
+    from blfanbg_ros.cli import bringup, docs
+    from blfanbg_ros.cli import main as cli
+    from blfanbg_ros.paper import report
+    from blfanbg_ros.study import sweep
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("work started before the outputs were checked")
+
+    monkeypatch.setattr(bringup.tempfile, "mkdtemp", must_not_run)  # bringup's first step of a run
+    monkeypatch.setattr(bench, "run_bench", must_not_run)
+    monkeypatch.setattr(report, "run_all", must_not_run)
+    monkeypatch.setattr(sweep, "expand", must_not_run)
+    monkeypatch.setattr(docs, "render_docs", must_not_run)
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    old_bag = tmp_path / "old"
+    old_bag.mkdir()
+    (old_bag / "metadata.yaml").write_text("x")
+    gone = "/nonexistent_blfanbg_dir"
+    for args, needle in (
+            (["bringup", ROOT + "/config/step.yaml", "--json", f"{gone}/m.json"], f"--json: directory {gone} does not exist"),
+            (["bringup", ROOT + "/config/step.yaml", "--record", str(old_bag)], f"--record: {old_bag} already holds a bag"),
+            (["bringup", ROOT + "/config/step.yaml", "--record", str(a_file / "bag")], f"--record: {a_file} is not a dir"),
+            (["bench", "--json", str(tmp_path)], f"--json: {tmp_path} is a directory"),
+            (["paper", "--out", str(a_file / "out")], f"--out: {a_file} is not a directory"),
+            (["paper", "--jobs", "0"], "--jobs: 0, rule: >= 1"),
+            (["sweep", ROOT + "/config/sweeps/damping_torque.yaml", "--out", str(a_file / "r")],
+             f"--out: {a_file} is not a directory"),
+            (["sweep", "summary", str(tmp_path), "--markdown", f"{gone}/s.md"], f"--markdown: directory {gone} does"),
+            (["sweep", "plot", str(tmp_path), "--x", "a", "--metric", "m", "--out", f"{gone}/p.png"],
+             f"--out: directory {gone} does not exist"),
+            (["docs", "--out", f"{gone}/p.md"], f"--out: directory {gone} does not exist")):
+        assert cli.main(args) == 2, args
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1 and "rule:" in err, (args, err)

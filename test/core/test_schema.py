@@ -3,6 +3,7 @@
 import glob
 import math
 import os
+import re
 
 import pytest
 import yaml
@@ -146,6 +147,24 @@ def test_output_file_must_be_creatable(tmp_path):
     schema.check_output_file("output.series", str(tmp_path / "run.npz"))  # fine
     schema.check_output_file("output.series", "")                         # off
     assert not list(tmp_path.iterdir())                                     # the probe file is gone
+    with pytest.raises(ParameterError, match=rf"output.series: {tmp_path} is a directory, rule: must be empty or"):
+        schema.check_output_file("output.series", str(tmp_path))
+    with pytest.raises(ParameterError, match=r"--json: directory /nonexistent_blfanbg_dir does not exist, "
+                                             r"rule: must be a file in an existing, writable directory$"):
+        schema.check_output_file("--json", "/nonexistent_blfanbg_dir/m.json")  # a command's option names a file
+
+
+def test_output_dir_must_be_a_directory_that_can_be_made_and_written(tmp_path):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for path, needle in ((a_file, f"--out: {a_file} exists and is not a directory"),
+                         (a_file / "sub" / "deeper", f"--out: {a_file} is not a directory"),
+                         ("/proc/blfanbg_out", "--out: directory /proc is not writable")):
+        with pytest.raises(ParameterError, match="^" + re.escape(needle) + ".*, rule: must be a directory that"):
+            schema.check_output_dir("--out", str(path))
+    schema.check_output_dir("--out", str(tmp_path / "new" / "deeper"))  # creatable: fine, and not created
+    schema.check_output_dir("--out", str(tmp_path))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
 def test_blocks_must_agree_on_joints_and_dt(tmp_path):
