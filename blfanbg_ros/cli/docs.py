@@ -3,6 +3,8 @@ into FILE (``make docs`` writes docs/parameters.md)."""
 
 from __future__ import annotations
 
+import sys
+
 from blfanbg_ros.core.schema import check_output_file, render_docs
 
 
@@ -19,5 +21,5 @@ def run(args) -> int:
             stream.write(text)
         print(f"wrote {args.out}")
     else:
-        print(text)
+        sys.stdout.write(text)  # the same bytes as --out writes
     return 0

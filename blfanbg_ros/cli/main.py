@@ -28,7 +28,7 @@ SUBCOMMANDS = {
     "report": "recompute metrics and figures from a bag",
     "bag": "bag utilities (recover, info)",
     "bench": "measure the hot paths against their ceilings",
-    "sweep": "run a parameter sweep offline (local pool or Dask), or plot one (sweep plot)",
+    "sweep": "run a parameter sweep offline (local pool or Dask), plot one (sweep plot) or sum it up (sweep summary)",
 }
 
 

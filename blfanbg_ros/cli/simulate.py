@@ -41,6 +41,8 @@ def check_bag_dir(name: str, path: str) -> None:
 def check_figure_options(path, fmt, dpi) -> None:
     """--format agrees with the figure file's extension, and --dpi is sane: one line, before the run."""
     ext = os.path.splitext(path or "")[1].lower().lstrip(".")
+    if path and ext and ext not in ("png", "pdf"):  # the figure would be a PNG or a PDF under another name
+        raise ParameterError(f"--plot: {path} is .{ext}, rule: a .png or .pdf file (or no extension, with --format)")
     if path and fmt and ext in ("png", "pdf") and ext != fmt:
         raise ParameterError(f"--format: {fmt} but --plot {path} is .{ext}, rule: must agree with the extension")
     if not 10 <= dpi <= 2400:

@@ -509,7 +509,7 @@ def check_uniform_arrays(path: str, doc: Any) -> None:
             integers = any(isinstance(v, int) and not isinstance(v, bool) for v in value)
             if integers and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value) \
                     and any(isinstance(v, float) for v in value):
-                raise ConfigFileError(f"{path}: {str(key).strip('/')}: {name}: {value!r} mixes double and "
+                raise ConfigFileError(f"{path}: {key}: {name}: {value!r} mixes double and "
                                       "integer, rule: an array holds one type (write every double with a decimal "
                                       "point, 20.0 not 20)")
 
@@ -686,7 +686,7 @@ def write_overrides_file(path: str, overrides: Mapping[str, Mapping[str, Any]]) 
 def render_docs() -> str:
     """Markdown reference generated from the schema (docs/parameters.md)."""
     lines = ["# Parameters", "",
-             "Generated from `blfanbg_ros/params_schema.yaml` by `blfanbg docs`; do not edit by hand.", "",
+             "Generated from `blfanbg_ros/core/params_schema.yaml` by `blfanbg docs`; do not edit by hand.", "",
              "Per-joint arrays have one element per entry of `joints`. Doubles must be written with a decimal point",
              "(`1.0`, not `1`), as rclpy requires.", ""]
     headings = {"scenario": "Scenario", "node": "How the node runs (node scope)"}

@@ -90,13 +90,16 @@ def test_simulate_writes_pdf_figures_and_refuses_a_format_its_file_name_contradi
     p = run("simulate", "config/step.yaml", "--duration", "1e6", "--plot", str(tmp_path / "c.png"), "--format", "pdf")
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert p.stderr.strip().endswith(f"--format: pdf but --plot {tmp_path / 'c.png'} is .png, rule: must agree with the extension")
+    p = run("simulate", "config/step.yaml", "--duration", "1e6", "--plot", str(tmp_path / "d.jpg"))
+    assert p.returncode == 2 and p.stderr.strip().endswith(f"--plot: {tmp_path / 'd.jpg'} is .jpg, rule: a .png or "
+                                                           ".pdf file (or no extension, with --format)"), p.stderr
 
 
 def test_docs_command_matches_committed_reference():
     p = run("docs")
     assert p.returncode == 0
     with open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8") as stream:
-        assert p.stdout.rstrip("\n") == stream.read().rstrip("\n")
+        assert p.stdout == stream.read()
 
 
 def test_unwritable_outputs_fail_in_one_line_before_the_run(tmp_path):

@@ -109,6 +109,8 @@ def test_bad_files_give_one_line_errors(tmp_path):
         load_params_file(write(tmp_path, "blfanbg_sim:\n  ros__parameters: 5\n"))
     with pytest.raises(ConfigFileError, match=r"blfanbg_controller: pd.kp: \[5.0, 5\] mixes double and integer"):
         load_params_file(write(tmp_path, "blfanbg_controller:\n  ros__parameters:\n    pd:\n      kp: [5.0, 5]\n"))
+    with pytest.raises(ConfigFileError, match=r": /\*\*: friction.viscous: \[5.0, 5\] mixes"):  # the block as written
+        load_params_file(write(tmp_path, "/**:\n  ros__parameters:\n    friction:\n      viscous: [5.0, 5]\n"))
 
 
 def test_numbers_are_read_as_rcl_reads_them(tmp_path):
