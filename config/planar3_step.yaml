@@ -20,7 +20,7 @@
       gear_ratio: [0.01, 0.01, 0.01]
       rotor_inertia: [0.0025, 0.0025, 0.0025]
       motor_damping: [6.0, 6.0, 6.0]
-      reading: joint_side_damping
+      reading: rm_joint_side
     friction:
       viscous: [5.0, 5.0, 5.0]
       coulomb: [3.0, 3.0, 3.0]

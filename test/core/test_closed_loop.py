@@ -1,5 +1,6 @@
 """Closed-loop behaviour with the default reading (shipped configs, nothing tuned)."""
 
+import glob
 import math
 import os
 
@@ -29,6 +30,18 @@ def test_blf_keeps_outputs_inside_constraints_when_unsaturated(name):
     margin = np.minimum(r.q - r.y_min, r.y_max - r.q)
     assert np.all(margin > 0.0)
     assert np.all(np.abs(r.zeta) < 1.0)
+
+
+SHIPPED = sorted(os.path.basename(p)[:-len(".yaml")] for p in glob.glob(os.path.join(ROOT, "config", "*.yaml")))
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_blf_anbg_keeps_the_constraints_on_every_shipped_config(name):
+    """What a user runs first: every shipped config, as shipped, keeps BLF-ANBG inside its bounds (1 s; the
+    planar chain left them at 0.24 s while it still read Table 1's R_m as joint_side_damping)."""
+    sc = scenario(name)
+    r = simulate(sc, "blf_anbg", duration=1.0)
+    assert np.minimum(r.q - r.y_min, r.y_max - r.q).min() > 0.0, name
 
 
 @pytest.mark.parametrize("name", PAPER)

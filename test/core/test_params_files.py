@@ -21,10 +21,12 @@ CONFIGS = sorted(glob.glob(os.path.join(ROOT, "config", "*.yaml")))
 # blocks (commit b3d3160, before the /** layout), frozen as data: the /** layout must not change a value.
 BEFORE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "config_params_b3d3160.json")
 SHARED = ("joints", "dt", "arm.", "drive.", "friction.", "torque.")
-# Values changed on purpose since the snapshot: the paper configs' drive reading, chosen by the default-reading
-# criterion (README, *Paper notes* 2; test_sensitivity checks the criterion picks it)
+# Values changed on purpose since the snapshot: the drive reading of the configs with Table 1's drive (the four
+# paper configs and, later, the planar chain that uses the same drive), chosen by the default-reading criterion
+# (README, *Paper notes* 2; test_sensitivity checks the criterion picks it)
 CHANGED_SINCE = {name: {"drive.reading": "rm_joint_side"}
-                 for name in ("step.yaml", "periodic.yaml", "step_table5.yaml", "periodic_table5.yaml")}
+                 for name in ("step.yaml", "periodic.yaml", "step_table5.yaml", "periodic_table5.yaml",
+                              "planar3_step.yaml")}
 
 
 def write(tmp_path, text, name="c.yaml"):
