@@ -38,7 +38,7 @@ import numpy as np
 class JointMetrics:
     name: str
     rise_time_s: Optional[float]
-    settling_time_s: float
+    settling_time_s: Optional[float]
     error_band_rad: float
     jitter_rad: Optional[float]   # None when not asked for (run_metrics(with_jitter=False))
     overshoot_rad: float
@@ -70,9 +70,11 @@ class RunMetrics:
 
 
 def rise_time(t: np.ndarray, e: np.ndarray) -> Optional[float]:
+    """The time |e| takes from 90 % to 10 % of |e(0)| (s); None when there is no step to rise (e(0) = 0, a run
+    that starts on its reference) or |e| never gets there."""
     e0 = abs(e[0])
     if e0 == 0.0:
-        return 0.0
+        return None
     a = np.abs(e)
     hit90 = np.flatnonzero(a <= 0.9 * e0)
     hit10 = np.flatnonzero(a <= 0.1 * e0)
@@ -81,9 +83,19 @@ def rise_time(t: np.ndarray, e: np.ndarray) -> Optional[float]:
     return float(t[hit10[0]] - t[hit90[0]])
 
 
-def settling_time(t: np.ndarray, e: np.ndarray, band: float = 0.02) -> float:
-    outside = np.flatnonzero(np.abs(e) > band * abs(e[0]))
-    return float(t[outside[-1]]) if len(outside) else 0.0
+def settling_time(t: np.ndarray, e: np.ndarray, band: float = 0.02) -> Optional[float]:
+    """The last instant |e| > band |e(0)| (s; 0 if none); None when there is no step (e(0) = 0: every error
+    would be outside a band of 0) or |e| is outside the band at the run's last sample (it has not settled:
+    the end of the run is no settling time)."""
+    e0 = abs(e[0])
+    if e0 == 0.0:
+        return None
+    outside = np.flatnonzero(np.abs(e) > band * e0)
+    if not len(outside):
+        return 0.0
+    if outside[-1] == len(e) - 1:
+        return None
+    return float(t[outside[-1]])
 
 
 def overshoot(e: np.ndarray) -> float:

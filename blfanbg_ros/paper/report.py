@@ -351,6 +351,12 @@ RISE_RESOLUTION = 1e-3   # s: the paper's tables give rise times to 0.1 ms; diff
 BAND_RESOLUTION = 1e-4   # rad: the paper's tables give errors to 1e-4 rad
 
 
+def never(v: Optional[float]) -> float:
+    """A time that did not happen (a rise or settling time of None: the run never got there) as +inf, so that it
+    compares as slower than any that did; 0.0 stays 0.0."""
+    return math.inf if v is None else v
+
+
 def compare(ours: float, other: float, resolution: float) -> int:
     """-1 if ours is smaller by more than the resolution, +1 if larger, 0 if indistinguishable."""
     if abs(ours - other) <= resolution or (math.isinf(ours) and math.isinf(other)):
@@ -371,7 +377,7 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
     # 1. Section 5.1
     sw, er, ra = "step/blf_anbg", "step/blf_error_gain", "step/blf_rate_gain"
     def rise(key, n):
-        return j(key, n, "rise_time_s") or math.inf
+        return never(j(key, n, "rise_time_s"))
     fast = all(rise(sw, n) <= 1.05 * rise(er, n) for n in (1, 2))
     steady = all(j(sw, n, "jitter_rad") <= 2 * j(ra, n, "jitter_rad") + 1e-9
                  and j(sw, n, "overshoot_rad") <= 1.5 * j(ra, n, "overshoot_rad") + 0.01 for n in (1, 2))
@@ -392,7 +398,7 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
     for sig in ("step", "periodic"):
         b, big, small = f"{sig}/blf_anbg", f"{sig}/backstepping_big", f"{sig}/backstepping_small"
         for n in (1, 2):
-            sb, ss = j(b, n, "settling_time_s"), j(small, n, "settling_time_s")
+            sb, ss = never(j(b, n, "settling_time_s")), never(j(small, n, "settling_time_s"))
             jb, jg = j(b, n, "jitter_rad"), j(big, n, "jitter_rad")
             good = compare(sb, ss, RISE_RESOLUTION) < 0 and compare(jb, jg, BAND_RESOLUTION) <= 0
             ok &= good
@@ -401,7 +407,8 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
                         f"{_fmt(j(small, n, 'overshoot_rad'))} rad")
     out.append(("Table 3: BLF-ANBG reaches steady state sooner than small-gain and with less jitter than big-gain "
                 "backstepping", "holds" if ok else "does not hold",
-                "settling time is the last instant |e| > 2 % of |e(0)|: " + "; ".join(rows) + "."))
+                "settling time is the last instant |e| > 2 % of |e(0)| (n/a: still outside at the run's end): "
+                + "; ".join(rows) + "."))
     # 3. Table 4: compared at the paper's own precision (rise times to 1 ms, errors to 1e-4 rad)
     faster, tighter, level, worse = [], [], [], []
     for sig in ("step", "periodic"):
@@ -410,7 +417,7 @@ def verdicts(metrics: Dict[str, Dict]) -> List[Tuple[str, str, str]]:
             o = f"{sig}/{other}"
             for n in (1, 2):
                 tag = f"{sig} j{n} vs {LABELS[other]}"
-                rb, ro = j(b, n, "rise_time_s") or math.inf, j(o, n, "rise_time_s") or math.inf
+                rb, ro = never(j(b, n, "rise_time_s")), never(j(o, n, "rise_time_s"))
                 (faster if compare(rb, ro, RISE_RESOLUTION) < 0 else worse).append(
                     f"{tag}: rise {_fmt(rb)} vs {_fmt(ro)} s")
                 bb, bo = j(b, n, "error_band_rad"), j(o, n, "error_band_rad")

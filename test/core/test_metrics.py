@@ -12,7 +12,7 @@ def test_rise_time_of_a_ramp():
     e = q - 1.0
     # |e| <= 0.9 first at t = 0.1, |e| <= 0.1 first at t = 0.9
     assert rise_time(t, e) == pytest.approx(0.8, abs=2e-3)
-    assert rise_time(t, np.zeros_like(t)) == 0.0
+    assert rise_time(t, np.zeros_like(t)) is None  # no step to rise (test_no_step_or_no_settling_is_no_time)
     assert rise_time(t, np.full_like(t, -1.0)) is None
 
 
@@ -21,7 +21,7 @@ def test_settling_time_is_last_exit_from_2_percent_band():
     e = np.where(t < 0.5, -1.0, 0.0)
     e[70] = 0.03  # a late blip outside the 2 % band
     assert settling_time(t, e) == pytest.approx(0.70)
-    assert settling_time(t, np.zeros_like(t)) == 0.0
+    assert settling_time(t, np.zeros_like(t)) is None  # no step: no band to settle into
 
 
 def test_overshoot_opposite_side_only():
@@ -113,3 +113,17 @@ def test_a_sweep_point_computes_the_jitter_only_when_its_spec_keeps_it(monkeypat
     kept = run_point(PointTask("b", sim, ctl, 0.05, ("rise_time_s", "jitter_rad")))
     assert kept.status == OK and len(calls) == 2 and all(j["jitter_rad"] >= 0.0 for j in kept.joints)
     assert [j["rise_time_s"] for j in kept.joints] == [j["rise_time_s"] for j in lean.joints]
+
+
+def test_no_step_or_no_settling_is_no_time():
+    """A run that starts on its reference (e(0) = 0: a periodic start, an arm holding its pose) has no rise or
+    settling time, and one still outside the 2 % band at its last sample has not settled: each is None (n/a),
+    not 0.0 and the run's end, which read as measured times."""
+    t = np.arange(100) * 0.01
+    on_reference = np.where(t < 0.5, 0.0, 0.01)
+    assert rise_time(t, on_reference) is None and settling_time(t, on_reference) is None
+    decaying = np.exp(-t / 0.05)                     # inside 2 % from t = 0.05 ln 50 = 0.196 s
+    assert settling_time(t, decaying) == pytest.approx(0.19)
+    assert settling_time(t, np.exp(-t / 0.5)) is None  # still 14 % at the end
+    assert settling_time(t, np.where(t < 0.99, decaying, 0.5)) is None  # out again at the last sample
+    assert settling_time(t, np.where(t == 0.0, 1.0, 0.0)) == 0.0  # a jump onto the reference at once
