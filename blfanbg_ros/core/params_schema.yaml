@@ -48,7 +48,7 @@ arm.model:
 arm.urdf:
   type: string
   default_value: ""
-  description: "With arm.model urdf: a URDF file path, a package://pkg/path URI (resolved through AMENT_PREFIX_PATH), or the name of an example-robot-data robot (ur5, panda, ...). Its revolute chain's joint names must equal joints."
+  description: "With arm.model urdf: a URDF file path (a relative one is taken from the current directory of the node or command, not from the params file's), a package://pkg/path URI (resolved through AMENT_PREFIX_PATH, then example-robot-data), URDF XML text, or the name of an example-robot-data robot (the list below the tables). Its revolute chain's joint names must equal joints."
   nodes: [sim, controller]
   read_only: true
 

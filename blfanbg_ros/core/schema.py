@@ -710,4 +710,8 @@ def render_docs() -> str:
     lines += [f"- {title}" for title, _ in CROSS_RULES]
     lines += ["- both blocks agree on `joints` and `dt`",
               "- the initial position lies strictly inside [y_min(0), y_max(0)]", ""]
+    from blfanbg_ros.core.urdf import EXAMPLE_ROBOTS
+    lines += ["## `arm.urdf` robot names", "",
+              "The robots of the example-robot-data package (PyPI) that `arm.urdf` accepts by name, found on disk:",
+              "", ", ".join(f"`{name}`" for name in sorted(EXAMPLE_ROBOTS)) + ".", ""]
     return "\n".join(lines)

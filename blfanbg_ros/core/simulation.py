@@ -89,7 +89,10 @@ def load_scenario(path: str, overrides: Optional[Dict[str, Dict]] = None) -> Sce
             raw.update(values)
             blocks[node] = validate_params(node, raw)
     name = os.path.splitext(os.path.basename(path))[0]
-    return scenario_from_params(name, blocks["sim"], blocks["controller"])
+    try:
+        return scenario_from_params(name, blocks["sim"], blocks["controller"])
+    except ParameterError as exc:  # a rule across fields (the start inside the bounds, the URDF's joints): the file
+        raise ParameterError(f"{path}: {exc}") from None
 
 
 def planar_chain_scenario(n: int, base_config: str, offset: float = 0.2) -> Scenario:

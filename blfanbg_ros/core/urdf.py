@@ -85,6 +85,15 @@ _ACCEPTED = ("a URDF file path, a package://pkg/path URI, URDF XML text, or an e
              + ", ".join(sorted(EXAMPLE_ROBOTS)) + ")")
 
 
+class UrdfError(ValueError):
+    """A URDF, or a choice of its links, that the loader refuses; the message starts with the parameter to change
+    (``field``: ``arm.urdf`` unless it is ``arm.base_link``, ``arm.tip_link`` or ``arm.gravity``)."""
+
+    def __init__(self, message: str, field: str = "arm.urdf") -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
 def _one_line(s):
     return " ".join(str(s).split())
 
@@ -127,7 +136,7 @@ def resolve_source(source):
     if isinstance(source, os.PathLike):
         source = os.fspath(source)
     if not isinstance(source, str):
-        raise ValueError(f"unknown URDF source {source!r}: expected {_ACCEPTED}")
+        raise UrdfError(f"{source!r} is not a URDF source, rule: {_ACCEPTED}")
     s = source.strip()
     if s.startswith("<"):
         return "xml", s, None
@@ -135,28 +144,31 @@ def resolve_source(source):
         rest = s[len("package://"):]
         pkg, _, rel = rest.partition("/")
         if not pkg or not rel:
-            raise ValueError(f"bad package URI {source!r}: expected package://pkg/rel/path")
+            raise UrdfError(f"bad package URI {source!r}: expected package://pkg/rel/path")
         d = _resolve_package(pkg)
         if d is None:
-            raise ValueError(f"cannot resolve package {pkg!r} of {source!r}: not in AMENT_PREFIX_PATH "
-                             f"(<prefix>/share/{pkg}) nor in example-robot-data")
+            raise UrdfError(f"cannot resolve package {pkg!r} of {source!r}: not in AMENT_PREFIX_PATH "
+                            f"(<prefix>/share/{pkg}) nor in example-robot-data")
         path = os.path.join(d, rel)
         if not os.path.isfile(path):
-            raise ValueError(f"URDF {source!r} resolved to {path!r}, which is not a file")
+            raise UrdfError(f"URDF {source!r} resolved to {path!r}, which is not a file")
         return "file", path, None
     if os.path.isfile(s):
         return "file", s, None
+    if os.sep in s or s.lower().endswith((".urdf", ".xml", ".xacro")):  # meant as a file
+        raise UrdfError(f"{source!r}: no such file (a relative path is taken from the current directory, "
+                        f"{os.getcwd()}), rule: {_ACCEPTED}")
     if s in EXAMPLE_ROBOTS:
         erd = example_robot_data_dir()
         if erd is None:
-            raise ValueError(f"robot {s!r} needs the example-robot-data package, which was not found "
-                             "(AMENT_PREFIX_PATH, site-packages/cmeel.prefix, sys.prefix, /opt/openrobots)")
+            raise UrdfError(f"robot {s!r} needs the example-robot-data package, which was not found "
+                            "(AMENT_PREFIX_PATH, site-packages/cmeel.prefix, sys.prefix, /opt/openrobots)")
         rel, tip = EXAMPLE_ROBOTS[s]
         path = os.path.join(erd, "robots", rel)
         if not os.path.isfile(path):
-            raise ValueError(f"robot {s!r}: {path!r} is missing from example-robot-data")
+            raise UrdfError(f"robot {s!r}: {path!r} is missing from example-robot-data")
         return "file", path, tip
-    raise ValueError(f"unknown URDF source {source!r}: expected {_ACCEPTED}")
+    raise UrdfError(f"{source!r} is not a URDF source, rule: {_ACCEPTED}")
 
 
 # ---------------------------------------------------------------------------
@@ -182,7 +194,7 @@ def _floats(text, n, what):
     except ValueError:
         vals = []
     if len(vals) != n or not all(np.isfinite(vals)):
-        raise ValueError(f"{what}: expected {n} finite numbers, got {text!r}")
+        raise UrdfError(f"{what}: expected {n} finite numbers, got {text!r}")
     return np.array(vals)
 
 
@@ -217,9 +229,9 @@ class _Link:
                 try:
                     self.mass = float(m.get("value", "0"))
                 except ValueError:
-                    raise ValueError(f"{what}: bad mass {m.get('value')!r}") from None
+                    raise UrdfError(f"{what}: bad mass {m.get('value')!r}") from None
                 if not (np.isfinite(self.mass) and self.mass >= 0.0):
-                    raise ValueError(f"{what}: mass must be finite and >= 0, got {self.mass!r}")
+                    raise UrdfError(f"{what}: mass must be finite and >= 0, got {self.mass!r}")
             I = np.zeros((3, 3))
             ie = inr.find("inertia")
             if ie is not None:
@@ -228,12 +240,12 @@ class _Link:
                     try:
                         vals[k] = float(ie.get(k, "0"))
                     except ValueError:
-                        raise ValueError(f"{what}: bad {k} {ie.get(k)!r}") from None
+                        raise UrdfError(f"{what}: bad {k} {ie.get(k)!r}") from None
                 I = np.array([[vals["ixx"], vals["ixy"], vals["ixz"]],
                               [vals["ixy"], vals["iyy"], vals["iyz"]],
                               [vals["ixz"], vals["iyz"], vals["izz"]]])
                 if not np.all(np.isfinite(I)):
-                    raise ValueError(f"{what}: non-finite inertia")
+                    raise UrdfError(f"{what}: non-finite inertia")
             self.com = p
             self.inertia = R @ I @ R.T
 
@@ -246,12 +258,12 @@ class _Joint:
         self.type = el.get("type")
         what = f"joint {self.name!r}"
         if self.name is None:
-            raise ValueError("URDF has a <joint> without a name")
+            raise UrdfError("URDF has a <joint> without a name")
         if self.type not in _KNOWN_TYPES:
-            raise ValueError(f"{what} has unknown type {self.type!r}")
+            raise UrdfError(f"{what} has unknown type {self.type!r}")
         par, chi = el.find("parent"), el.find("child")
         if par is None or chi is None or par.get("link") is None or chi.get("link") is None:
-            raise ValueError(f"{what} lacks <parent link=...> or <child link=...>")
+            raise UrdfError(f"{what} lacks <parent link=...> or <child link=...>")
         self.parent = par.get("link")
         self.child = chi.get("link")
         self.R, self.p = _origin(el, what)
@@ -265,18 +277,18 @@ def _parse(kind, value, label):
     try:
         root = ET.fromstring(value) if kind == "xml" else ET.parse(value).getroot()
     except ET.ParseError as e:
-        raise ValueError(_one_line(f"cannot parse URDF {label}: {e}")) from None
+        raise UrdfError(_one_line(f"cannot parse URDF {label}: {e}")) from None
     except OSError as e:
-        raise ValueError(_one_line(f"cannot read URDF {label}: {e}")) from None
+        raise UrdfError(_one_line(f"cannot read URDF {label}: {e}")) from None
     if root.tag != "robot":
-        raise ValueError(f"URDF {label}: root element is <{root.tag}>, expected <robot>")
+        raise UrdfError(f"URDF {label}: root element is <{root.tag}>, expected <robot>")
     links = {}
     for el in root.findall("link"):
         name = el.get("name")
         if name is None:
-            raise ValueError(f"URDF {label}: a <link> has no name")
+            raise UrdfError(f"URDF {label}: a <link> has no name")
         if name in links:
-            raise ValueError(f"URDF {label}: duplicate link {name!r}")
+            raise UrdfError(f"URDF {label}: duplicate link {name!r}")
         links[name] = _Link(el)
     joints = {}
     parent_joint = {}
@@ -284,21 +296,21 @@ def _parse(kind, value, label):
     for el in root.findall("joint"):
         j = _Joint(el)
         if j.name in joints:
-            raise ValueError(f"URDF {label}: duplicate joint {j.name!r}")
+            raise UrdfError(f"URDF {label}: duplicate joint {j.name!r}")
         for ln in (j.parent, j.child):
             if ln not in links:
-                raise ValueError(f"joint {j.name!r} refers to unknown link {ln!r}")
+                raise UrdfError(f"joint {j.name!r} refers to unknown link {ln!r}")
         if j.child in parent_joint:
-            raise ValueError(f"link {j.child!r} is the child of two joints "
-                             f"({parent_joint[j.child].name!r}, {j.name!r})")
+            raise UrdfError(f"link {j.child!r} is the child of two joints "
+                            f"({parent_joint[j.child].name!r}, {j.name!r})")
         joints[j.name] = j
         parent_joint[j.child] = j
         children[j.parent].append(j)
     if not links:
-        raise ValueError(f"URDF {label} has no links")
+        raise UrdfError(f"URDF {label} has no links")
     roots = [n for n in links if n not in parent_joint]
     if len(roots) != 1:
-        raise ValueError(f"URDF {label} must have exactly one root link, found {roots!r}")
+        raise UrdfError(f"URDF {label} must have exactly one root link, found {roots!r}")
     return links, joints, parent_joint, children, roots[0]
 
 
@@ -323,8 +335,9 @@ def _default_tip(base, children):
         kids = children[link]
         arm = [j for j in kids if has_arm(j)]
         if len(arm) > 1:
-            raise ValueError(f"cannot choose a default tip_link: link {link!r} has several branches with "
-                             f"revolute joints ({', '.join(repr(j.name) for j in arm)}); pass tip_link")
+            raise UrdfError(f"cannot choose a default tip link: link {link!r} has several branches with "
+                            f"revolute joints ({', '.join(repr(j.name) for j in arm)}), rule: name the arm's last "
+                            "link", "arm.tip_link")
         if len(arm) == 1:
             link = arm[0].child
         elif len(kids) == 1 and kids[0].type == "fixed":
@@ -368,16 +381,18 @@ def load_chain(source, base_link=None, tip_link=None, gravity=9.81):
     try:
         g = float(gravity)
     except (TypeError, ValueError):
-        raise ValueError(f"gravity must be a number (m/s², along -z of the base), got {gravity!r}") from None
+        raise UrdfError(f"{gravity!r}, rule: a number (m/s², along -z of the base)", "arm.gravity") from None
 
     base = root if base_link is None else base_link
     if base not in links:
-        raise ValueError(f"base_link {base!r} is not a link of URDF {label}")
+        raise UrdfError(f"{base!r} is not a link of URDF {label}, rule: a link of the URDF (empty: its root)",
+                        "arm.base_link")
     if tip_link is None:
         tip_link = robot_tip
     tip = _default_tip(base, children) if tip_link is None else tip_link
     if tip not in links:
-        raise ValueError(f"tip_link {tip!r} is not a link of URDF {label}")
+        raise UrdfError(f"{tip!r} is not a link of URDF {label}, rule: a link of the URDF below arm.base_link",
+                        "arm.tip_link")
 
     # path base -> tip (list of joints)
     path = []
@@ -385,7 +400,8 @@ def load_chain(source, base_link=None, tip_link=None, gravity=9.81):
     while link != base:
         j = parent_joint.get(link)
         if j is None:
-            raise ValueError(f"tip_link {tip!r} is not below base_link {base!r}")
+            raise UrdfError(f"{tip!r} is not below arm.base_link {base!r}, rule: a link below arm.base_link",
+                            "arm.tip_link")
         path.append(j)
         link = j.parent
     path.reverse()
@@ -393,20 +409,20 @@ def load_chain(source, base_link=None, tip_link=None, gravity=9.81):
     for j in path:
         if j.type in _ARM_TYPES:
             if j.mimic:
-                raise ValueError(f"joint {j.name!r} on the chain {base!r} -> {tip!r} has a mimic tag; "
-                                 "mimic joints are only allowed beyond the tip")
+                raise UrdfError(f"joint {j.name!r} on the chain {base!r} -> {tip!r} has a mimic tag; "
+                                "mimic joints are only allowed beyond the tip")
         elif j.type != "fixed":
-            raise ValueError(f"joint {j.name!r} on the chain {base!r} -> {tip!r} is {j.type}; only revolute, "
-                             "continuous and fixed joints are allowed on the chain")
+            raise UrdfError(f"joint {j.name!r} on the chain {base!r} -> {tip!r} is {j.type}, rule: only revolute, "
+                            "continuous and fixed joints on the chain (an arm.tip_link above it leaves it out)")
     chain = [j for j in path if j.type in _ARM_TYPES]
     n = len(chain)
     if n == 0:
-        raise ValueError(f"no revolute or continuous joint on the chain {base!r} -> {tip!r}")
+        raise UrdfError(f"no revolute or continuous joint on the chain {base!r} -> {tip!r}")
     last_chain = chain[-1].name
     for j in chain:
         nrm = float(np.linalg.norm(j.axis))
         if not nrm > 1e-12:
-            raise ValueError(f"joint {j.name!r} has a zero axis")
+            raise UrdfError(f"joint {j.name!r} has a zero axis")
 
     path_joint_names = {j.name for j in path}
     bodies = [_Body() for _ in range(n)]
@@ -418,9 +434,9 @@ def load_chain(source, base_link=None, tip_link=None, gravity=9.81):
             j, Tp = stack.pop()
             if j.type != "fixed" and not locked_ok:
                 where = "the base" if body < 0 else f"body {body} (joint {chain[body].name!r})"
-                raise ValueError(f"joint {j.name!r} ({j.type}) branches off the chain at link {at_link!r} on "
-                                 f"{where}, upstream of the last chain joint {last_chain!r}: trees are not "
-                                 "supported (only fixed joints may branch off there)")
+                raise UrdfError(f"joint {j.name!r} ({j.type}) branches off the chain at link {at_link!r} on "
+                                f"{where}, upstream of the last chain joint {last_chain!r}: trees are not "
+                                "supported (only fixed joints may branch off there)")
             T = _compose(Tp, (j.R, j.p))  # locked at q = 0: joint transform = origin
             if body >= 0:
                 bodies[body].add(links[j.child], T)

@@ -479,6 +479,30 @@ def test_error_unknown_source(src):
     assert src in msg or repr(src) in msg or "no_such_pkg" in msg
 
 
+@pytest.mark.parametrize("args, start", [
+    (("/nonexistent/arm.urdf",), "arm.urdf: '/nonexistent/arm.urdf': no such file (a relative path is taken from"),
+    (("arms/mine.urdf",), "arm.urdf: 'arms/mine.urdf': no such file"),
+    (("no_such_robot",), "arm.urdf: 'no_such_robot' is not a URDF source, rule: a URDF file path"),
+    (("ur5", "no_such_link"), "arm.base_link: 'no_such_link' is not a link of URDF "),
+    (("ur5", None, "no_such_link"), "arm.tip_link: 'no_such_link' is not a link of URDF "),
+    (("ur5", "wrist_3_link", "base_link"), "arm.tip_link: 'base_link' is not below arm.base_link 'wrist_3_link'"),
+    (("ur5", None, None, "down"), "arm.gravity: 'down', rule: a number")])
+def test_errors_name_the_parameter_to_change(args, start):
+    """Each refusal starts with the arm parameter it is about (the file, the base or tip link, gravity)."""
+    with pytest.raises(ValueError) as ei:
+        load_chain(*args)
+    msg = _one_line_error(ei)
+    assert msg.startswith(start) and "rule:" in msg, msg
+
+
+def test_error_prismatic_names_the_urdf_and_the_way_out(tmp_path):
+    f = tmp_path / "bad.urdf"
+    f.write_text(BAD_PRISMATIC)
+    with pytest.raises(ValueError) as ei:
+        load_chain(str(f))
+    assert _one_line_error(ei).startswith("arm.urdf: joint 'slider' on the chain") and "arm.tip_link" in str(ei.value)
+
+
 def test_error_unknown_robot_lists_names():
     with pytest.raises(ValueError) as ei:
         load_chain("no_such_robot")

@@ -176,8 +176,10 @@ def test_blocks_must_agree_on_joints_and_dt(tmp_path):
 
 
 def test_start_outside_bounds_rejected():
-    with pytest.raises(ParameterError, match=r"initial.position: element 0 is -0.5 .* rule: the start must lie strictly inside"):
-        load_scenario(os.path.join(ROOT, "config", "step.yaml"), {"sim": {"initial.position": [-0.5, 0.0]}})
+    path = os.path.join(ROOT, "config", "step.yaml")
+    with pytest.raises(ParameterError, match=r"^" + re.escape(path) + r": initial.position: element 0 is -0.5 .* "
+                                             r"rule: the start must lie strictly inside"):  # the file, as for any rule
+        load_scenario(path, {"sim": {"initial.position": [-0.5, 0.0]}})
 
 
 def test_schema_entries_are_complete():
