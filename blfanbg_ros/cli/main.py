@@ -28,6 +28,7 @@ SUBCOMMANDS = {
     "report": "recompute metrics and figures from a bag",
     "bag": "bag utilities (recover, info)",
     "bench": "measure the hot paths against their ceilings",
+    "arm-config": "write a params file for a URDF arm, gains and drive by the documented gain rule",
     "sweep": "run a parameter sweep offline (local pool or Dask), plot one (sweep plot) or sum it up (sweep summary)",
 }
 
@@ -38,9 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name, help_text in SUBCOMMANDS.items():
         try:
-            module = importlib.import_module(f"blfanbg_ros.cli.{name}")
+            module = importlib.import_module(f"blfanbg_ros.cli.{name.replace('-', '_')}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"blfanbg_ros.cli.{name}":
+            if exc.name == f"blfanbg_ros.cli.{name.replace('-', '_')}":
                 continue  # not shipped yet
             raise
         p = sub.add_parser(name, help=help_text, description=help_text)

@@ -44,6 +44,10 @@ def effort_limits(source: str, joints: Sequence[str]) -> List[float]:
     missing = [j for j in joints if j not in found]
     if missing:
         raise ValueError(f"arm.urdf: joints {missing} have no <limit effort>, rule: the gain rule needs them")
+    unusable = [j for j in joints if not found[j] > 0.0]
+    if unusable:
+        raise ValueError(f"arm.urdf: joints {unusable} have <limit effort> {[found[j] for j in unusable]}, rule: the "
+                         "gain rule needs a positive effort limit on every joint of the chain")
     return [found[j] for j in joints]
 
 

@@ -174,7 +174,7 @@ torque.min:
   type: double_array
   default_value: [-20.0, -20.0]
   unit: N*m
-  description: "Lower electromagnetic torque limit tau_min of eq. 9 (Section 5: -20 N*m)."
+  description: "Lower electromagnetic torque limit tau_min of eq. 9 (Section 5: -20 N*m), at the motor: the joint gets about tau / drive.gear_ratio."
   nodes: [sim, controller]
   validation:
     size_of_joints<>: []
@@ -183,7 +183,7 @@ torque.max:
   type: double_array
   default_value: [20.0, 20.0]
   unit: N*m
-  description: "Upper electromagnetic torque limit tau_max of eq. 9 (Section 5: +20 N*m)."
+  description: "Upper electromagnetic torque limit tau_max of eq. 9 (Section 5: +20 N*m), at the motor: the joint gets about tau / drive.gear_ratio."
   nodes: [sim, controller]
   validation:
     size_of_joints<>: []

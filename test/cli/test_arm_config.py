@@ -1,0 +1,54 @@
+"""``blfanbg arm-config``: a params file for a URDF arm by the gain rule (core/gain_rule.py), as the shipped
+arm configs are written, refused in one line when it cannot be."""
+
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from blfanbg_ros.cli import main as cli
+from blfanbg_ros.core.gain_rule import GEAR_RATIO, effort_limits
+from blfanbg_ros.core.simulation import load_scenario, simulate
+from blfanbg_ros.core.urdf import load_chain
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+UR5_Q0 = ["0", "-1", "1", "0", "0", "0"]  # tools/make_arm_configs.py ARMS
+
+
+def params(path):
+    with open(path, encoding="utf-8") as f:
+        return yaml.safe_load(f)
+
+
+@pytest.mark.parametrize("dt, shipped", [([], "ur5_step.yaml"), (["--dt", "0.001"], "ur5_step_1khz.yaml")])
+def test_the_shipped_ur5_files_are_what_the_command_writes(tmp_path, capsys, dt, shipped):
+    out = tmp_path / "ur5.yaml"
+    assert cli.main(["arm-config", "ur5", "--q0", *UR5_Q0, "--size", "0.2", *dt, "--out", str(out)]) == 0
+    assert params(out) == params(os.path.join(ROOT, "config", shipped))
+    assert f"blfanbg simulate {out}" in capsys.readouterr().out
+    assert "blfanbg arm-config ur5 --q0 0 -1 1 0 0 0" in out.read_text()  # the header says how it was made
+
+
+def test_an_arm_not_shipped_gets_a_file_the_nodes_accept_and_blf_anbg_keeps_its_bounds(tmp_path):
+    out = tmp_path / "xarm7.yaml"
+    assert cli.main(["arm-config", "xarm7", "--kind", "periodic", "--out", str(out)]) == 0
+    sc = load_scenario(str(out))
+    chain, joints = load_chain("xarm7")
+    assert sc.joints == list(joints) and sc.sim["initial.position"] == [0.0] * 7
+    np.testing.assert_allclose(sc.sim["torque.max"], GEAR_RATIO * np.asarray(effort_limits("xarm7", joints)))
+    r = simulate(sc, "blf_anbg", duration=0.5)
+    assert np.minimum(r.q - r.y_min, r.y_max - r.q).min() > 0.0
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["nope"], "arm.urdf: 'nope' is not a URDF source"),
+    (["ur5", "--q0", "0", "1"], "--q0: 2 angles, rule: one per joint of the chain (6: shoulder_pan_joint"),
+    (["ur5", "--size", "0"], "--size: 0.0, rule: a finite angle > 0"),
+    (["ur5", "--dt", "nan"], "--dt: nan, rule: a finite period > 0"),
+    (["double_pendulum"], "arm.urdf: joints ['joint1', 'joint2'] have <limit effort> [0.0, 0.0], rule:")])
+def test_what_cannot_be_written_is_one_line_and_leaves_no_file(tmp_path, capsys, args, needle):
+    assert cli.main(["arm-config", *args, "--out", str(tmp_path / "c.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert os.listdir(tmp_path) == []
