@@ -17,14 +17,14 @@ def add_arguments(p) -> None:
                                         "blf_rate_gain, backstepping, smc, pd_gravity)")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
-    p.add_argument("--plot", metavar="FILE", help="write the tracking/error/torque figure (.png or .pdf)")
+    p.add_argument("--plot", metavar="FILE", help="write the run's figure: tracking, error, gains and torque per joint (.png or .pdf)")
     p.add_argument("--format", choices=("png", "pdf"), dest="fig_format",
                    help="with --plot: figure format (default: from FILE's extension, else png)")
-    p.add_argument("--dpi", type=int, default=300, help="with --plot: PNG resolution (default 300)")
+    p.add_argument("--dpi", type=int, default=None, help="with --plot: PNG resolution (default 300)")
     p.add_argument("--bag", metavar="DIR", help="write the run as a rosbag2 MCAP bag (same topics as a ROS run)")
-    p.add_argument("--bag-every", type=int, default=1, metavar="N",
+    p.add_argument("--bag-every", type=int, default=None, metavar="N",
                    help="with --bag: record every N-th period (default 1, every period)")
-    p.add_argument("--bag-compression", choices=("zstd", "lz4", "none"), default="zstd",
+    p.add_argument("--bag-compression", choices=("zstd", "lz4", "none"), default=None,
                    help="with --bag: chunk compression (default zstd)")
 
 
@@ -58,9 +58,24 @@ def check_outputs(args) -> None:
         check_bag_dir("--bag", args.bag)
 
 
-def run(args) -> int:
-    if args.bag_every < 1:
+def check_option_pairs(args) -> None:
+    """An option that only shapes another output (--bag-every of --bag, --format of --plot) is refused without it:
+    it would do nothing, silently."""
+    for option, value, needs, given in (("--bag-every", args.bag_every, "--bag", args.bag),
+                                        ("--bag-compression", args.bag_compression, "--bag", args.bag),
+                                        ("--format", args.fig_format, "--plot", args.plot),
+                                        ("--dpi", args.dpi, "--plot", args.plot)):
+        if value is not None and not given:
+            raise ParameterError(f"{option}: {value} without {needs}, rule: goes with {needs}")
+    if args.bag_every is not None and args.bag_every < 1:
         raise ParameterError(f"--bag-every: {args.bag_every}, rule: must be >= 1")
+    args.bag_every = 1 if args.bag_every is None else args.bag_every
+    args.bag_compression = args.bag_compression or "zstd"
+    args.dpi = 300 if args.dpi is None else args.dpi
+
+
+def run(args) -> int:
+    check_option_pairs(args)
     check_outputs(args)
     overrides = {"controller": {"controller.type": args.controller}} if args.controller else None
     scenario = load_scenario(args.config, overrides)

@@ -188,3 +188,13 @@ def test_every_command_checks_its_outputs_before_any_work(tmp_path, monkeypatch,
         assert cli.main(args) == 2, args
         err = capsys.readouterr().err
         assert needle in err and len(err.strip().splitlines()) == 1 and "rule:" in err, (args, err)
+
+
+def test_an_option_that_shapes_an_output_not_asked_for_is_refused():
+    """--bag-every without --bag (and the like) would do nothing: one line, before the run, instead of silence."""
+    for args, line in ((["--bag-every", "10"], "--bag-every: 10 without --bag, rule: goes with --bag"),
+                       (["--bag-compression", "lz4"], "--bag-compression: lz4 without --bag, rule: goes with --bag"),
+                       (["--format", "pdf"], "--format: pdf without --plot, rule: goes with --plot"),
+                       (["--dpi", "100"], "--dpi: 100 without --plot, rule: goes with --plot")):
+        p = run("simulate", "config/step.yaml", "--duration", "1e6", *args, timeout=60)
+        assert p.returncode == 2 and p.stderr.strip().endswith(line), (args, p.stderr)
