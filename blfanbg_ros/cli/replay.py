@@ -49,7 +49,7 @@ def run(args) -> int:
                           delay=args.delay, wait_subscribers=args.wait_for_subscribers,
                           wait_acked=args.wait_for_all_acked, namespace=args.namespace)
         n = node.play()
-        print(f"published {n} messages", file=sys.stderr)
+        print(node.summary(n), file=sys.stderr)
         return 0
     except B.BagError as exc:
         print(f"blfanbg replay: error: {exc}", file=sys.stderr)

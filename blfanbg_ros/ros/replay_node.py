@@ -119,7 +119,9 @@ class ReplayNode(Node):
             self._Clock = Clock
             self.clock_pub = self.create_publisher(Clock, T.CLOCK, QoSProfile(depth=10))
         self.published = {t: 0 for t in self.topics}
-        self.get_logger().info(f"replaying {self.bag} ({len(self.topics)} topics) at rate {self.rate:g}"
+        self.clock_published = 0  # /clock messages made here (--clock), not from the bag
+        self.get_logger().info(f"replaying {self.bag} ({len(self.topics)} topic{'' if len(self.topics) == 1 else 's'}) "
+                               f"at rate {self.rate:g}"
                                + (f", /clock at {self.clock_hz:g} Hz" if self.clock_pub else "")
                                + (", looping" if self.loop else "")
                                + ("" if self.namespace == "/" else f", into namespace {self.namespace}"))
@@ -143,7 +145,14 @@ class ReplayNode(Node):
     def _publish_clock(self, bag_ns: int) -> bool:
         m = self._Clock()
         m.clock.sec, m.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
-        return _publish(self.clock_pub, m)
+        if not _publish(self.clock_pub, m):
+            return False
+        self.clock_published += 1
+        return True
+
+    def summary(self, messages: int) -> str:
+        """The stop line: the bag's messages published, and the /clock messages made beside them."""
+        return f"published {messages} messages" + (f" and {self.clock_published} /clock" if self.clock_pub else "")
 
     def play_once(self, should_stop=lambda: False) -> int:
         """Play the bag once; returns the number of messages published."""
@@ -238,7 +247,7 @@ def main(args=None) -> None:
             rclpy.logging.get_logger(NODE_NAME).error(str(exc))
             raise SystemExit(2)
         n = node.play()
-        node.get_logger().info(f"published {n} messages")
+        node.get_logger().info(node.summary(n))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

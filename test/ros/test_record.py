@@ -7,6 +7,7 @@ process publishes known counts; signals are real (SIGINT, SIGTERM, SIGKILL).
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -193,9 +194,13 @@ def test_replay_scales_timing_by_rate_and_publishes_clock(ros_env, tmp_path):
     rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--rate", "2", "--clock", "50", "--delay", "0.5",
                          "--wait-for-subscribers", "1")
     got = json.loads(wait_line(listen, "{", timeout=40))
-    assert rep.wait(timeout=30) == 0, rep.stderr.read()
+    assert rep.wait(timeout=30) == 0
+    err = rep.stderr.read()
     js = np.array(got[T.JOINT_STATES])
     assert len(js) == 40
+    # the stop line counts the bag's messages and, apart, the /clock messages the replay made
+    made = re.search(r"published 40 messages and (\d+) /clock", err)
+    assert made and int(made.group(1)) >= len(got[T.CLOCK]), err
     assert list(js[:, 1].astype(np.int64)) == [1_000_000_000 + i * 20_000_000 for i in range(40)]
     gaps = np.diff(js[:, 0])
     assert abs(np.median(gaps) - 0.010) < 0.003, gaps          # 20 ms in the bag, played at rate 2
