@@ -10,7 +10,9 @@ def add_arguments(p) -> None:
     sub.required = True
     info = sub.add_parser("info", help="duration, start/end, messages per topic (like ros2 bag info)")
     info.add_argument("bag", help="bag directory or .mcap file")
-    info.add_argument("--manifest", action="store_true", help="also print the run manifest")
+    info.add_argument("--manifest", action="store_true", help="also print the run manifest (values over 200 "
+                      "characters, the parameter JSON, cut short; --full prints them whole)")
+    info.add_argument("--full", action="store_true", help="with --manifest: every value whole")
     rec = sub.add_parser("recover", help="rebuild the index, summary and metadata.yaml of a bag whose "
                                          "recorder died (SIGKILL, power loss)")
     rec.add_argument("bag", help="bag directory")
@@ -21,13 +23,16 @@ def run(args) -> int:
     from blfanbg_ros import bag as B
     try:
         if args.bag_command == "info":
+            if args.full and not args.manifest:
+                print("blfanbg bag info: error: --full without --manifest, rule: goes with --manifest", file=sys.stderr)
+                return 2
             meta = B.bag_info(args.bag)
             print(B.format_info(meta, args.bag))
             if args.manifest:
                 man = B.read_manifest(args.bag)
                 for k in sorted(man):
                     v = man[k]
-                    print(f"manifest {k}: {v if len(v) < 200 else v[:200] + '...'}")
+                    print(f"manifest {k}: {v if args.full or len(v) < 200 else v[:200] + '...'}")
             return 0
         report = B.recover(args.bag, keep_backup=not args.no_backup)
         state = "had an intact summary (rewritten)" if report.had_summary else \

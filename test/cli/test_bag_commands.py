@@ -162,6 +162,18 @@ def test_report_does_not_write_through_a_link_out_of_out(bag, tmp_path, no_plot,
     assert target.read_text() == "keep" and not no_plot
 
 
+def test_bag_info_prints_the_manifest_cut_short_or_whole(bag, capsys):
+    import json
+    assert cli.main(["bag", "info", bag, "--manifest"]) == 0
+    short = [line for line in capsys.readouterr().out.splitlines() if line.startswith("manifest params.blfanbg_sim: ")]
+    assert len(short) == 1 and short[0].endswith("...")
+    assert cli.main(["bag", "info", bag, "--manifest", "--full"]) == 0
+    whole = [line for line in capsys.readouterr().out.splitlines() if line.startswith("manifest params.blfanbg_sim: ")]
+    assert json.loads(whole[0].split(": ", 1)[1]) == json.loads(B.read_manifest(bag)["params.blfanbg_sim"])
+    assert cli.main(["bag", "info", bag, "--full"]) == 2
+    assert "--full without --manifest" in capsys.readouterr().err
+
+
 # -- item 8: an unwritable --out fails before any work
 
 
