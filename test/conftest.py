@@ -66,7 +66,12 @@ class RosEnv(dict):
         self.domain_id, self._domain_lock = _claim_domain_id()
         self.log_dir = str(tmp_path / "ros_log")
         os.makedirs(self.log_dir, exist_ok=True)
+        # the children's temporary files (bringup keeps its work folder, node logs and series, when a run fails,
+        # as tests make it fail on purpose) go into the test's folder, not /tmp, where they stayed for good
+        tmp_dir = str(tmp_path / "tmp")
+        os.makedirs(tmp_dir, exist_ok=True)
         self.update({
+            "TMPDIR": tmp_dir,
             "ROS_DOMAIN_ID": str(self.domain_id),
             "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
             "ROS_LOG_DIR": self.log_dir,
