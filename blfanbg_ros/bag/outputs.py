@@ -27,6 +27,12 @@ def safe_name(text, fallback: str = "run") -> str:
     return name or fallback
 
 
+def holds_bag(path: str) -> bool:
+    """Whether directory ``path`` holds a bag (its metadata.yaml or an .mcap file): an output a command must not
+    write into."""
+    return os.path.isdir(path) and any(f == "metadata.yaml" or f.endswith(".mcap") for f in os.listdir(path))
+
+
 def prepare_output_dir(out_dir: str, option: str = "--out") -> str:
     """Create ``out_dir`` if needed and prove it writable (a probe file); OutputPathError says why not."""
     if not out_dir or "\0" in out_dir:

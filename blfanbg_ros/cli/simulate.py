@@ -33,7 +33,8 @@ def check_bag_dir(name: str, path: str) -> None:
     not found out after it."""
     rule = "must be a new or empty directory that can be created"
     path = os.path.abspath(path)
-    if os.path.isdir(path) and any(f == "metadata.yaml" or f.endswith(".mcap") for f in os.listdir(path)):
+    from blfanbg_ros.bag.outputs import holds_bag
+    if holds_bag(path):
         raise ParameterError(f"{name}: {path} already holds a bag, rule: {rule}")
     check_output_dir(name, path, rule)
 

@@ -9,7 +9,8 @@ import uuid
 from dataclasses import dataclass
 from typing import Optional
 
-from blfanbg_ros.core.schema import check_output_dir
+from blfanbg_ros.bag.outputs import holds_bag
+from blfanbg_ros.core.schema import ParameterError, check_output_dir
 from blfanbg_ros.study import store
 from blfanbg_ros.study.points import expand
 from blfanbg_ros.study.run import ERROR, NONFINITE, PointTask
@@ -63,6 +64,8 @@ def run_sweep(spec_path: str, out: str, backend, progress: Optional[bool] = None
     spec = load_spec(spec_path)
     store.check_results_dir("--out", out)
     check_output_dir("--out", out, "a sweep's results directory, existing or creatable, and writable")
+    if holds_bag(out):
+        raise ParameterError(f"--out: {out} holds a bag, rule: a sweep's results directory (new, or a sweep's)")
     points = expand(spec)  # every point validated before anything runs
     validate_s = time.perf_counter() - t0
     ctx = store.RowContext(spec, store.results_schema(spec, points), uuid.uuid4().hex)
