@@ -6,7 +6,7 @@ import json
 import os
 import time
 
-from blfanbg_ros.core.metrics import format_table, run_metrics
+from blfanbg_ros.core.metrics import format_table, run_metrics, steady_window_note
 from blfanbg_ros.core.schema import ParameterError, check_output_dir, check_output_file
 from blfanbg_ros.core.simulation import load_scenario, simulate
 
@@ -90,6 +90,9 @@ def run(args) -> int:
     c = scenario.controller
     metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
     print(format_table(metrics))
+    note = steady_window_note(result.t, c["metrics.steady_start"])
+    if note:  # part of what the table means, so beside it on stdout
+        print(note)
     steps = len(result.t)
     print(f"{steps} steps in {wall:.2f} s wall ({1e6 * wall / steps:.1f} us/step; the paper's period is "
           f"{1e6 * result.dt:g} us)")

@@ -164,6 +164,15 @@ def run_metrics(result, steady_start: float = 2.0, jitter_window: float = 0.05, 
     return RunMetrics(result.scenario, result.controller, round(result.duration, 9), result.dt, joints)
 
 
+def steady_window_note(t: np.ndarray, steady_start: float) -> str:
+    """A note for the terminal when :func:`steady_window` fell back to the run's second half ('' otherwise):
+    the steady-window figures then describe the transient, which a reader of the table should know."""
+    if len(t) == 0 or np.any(t >= steady_start):
+        return ""
+    return (f"note: the run ends before metrics.steady_start = {steady_start:g} s, so band, jitter and f err are "
+            f"over its second half (t >= {t[len(t) // 2]:g} s)")
+
+
 def format_table(m: RunMetrics) -> str:
     """A fixed-width per-joint table for the terminal."""
     cols = [("joint", "name", "{}"), ("rise s", "rise_time_s", "{:.4f}"), ("settle s", "settling_time_s", "{:.4f}"),

@@ -133,6 +133,11 @@ def test_a_run_shorter_than_the_steady_window_prints_no_warning_and_no_nan():
     p = run("simulate", "config/step.yaml", "--duration", "0.001", env={**os.environ, "PYTHONWARNINGS": "error"})
     assert p.returncode == 0, p.stderr
     assert "nan" not in p.stdout.lower() and "Warning" not in p.stderr, (p.stdout, p.stderr)
+    # and says so: its band, jitter and f err are over its second half, not a steady window
+    assert ("note: the run ends before metrics.steady_start = 2 s, so band, jitter and f err are over its second "
+            "half (t >= 0.0005 s)") in p.stdout.splitlines(), p.stdout
+    p = run("simulate", "config/step.yaml", "--duration", "2.5")
+    assert p.returncode == 0 and "note:" not in p.stdout, p.stdout
 
 
 def test_docs_prints_or_writes_and_says_which(tmp_path):
