@@ -174,3 +174,21 @@ def test_recover_of_a_whole_file_takes_custom_data_from_its_rosbag2_record(offli
     os.unlink(bag / "metadata.yaml")
     B.recover(str(bag))
     assert B.read_metadata_yaml(str(bag))["custom_data"] == {**meta["custom_data"], "blfanbg.recovered": "true"}
+
+
+def test_recover_of_a_file_without_a_custom_data_record_takes_the_manifests_identity(offline, tmp_path):
+    """A bag written before the custom-data record existed (here: a writer given none) still gets the run's
+    identity back from its manifest."""
+    from blfanbg_ros.core import topics as T
+    d, meta = offline
+    old = tmp_path / "old"
+    w = B.BagWriter(str(old), manifest=B.read_manifest(d))
+    ch = w.add_topic(T.CLOCK, "rosgraph_msgs/msg/Clock")
+    for k in range(100):
+        w.write(ch, B.encode_clock(k * 100_000), k * 100_000)
+    w.flush()
+    B.recover(str(old))
+    custom = B.read_metadata_yaml(str(old))["custom_data"]
+    assert custom == {"blfanbg.version": B.read_manifest(d)["version"], "blfanbg.controller": "blf_anbg",
+                      "blfanbg.scenario": "step", "blfanbg.params_sha256": meta["custom_data"]["blfanbg.params_sha256"],
+                      "blfanbg.recovered": "true"}
