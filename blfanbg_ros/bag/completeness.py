@@ -24,7 +24,7 @@ import numpy as np
 
 from blfanbg_ros.bag.cdr import command_step_of, frame_id_of, stamp_ns_of
 from blfanbg_ros.bag.metadata import read_metadata_yaml
-from blfanbg_ros.bag.reader import iter_raw, read_manifest
+from blfanbg_ros.bag.reader import decimation_of, iter_raw, read_manifest
 from blfanbg_ros.core import topics as T
 from blfanbg_ros.core.timeline import step_of_ns
 
@@ -87,8 +87,9 @@ def _stride(steps: Set[int]) -> int:
 
 
 def expected_steps(steps: Dict[str, Set[int]], last: int, offline: bool, lockstep: bool,
-                   decimation: int = 1) -> Dict[str, Set[int]]:
-    """{topic: the steps it must hold} for a run whose last state is step ``last`` (module docstring)."""
+                   decimation: int = 1, torn: bool = False) -> Dict[str, Set[int]]:
+    """{topic: the steps it must hold} for a run whose last state is step ``last`` (module docstring); ``torn``:
+    the newest step the controller answered may be on some of its topics only (a recovered, cut file)."""
     if offline:
         every = set(range(0, last + 1, max(1, decimation)))
         return {t: every for t in steps}
@@ -96,6 +97,8 @@ def expected_steps(steps: Dict[str, Set[int]], last: int, offline: bool, lockste
     if steps.get(T.CLOCK):
         out[T.CLOCK] = set(range(0, last + 1, _stride(steps[T.CLOCK])))
     answered = set(range(last + 1)) if lockstep else set().union(*(steps.get(t, set()) for t in CONTROLLER_TOPICS))
+    if torn and answered:
+        answered = answered - {max(answered)}
     for t in CONTROLLER_TOPICS:
         out[t] = answered
     return {t: v for t, v in out.items() if t in steps}
@@ -114,10 +117,10 @@ def recording_gaps(path: str, last_step: Optional[int] = None, verify: bool = Tr
     recorded = {t["topic_metadata"]["name"] for t in meta.get("topics_with_message_count", [])}
     steps, end, _ = steps_by_topic(path, verify=verify)
     steps = {t: v for t, v in steps.items() if t in recorded}
-    # bag recover kept a cut file up to the cut: the step being written there is torn (some of its topics in
-    # the file, some not), on the simulator's topics and on the controller's alike, and a cut tears no earlier
-    # step; recover counted the loss itself (its lost bytes)
-    torn = 1 if end is None and custom.get("blfanbg.recovered") == "true" else 0
+    # bag recover kept a cut file up to the cut (it says so: blfanbg.recovered_cut): the step being written there
+    # is torn (some of its topics in the file, some not), on the simulator's topics and on the controller's alike,
+    # and a cut tears no earlier step; recover counted the loss itself (its lost bytes)
+    torn = 1 if end is None and custom.get("blfanbg.recovered_cut") == "true" else 0
     if last_step is None:
         last_step = end
     if last_step is None:
@@ -125,7 +128,7 @@ def recording_gaps(path: str, last_step: Optional[int] = None, verify: bool = Tr
         if not seen:
             return []
         last_step = max(seen) - torn
-    expected = expected_steps(steps, last_step, offline, lockstep, int(custom.get("blfanbg.decimation", 1) or 1))
+    expected = expected_steps(steps, last_step, offline, lockstep, decimation_of(custom), bool(torn))
     if lockstep and end is None:  # an interrupted run: the controller may not have answered the last state yet
         answered = set().union(*(steps.get(t, set()) for t in CONTROLLER_TOPICS))
         for t in CONTROLLER_TOPICS:

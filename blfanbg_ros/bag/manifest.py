@@ -73,8 +73,9 @@ def build_manifest(sim_params: Optional[Dict], controller_params: Optional[Dict]
 def manifest_custom_data(manifest: Dict[str, str]) -> Dict[str, str]:
     """The run's identity in metadata.yaml's ``custom_data``: controller, scenario, parameter hash (and the
     package version).  Offline bags and the recorder's ROS bags both carry exactly these keys."""
-    return {"blfanbg.version": manifest.get("version", __version__), "blfanbg.controller": manifest["controller"],
-            "blfanbg.scenario": manifest["scenario"], "blfanbg.params_sha256": manifest["params_sha256"]}
+    return {"blfanbg.version": manifest.get("version", __version__),
+            "blfanbg.controller": manifest.get("controller", ""), "blfanbg.scenario": manifest.get("scenario", ""),
+            "blfanbg.params_sha256": manifest.get("params_sha256", "")}
 
 
 def _params_from_manifest(manifest: Dict[str, str]) -> Tuple[Dict, Dict]:

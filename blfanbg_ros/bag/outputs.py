@@ -27,10 +27,16 @@ def safe_name(text, fallback: str = "run") -> str:
     return name or fallback
 
 
+def bag_files(path: str) -> list:
+    """The files of a bag in directory ``path`` (its metadata.yaml and .mcap files; [] for none or no directory)."""
+    if not os.path.isdir(path):
+        return []
+    return sorted(f for f in os.listdir(path) if f == "metadata.yaml" or f.endswith(".mcap"))
+
+
 def holds_bag(path: str) -> bool:
-    """Whether directory ``path`` holds a bag (its metadata.yaml or an .mcap file): an output a command must not
-    write into."""
-    return os.path.isdir(path) and any(f == "metadata.yaml" or f.endswith(".mcap") for f in os.listdir(path))
+    """Whether directory ``path`` holds a bag: an output a command must not write into."""
+    return bool(bag_files(path))
 
 
 def prepare_output_dir(out_dir: str, option: str = "--out") -> str:

@@ -12,7 +12,7 @@ from blfanbg_ros.bag.cdr import _decode_joint_states
 from blfanbg_ros.bag.errors import BagError
 from blfanbg_ros.bag.integrity import (OP_CHUNK, OP_MESSAGE, FileCheck, RecordOverrun, check_bag, iter_records,
                                       open_chunk, parse_chunk_head)
-from blfanbg_ros.bag.manifest import MANIFEST_NAME, _params_from_manifest
+from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME, _params_from_manifest
 from blfanbg_ros.bag.metadata import read_metadata_yaml
 from blfanbg_ros.core import topics as T
 
@@ -152,12 +152,38 @@ def read_bag(path: str, topics: Optional[Iterable[str]] = None) -> Dict[str, Lis
     return out
 
 
-def _custom_data(path: str) -> Dict[str, str]:
-    """metadata.yaml's custom_data ({} without a readable metadata.yaml)."""
-    try:
+def bag_custom_data(path: str) -> Dict[str, str]:
+    """A bag's custom_data: metadata.yaml's when the bag (a directory) has a readable one, else what its file
+    records hold (the rosbag2 record of a closed file, else its newest ``CUSTOM_DATA_NAME`` record; {} if none)."""
+    if os.path.isdir(path) and os.path.isfile(os.path.join(path, "metadata.yaml")):
         return dict(read_metadata_yaml(path).get("custom_data") or {})
-    except BagError:
-        return {}
+    import yaml
+    newest: Dict[str, str] = {}
+    for f in find_mcap_files(path):
+        with open(f, "rb") as stream:
+            try:
+                for rec in _reader(stream).iter_metadata():
+                    if rec.name == "rosbag2":
+                        meta = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or {}
+                        meta = meta.get("rosbag2_bagfile_information", meta)
+                        return {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
+                    if rec.name == CUSTOM_DATA_NAME:
+                        newest = dict(rec.metadata)
+            except Exception as exc:  # noqa: BLE001 - a bag without a summary: scan it
+                raise BagError(f"{f}: cannot read metadata ({exc}); run `blfanbg bag recover {path}`") from None
+    return newest
+
+
+def decimation_of(custom: Dict[str, str]) -> int:
+    """``blfanbg.decimation`` of a bag's custom_data (1 when absent), refused in one line when it is no count."""
+    text = custom.get("blfanbg.decimation", "1") or "1"
+    try:
+        every = int(text)
+    except ValueError:
+        every = 0
+    if every < 1:
+        raise BagError(f"custom_data blfanbg.decimation is {text!r}, rule: a whole number of periods >= 1")
+    return every
 
 
 def result_from_bag(path: str):
@@ -206,6 +232,7 @@ def result_from_bag(path: str):
     sim_p, ctrl_p = _params_from_manifest(manifest)
     t = common.astype(np.float64) / 1e9
     dt = sim_p.get("dt") or ctrl_p.get("dt")
+    dt_from_manifest = bool(dt)
     if not dt:
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     elif len(common):
@@ -214,9 +241,10 @@ def result_from_bag(path: str):
         if np.all(np.abs(k * dt * 1e9 - common) <= 1.0):
             t = k * dt
     # the series' spacing: a decimated offline bag (simulate --bag-every N) holds every N-th period, and the
-    # metrics' windows (the jitter's moving average) and the run's duration count samples of this spacing
-    every = int(_custom_data(path).get("blfanbg.decimation", 1) or 1)
-    dt = float(dt) * every
+    # metrics' windows (the jitter's moving average) and the run's duration count samples of this spacing; a dt
+    # from the stamps (no manifest) is that spacing already
+    if dt_from_manifest:
+        dt = float(dt) * decimation_of(bag_custom_data(path))
     tau_min = np.asarray(sim_p.get("torque.min") or ctrl_p.get("torque.min") or [-np.inf] * n, dtype=float)
     tau_max = np.asarray(sim_p.get("torque.max") or ctrl_p.get("torque.max") or [np.inf] * n, dtype=float)
     tau, tau_sat = col(T.TORQUE, 0), col(T.TORQUE, 2)

@@ -12,7 +12,7 @@ import yaml
 
 from blfanbg_ros.bag.errors import BagError
 from blfanbg_ros.bag.integrity import Summary, read_summary
-from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME
+from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME, manifest_custom_data
 from blfanbg_ros.bag.metadata import read_metadata_yaml, write_metadata_yaml
 from blfanbg_ros.bag.reader import find_mcap_files
 from blfanbg_ros.bag.writer import BagWriter
@@ -31,9 +31,8 @@ class RecoverReport:
 
 # where a recovered bag's custom_data comes from, by trust: the manifest's run identity, the file's custom-data
 # records (the whole of it, at open and at each change), its rosbag2 record (written at close); metadata.yaml,
-# when there is one, outranks them all
+# when there is one, outranks them all.  They are merged in that order, each more trusted one over the last.
 _CUSTOM_RANK = {MANIFEST_NAME: 0, CUSTOM_DATA_NAME: 1, "rosbag2": 2}
-_FROM_YAML = 3
 
 
 def _custom_data_of(rec) -> Optional[Dict[str, str]]:
@@ -41,10 +40,7 @@ def _custom_data_of(rec) -> Optional[Dict[str, str]]:
     if rec.name == CUSTOM_DATA_NAME:
         return dict(rec.metadata)
     if rec.name == MANIFEST_NAME:
-        return {"blfanbg.version": rec.metadata.get("version", ""),
-                "blfanbg.controller": rec.metadata.get("controller", ""),
-                "blfanbg.scenario": rec.metadata.get("scenario", ""),
-                "blfanbg.params_sha256": rec.metadata.get("params_sha256", "")}
+        return manifest_custom_data(rec.metadata)
     if rec.name == "rosbag2":
         try:
             meta = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or {}
@@ -59,8 +55,9 @@ class _Rebuild:
     """The new, indexed file being written from the records read out of a damaged one."""
 
     def __init__(self, tmp_dir: str, name: str, compression: Optional[str], custom: Dict[str, str]) -> None:
-        self.tmp_dir, self.name, self.compression, self.custom = tmp_dir, name, compression, dict(custom)
-        self.custom_rank = _FROM_YAML if custom else -1
+        self.tmp_dir, self.name, self.compression = tmp_dir, name, compression
+        self.from_yaml = dict(custom)
+        self.found: Dict[int, Dict[str, str]] = {}  # rank -> the newest custom_data of that rank's records
         self.w: Optional[BagWriter] = None
         self.schemas: Dict[int, object] = {}
         self.id_map: Dict[int, int] = {}
@@ -94,12 +91,20 @@ class _Rebuild:
         """A Metadata record, copied (rosbag2's is rebuilt at close); custom_data is taken from the most trusted
         record that carries it (``_CUSTOM_RANK``; a later record of the same rank is newer)."""
         found = _custom_data_of(rec)
-        rank = _CUSTOM_RANK.get(rec.name, -1)
-        if found is not None and rank >= self.custom_rank:
-            self.custom, self.custom_rank = found, rank
-        if rec.name == "rosbag2":
-            return  # regenerated at close
+        if found is not None:
+            self.found[_CUSTOM_RANK[rec.name]] = found
+        if rec.name in ("rosbag2", CUSTOM_DATA_NAME):
+            return  # rebuilt: the rosbag2 record at close, one custom-data record of the recovered whole
         self.writer("zstd").add_metadata(rec.name, dict(rec.metadata))
+
+    @property
+    def custom(self) -> Dict[str, str]:
+        """custom_data merged in order of trust (``_CUSTOM_RANK``, then metadata.yaml)."""
+        merged: Dict[str, str] = {}
+        for rank in sorted(self.found):
+            merged.update(self.found[rank])
+        merged.update(self.from_yaml)
+        return merged
 
 
 def _records_at(buf, start: int, end: int) -> List:
@@ -221,7 +226,9 @@ def recover(path: str, keep_backup: bool = True, compression: Optional[str] = No
     w = out.w
     if w is None:
         raise BagError(f"{src}: no MCAP records could be read; nothing to recover")
-    w.update_custom_data({**out.custom, "blfanbg.recovered": "true"})
+    # recovered_cut: the file ended before its summary, so its last step may be torn (bag/completeness.py)
+    w.update_custom_data({**out.custom, "blfanbg.recovered": "true",
+                          **({"blfanbg.recovered_cut": "true"} if not had_summary else {})})
     meta = w.close()
     if w.error:
         raise BagError(w.error)

@@ -27,6 +27,7 @@ from blfanbg_ros.bag.cdr import CdrTrimmer
 from blfanbg_ros.bag.errors import BagError
 from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME
 from blfanbg_ros.bag.metadata import bag_metadata, write_metadata_yaml
+from blfanbg_ros.bag.outputs import bag_files
 from blfanbg_ros.bag.msgdefs import message_definition, type_description_hash
 from blfanbg_ros.bag.qos import _dump_qos_string, default_offered_qos
 
@@ -139,9 +140,9 @@ class BagWriter:
         if os.path.exists(p) and not os.path.isdir(p):
             raise BagError(f"bag directory {p} exists and is not a directory")
         if os.path.isdir(p):
-            existing = [f for f in os.listdir(p) if f == "metadata.yaml" or f.endswith(".mcap")]
+            existing = bag_files(p)
             if existing and not overwrite:
-                raise BagError(f"bag directory {p} already holds a bag ({', '.join(sorted(existing))}); "
+                raise BagError(f"bag directory {p} already holds a bag ({', '.join(existing)}); "
                                "choose another directory or remove it")
             for f in existing:
                 try:

@@ -53,7 +53,11 @@ def run(args) -> int:
         print(f"blfanbg report: error: {exc}", file=sys.stderr)
         return 2
     from blfanbg_ros.bag.completeness import recording_gaps
-    gaps = recording_gaps(args.bag, verify=False)  # verified just now by result_from_bag
+    try:
+        gaps = recording_gaps(args.bag, verify=False)  # verified just now by result_from_bag
+    except B.BagError as exc:  # no metadata.yaml (a file whose recorder died): recover rebuilds it
+        print(f"blfanbg report: error: {exc}; `blfanbg bag recover {args.bag}` rebuilds it", file=sys.stderr)
+        return 2
     if gaps:  # metrics over a bag that lacks steps would differ from the run's own, silently
         for gap in gaps:
             print(f"blfanbg report: error: {args.bag}: {gap}", file=sys.stderr)

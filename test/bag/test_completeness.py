@@ -68,18 +68,21 @@ def test_bringup_prints_one_line_per_topic_with_a_gap(offline, tmp_path, capsys)
 def test_a_recovered_bag_may_lack_only_its_torn_last_step(offline, tmp_path):
     """A recovered recording of a lockstep run, cut inside its last step: that step is on some topics only
     (simulator's and controller's alike), which is not a gap; a step before it still is."""
-    recovered = {"blfanbg.log_time": "receive", "blfanbg.timing.mode": "lockstep", "blfanbg.recovered": "true"}
-    torn = copy_without(offline[0], str(tmp_path / "torn"),
-                        lambda topic, k: k == 2999 and topic in (T.DISTURBANCE, T.TORQUE, T.GAINS), recovered)
-    assert recording_gaps(torn) == []
-    lacking = copy_without(offline[0], str(tmp_path / "lacking"),
-                           lambda topic, k: (k == 2999 and topic == T.TORQUE) or (k == 2998 and topic == T.ERROR),
-                           recovered)
-    assert recording_gaps(lacking) == [f"{T.ERROR}: 1 of 2999 steps missing (steps 2998); the recording has a gap"]
-    # not recovered: the same bag's last step is a gap
-    assert recording_gaps(copy_without(offline[0], str(tmp_path / "live"), lambda topic, k: k == 2999
-                                       and topic == T.TORQUE, {**recovered, "blfanbg.recovered": "false"})) == [
-        f"{T.TORQUE}: 1 of 3000 steps missing (steps 2999); the recording has a gap"]
+    for mode in ("lockstep", "realtime"):
+        recovered = {"blfanbg.log_time": "receive", "blfanbg.timing.mode": mode, "blfanbg.recovered": "true",
+                     "blfanbg.recovered_cut": "true"}
+        torn = copy_without(offline[0], str(tmp_path / f"torn_{mode}"),
+                            lambda topic, k: k == 2999 and topic in (T.DISTURBANCE, T.TORQUE, T.GAINS), recovered)
+        assert recording_gaps(torn) == [], mode
+        lacking = copy_without(offline[0], str(tmp_path / f"lacking_{mode}"),
+                               lambda topic, k: (k == 2999 and topic == T.TORQUE) or (k == 2998 and topic == T.ERROR),
+                               recovered)
+        assert recording_gaps(lacking) == [f"{T.ERROR}: 1 of 2999 steps missing (steps 2998); the recording has a "
+                                           "gap"], mode
+        # recovered through an intact index (no cut): the same bag's last step is a gap
+        assert recording_gaps(copy_without(offline[0], str(tmp_path / f"indexed_{mode}"), lambda topic, k: k == 2999
+                                           and topic == T.TORQUE, {**recovered, "blfanbg.recovered_cut": "false"})) \
+            == [f"{T.TORQUE}: 1 of 3000 steps missing (steps 2999); the recording has a gap"], mode
 
 
 def test_ranges_text():

@@ -6,6 +6,7 @@ import json
 import os
 
 import numpy as np
+import pytest
 import yaml
 
 from blfanbg_ros import __version__
@@ -84,3 +85,9 @@ def test_decimation_keeps_every_nth_step(run, tmp_path):
     np.testing.assert_array_equal(r2.q, result.q[::10])
     assert r2.dt == 10 * result.dt  # the series' spacing, which the metrics' windows and the duration count in
     assert r2.duration == result.duration
+    # the .mcap file itself (no metadata.yaml beside it to read): the decimation from the file's own records
+    mcap = os.path.join(str(tmp_path / "dec"), "dec_0.mcap")
+    assert B.result_from_bag(mcap).dt == 10 * result.dt
+    # no manifest: dt from the stamps, which is the spacing already (not decimated twice)
+    B.write_result_bag(result, None, str(tmp_path / "bare"), every=10)
+    assert B.result_from_bag(str(tmp_path / "bare")).dt == pytest.approx(10 * result.dt)

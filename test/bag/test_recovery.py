@@ -137,7 +137,7 @@ def test_recover_restores_custom_data_so_a_decimated_bag_reports(run, tmp_path):
     _truncate_without_metadata(whole, bad)
     B.recover(str(bad))
     custom = B.read_metadata_yaml(str(bad))["custom_data"]
-    assert custom == {**meta["custom_data"], "blfanbg.recovered": "true"}
+    assert custom == {**meta["custom_data"], "blfanbg.recovered": "true", "blfanbg.recovered_cut": "true"}
     assert custom["blfanbg.decimation"] == "2"
     assert recording_gaps(str(bad)) == []
     r2 = B.result_from_bag(str(bad))
@@ -163,7 +163,7 @@ def test_recover_takes_the_newest_custom_data_record(tmp_path):
     B.recover(str(d))
     assert B.read_metadata_yaml(str(d))["custom_data"] == {
         "blfanbg.log_time": "receive", "blfanbg.timing.mode": "realtime", "blfanbg.controller": "blf_anbg",
-        "blfanbg.recovered": "true"}
+        "blfanbg.recovered": "true", "blfanbg.recovered_cut": "true"}
 
 
 def test_recover_of_a_whole_file_takes_custom_data_from_its_rosbag2_record(offline, tmp_path):
@@ -191,4 +191,4 @@ def test_recover_of_a_file_without_a_custom_data_record_takes_the_manifests_iden
     custom = B.read_metadata_yaml(str(old))["custom_data"]
     assert custom == {"blfanbg.version": B.read_manifest(d)["version"], "blfanbg.controller": "blf_anbg",
                       "blfanbg.scenario": "step", "blfanbg.params_sha256": meta["custom_data"]["blfanbg.params_sha256"],
-                      "blfanbg.recovered": "true"}
+                      "blfanbg.recovered": "true", "blfanbg.recovered_cut": "true"}

@@ -162,6 +162,13 @@ def test_report_does_not_write_through_a_link_out_of_out(bag, tmp_path, no_plot,
     assert target.read_text() == "keep" and not no_plot
 
 
+def test_report_on_a_bag_without_metadata_yaml_is_one_line_pointing_at_recover(bag, capsys):
+    os.unlink(os.path.join(bag, "metadata.yaml"))
+    assert cli.main(["report", bag]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert "metadata.yaml" in line and f"blfanbg bag recover {bag}" in line, line
+
+
 def test_bag_info_prints_the_manifest_cut_short_or_whole(bag, capsys):
     import json
     assert cli.main(["bag", "info", bag, "--manifest"]) == 0
