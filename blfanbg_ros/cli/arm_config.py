@@ -11,7 +11,6 @@ same functions.
 from __future__ import annotations
 
 import os
-import sys
 from typing import Dict, Optional, Sequence
 
 import numpy as np
@@ -40,10 +39,10 @@ def nest(flat: Dict) -> Dict:
     return out
 
 
-def build(robot: str, q0: Sequence[float], s: float, kind: str, base: Optional[str] = None) -> Dict:
-    """The params file (as a YAML document) of ``robot`` from ``base`` (default config/step.yaml) and the gain rule:
-    a step of ``s`` rad from ``q0`` (``kind`` "step") or a sinusoid of amplitude ``s`` about it ("periodic")."""
-    base = schema.read_params_file(base or os.path.join(CONFIG_DIR, "step.yaml"))  # what each node gets from it
+def build(robot: str, q0: Sequence[float], s: float, kind: str) -> Dict:
+    """The params file (as a YAML document) of ``robot`` from config/step.yaml and the gain rule: a step of ``s``
+    rad from ``q0`` (``kind`` "step") or a sinusoid of amplitude ``s`` about it ("periodic")."""
+    base = schema.read_params_file(os.path.join(CONFIG_DIR, "step.yaml"))  # what each node gets from it
     rule = rule_gains(robot, q0, s)
     n = len(rule["joints"])
     flats = {}
@@ -94,13 +93,6 @@ def split_shared(flats: Dict[str, Dict]) -> Dict:
     return out
 
 
-class NoAliases(yaml.SafeDumper):
-    """rcl's params-file parser refuses YAML anchors and aliases: write every list out."""
-
-    def ignore_aliases(self, data):
-        return True
-
-
 def rate_doc(path: str, dt: float, reading: Optional[str] = None) -> Dict:
     """The params file at ``path`` for the period dt: dt set, BLF-ANBG's gains and network.psi by the rate
     rule (gain_rule.apply_rate_rule with the nominal M_bar at the start pose, docs/rate_study.md), the plant's RK4
@@ -137,7 +129,7 @@ def rate_doc(path: str, dt: float, reading: Optional[str] = None) -> Dict:
 
 def write_params(path: str, doc: Dict, header: str) -> None:
     """``path``: the header comment, then the params file (every list written out, keys in order)."""
-    text = yaml.dump(doc, Dumper=NoAliases, sort_keys=False, default_flow_style=None, width=120)
+    text = yaml.dump(doc, Dumper=schema.NoAliasDumper, sort_keys=False, default_flow_style=None, width=120)
     with open(path, "w", encoding="utf-8") as f:
         f.write(header + text)
 
@@ -169,13 +161,19 @@ def run(args) -> int:
     from blfanbg_ros.core.schema import check_output_file
     from blfanbg_ros.core.simulation import load_scenario
     check_output_file("--out", args.out)
-    if not (math.isfinite(args.size) and args.size > 0.0):
-        raise ParameterError(f"--size: {args.size}, rule: a finite angle > 0 (rad)")
+    if not (math.isfinite(args.size) and 0.0 < args.size < 1.0):  # it is the scale beta of eq. 18, in (0, 1)
+        raise ParameterError(f"--size: {args.size}, rule: an angle in (0, 1) rad (the rule's design error s is the "
+                             "gains' scale beta, which eq. 18 needs below 1)")
+    if args.q0 is not None and not all(math.isfinite(v) for v in args.q0):
+        raise ParameterError(f"--q0: {args.q0}, rule: finite angles (rad)")
     if not (math.isfinite(args.dt) and args.dt > 0.0):
         raise ParameterError(f"--dt: {args.dt}, rule: a finite period > 0 (s)")
     try:
-        from blfanbg_ros.core.urdf import load_chain
+        from blfanbg_ros.core.urdf import load_chain, resolve_source
         joints = load_chain(args.robot)[1]
+        kind, value, _ = resolve_source(args.robot)
+        if kind == "file" and value == args.robot.strip():  # a path (not a name or package:// URI): made absolute,
+            args.robot = os.path.abspath(value)               # so the file works from any directory
         q0 = list(args.q0) if args.q0 is not None else [0.0] * len(joints)
         if len(q0) != len(joints):
             raise ParameterError(f"--q0: {len(q0)} angles, rule: one per joint of the chain ({len(joints)}: "
@@ -198,12 +196,17 @@ def run(args) -> int:
     # file the schema refuses is never left behind
     fd, tmp = tempfile.mkstemp(prefix=".arm-config-", suffix=".yaml", dir=os.path.dirname(os.path.abspath(args.out)))
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # a params file as open() would make it (mkstemp's are private)
     try:
         write_params(tmp, doc, header)
         if args.dt != PAPER_DT:
             write_params(tmp, rate_doc(tmp, args.dt), header)
         sc = load_scenario(tmp)
         os.replace(tmp, args.out)
+    except ParameterError as exc:  # a rule the written file breaks: named by --out, not by the temporary name
+        raise ParameterError(str(exc).replace(tmp, args.out)) from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

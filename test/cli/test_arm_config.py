@@ -44,11 +44,42 @@ def test_an_arm_not_shipped_gets_a_file_the_nodes_accept_and_blf_anbg_keeps_its_
 @pytest.mark.parametrize("args, needle", [
     (["nope"], "arm.urdf: 'nope' is not a URDF source"),
     (["ur5", "--q0", "0", "1"], "--q0: 2 angles, rule: one per joint of the chain (6: shoulder_pan_joint"),
-    (["ur5", "--size", "0"], "--size: 0.0, rule: a finite angle > 0"),
+    (["ur5", "--size", "0"], "--size: 0.0, rule: an angle in (0, 1) rad"),
+    (["ur5", "--size", "3"], "--size: 3.0, rule: an angle in (0, 1) rad"),
+    (["ur5", "--q0", "nan", "0", "0", "0", "0", "0"], "--q0: [nan, 0.0, 0.0, 0.0, 0.0, 0.0], rule: finite angles"),
     (["ur5", "--dt", "nan"], "--dt: nan, rule: a finite period > 0"),
+
     (["double_pendulum"], "arm.urdf: joints ['joint1', 'joint2'] have <limit effort> [0.0, 0.0], rule:")])
 def test_what_cannot_be_written_is_one_line_and_leaves_no_file(tmp_path, capsys, args, needle):
     assert cli.main(["arm-config", *args, "--out", str(tmp_path / "c.yaml")]) == 2
     err = capsys.readouterr().err
     assert needle in err and len(err.strip().splitlines()) == 1, err
     assert os.listdir(tmp_path) == []
+
+
+def test_a_rule_the_written_file_breaks_names_out_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    """The file is checked under a temporary name before it takes --out's: the error names --out's path."""
+    from blfanbg_ros.core import simulation
+    from blfanbg_ros.core.schema import ParameterError
+
+    def refuse(path, overrides=None):
+        raise ParameterError(f"{path}: blfanbg_sim: dt: a rule the file breaks")
+
+    monkeypatch.setattr(simulation, "load_scenario", refuse)
+    out = tmp_path / "c.yaml"
+    assert cli.main(["arm-config", "ur5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"blfanbg arm-config: error: {out}: blfanbg_sim: dt: a rule the file breaks", err
+    assert os.listdir(tmp_path) == []
+
+
+def test_the_file_is_readable_as_any_file_and_a_relative_urdf_path_is_made_absolute(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "paper.yaml"
+    old = os.umask(0o022)
+    try:
+        assert cli.main(["arm-config", "urdf/paper_2dof.urdf", "--out", str(out)]) == 0
+    finally:
+        os.umask(old)
+    assert os.stat(out).st_mode & 0o777 == 0o644  # not mkstemp's 0600: nodes under another user read it
+    assert params(out)["/**"]["ros__parameters"]["arm"]["urdf"] == os.path.join(ROOT, "urdf", "paper_2dof.urdf")
