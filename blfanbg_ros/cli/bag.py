@@ -32,7 +32,7 @@ def run(args) -> int:
                 man = B.read_manifest(args.bag)
                 for k in sorted(man):
                     v = man[k]
-                    print(f"manifest {k}: {v if args.full or len(v) < 200 else v[:200] + '...'}")
+                    print(f"manifest {k}: {v if args.full or len(v) <= 200 else v[:200] + '...'}")
             return 0
         report = B.recover(args.bag, keep_backup=not args.no_backup)
         state = "had an intact summary (rewritten)" if report.had_summary else \

@@ -451,8 +451,10 @@ def check_output_file(name: str, path: str) -> None:
     # a node option (output.series) may be empty, which writes nothing; a command's --option names a file
     rule = ("must be a file in an existing, writable directory" if name.startswith("--")
             else "must be empty or a file in an existing, writable directory")
-    if os.path.isdir(path):
+    if os.path.isdir(path) or path.endswith(os.sep):
         raise ParameterError(f"{name}: {path} is a directory, rule: {rule}")
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        raise ParameterError(f"{name}: {path} exists and is not writable, rule: {rule}")
     if not os.path.isdir(parent):
         raise ParameterError(f"{name}: directory {parent} does not exist, rule: {rule}")
     problem = _not_writable(parent)
@@ -712,6 +714,7 @@ def render_docs() -> str:
               "- the initial position lies strictly inside [y_min(0), y_max(0)]", ""]
     from blfanbg_ros.core.urdf import EXAMPLE_ROBOTS
     lines += ["## `arm.urdf` robot names", "",
-              "The robots of the example-robot-data package (PyPI) that `arm.urdf` accepts by name, found on disk:",
+              "The robots of the example-robot-data package (PyPI) that `arm.urdf` accepts by name (their URDFs are "
+              "looked up on disk when used):",
               "", ", ".join(f"`{name}`" for name in sorted(EXAMPLE_ROBOTS)) + ".", ""]
     return "\n".join(lines)

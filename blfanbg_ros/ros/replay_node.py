@@ -152,7 +152,8 @@ class ReplayNode(Node):
 
     def summary(self, messages: int) -> str:
         """The stop line: the bag's messages published, and the /clock messages made beside them."""
-        return f"published {messages} messages" + (f" and {self.clock_published} /clock" if self.clock_pub else "")
+        return (f"published {messages} message{'' if messages == 1 else 's'}"
+                + (f" and {self.clock_published} /clock" if self.clock_pub else ""))
 
     def play_once(self, should_stop=lambda: False) -> int:
         """Play the bag once; returns the number of messages published."""

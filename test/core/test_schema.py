@@ -151,6 +151,8 @@ def test_output_file_must_be_creatable(tmp_path):
     assert not list(tmp_path.iterdir())                                     # the probe file is gone
     with pytest.raises(ParameterError, match=rf"output.series: {tmp_path} is a directory, rule: must be empty or"):
         schema.check_output_file("output.series", str(tmp_path))
+    with pytest.raises(ParameterError, match=r"--json: nothere/ is a directory"):  # would be made one by open()
+        schema.check_output_file("--json", "nothere/")
     with pytest.raises(ParameterError, match=r"--json: directory /nonexistent_blfanbg_dir does not exist, "
                                              r"rule: must be a file in an existing, writable directory$"):
         schema.check_output_file("--json", "/nonexistent_blfanbg_dir/m.json")  # a command's option names a file
