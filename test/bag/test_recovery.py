@@ -192,3 +192,21 @@ def test_recover_of_a_file_without_a_custom_data_record_takes_the_manifests_iden
     assert custom == {"blfanbg.version": B.read_manifest(d)["version"], "blfanbg.controller": "blf_anbg",
                       "blfanbg.scenario": "step", "blfanbg.params_sha256": meta["custom_data"]["blfanbg.params_sha256"],
                       "blfanbg.recovered": "true", "blfanbg.recovered_cut": "true"}
+
+
+def test_recover_merges_custom_data_with_metadata_yaml_on_top(tmp_path):
+    """The old metadata.yaml outranks the file's records, key by key; keys only a record has are kept."""
+    from blfanbg_ros.core import topics as T
+    d = tmp_path / "rec"
+    w = B.BagWriter(str(d), chunk_size=4096, custom_data={"blfanbg.log_time": "receive", "blfanbg.namespace": "/"})
+    ch = w.add_topic(T.CLOCK, "rosgraph_msgs/msg/Clock")
+    for k in range(500):
+        w.write(ch, B.encode_clock(k * 100_000), k * 100_000)
+    w.close()
+    meta = B.read_metadata_yaml(str(d))
+    meta["custom_data"] = {"blfanbg.namespace": "/arm1", "blfanbg.note": "from the yaml"}
+    B.write_metadata_yaml(str(d), meta)
+    B.recover(str(d))
+    assert B.read_metadata_yaml(str(d))["custom_data"] == {
+        "blfanbg.log_time": "receive", "blfanbg.namespace": "/arm1", "blfanbg.note": "from the yaml",
+        "blfanbg.recovered": "true"}

@@ -66,3 +66,14 @@ def test_a_figure_whose_runs_are_not_run_is_refused_before_any_run(tmp_path):
                                          r"a figure shows must be run$"):
         run_all(0.05, 2, False, specs=specs, figures=FigurePlan(str(tmp_path), figures=(fig4,)))
     assert not any(tmp_path.iterdir())
+
+
+def test_a_time_that_never_came_compares_as_slower_than_any_that_did():
+    """report.never: a rise or settling time of None (the run never got there) is +inf in the verdicts'
+    comparisons, and a real 0.0 stays 0.0 (the 'or math.inf' it replaced made 0.0 infinite)."""
+    from blfanbg_ros.paper.report import BAND_RESOLUTION, RISE_RESOLUTION, compare, never
+    assert never(None) == math.inf and never(0.0) == 0.0 and never(0.25) == 0.25
+    assert compare(never(None), 0.4, RISE_RESOLUTION) == 1       # never settled: slower than 0.4 s
+    assert compare(never(0.3), never(None), RISE_RESOLUTION) == -1
+    assert compare(never(None), never(None), BAND_RESOLUTION) == 0  # neither: indistinguishable
+    assert compare(never(0.0), 0.5, RISE_RESOLUTION) == -1       # at once beats 0.5 s
