@@ -14,7 +14,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "config")  # where the files go (--out)
 sys.path.insert(0, ROOT)
 
-from blfanbg_ros.cli.arm_config import build, rate_doc, write_params  # noqa: E402
+from blfanbg_ros.core.arm_config import build, rate_doc, write_params  # noqa: E402
 
 ARMS = {
     # file: (robot, start pose q0 = reference offset, design error s, step or periodic)

@@ -53,10 +53,11 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
+from blfanbg_ros.core.schema import shipped_config_dir
 from blfanbg_ros.ros.shm import remove_stale_shm, shm_files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-CONFIG = os.path.join(ROOT, "config")
+CONFIG = shipped_config_dir()
 PERIOD_US = 100.0  # the paper's sampling period, 1e-4 s
 
 

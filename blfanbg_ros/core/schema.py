@@ -26,6 +26,20 @@ SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "params_s
 NODE_NAMES = {"sim": "blfanbg_sim", "controller": "blfanbg_controller"}
 
 
+def shipped_config_dir(package_dir: Optional[str] = None) -> str:
+    """The package's shipped ``config/`` folder: the checkout's, beside the package folder, else an install's
+    ``<prefix>/share/blfanbg_ros/config`` (setup.py's data_files) for each prefix of AMENT_PREFIX_PATH, then
+    sys.prefix.  The checkout's path when none exists (a caller's error then names it)."""
+    import sys
+    package_dir = package_dir or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    checkout = os.path.join(os.path.dirname(package_dir), "config")
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p] + [sys.prefix]
+    for candidate in [checkout] + [os.path.join(p, "share", "blfanbg_ros", "config") for p in prefixes]:
+        if os.path.isfile(os.path.join(candidate, "step.yaml")):
+            return candidate
+    return checkout
+
+
 class ParameterError(ValueError):
     """A parameter value broke a schema rule; the message names both."""
 

@@ -25,9 +25,10 @@ import numpy as np
 
 from blfanbg_ros import __version__
 from blfanbg_ros.core.metrics import run_metrics, steady_window
+from blfanbg_ros.core.schema import shipped_config_dir
 from blfanbg_ros.core.simulation import SERIES, load_scenario, simulate
 
-CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "config")
+CONFIG_DIR = shipped_config_dir()
 
 UNSATURATED = {"torque.min": [-1e6, -1e6], "torque.max": [1e6, 1e6]}
 LITERAL = {"drive.reading": "literal"}

@@ -4,6 +4,7 @@ import glob
 import math
 import os
 import re
+import sys
 
 import pytest
 import yaml
@@ -213,3 +214,19 @@ def test_a_value_checked_once_is_answered_the_same_way_again():
         schema.validate_value("torque.max", [20.0, 20.0], 3)
     signs = [math.copysign(1.0, schema.validate_value("reference.offset", [z, 1.0], 2)[0]) for z in (0.0, -0.0)]
     assert signs == [1.0, -1.0]   # 0.0 == -0.0 too
+
+
+def test_the_shipped_config_folder_is_the_checkouts_or_an_installs(tmp_path, monkeypatch):
+    """paper, bench and arm-config read config/ through schema.shipped_config_dir: the checkout's here; an
+    install (colcon, pip with data_files) has it under <prefix>/share/blfanbg_ros/config."""
+    assert schema.shipped_config_dir() == os.path.join(ROOT, "config")
+    package = tmp_path / "site-packages" / "blfanbg_ros"   # an installed package: no config/ beside it
+    package.mkdir(parents=True)
+    share = tmp_path / "prefix" / "share" / "blfanbg_ros" / "config"
+    share.mkdir(parents=True)
+    (share / "step.yaml").write_text("x")
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "nothing") + os.pathsep + str(tmp_path / "prefix"))
+    assert schema.shipped_config_dir(str(package)) == str(share)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", "")
+    monkeypatch.setattr(sys, "prefix", str(tmp_path / "empty_prefix"))
+    assert schema.shipped_config_dir(str(package)) == str(tmp_path / "site-packages" / "config")  # none: named
