@@ -62,7 +62,6 @@ def run_sweep(spec_path: str, out: str, backend, progress: Optional[bool] = None
     """
     t0 = time.perf_counter()
     spec = load_spec(spec_path)
-    store.check_results_dir("--out", out)
     check_output_dir("--out", out, "a sweep's results directory, existing or creatable, and writable")
     if holds_bag(out):
         raise ParameterError(f"--out: {out} holds a bag, rule: a sweep's results directory (new, or a sweep's)")

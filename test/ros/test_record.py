@@ -127,8 +127,12 @@ def test_sigkill_leaves_a_file_that_recover_makes_valid(ros_env, tmp_path):
     # at most the chunk being filled is lost: a 64 KiB chunk holds < 1000 of these messages
     assert total - 1000 <= meta["message_count"] <= total
     assert set(counts(meta)) == set(FIVE)
-    # the recorder's custom_data is back (from the file's own record), so the gap check reads a ROS bag
-    assert meta["custom_data"]["blfanbg.log_time"] and meta["custom_data"]["blfanbg.recovered"] == "true"
+    # the recorder's custom_data is back (from the file's own record), so the gap check reads a ROS bag, and
+    # recover says that it cut the file
+    custom = meta["custom_data"]
+    assert {"blfanbg.version", "blfanbg.log_time", "blfanbg.namespace"} <= set(custom), custom
+    assert custom["blfanbg.log_time"] in ("sim", "receive") and custom["blfanbg.namespace"] == "/", custom
+    assert custom["blfanbg.recovered"] == "true" and custom["blfanbg.recovered_cut"] == "true", custom
 
 
 def test_manifest_from_the_nodes_parameters(ros_env, tmp_path):
