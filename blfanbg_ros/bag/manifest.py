@@ -78,6 +78,24 @@ def manifest_custom_data(manifest: Dict[str, str]) -> Dict[str, str]:
             "blfanbg.params_sha256": manifest.get("params_sha256", "")}
 
 
+def custom_data_of(rec) -> Optional[Dict[str, str]]:
+    """The custom_data an MCAP Metadata record carries, or None: all of it in a ``CUSTOM_DATA_NAME`` record or in
+    the ``rosbag2`` record (its serialized metadata), the run's identity in the manifest."""
+    if rec.name == CUSTOM_DATA_NAME:
+        return dict(rec.metadata)
+    if rec.name == MANIFEST_NAME:
+        return manifest_custom_data(rec.metadata)
+    if rec.name == "rosbag2":
+        import yaml
+        try:
+            meta = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or {}
+            meta = meta.get("rosbag2_bagfile_information", meta)  # rosbag2 may wrap it, as metadata.yaml does
+            return {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
+        except (yaml.YAMLError, AttributeError):
+            return None
+    return None
+
+
 def _params_from_manifest(manifest: Dict[str, str]) -> Tuple[Dict, Dict]:
     def load(key):
         try:

@@ -12,7 +12,7 @@ from blfanbg_ros.bag.cdr import _decode_joint_states
 from blfanbg_ros.bag.errors import BagError
 from blfanbg_ros.bag.integrity import (OP_CHUNK, OP_MESSAGE, FileCheck, RecordOverrun, check_bag, iter_records,
                                       open_chunk, parse_chunk_head)
-from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME, _params_from_manifest
+from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME, _params_from_manifest, custom_data_of
 from blfanbg_ros.bag.metadata import read_metadata_yaml
 from blfanbg_ros.core import topics as T
 
@@ -157,18 +157,15 @@ def bag_custom_data(path: str) -> Dict[str, str]:
     records hold (the rosbag2 record of a closed file, else its newest ``CUSTOM_DATA_NAME`` record; {} if none)."""
     if os.path.isdir(path) and os.path.isfile(os.path.join(path, "metadata.yaml")):
         return dict(read_metadata_yaml(path).get("custom_data") or {})
-    import yaml
     newest: Dict[str, str] = {}
     for f in find_mcap_files(path):
         with open(f, "rb") as stream:
             try:
                 for rec in _reader(stream).iter_metadata():
                     if rec.name == "rosbag2":
-                        meta = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or {}
-                        meta = meta.get("rosbag2_bagfile_information", meta)
-                        return {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
+                        return custom_data_of(rec) or {}
                     if rec.name == CUSTOM_DATA_NAME:
-                        newest = dict(rec.metadata)
+                        newest = custom_data_of(rec)
             except Exception as exc:  # noqa: BLE001 - a bag without a summary: scan it
                 raise BagError(f"{f}: cannot read metadata ({exc}); run `blfanbg bag recover {path}`") from None
     return newest

@@ -12,7 +12,7 @@ import yaml
 
 from blfanbg_ros.bag.errors import BagError
 from blfanbg_ros.bag.integrity import Summary, read_summary
-from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME, manifest_custom_data
+from blfanbg_ros.bag.manifest import CUSTOM_DATA_NAME, MANIFEST_NAME, custom_data_of
 from blfanbg_ros.bag.metadata import read_metadata_yaml, write_metadata_yaml
 from blfanbg_ros.bag.reader import find_mcap_files
 from blfanbg_ros.bag.writer import BagWriter
@@ -33,22 +33,6 @@ class RecoverReport:
 # records (the whole of it, at open and at each change), its rosbag2 record (written at close); metadata.yaml,
 # when there is one, outranks them all.  They are merged in that order, each more trusted one over the last.
 _CUSTOM_RANK = {MANIFEST_NAME: 0, CUSTOM_DATA_NAME: 1, "rosbag2": 2}
-
-
-def _custom_data_of(rec) -> Optional[Dict[str, str]]:
-    """The custom_data a Metadata record carries, or None."""
-    if rec.name == CUSTOM_DATA_NAME:
-        return dict(rec.metadata)
-    if rec.name == MANIFEST_NAME:
-        return manifest_custom_data(rec.metadata)
-    if rec.name == "rosbag2":
-        try:
-            meta = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or {}
-            meta = meta.get("rosbag2_bagfile_information", meta)  # rosbag2 may wrap it, as metadata.yaml does
-            return {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
-        except (yaml.YAMLError, AttributeError):
-            return None
-    return None
 
 
 class _Rebuild:
@@ -88,9 +72,9 @@ class _Rebuild:
                 self.messages += 1
 
     def metadata(self, rec) -> None:
-        """A Metadata record, copied (rosbag2's is rebuilt at close); custom_data is taken from the most trusted
-        record that carries it (``_CUSTOM_RANK``; a later record of the same rank is newer)."""
-        found = _custom_data_of(rec)
+        """A Metadata record, copied (rosbag2's is rebuilt at close); the custom_data it carries is kept by its
+        rank (``_CUSTOM_RANK``; a later record of the same rank is newer), for :attr:`custom` to merge."""
+        found = custom_data_of(rec)
         if found is not None:
             self.found[_CUSTOM_RANK[rec.name]] = found
         if rec.name in ("rosbag2", CUSTOM_DATA_NAME):
