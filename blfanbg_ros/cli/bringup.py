@@ -44,7 +44,7 @@ import tempfile
 import time
 from typing import Dict, List, Optional
 
-from blfanbg_ros.core.metrics import format_table, run_metrics, steady_window_note
+from blfanbg_ros.core.metrics import run_metrics, table_and_note
 from blfanbg_ros.core.run_series import SeriesError, load_series, merge_series
 from blfanbg_ros.cli.simulate import check_bag_dir
 from blfanbg_ros.core.schema import ParameterError, check_output_file, write_overrides_file
@@ -356,10 +356,7 @@ def run(args) -> int:
         return 130 if interrupted else 1
     c = scenario.controller
     metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
-    print(format_table(metrics))
-    note = steady_window_note(result.t, c["metrics.steady_start"])
-    if note:  # part of what the table means, so beside it on stdout
-        print(note)
+    print(table_and_note(metrics, result.t, c["metrics.steady_start"]))
     meta = result.extra["sim_meta"]
     line = f"{args.mode}: {meta['steps']} steps"
     if args.mode == "realtime":

@@ -32,7 +32,7 @@ def figure_name(result, fmt: str = "png") -> str:
 def run(args) -> int:
     from blfanbg_ros import bag as B
     from blfanbg_ros.bag.outputs import confined_path, prepare_output_dir
-    from blfanbg_ros.core.metrics import format_table, run_metrics, steady_window_note
+    from blfanbg_ros.core.metrics import run_metrics, table_and_note
     from blfanbg_ros.core.schema import ParameterError, validate_value
     if not 10 <= args.dpi <= 2400:
         print(f"blfanbg report: error: --dpi: {args.dpi}, rule: must be in [10, 2400]", file=sys.stderr)
@@ -69,10 +69,7 @@ def run(args) -> int:
         print("blfanbg report: note: the bag has no run manifest; dt from the stamps, no torque limits "
               "(saturated fraction is 0)", file=sys.stderr)
     metrics = run_metrics(result, steady, window)
-    print(format_table(metrics))
-    note = steady_window_note(result.t, steady)
-    if note:  # part of what the table means, so beside it on stdout
-        print(note)
+    print(table_and_note(metrics, result.t, steady))
     if args.out is None:
         return 0
     try:

@@ -6,7 +6,7 @@ import json
 import os
 import time
 
-from blfanbg_ros.core.metrics import format_table, run_metrics, steady_window_note
+from blfanbg_ros.core.metrics import run_metrics, table_and_note
 from blfanbg_ros.core.schema import ParameterError, check_output_dir, check_output_file
 from blfanbg_ros.core.simulation import load_scenario, simulate
 
@@ -54,7 +54,7 @@ def check_outputs(args) -> None:
     """Every output the run writes can be written: one line naming the option, before anything runs."""
     for name, path in (("--json", args.json), ("--plot", args.plot)):
         check_output_file(name, path)
-    check_figure_options(args.plot, getattr(args, "fig_format", None), getattr(args, "dpi", 300))
+    check_figure_options(args.plot, args.fig_format, args.dpi)
     if args.bag:
         check_bag_dir("--bag", args.bag)
 
@@ -89,10 +89,7 @@ def run(args) -> int:
     wall = time.perf_counter() - t0
     c = scenario.controller
     metrics = run_metrics(result, c["metrics.steady_start"], c["metrics.jitter_window"])
-    print(format_table(metrics))
-    note = steady_window_note(result.t, c["metrics.steady_start"])
-    if note:  # part of what the table means, so beside it on stdout
-        print(note)
+    print(table_and_note(metrics, result.t, c["metrics.steady_start"]))
     steps = len(result.t)
     print(f"{steps} steps in {wall:.2f} s wall ({1e6 * wall / steps:.1f} us/step; the paper's period is "
           f"{1e6 * result.dt:g} us)")

@@ -173,6 +173,13 @@ def steady_window_note(t: np.ndarray, steady_start: float) -> str:
             f"over its second half (t >= {t[len(t) // 2]:g} s)")
 
 
+def table_and_note(m: RunMetrics, t: np.ndarray, steady_start: float) -> str:
+    """:func:`format_table`, and under it :func:`steady_window_note` when the run has one: what the commands
+    print (the note is part of what the table means)."""
+    note = steady_window_note(t, steady_start)
+    return format_table(m) + (f"\n{note}" if note else "")
+
+
 def format_table(m: RunMetrics) -> str:
     """A fixed-width per-joint table for the terminal."""
     cols = [("joint", "name", "{}"), ("rise s", "rise_time_s", "{:.4f}"), ("settle s", "settling_time_s", "{:.4f}"),
