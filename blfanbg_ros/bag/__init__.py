@@ -61,7 +61,7 @@ from blfanbg_ros.bag.metadata import (METADATA_VERSION, ROS_DISTRO, bag_metadata
                                       write_metadata_yaml)
 from blfanbg_ros.bag.msgdefs import (REPLAY_PACKAGES, _msg_text, check_replay_types, message_definition,
                                      replayable_type, share_dirs, type_description_hash)
-from blfanbg_ros.bag.outputs import confined_path, prepare_output_dir, safe_name
+from blfanbg_ros.bag.outputs import confined_path, safe_name
 from blfanbg_ros.bag.offline import manifest_for, result_messages, write_result_bag
 from blfanbg_ros.bag.qos import INFINITE, default_offered_qos, qos_from_rclpy, qos_profile
 from blfanbg_ros.bag.reader import (find_mcap_files, iter_in_log_time_order, iter_raw, read_bag,
@@ -84,7 +84,7 @@ __all__ = [
     # integrity
     "FileCheck", "check_file", "check_bag",
     # outputs
-    "safe_name", "prepare_output_dir", "confined_path",
+    "safe_name", "confined_path",
     # cdr
     "CdrBuilder", "encode_joint_state", "encode_clock", "encode_float64_multi_array", "cdr_end", "CdrTrimmer",
     "stamp_ns_of", "command_step_of", "frame_id_of",

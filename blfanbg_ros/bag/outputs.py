@@ -4,15 +4,14 @@ A bag is input from anywhere, so a name taken from it (the manifest's
 ``scenario`` or ``controller``) is reduced by :func:`safe_name` to one file
 name of letters, digits, ``.``, ``_`` and ``-``, and every output file is
 placed by :func:`confined_path`, which refuses a path that resolves (through
-a link) outside the output directory.  :func:`prepare_output_dir` creates the
-directory and proves it writable before any work is done.
+a link) outside the output directory.  The directory itself is checked before
+any work by ``core.schema.check_output_dir``, as every command's output is.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import tempfile
 
 from blfanbg_ros.bag.errors import OutputPathError
 
@@ -37,19 +36,6 @@ def bag_files(path: str) -> list:
 def holds_bag(path: str) -> bool:
     """Whether directory ``path`` holds a bag: an output a command must not write into."""
     return bool(bag_files(path))
-
-
-def prepare_output_dir(out_dir: str, option: str = "--out") -> str:
-    """Create ``out_dir`` if needed and prove it writable (a probe file); OutputPathError says why not."""
-    if not out_dir or "\0" in out_dir:
-        raise OutputPathError(f"{option} {out_dir!r}: not a usable directory name")
-    try:
-        os.makedirs(out_dir, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out_dir, prefix=".blfanbg_probe"):
-            pass
-    except OSError as exc:
-        raise OutputPathError(f"{option} {out_dir}: cannot write there: {exc.strerror or exc}") from None
-    return out_dir
 
 
 def confined_path(out_dir: str, file_name: str) -> str:

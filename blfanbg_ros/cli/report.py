@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import sys
 
 
@@ -31,9 +32,9 @@ def figure_name(result, fmt: str = "png") -> str:
 
 def run(args) -> int:
     from blfanbg_ros import bag as B
-    from blfanbg_ros.bag.outputs import confined_path, prepare_output_dir
+    from blfanbg_ros.bag.outputs import confined_path
     from blfanbg_ros.core.metrics import run_metrics, table_and_note
-    from blfanbg_ros.core.schema import ParameterError, validate_value
+    from blfanbg_ros.core.schema import ParameterError, check_output_dir, validate_value
     if not 10 <= args.dpi <= 2400:
         print(f"blfanbg report: error: --dpi: {args.dpi}, rule: must be in [10, 2400]", file=sys.stderr)
         return 2
@@ -45,9 +46,13 @@ def run(args) -> int:
             except ParameterError as exc:
                 print(f"blfanbg report: error: {option}: {exc}", file=sys.stderr)
                 return 2
+    if args.out is not None:
+        try:  # before the bag is read; the directory is made when the first file is written
+            check_output_dir("--out", args.out)
+        except ParameterError as exc:
+            print(f"blfanbg report: error: {exc}", file=sys.stderr)
+            return 2
     try:
-        if args.out is not None:
-            prepare_output_dir(args.out)
         result = B.result_from_bag(args.bag)
     except B.BagError as exc:
         print(f"blfanbg report: error: {exc}", file=sys.stderr)
@@ -73,6 +78,7 @@ def run(args) -> int:
     if args.out is None:
         return 0
     try:
+        os.makedirs(args.out, exist_ok=True)
         path = confined_path(args.out, "metrics.json")
         png = confined_path(args.out, figure_name(result, args.fig_format))
         with open(path, "w", encoding="utf-8") as stream:

@@ -480,6 +480,8 @@ def check_output_dir(name: str, path: str, rule: str = "must be a directory that
                                                         "and is writable") -> None:
     """An output directory a command will create or fill: it is one, or the nearest existing folder above it is
     a writable directory.  Checked before any work starts; nothing is created."""
+    if not path or "\0" in path:
+        raise ParameterError(f"{name}: {path!r} is not a directory name, rule: {rule}")
     path = os.path.abspath(path)
     if os.path.exists(path) and not os.path.isdir(path):
         raise ParameterError(f"{name}: {path} exists and is not a directory, rule: {rule}")

@@ -192,10 +192,18 @@ def test_report_to_an_unwritable_out_fails_before_reading_the_bag(bag, tmp_path,
         raise AssertionError("the bag was read before --out was checked")
 
     monkeypatch.setattr(B, "result_from_bag", must_not_run)
-    for out in (blocker / "out", blocker):
+    for out, problem in ((blocker / "out", f"{blocker} is not a directory"),
+                         (blocker, f"{blocker} exists and is not a directory"), ("", "'' is not a directory name")):
         assert cli.main(["report", bag, "--out", str(out)]) == 2
         line = one_line(capsys.readouterr().err)
-        assert f"--out {out}: cannot write there" in line, line
+        # the message every command's output directory gets (core.schema.check_output_dir)
+        assert f"--out: {problem}, rule: must be a directory" in line, line
+
+
+def test_report_makes_its_out_directory_when_it_writes(bag, tmp_path, capsys):
+    out = tmp_path / "new" / "reports"
+    assert cli.main(["report", bag, "--out", str(out)]) == 0
+    assert (out / "metrics.json").is_file()
 
 
 @pytest.mark.parametrize("option, value, rule", [("--steady-start", "-1", ">= 0.0"), ("--steady-start", "nan", "finite"),

@@ -164,7 +164,8 @@ def test_output_dir_must_be_a_directory_that_can_be_made_and_written(tmp_path):
     a_file.write_text("x")
     for path, needle in ((a_file, f"--out: {a_file} exists and is not a directory"),
                          (a_file / "sub" / "deeper", f"--out: {a_file} is not a directory"),
-                         ("/proc/blfanbg_out", "--out: directory /proc is not writable")):
+                         ("/proc/blfanbg_out", "--out: directory /proc is not writable"),
+                         ("", "--out: '' is not a directory name"), ("a\0b", "--out: 'a\\x00b' is not a directory name")):
         with pytest.raises(ParameterError, match="^" + re.escape(needle) + ".*, rule: must be a directory that"):
             schema.check_output_dir("--out", str(path))
     schema.check_output_dir("--out", str(tmp_path / "new" / "deeper"))  # creatable: fine, and not created
