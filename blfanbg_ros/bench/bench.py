@@ -7,7 +7,10 @@ a ceiling and the ratio to it.
   calls it, the plant period, and the compiled closed loop for the paper arm
   (n = 2), a planar chain (n = 6), UR5 (n = 6) and Panda (n = 7).  The ceiling
   is the paper's sampling period, 100 us; ratio = period / time, > 1 keeps up
-  with real time.  For the URDF arms, our compiled M + RNEA + forward dynamics
+  with real time.  Beside each loop, its libm calls alone (``bench.libm_floor``: the
+  sin/cos/tanh/atan/exp the step's equations make, counted with the compiler
+  off and timed compiled on the same arguments): the loop's floor on this
+  machine, and ratio = loop / floor.  For the URDF arms, our compiled M + RNEA + forward dynamics
   sit beside Pinocchio's crba + rnea + aba for the same arm and states (both
   called from Python; ratio = ours / Pinocchio).
 * Compile: the kernel's cold compile (empty cache) and cached load in a fresh
@@ -197,6 +200,25 @@ def _dynamics_pair(sc, rounds: int, count: int):
     return mine, _best_us(theirs, count, rounds), ""
 
 
+def _libm_row(sc, spec, label: str, loop_best: float, quick: bool, rounds: int) -> Row:
+    """The closed loop's libm calls alone (bench.libm_floor): counted over the scenario's first steps with the
+    compiler off, then timed compiled on the same arguments.  The loop row above cannot beat it without other
+    math, so it sits beside that row as a raw figure does beside its lockstep row."""
+    from blfanbg_ros.bench import libm_floor as L
+    name = f"libm calls of closed loop blf_anbg {label}"
+    counted = (500 if quick else 2000) if sc.plant.drive.arm.kind == 0 else (50 if quick else 200)
+    try:
+        args, steps = L.counted_in_child(spec, "blf_anbg", counted)
+    except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
+        return Row("loop", name, None, "us/step", None, "", None, "", "raw", "", f"failed: {exc}", {})
+    best, median = L.floor_us(args, steps, rounds=rounds)
+    calls = L.per_step(args, steps)
+    return Row("loop", name, _sig(best), "us/step", None, "the floor of the closed-loop row above", _sig(loop_best / best),
+               "loop / its libm calls alone (1 = nothing but libm)", "raw", "",
+               f"{sc.name}: " + ", ".join(f"{v:g} {k}" for k, v in calls.items() if v) + f" a step (first {steps} steps)",
+               {"median_us": round(median, 4), "calls_per_step": calls, "counted_steps": steps})
+
+
 def offline_rows(quick: bool, progress) -> List[Row]:
     from blfanbg_ros.core.controllers import CONTROLLERS
 
@@ -212,11 +234,13 @@ def offline_rows(quick: bool, progress) -> List[Row]:
                         {"median_us": round(median, 3), "rounds": rounds}))
 
     progress("offline: loading the arms")
-    arms = [("paper n=2", scenario_2dof("step")), ("planar_chain n=6", scenario_chain(6))]
+    # (label, scenario, the spec a child process builds the same scenario from: bench.libm_floor.scenario_of)
+    arms = [("paper n=2", scenario_2dof("step"), ("config", os.path.join(CONFIG, "step.yaml"))),
+            ("planar_chain n=6", scenario_chain(6), ("planar_chain", "6", os.path.join(CONFIG, "step.yaml")))]
     for label, config in (("ur5 n=6", "ur5_step.yaml"), ("panda n=7", "panda_periodic.yaml")):
         sc = scenario_urdf(config)
         if sc is not None:
-            arms.append((label, sc))
+            arms.append((label, sc, ("config", os.path.join(CONFIG, config))))
         else:
             rows.append(Row("loop", f"closed loop blf_anbg {label}", None, "us/step", PERIOD_US, "", None, "",
                             "kernel", "", f"not available: {config} could not be loaded (example-robot-data?)", {}))
@@ -227,13 +251,16 @@ def offline_rows(quick: bool, progress) -> List[Row]:
         fn(10)
         row("controller", f"{name} n=2", _best_us(fn, ctl_steps, rounds), "kernel",
             "ControllerRunner.compute (the node's call): sample + control step + diagnostics")
-    for label, sc in arms:
+    for label, sc, spec in arms:
         progress(f"offline: closed loop {label}")
         fn = _loop_calls(sc, "blf_anbg")
         fn(10)
         steps = loop_steps if sc.plant.drive.arm.kind == 0 else max(1000, loop_steps // 5)
-        row("loop", f"closed loop blf_anbg {label}", _best_us(fn, steps, rounds), "kernel",
+        loop_us = _best_us(fn, steps, rounds)
+        row("loop", f"closed loop blf_anbg {label}", loop_us, "kernel",
             f"{sc.name}: compiled controller + RK4 plant + recording")
+        progress(f"offline: libm calls of the closed loop {label}")
+        rows.append(_libm_row(sc, spec, label, loop_us[0], quick, rounds))
         if sc.plant.drive.arm.kind == 1 and "urdf" == sc.sim["arm.model"]:
             progress(f"offline: dynamics vs Pinocchio {label}")
             mine, theirs, note = _dynamics_pair(sc, rounds, 2000 if quick else 20000)
@@ -961,7 +988,8 @@ def format_table(report: Dict) -> str:
         lines.append(f"{r['name'][:52]:52} {r['path'][:9]:9} {value:>12} {r['unit'][:14]:14} {ceiling:>10} "
                      f"{ratio:>8}  {note}")
     lines.append("")
-    lines.append(f"ratios: offline = 100 us period / time (> 1 keeps up with real time); ros = lockstep / raw "
+    lines.append(f"ratios: offline = 100 us period / time (> 1 keeps up with real time), libm = loop / its libm calls; "
+                 f"ros = lockstep / raw "
                  f"ping-pong; realtime = misses / steps, late / commands, 1 ms period / latency; recorder = BagWriter / raw mcap; paper = closed-loop time / wall.  "
                  f"{'--quick. ' if report['quick'] else ''}bench took {report['wall_s']:.1f} s, load average "
                  f"{report['machine']['load_average'][0]:.2f} on {report['machine']['cpus']} cpus.")

@@ -53,9 +53,16 @@ def test_quick_bench_json_has_every_figure(quick_report):
         if r["ceiling"] is not None and r["ratio"] is not None:  # a count's ratio (misses / steps) may be 0 too
             assert r["ratio"] > 0 or (r["value"] == 0 and r["unit"] in COUNTS), r
     offline = [r for r in rows if r["section"] in ("controller", "plant", "loop") and r["value"] is not None]
-    periods = [r for r in offline if r["unit"] == "us/step"]
+    periods = [r for r in offline if r["unit"] == "us/step" and r["path"] == "kernel"]
     assert periods and all(r["ceiling"] == 100.0 and r["ratio"] == pytest.approx(100.0 / r["value"], rel=1e-2)
                            for r in periods)
+    loops = {r["name"]: r for r in rows if r["section"] == "loop"}
+    for arm in ("paper n=2", "planar_chain n=6", "ur5 n=6", "panda n=7"):  # each loop beside its libm calls alone
+        loop, libm = loops[f"closed loop blf_anbg {arm}"], loops[f"libm calls of closed loop blf_anbg {arm}"]
+        assert libm["path"] == "raw" and libm["value"] is not None, libm
+        assert libm["ratio"] == pytest.approx(loop["value"] / libm["value"], rel=1e-2)
+        calls = libm["extra"]["calls_per_step"]
+        assert calls["cos"] > 0 and calls["tanh"] > 0 and calls["atan"] > 0 and calls["exp"] > 0, calls
     dynamics = [r for r in offline if r["unit"] == "us/call"]  # our dynamics beside Pinocchio's, same arm
     assert {r["name"] for r in dynamics} == {"dynamics M + RNEA + FD ur5 n=6", "dynamics M + RNEA + FD panda n=7"}
     assert all(r["ceiling_name"].startswith("Pinocchio") and r["ratio"] == pytest.approx(r["value"] / r["ceiling"],
