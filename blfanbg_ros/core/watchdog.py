@@ -4,7 +4,10 @@ Fed by every valid state (and every re-sent one), checked by a wall timer
 (:attr:`period`).  :meth:`check` says what the node does now:
 
 * ``QUIET``: nothing (off, no state yet, within the timeout, or waiting for a new run);
-* ``IDLE``: the command subscriber left (a run ended): stop acting until the next state;
+* ``IDLE``: nothing but the listeners takes the commands any more (a simulator exited: its run ended): stop
+  acting until the next state.  Judged by :func:`command_consumer_present`, the command topic alone: a robot
+  whose state publisher died while its effort controller still applies our last command is not idle, it
+  gets the fallback;
 * ``START``: the timeout just passed: report the outage, publish the fallback;
 * ``CONTINUE``: still out: publish the fallback again.
 """
@@ -59,6 +62,13 @@ class StateWatchdog:
         return CONTINUE
 
 
+def command_consumer_present(command_subscriptions: int, listeners: int) -> bool:
+    """Does anything besides the ``timing.listeners`` (a recorder) subscribe the commands: a simulator, a
+    robot's effort controller?  What the watchdog asks before it sends a fallback: while anything applies our
+    commands, a silent state topic must not leave it holding the last torque."""
+    return command_subscriptions > listeners
+
+
 def simulator_present(state_publishers: int, command_subscriptions: int, listeners: int) -> bool:
     """Is a simulator there to act on, judged from the graph?
 
@@ -67,4 +77,4 @@ def simulator_present(state_publishers: int, command_subscriptions: int, listene
     recorder alone is no simulator, so once the simulator has left, the
     watchdog's fallback torques would only end up in the bag.
     """
-    return state_publishers > 0 and command_subscriptions > listeners
+    return state_publishers > 0 and command_consumer_present(command_subscriptions, listeners)

@@ -576,9 +576,9 @@ class ControllerNode(Node):
     def check_state_timeout(self) -> None:
         """Wall timer: no valid state for state_timeout s after the first one -> the fallback torque (core.watchdog)."""
         wdog = self.watchdog
-        present = self.command_pub is not None and WD.simulator_present(
-            self.state_sub.get_publisher_count(), self.command_pub.get_subscription_count(),
-            self.options["timing.listeners"])
+        # the command topic alone: a robot whose state publisher died still applies our last command
+        present = self.command_pub is not None and WD.command_consumer_present(
+            self.command_pub.get_subscription_count(), self.options["timing.listeners"])
         was_out = wdog.timed_out
         action = wdog.check(time.monotonic(), present)
         if action == WD.IDLE:

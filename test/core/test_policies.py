@@ -197,6 +197,15 @@ def test_a_recorder_alone_is_no_simulator():
     assert not WD.simulator_present(1, 0, 0)
 
 
+def test_the_watchdog_acts_while_anything_but_the_listeners_takes_the_commands():
+    """The state publisher's presence does not matter: an effort controller whose broadcaster died still
+    applies our last command (the watchdog's question, core.watchdog.command_consumer_present)."""
+    assert WD.command_consumer_present(command_subscriptions=1, listeners=0)
+    assert WD.command_consumer_present(2, 1)
+    assert not WD.command_consumer_present(1, 1)  # the recorder alone
+    assert not WD.command_consumer_present(0, 0)
+
+
 # ---------------------------------------------------------------- topic names in a namespace
 
 from blfanbg_ros.core import topics as T  # noqa: E402

@@ -248,6 +248,22 @@ def test_state_watchdog_holds_and_resumes_without_touching_the_weights(ros_env):
     assert "no valid /joint_states for" in err and "control resumed" in err
 
 
+def test_the_watchdog_acts_when_only_the_state_publisher_goes_away(ros_env):
+    """A robot whose joint_state_broadcaster dies while its effort controller stays: the command subscriber is
+    still there and applies our last torque, so the silence gets the fallback as any other would (before, the
+    watchdog took a missing state publisher for a run that ended and went idle, the last torque held)."""
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=0.3)
+        for k in range(20):
+            h.send(state(k, J, [0.001 * k, 0.0], [0.1, 0.0]))
+        probe.node.destroy_publisher(h.pub)  # the commands' subscription (the probe's) stays
+        assert probe.spin_until(lambda: any(is_watchdog(c) for c in h.commands), 2.0, [h.proc])
+        assert all(list(c.data) == [0.0, 0.0] for c in h.commands if is_watchdog(c))  # zero torque
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "publishing zero torque [0.0, 0.0]" in err and "state watchdog idle" not in err
+
+
 @pytest.mark.serial
 def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
     block = controller_block()
