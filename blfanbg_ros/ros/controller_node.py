@@ -649,8 +649,27 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ end
 
+    def publish_exit_fallback(self) -> bool:
+        """At exit in the middle of a run: the watchdog's fallback torque (``state_timeout_action``), once, and
+        waited for (at most 1 s), so that nothing applies our last live torque after we are gone (a
+        ros2_control forward-command effort controller holds its last command).  Not after the simulator's
+        end of run, not when only listeners take the commands, not when the watchdog has sent it already."""
+        wdog = self.watchdog
+        if (self.command_pub is None or not self.command_matched or wdog.last_state is None or wdog.awaiting_new_run
+                or wdog.timed_out or not WD.command_consumer_present(self.command_pub.get_subscription_count(),
+                                                                      self.options["timing.listeners"])):
+            return False
+        self.fallback_msg.data = self.fallback_torque()
+        self.command_pub.publish(self.fallback_msg)
+        self.fallback_commands += 1
+        wait_for_acks([self.command_pub], 1.0)
+        self.get_logger().info(f"exiting mid-run: published {self.options['state_timeout_action']} torque "
+                               f"{list(self.fallback_msg.data)} on {self.shown[topics.COMMANDS]} once")
+        return True
+
     def close(self) -> str:
-        """Called once before destroy_node: writes the series file; returns the line to log."""
+        """Called once before destroy_node: the exit fallback, the series file; returns the line to log."""
+        self.publish_exit_fallback()
         s = self.status()
         # the run's tail reaches a recorder only if we wait for its acknowledgements (runtime.wait_for_acks);
         # only when listeners were asked for (bringup --record): the acks come with the writer's heartbeat, 3 s

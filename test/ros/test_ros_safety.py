@@ -264,6 +264,23 @@ def test_the_watchdog_acts_when_only_the_state_publisher_goes_away(ros_env):
     assert "publishing zero torque [0.0, 0.0]" in err and "state watchdog idle" not in err
 
 
+@pytest.mark.parametrize("action", ["zero", "hold"])
+def test_a_controller_stopped_mid_run_publishes_its_fallback_once(ros_env, action):
+    """SIGINT in the middle of a run: the last command out is the state_timeout_action torque, labelled
+    'watchdog', so a forward-command effort controller does not hold our last live torque after we are gone."""
+    with Probe() as probe:
+        h = Harness(ros_env, probe, state_timeout=5.0, state_timeout_action=action)
+        for k in range(20):
+            last = h.send(state(k, J, [0.001 * k, 0.0], [0.1, 0.0]))
+        rc, _, err = stop(h.proc)
+        assert probe.spin_until(lambda: is_watchdog(h.commands[-1]), 5.0), [list(c.data) for c in h.commands[-3:]]
+    assert rc == 0, err
+    fallback = [c for c in h.commands if is_watchdog(c)]
+    assert len(fallback) == 1 and h.commands[-1] is fallback[0]
+    assert list(fallback[0].data) == ([0.0, 0.0] if action == "zero" else list(last.data))
+    assert f"exiting mid-run: published {action} torque" in err
+
+
 @pytest.mark.serial
 def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
     block = controller_block()
