@@ -8,8 +8,9 @@ files with the same functions); ``--dt`` other than the paper's 1e-4 s scales th
 from __future__ import annotations
 
 import os
+import sys
 
-from blfanbg_ros.core.arm_config import PAPER_DT, build, rate_doc, write_params
+from blfanbg_ros.core.arm_config import PAPER_DT, build, outside_position_limits, rate_doc, write_params
 from blfanbg_ros.core.schema import ParameterError
 
 
@@ -88,5 +89,11 @@ def run(args) -> int:
         if os.path.exists(tmp):
             os.unlink(tmp)
     print(f"wrote {args.out}: {sc.sim['arm.urdf']}, {len(sc.joints)} joints ({', '.join(sc.joints)}), dt = "
-          f"{sc.dt:g} s; run it with: blfanbg simulate {args.out}")
+          f"{sc.dt:g} s; run it with: blfanbg simulate {args.out}; on a robot, with controller_node and "
+          "-p timing.time_source:=stamps (docs/ros.md, Against a ros2_control robot)")
+    c = sc.controller
+    for line in outside_position_limits(sc.sim["arm.urdf"], sc.joints, sc.sim["initial.position"],
+                                        c["bounds.lower.offset"], c["bounds.upper.offset"]):
+        print(f"blfanbg arm-config: warning: {line}: fine in simulation, not on the arm; choose --q0 inside the "
+              "limits", file=sys.stderr)
     return 0

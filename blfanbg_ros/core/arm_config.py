@@ -15,7 +15,8 @@ import numpy as np
 import yaml
 
 from blfanbg_ros.core import schema
-from blfanbg_ros.core.gain_rule import GEAR_RATIO, ROTOR_INERTIA, apply_rate_rule, k_bar_max, rule_gains
+from blfanbg_ros.core.gain_rule import (GEAR_RATIO, ROTOR_INERTIA, apply_rate_rule, k_bar_max, position_limits,
+                                        rule_gains)
 
 CONFIG_DIR = schema.shipped_config_dir()
 PAPER_DT = 1e-4            # s, the paper's sampling period (config/step.yaml)
@@ -75,6 +76,23 @@ def build(robot: str, q0: Sequence[float], s: float, kind: str) -> Dict:
             flat["network.q_diag"] = [60.0] * (2 * n)
         flats[node] = flat
     return split_shared(flats)
+
+
+def outside_position_limits(robot: str, joints: Sequence[str], q0: Sequence[float], lower: Sequence[float],
+                            upper: Sequence[float]) -> list:
+    """One line per joint whose start or constant bounds leave the URDF's position limits (nothing reads those
+    limits at run time: the simulator does not enforce them, and the controller keeps the arm inside the
+    bounds, not inside the limits).  [] when all are inside."""
+    limits = position_limits(robot, joints)
+    lines = []
+    for j, name in enumerate(joints):
+        if name not in limits:
+            continue
+        lo, hi = limits[name]
+        if not (lo <= q0[j] <= hi and lo <= lower[j] and upper[j] <= hi):
+            lines.append(f"{name}: start {q0[j]:g} rad, bounds [{lower[j]:g}, {upper[j]:g}] rad, outside the URDF's "
+                         f"position limits [{lo:g}, {hi:g}] rad")
+    return lines
 
 
 def split_shared(flats: Dict[str, Dict]) -> Dict:

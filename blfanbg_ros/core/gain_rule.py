@@ -32,15 +32,33 @@ GEAR_RATIO = 0.01        # 1, Table 1
 ROTOR_INERTIA = 1e-5     # kg*m^2 (motor side)
 
 
-def effort_limits(source: str, joints: Sequence[str]) -> List[float]:
-    """The URDF's <limit effort> of each joint (N*m, joint side)."""
+def joint_limits(source: str) -> Dict[str, Dict[str, str]]:
+    """Every URDF joint's ``<limit>`` attributes (effort N*m, velocity rad/s, lower and upper rad, as written)
+    and its ``type``, by joint name."""
     kind, value, _ = resolve_source(source)
     root = ET.fromstring(value) if kind == "xml" else ET.parse(value).getroot()
-    found: Dict[str, float] = {}
+    found: Dict[str, Dict[str, str]] = {}
     for joint in root.iter("joint"):
+        if joint.get("type") is None:  # a <transmission>'s <joint> reference, not a joint
+            continue
         limit = joint.find("limit")
-        if limit is not None and limit.get("effort") is not None:
-            found[joint.get("name")] = float(limit.get("effort"))
+        found[joint.get("name")] = dict(limit.attrib if limit is not None else {}, type=joint.get("type"))
+    return found
+
+
+def position_limits(source: str, joints: Sequence[str]) -> Dict[str, tuple]:
+    """(lower, upper) in rad of each of ``joints`` that has them: a continuous joint has none, and URDF reads a
+    revolute joint's missing bound as 0."""
+    out = {}
+    for name, limit in joint_limits(source).items():
+        if name in joints and limit["type"] == "revolute":
+            out[name] = (float(limit.get("lower", 0.0)), float(limit.get("upper", 0.0)))
+    return out
+
+
+def effort_limits(source: str, joints: Sequence[str]) -> List[float]:
+    """The URDF's <limit effort> of each joint (N*m, joint side)."""
+    found = {name: float(limit["effort"]) for name, limit in joint_limits(source).items() if "effort" in limit}
     missing = [j for j in joints if j not in found]
     if missing:
         raise ValueError(f"arm.urdf: joints {missing} have no <limit effort>, rule: the gain rule needs them")

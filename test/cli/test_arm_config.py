@@ -83,3 +83,35 @@ def test_the_file_is_readable_as_any_file_and_a_relative_urdf_path_is_made_absol
         os.umask(old)
     assert os.stat(out).st_mode & 0o777 == 0o644  # not mkstemp's 0600: nodes under another user read it
     assert params(out)["/**"]["ros__parameters"]["arm"]["urdf"] == os.path.join(ROOT, "urdf", "paper_2dof.urdf")
+
+
+def test_a_start_or_bounds_outside_the_urdf_position_limits_is_warned_of_joint_by_joint(tmp_path, capsys):
+    """The Panda's joint 4 lives in [-3.0718, -0.0698] rad and joint 6 in [-0.0175, 3.7525] (its URDF): the
+    default q0 = 0 is outside both.  Nothing reads those limits at run time, so the file is still written."""
+    out = tmp_path / "panda.yaml"
+    assert cli.main(["arm-config", "panda", "--out", str(out)]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert warnings == [
+        "blfanbg arm-config: warning: panda_joint4: start 0 rad, bounds [-0.1, 0.35] rad, outside the URDF's "
+        "position limits [-3.0718, -0.0698] rad: fine in simulation, not on the arm; choose --q0 inside the limits",
+        "blfanbg arm-config: warning: panda_joint6: start 0 rad, bounds [-0.1, 0.35] rad, outside the URDF's "
+        "position limits [-0.0175, 3.7525] rad: fine in simulation, not on the arm; choose --q0 inside the limits"]
+    assert out.is_file()
+    assert cli.main(["arm-config", "panda", "--q0", "0", "0", "0", "-1.5", "0", "1.5", "0", "--out", str(out)]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_position_limits_are_the_revolute_joints_own(tmp_path):
+    """A continuous joint has none; a <transmission>'s <joint> reference (the UR5's URDF has them) is no joint
+    and does not hide the real one's limits."""
+    from blfanbg_ros.core.gain_rule import position_limits
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text("""<robot name="a">
+      <link name="base"/><link name="l1"/><link name="l2"/>
+      <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+        <limit lower="-1.5" upper="2.0" effort="10" velocity="1"/></joint>
+      <joint name="j2" type="continuous"><parent link="l1"/><child link="l2"/><limit effort="5" velocity="1"/></joint>
+      <transmission name="t1"><joint name="j1"><hardwareInterface>x</hardwareInterface></joint></transmission>
+    </robot>""")
+    assert position_limits(str(urdf), ["j1", "j2"]) == {"j1": (-1.5, 2.0)}
+    assert effort_limits(str(urdf), ["j1", "j2"]) == [10.0, 5.0]
