@@ -152,6 +152,16 @@ class TimeBase:
             return stamp_ns(sec, nanosec)
         return clock_ns
 
+    def describe(self, key: int) -> str:
+        """A key as log lines name it: ``step 12`` (steps), ``stamp 1798107553.187000000 s`` (stamps), ``receive
+        time 1798107553.187000000 s`` (clock); a robot's stamps are not our simulator's steps."""
+        if key is None:
+            return "no state yet"
+        if self.source == STEPS:
+            return f"step {key}"
+        sec, nsec = divmod(key, NS_PER_S)
+        return f"{'stamp' if self.source == STAMPS else 'receive time'} {sec}.{nsec:09d} s"
+
     def seconds(self, keys: int) -> float:
         """A difference of keys in s."""
         return keys * self.dt if self.source == STEPS else keys / NS_PER_S

@@ -280,25 +280,28 @@ class ControllerNode(Node):
             self.answer_again(k)
             return
         if decision == TL.STALE:
-            self.reject("stale_stamp", f"stamp of step {k} after step {last}" if k < last else
-                        f"stamp of step {k} again, with other values than the state answered")
+            said = base.describe
+            this = f"stamp of {said(k)}" if base.source == TL.STEPS else said(k)  # a stamp in steps mode names a step
+            self.reject("stale_stamp", f"{this} after {said(last)}" if k < last else
+                        f"{this} again, with other values than the state answered (a publisher that stamps "
+                        "every state alike, e.g. 0, needs timing.time_source: clock)")
             return
         if decision == TL.NEW_RUN:
             self.new_runs += 1
-            self.start_new_run(f"time went back from step {last} to 0 after the simulator left; a new run")
+            self.start_new_run(f"time went back from {base.describe(last)} to 0 after the simulator left; a new run")
         elif decision in (TL.REBASE_NEW_RUN, TL.REBASE):
             self.rebases += 1
             if decision == TL.REBASE_NEW_RUN:  # the stale states began at step 0: a simulator restarted
-                self.start_new_run(f"every state for {lasted:.2f} s was older than step {last}, from "
+                self.start_new_run(f"every state for {lasted:.2f} s was older than {base.describe(last)}, from "
                                    f"step 0 on (stamp_rebase_timeout); a new run")
             elif k == last:
-                self.get_logger().error(f"{self.shown[topics.JOINT_STATES]}: states of step {k} other than the one "
+                self.get_logger().error(f"{self.shown[topics.JOINT_STATES]}: states of {base.describe(k)} other than the one "
                                         f"answered came for {lasted:.2f} s (a second publisher, or a stray state "
                                         f"took this step?); answering one once, the controller's state kept")
             else:
                 self.get_logger().error(f"{self.shown[topics.JOINT_STATES]}: every state for {lasted:.2f} s was older "
-                                        f"than step {last} (a stray future stamp?); following the states' "
-                                        f"time line from step {k}, the controller's state kept")
+                                        f"than {base.describe(last)} (a stray future stamp?); following the states' "
+                                        f"time line from {base.describe(k)}, the controller's state kept")
         if self.watchdog.feed(now):
             self.resume_after_outage()
         tick = base.tick(k)  # steps: t = k * dt exactly the simulator's t_k, and dt the nominal period
@@ -408,8 +411,10 @@ class ControllerNode(Node):
         if self.watchdog.feed(time.monotonic()):
             self.resume_after_outage()
         if self.log_throttle.due("repeated_state", 1.0):
-            self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: state of step {k} came again (the simulator did not "
-                                      f"get our command); sending it again ({self.repeated_states} so far)")
+            self.get_logger().warning(f"{self.shown[topics.JOINT_STATES]}: state of {self.time_base.describe(k)} came "
+                                      "again (the simulator did not get our command, or the publisher stamps every state alike: "
+                                      "timing.time_source: clock for one that does not stamp); sending it again "
+                                      f"({self.repeated_states} so far)")
         if self.command_matched:  # else the first command is still pending and goes out once matched
             self.command_pub.publish(self.command_msg)
 
@@ -602,7 +607,8 @@ class ControllerNode(Node):
         """States are back after the watchdog acted.  The adaptive state is not touched here: whether the
         difference quotients restart is the control-time spacing's call (TimeBase: a gap beyond timing.max_dt),
         so a lockstep simulator that was paused resumes with the next step and an unchanged computation."""
-        self.get_logger().info(f"{self.shown[topics.JOINT_STATES]} back at step {self.timeline.last_k}; control resumed")
+        self.get_logger().info(f"{self.shown[topics.JOINT_STATES]} back at {self.time_base.describe(self.timeline.last_k)}; "
+                               "control resumed")
 
     def on_reset_network(self, request, response):
         reset = getattr(self.runner.controller, "reset_network", None)
@@ -643,7 +649,7 @@ class ControllerNode(Node):
             return
         self.params = dict(self.guard.values)
         self.runner, carried = retuned_runner(self.runner, self.params)
-        self.get_logger().info(f"parameters applied after step {self.timeline.last_k}: "
+        self.get_logger().info(f"parameters applied after {self.time_base.describe(self.timeline.last_k)}: "
                                + ", ".join(f"{k} = {v}" for k, v in changes.items())
                                + ("" if carried else "; the controller's adaptive state was reset"))
 

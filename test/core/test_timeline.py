@@ -103,3 +103,11 @@ def test_unknown_source_is_refused_in_one_line():
 def test_only_our_lockstep_has_one_command_in_flight(mode, source, deep):
     """The controller's command history (controller_node): deep only against our lockstep simulator."""
     assert TL.one_command_in_flight(mode, source) is deep
+
+
+def test_log_lines_name_a_key_in_its_own_time_base():
+    """A robot's wall-clock stamp is not one of our simulator's steps: the controller's log lines say which."""
+    assert TL.TimeBase(TL.STEPS, 1e-4).describe(12) == "step 12"
+    assert TL.TimeBase(TL.STAMPS, 1e-3).describe(1_798_107_553_187_000_001) == "stamp 1798107553.187000001 s"
+    assert TL.TimeBase(TL.CLOCK, 1e-3).describe(5_000_000) == "receive time 0.005000000 s"
+    assert TL.TimeBase(TL.STAMPS, 1e-3).describe(None) == "no state yet"

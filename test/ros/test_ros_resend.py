@@ -109,4 +109,5 @@ def test_lockstep_with_the_controller_node_survives_a_resend(ros_env, tmp_path):
     np.testing.assert_allclose(run["q"], offline.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(run["dq"], offline.dq, rtol=0, atol=1e-9)
     assert "states re-sent for want of an answer" in err
-    assert "came again (the simulator did not get our command); sending it again" in cerr
+    assert "state of step 0 came again (the simulator did not get our command, or the publisher stamps" in cerr
+    assert "sending it again" in cerr

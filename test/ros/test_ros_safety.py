@@ -171,6 +171,20 @@ def test_a_stray_old_stamp_is_dropped_and_a_future_one_does_not_lock_out(ros_env
     assert "a stray future stamp?" in err and "following the states' time line from step 5" in err
 
 
+def test_a_publisher_that_stamps_every_state_alike_is_told_of_time_source_clock(ros_env):
+    """A driver that stamps 0: in stamps mode its second state (other values, the same stamp) is a stale
+    stamp, and the line says so in the stamps' own terms, with the way out."""
+    with Probe() as probe:
+        h = Harness(ros_env, probe, timing__time_source="stamps", state_timeout=0.0)
+        for k, m in enumerate((state(0, J, [0.0, 0.0], [0.0, 0.0]), state(0, J, [0.001, 0.0], [0.1, 0.0]))):
+            m.header.stamp.sec, m.header.stamp.nanosec = 0, 0
+            h.send(m, expect=(k == 0))
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert ("(stale_stamp): stamp 0.000000000 s again, with other values than the state answered (a publisher "
+            "that stamps every state alike, e.g. 0, needs timing.time_source: clock)") in err
+
+
 def test_a_restart_the_poll_missed_is_a_new_run_after_the_rebase_timeout(ros_env):
     """States that start again at step 0 from a publisher that never left (a restart the 10 Hz poll did not
     see): after stamp_rebase_timeout of them the controller starts a new run, with a fresh state."""
