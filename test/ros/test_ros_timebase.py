@@ -11,6 +11,7 @@ import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -46,9 +47,16 @@ def test_a_sigstopped_lockstep_simulator_resumes_bit_for_bit(ros_env, tmp_path):
     sim_file, ctrl_file = str(tmp_path / "sim.npz"), str(tmp_path / "ctrl.npz")
     assert schema.load_params_file(cfg)["controller"].get("state_timeout", 0.5) == 0.5
     with Probe() as probe:
-        commands = probe.collect(Float64MultiArray, topics.COMMANDS)  # not /joint_states: the sim's only reader
-        ctl = ros_env.python(CONTROLLER, *ros_args(cfg, output__series=ctrl_file))
-        sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, output__series=sim_file))
+        # the probe is a counted listener (timing.listeners, as bringup --record's recorder), so the run waits for
+        # it: a run of ~3 s could otherwise end before a loaded machine's discovery matched the probe at all
+        commands = probe.collect(Float64MultiArray, topics.COMMANDS, qos=1000)
+        for name in topics.FIELDS:  # every topic a listener must be matched on, both nodes' (topics.FIELDS)
+            if name != topics.COMMANDS:
+                probe.collect(JointState, name)
+        probe.collect(Clock, topics.CLOCK)
+        ctl = ros_env.python(CONTROLLER, *ros_args(cfg, output__series=ctrl_file, timing__listeners=1))
+        sim = ros_env.python(SIM, *ros_args(cfg, timing__duration=duration, output__series=sim_file,
+                                            timing__listeners=1))
         assert probe.spin_until(lambda: len(commands) > 200, 120, [ctl, sim]), "the loop did not run"
         os.killpg(sim.pid, signal.SIGSTOP)
         try:
