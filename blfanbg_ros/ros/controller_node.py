@@ -562,15 +562,13 @@ class ControllerNode(Node):
 
     def check_start(self, q: Sequence[float], bnd) -> None:
         """The first state must lie strictly inside [y_min(0), y_max(0)] (the BLF is undefined outside)."""
-        for i, qi in enumerate(q):
-            lo, hi = bnd.y_min[i], bnd.y_max[i]
-            if not lo < qi < hi:
-                self.outside_start = (f"the first state is outside the bounds: {self.joints[i]} q = {qi:.6g} rad, "
-                                      f"bounds ({lo:.6g}, {hi:.6g}) rad; the barrier is undefined there, the torque "
-                                      "stays saturated")
-                self.get_logger().error(self.outside_start)
-                self.publish_diagnostics()
-                return
+        outside = [f"{self.joints[i]} q = {qi:.6g} rad, bounds ({bnd.y_min[i]:.6g}, {bnd.y_max[i]:.6g}) rad"
+                   for i, qi in enumerate(q) if not bnd.y_min[i] < qi < bnd.y_max[i]]
+        if outside:  # every joint that is out, not the first only
+            self.outside_start = (f"the first state is outside the bounds: {'; '.join(outside)}; the barrier is "
+                                  "undefined there, the torque stays saturated")
+            self.get_logger().error(self.outside_start)
+            self.publish_diagnostics()
 
     def fallback_torque(self) -> List[float]:
         if self.options["state_timeout_action"] == "hold" and len(self.command_msg.data) == self.n:

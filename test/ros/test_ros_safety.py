@@ -219,7 +219,7 @@ def test_start_outside_the_bounds_and_breach_are_reported(ros_env):
     block = controller_block()
     with Probe() as probe:
         h = Harness(ros_env, probe, state_timeout=0.0)
-        c = h.send(state(0, J, [2.0, 0.0], [0.0, 0.0]))  # y_max(0) = 1.5 for joint1
+        c = h.send(state(0, J, [2.0, -1.0], [0.0, 0.0]))  # y_max(0) = 1.5 for joint1, y_min(0) = -0.2134 for joint2
         assert saturated(c, block)
         s = h.wait_status("blfanbg_controller: barrier",
                           lambda s: s.level == DiagnosticStatus.ERROR and values(s)["breached_steps"] != "0")
@@ -227,7 +227,8 @@ def test_start_outside_the_bounds_and_breach_are_reported(ros_env):
         assert "joint1" in s.message
         rc, _, err = stop(h.proc)
     assert rc == 0, err
-    assert "the first state is outside the bounds: joint1 q = 2 rad, bounds (-0.213397, 1.5) rad" in err
+    assert ("the first state is outside the bounds: joint1 q = 2 rad, bounds (-0.213397, 1.5) rad; "
+            "joint2 q = -1 rad, bounds (-0.213397, 1.5) rad; the barrier is undefined there") in err  # every joint out
     assert "barrier breached" in err
 
 
