@@ -1019,7 +1019,7 @@ state_timeout:
   type: double
   default_value: 0.5
   unit: s
-  description: "Wall time without a valid /joint_states (after the first one) after which the state watchdog publishes the fallback torque of state_timeout_action on /effort_controller/commands, repeated every state_timeout / 2, until a valid state arrives; 0 disables the watchdog."
+  description: "Wall time without a valid /joint_states (after the first one) after which the state watchdog publishes the fallback torque of state_timeout_action on /effort_controller/commands, repeated every state_timeout / 2, until a valid state arrives or nothing but the timing.listeners subscribes the commands any more (a simulator that exited; a robot whose state publisher died while its effort controller stays still gets the fallback); 0 disables the watchdog."
   nodes: [controller]
   scope: node
   validation:
@@ -1048,7 +1048,7 @@ joint_mismatch_timeout:
 state_timeout_action:
   type: string
   default_value: "zero"
-  description: "What the state watchdog publishes: zero (0 N*m, clipped into [torque.min, torque.max]) or hold (the last torque sent)."
+  description: "What the state watchdog publishes: zero (0 N*m, clipped into [torque.min, torque.max]) or hold (the last torque sent). A controller stopped in the middle of a run (SIGINT, SIGTERM, a fatal error) publishes it once at exit."
   nodes: [controller]
   scope: node
   validation:
