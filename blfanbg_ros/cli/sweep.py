@@ -33,7 +33,7 @@ def plot_parser() -> argparse.ArgumentParser:
     p.add_argument("--x", required=True, metavar="AXIS", help="axis on x (axis label, e.g. drive.motor_damping)")
     p.add_argument("--y", metavar="AXIS", help="axis on y: a heat map (without: a line per controller)")
     p.add_argument("--metric", required=True, metavar="M", help="metric column, e.g. overshoot_rad")
-    p.add_argument("--out", required=True, metavar="FILE.png", help="figure file")
+    p.add_argument("--out", required=True, metavar="FILE.png", help="figure file (.png or .pdf)")
     p.add_argument("--controller", help="the controller to draw (needed for a heat map of several)")
     p.add_argument("--joint", help="one joint (default: all joints, reduced by --reduce)")
     p.add_argument("--reduce", choices=("max", "min", "mean"), default="max",
@@ -51,7 +51,7 @@ def summary_parser() -> argparse.ArgumentParser:
                                 "whether the network helps on average (BLF-ANBG vs BLF-GSS on the same draws); "
                                 "docs/montecarlo.md")
     p.add_argument("results", metavar="RESULTS", help="a directory written by blfanbg sweep")
-    p.add_argument("--out", metavar="FILE.png", help="also draw the box plots to this figure")
+    p.add_argument("--out", metavar="FILE.png", help="also draw the box plots to this figure (.png or .pdf)")
     p.add_argument("--markdown", metavar="FILE.md", help="also write the table and the answer as Markdown")
     p.add_argument("--spec", metavar="SPEC.yaml", help="only the points of this spec (a directory a larger or "
                    "another spec also wrote into holds more)")
@@ -77,10 +77,10 @@ def run(args) -> int:
 
 
 def summary(a) -> int:
-    from blfanbg_ros.core.schema import check_output_file
+    from blfanbg_ros.core.schema import check_figure_file, check_output_file
     from blfanbg_ros.paper.report import LABELS
     check_output_file("--markdown", a.markdown)
-    check_output_file("--out", a.out)
+    check_figure_file("--out", a.out)
     from blfanbg_ros.study.summary import markdown, plot_summary, summarize
     keys = None
     if a.spec:
@@ -110,9 +110,9 @@ def sweep(a) -> int:
 
 
 def plot(a) -> int:
-    from blfanbg_ros.core.schema import check_output_file
+    from blfanbg_ros.core.schema import check_figure_file
     from blfanbg_ros.study.plot import plot_results
-    check_output_file("--out", a.out)
+    check_figure_file("--out", a.out)
     where = {}
     for item in a.where:
         name, sep, value = item.partition("=")

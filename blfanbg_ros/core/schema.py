@@ -459,12 +459,16 @@ def check_output_file(name: str, path: str) -> None:
     The offline tools validate node options without writing them, so only the nodes check those.
     A probe file is created and removed, so a read-only filesystem is caught even as root.
     """
-    if not path:
-        return
-    parent = os.path.dirname(os.path.abspath(path))
-    # a node option (output.series) may be empty, which writes nothing; a command's --option names a file
-    rule = ("must be a file in an existing, writable directory" if name.startswith("--")
+    command_option = name.startswith("--")
+    # a node option (output.series) may be empty, which writes nothing; a command's --option (None when not given)
+    # names a file: an empty one would be dropped silently, or written as a hidden ".png" in the current directory
+    rule = ("must be a file in an existing, writable directory" if command_option
             else "must be empty or a file in an existing, writable directory")
+    if path is None or (not path and not command_option):
+        return
+    if not path or "\0" in path:
+        raise ParameterError(f"{name}: {path!r} is not a file name, rule: {rule}")
+    parent = os.path.dirname(os.path.abspath(path))
     if os.path.isdir(path) or path.endswith(os.sep):
         raise ParameterError(f"{name}: {path} is a directory, rule: {rule}")
     if os.path.exists(path) and not os.access(path, os.W_OK):
@@ -474,6 +478,21 @@ def check_output_file(name: str, path: str) -> None:
     problem = _not_writable(parent)
     if problem:
         raise ParameterError(f"{name}: directory {parent} is not writable ({problem}), rule: {rule}")
+
+
+FIGURE_FORMATS = ("png", "pdf")  # what the package's figures are drawn as
+
+
+def check_figure_file(name: str, path: Optional[str]) -> None:
+    """A figure a command writes: a creatable file (:func:`check_output_file`) named .png or .pdf (matplotlib
+    takes the format from the extension, and refused ``x.txt`` only after the work was done)."""
+    check_output_file(name, path)
+    if path is None:
+        return
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    if ext not in FIGURE_FORMATS:
+        raise ParameterError(f"{name}: {path} is {'.' + ext if ext else 'without an extension'}, rule: a .png or "
+                             ".pdf file")
 
 
 def check_output_dir(name: str, path: str, rule: str = "must be a directory that exists or can be created, "

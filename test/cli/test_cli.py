@@ -190,7 +190,17 @@ def test_every_command_checks_its_outputs_before_any_work(tmp_path, monkeypatch,
             (["sweep", "summary", str(tmp_path), "--markdown", f"{gone}/s.md"], f"--markdown: directory {gone} does"),
             (["sweep", "plot", str(tmp_path), "--x", "a", "--metric", "m", "--out", f"{gone}/p.png"],
              f"--out: directory {gone} does not exist"),
-            (["docs", "--out", f"{gone}/p.md"], f"--out: directory {gone} does not exist")):
+            (["docs", "--out", f"{gone}/p.md"], f"--out: directory {gone} does not exist"),
+            # a figure is a .png or a .pdf (matplotlib refused the rest after the work), and "" is no file name
+            (["sweep", "plot", str(tmp_path), "--x", "a", "--metric", "m", "--out", "x.txt"],
+             "--out: x.txt is .txt, rule: a .png or .pdf file"),
+            (["sweep", "summary", str(tmp_path), "--out", "p.svgx"], "--out: p.svgx is .svgx, rule: a .png or .pdf"),
+            (["sweep", "summary", str(tmp_path), "--out", "p"], "--out: p is without an extension, rule: a .png"),
+            (["sweep", "plot", str(tmp_path), "--x", "a", "--metric", "m", "--out", ""], "--out: '' is not a file name"),
+            (["sweep", "summary", str(tmp_path), "--markdown", ""], "--markdown: '' is not a file name"),
+            (["docs", "--out", ""], "--out: '' is not a file name"),
+            (["simulate", ROOT + "/config/step.yaml", "--json", ""], "--json: '' is not a file name"),
+            (["bench", "--json", ""], "--json: '' is not a file name")):
         assert cli.main(args) == 2, args
         err = capsys.readouterr().err
         assert needle in err and len(err.strip().splitlines()) == 1 and "rule:" in err, (args, err)
