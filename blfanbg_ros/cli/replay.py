@@ -8,7 +8,7 @@ import sys
 def add_arguments(p) -> None:
     p.add_argument("bag", help="bag directory (rosbag2 layout, MCAP)")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1: as recorded)")
-    p.add_argument("--clock", type=float, nargs="?", const=40.0, default=0.0, metavar="HZ",
+    p.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
                    help="publish /clock from the bag's time at HZ (wall clock, default 40 Hz if given "
                         "without a value); the bag's own /clock is then not republished")
     p.add_argument("--loop", action="store_true", help="start again at the end")
@@ -25,12 +25,21 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    import math
+
     from blfanbg_ros import bag as B
-    if args.rate <= 0:
-        print(f"blfanbg replay: error: --rate {args.rate} must be > 0", file=sys.stderr)
-        return 2
-    if not args.wait_for_all_acked >= 0:
-        print(f"blfanbg replay: error: --wait-for-all-acked {args.wait_for_all_acked} must be >= 0", file=sys.stderr)
+    from blfanbg_ros.core.replay_options import CLI_NAMES, replay_option_problem
+    if args.clock is not None and not (math.isfinite(args.clock) and args.clock > 0):  # given: a rate, not "off"
+        problem = f"--clock: {args.clock}, rule: a finite rate > 0 Hz (leave --clock out for the bag's own /clock)"
+    else:
+        problem = replay_option_problem({"rate": args.rate, "delay": args.delay,
+                                         "wait_subscribers": args.wait_for_subscribers,
+                                         "wait_acked": args.wait_for_all_acked}, CLI_NAMES)
+    if problem is None and args.clock is not None and args.topics and set(args.topics) == {"/clock"}:
+        problem = ("--topics: only /clock with --clock leaves nothing to replay, rule: name a recorded topic besides "
+                   "/clock (--clock makes /clock from the replayed messages' times)")
+    if problem:
+        print(f"blfanbg replay: error: {problem}", file=sys.stderr)
         return 2
     try:
         # the whole bag checked (CRCs, counts) and every type to replay allowed, before ROS starts
@@ -45,7 +54,7 @@ def run(args) -> int:
     rclpy.init()
     node = None
     try:
-        node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock, loop=args.loop, topics=args.topics,
+        node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock or 0.0, loop=args.loop, topics=args.topics,
                           delay=args.delay, wait_subscribers=args.wait_for_subscribers,
                           wait_acked=args.wait_for_all_acked, namespace=args.namespace)
         n = node.play()

@@ -40,6 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
+from blfanbg_ros.core.replay_options import replay_option_problem
 from blfanbg_ros.ros.recorder_node import message_class
 
 NODE_NAME = "blfanbg_replay"
@@ -93,10 +94,10 @@ class ReplayNode(Node):
         want = [t for t in (self.get_parameter("topics").value or []) if t]
         if not self.bag:
             raise B.BagError("bag: no bag directory given")
-        if self.rate <= 0:
-            raise B.BagError(f"rate: {self.rate} must be > 0")
-        if not self.wait_acked >= 0:
-            raise B.BagError(f"wait_acked: {self.wait_acked} must be >= 0")
+        problem = replay_option_problem({"rate": self.rate, "clock": self.clock_hz, "delay": self.delay,
+                                         "wait_subscribers": self.wait_subscribers, "wait_acked": self.wait_acked})
+        if problem:
+            raise B.BagError(problem)
         meta = B.bag_info(self.bag)  # checks the whole bag: a damaged one is refused here, before playing
         types = B.check_replay_types(meta, want)  # only message types of the ROS index are ever imported
         self.namespace = self.target_namespace(meta)
@@ -113,6 +114,9 @@ class ReplayNode(Node):
         missing = [t for t in want if t not in self.topics and not (t == T.CLOCK and self.clock_hz > 0)]
         if missing:
             raise B.BagError(f"topics: {', '.join(missing)} not in {self.bag}")
+        if not self.topics:  # (an empty list would read as "every topic" below)
+            raise B.BagError(f"topics: {want} leave nothing to replay with clock = {self.clock_hz:g} Hz, rule: a "
+                             "recorded topic besides /clock (the clock is made from the replayed messages' times)")
         self.clock_pub = None
         if self.clock_hz > 0:
             from rosgraph_msgs.msg import Clock

@@ -253,3 +253,34 @@ def test_replay_refuses_a_crafted_type_without_importing_it(tmp_path, monkeypatc
     line = one_line(capsys.readouterr().err)
     assert "blfanbg_evil/msg/Boom" in line and "not one replay uses" in line, line
     assert not marker.exists() and "blfanbg_evil" not in sys.modules
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--rate", "nan"], "--rate: nan, rule: a finite speed factor > 0"),  # passed a `<= 0` test, then hung
+    (["--rate", "0"], "--rate: 0.0, rule: a finite speed factor > 0"),
+    (["--clock", "0"], "--clock: 0.0, rule: a finite rate > 0 Hz"),       # was taken silently as no --clock
+    (["--clock", "-5"], "--clock: -5.0, rule: a finite rate > 0 Hz"),
+    (["--clock", "nan"], "--clock: nan, rule: a finite rate > 0 Hz"),
+    (["--delay", "-1"], "--delay: -1.0, rule: a finite wait >= 0 s"),
+    (["--delay", "nan"], "--delay: nan, rule: a finite wait >= 0 s"),
+    (["--wait-for-subscribers", "-1"], "--wait-for-subscribers: -1, rule: a count >= 0"),
+    (["--wait-for-all-acked", "inf"], "--wait-for-all-acked: inf, rule: a finite wait >= 0 s"),
+    (["--topics", "/clock", "--clock"], "--topics: only /clock with --clock leaves nothing to replay"),  # a KeyError
+])
+def test_replay_options_break_their_rules_in_one_line_before_ros_starts(bag, monkeypatch, capsys, args, needle):
+    import rclpy
+
+    def must_not_start(*a, **k):
+        raise AssertionError("ROS started before the options were checked")
+    monkeypatch.setattr(rclpy, "init", must_not_start)
+    assert cli.main(["replay", bag, *args]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert needle in line, line
+
+
+def test_the_replay_node_checks_its_parameters_by_the_same_rules():
+    from blfanbg_ros.core.replay_options import replay_option_problem
+    assert replay_option_problem({"rate": 1.0, "clock": 0.0, "delay": 0.0, "wait_subscribers": 0, "wait_acked": 2.0}) \
+        is None  # the node's defaults: clock 0 is "no /clock of its own"
+    assert replay_option_problem({"rate": 1.0, "clock": float("nan")}) == \
+        "clock: nan, rule: 0 (no /clock of its own) or a finite rate > 0 Hz"
