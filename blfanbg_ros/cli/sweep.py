@@ -102,7 +102,13 @@ def summary(a) -> int:
 def sweep(a) -> int:
     from blfanbg_ros.study.backends import make_backend
     from blfanbg_ros.study.sweep import run_sweep
-    s = run_sweep(a.spec, a.out, make_backend(a.backend, a.scheduler, a.workers, a.connect_timeout))
+    backend = make_backend(a.backend, a.scheduler, a.workers, a.connect_timeout)
+    try:
+        s = run_sweep(a.spec, a.out, backend)
+    except KeyboardInterrupt:  # the workers are stopped (study.backends); what finished is in the journal
+        print(f"blfanbg sweep: interrupted; the points that finished are in {a.out}: the same command runs the rest",
+              file=sys.stderr)
+        return 130
     print(f"{s.out}: {s.points} points ({s.skipped} were there, {s.ran} run now: {s.errors} with an error, "
           f"{s.nonfinite} non-finite)")
     print(f"throughput: {s.throughput()}")

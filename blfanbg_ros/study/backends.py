@@ -13,7 +13,9 @@ import itertools
 import math
 import multiprocessing
 import os
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import re
+import signal
+from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, ProcessPoolExecutor, wait
 from typing import Iterator, List, Optional, Sequence
 
 from blfanbg_ros.study.errors import BackendError, SweepError
@@ -59,16 +61,41 @@ class LocalBackend(_Backend):
         # of a 10,000-point sweep submitted at once the parent spent ~20 ms a point in it (O(n^2) in all)
         window = IN_FLIGHT_PER_WORKER * workers
         queue = iter(tasks)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        # Ctrl-C is the sweep's, not each worker's: a terminal sends SIGINT to the whole process group, and
+        # workers interrupted in their queue's get() printed tracebacks
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+        pending = set()
+        try:
             pending = {pool.submit(run_point, t) for t in itertools.islice(queue, window)}
-            try:
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    pending |= {pool.submit(run_point, t) for t in itertools.islice(queue, len(done))}
-                    yield [_result(f) for f in done]
-            finally:
-                for f in pending:
-                    f.cancel()
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                pending |= {pool.submit(run_point, t) for t in itertools.islice(queue, len(done))}
+                yield [_result(f) for f in done]
+        except BrokenExecutor as exc:  # a worker died (killed, out of memory): submit() says so, not a result
+            raise BackendError(f"backend lost a worker process ({type(exc).__name__}: {' '.join(str(exc).split())}),"
+                               f" {RERUN}") from None
+        except BaseException:  # KeyboardInterrupt, SIGTERM's SystemExit, a failed journal write
+            _stop_now(pool, pending)
+            raise
+        finally:
+            for f in pending:
+                f.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_now(pool: ProcessPoolExecutor, pending) -> None:
+    """End a local pool at once: the points in flight are lost (the next sweep with the same spec and --out runs
+    them).  A plain shutdown after an interrupt could hang for good: in 3 of 13 Ctrl-C's the parent waited in
+    the executor's join at exit while both workers waited on their call queue."""
+    for f in pending:
+        f.cancel()
+    for process in list(getattr(pool, "_processes", {}).values()):  # the executor's own map (CPython 3.8-3.13)
+        if process.is_alive():
+            process.terminate()
 
 
 CONNECT_TIMEOUT = 10.0  # s, distributed's own default for Client(timeout=)
@@ -155,6 +182,18 @@ def _result(future) -> PointOutcome:
                            f"{RERUN}") from None
 
 
+SCHEDULER_ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):([0-9]{1,5})$")
+
+
+def check_scheduler_address(address: str) -> None:
+    """``tcp://host:port`` (or ``tls://``), the port in 1-65535: refused in one line before any work
+    (distributed raised a ValueError traceback for a missing port or an unknown scheme)."""
+    match = SCHEDULER_ADDRESS.match(address)
+    if not match or not 1 <= int(match.group(3)) <= 65535:
+        raise SweepError(f"--scheduler: {address!r}, rule: tcp://host:port (or tls://host:port) of a running Dask "
+                         "scheduler, the port in 1-65535")
+
+
 def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[int] = None,
                  connect_timeout: Optional[float] = None):
     if connect_timeout is not None and not (math.isfinite(connect_timeout) and connect_timeout > 0.0):
@@ -172,5 +211,6 @@ def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[i
             raise SweepError("--scheduler: missing, rule: --backend dask needs the scheduler's address (tcp://host:port)")
         if workers is not None:
             raise SweepError("--workers: goes with --backend local, rule: a Dask cluster has its own workers")
+        check_scheduler_address(scheduler)
         return DaskBackend(scheduler, connect_timeout=CONNECT_TIMEOUT if connect_timeout is None else connect_timeout)
     raise SweepError(f"--backend: {name!r}, rule: one of local, dask")

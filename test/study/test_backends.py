@@ -11,8 +11,8 @@ class CountingPool(ThreadPoolExecutor):
     """A thread pool in the process pool's place that records how many submitted points were unfinished."""
     most_in_flight = 0
 
-    def __init__(self, max_workers, mp_context=None):
-        super().__init__(max_workers=max_workers)
+    def __init__(self, max_workers, mp_context=None, initializer=None):
+        super().__init__(max_workers=max_workers)  # (the process pool's initializer ignores SIGINT: not for threads)
         self.lock, self.in_flight = threading.Lock(), 0
 
     def submit(self, fn, *args):
@@ -42,3 +42,121 @@ def test_the_local_pool_keeps_a_bounded_window_of_points_in_flight(monkeypatch):
     keys = [o.key for batch in backends.LocalBackend(2).run(tasks) for o in batch]
     assert sorted(keys) == sorted(t.key for t in tasks)            # each point once
     assert 0 < CountingPool.most_in_flight <= backends.IN_FLIGHT_PER_WORKER * 2
+
+
+# ---------------------------------------------------------------- a sweep interrupted, a worker lost
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import config
+from blfanbg_ros.study.errors import SweepError
+
+LONG_SPEC = """base: {base}
+controllers: [blf_anbg]
+duration: 2.0
+metrics: [overshoot_rad]
+axes:
+  - param: drive.motor_damping
+    grid: {{start: 0.05, stop: 6.0, num: 400, scale: log}}
+"""
+
+
+def start_sweep(tmp_path):
+    spec = tmp_path / "long.yaml"
+    spec.write_text(LONG_SPEC.format(base=config("step.yaml")))
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "blfanbg_ros.cli.main", "sweep", str(spec), "--out", str(out),
+                          "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    return p, out
+
+
+def workers_of(pid):
+    """The pool's worker processes: the sweep's children running multiprocessing's spawn_main."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                cmd = f.read()
+        except OSError:
+            continue
+        if ppid == pid and b"spawn_main" in cmd:
+            found.append(int(entry))
+    return found
+
+
+def wait_for_workers(p, count=2, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if len(workers_of(p.pid)) >= count and p.poll() is None:
+            return workers_of(p.pid)
+        assert p.poll() is None, p.communicate()[1][-2000:]
+        time.sleep(0.05)
+    raise AssertionError("the pool's workers never started")
+
+
+def act_and_wait(p, act) -> str:
+    """act(), then the sweep's stderr once it has ended (killed with its group if it has not within 60 s)."""
+    try:
+        act()
+        return p.communicate(timeout=60)[1]
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.communicate()
+
+
+def group_is_gone(pgid) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c (the process group)", "the parent only"])
+def test_an_interrupted_local_sweep_stops_its_workers_and_says_how_to_go_on(tmp_path, to_group):
+    """Ctrl-C sends SIGINT to the whole group, `timeout -s INT` to the parent only.  Before, workers printed
+    KeyboardInterrupt tracebacks, and 3 of 13 parent-only interrupts hung for good in the executor's join."""
+    p, out = start_sweep(tmp_path)
+    err = act_and_wait(p, lambda: (wait_for_workers(p), (os.killpg if to_group else os.kill)(p.pid, signal.SIGINT)))
+    assert p.returncode == 130, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]
+    assert err.strip().splitlines()[-1] == (f"blfanbg sweep: interrupted; the points that finished are in {out}: "
+                                            "the same command runs the rest")
+    deadline = time.monotonic() + 10
+    while not group_is_gone(p.pid) and time.monotonic() < deadline:  # the workers end with the parent
+        time.sleep(0.05)
+    assert group_is_gone(p.pid), "a worker of the interrupted sweep is still running"
+
+
+def test_a_lost_local_worker_stops_the_sweep_in_one_line(tmp_path):
+    p, out = start_sweep(tmp_path)
+    err = act_and_wait(p, lambda: os.kill(wait_for_workers(p)[0], signal.SIGKILL))
+    assert p.returncode == 2, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("blfanbg sweep: error: backend lost a ") and "rule: points that did not finish are run " \
+        "by the next sweep with the same spec and --out" in last, last
+
+
+@pytest.mark.parametrize("address", ["notanaddress", "tcp://127.0.0.1", "tcp://h:notaport", "foo://x:1",
+                                     "tcp://h:70000", "tcp://:8786"])
+def test_a_malformed_scheduler_address_is_one_line_before_any_work(address):
+    with pytest.raises(SweepError, match=r"^--scheduler: .*, rule: tcp://host:port \(or tls://host:port\)"):
+        backends.make_backend("dask", address)
+
+
+def test_a_well_formed_scheduler_address_passes():
+    for address in ("tcp://127.0.0.1:8786", "tls://scheduler.lab:8786", "tcp://[::1]:8786"):
+        assert backends.make_backend("dask", address).address == address
