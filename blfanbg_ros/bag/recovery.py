@@ -168,6 +168,16 @@ def _from_index(src: str, summary: Summary, out: _Rebuild) -> Tuple[int, str]:
     return chunks, note
 
 
+def backup_name(src: str) -> str:
+    """``<src>.orig``, or ``<src>.orig.1``, ``.orig.2``, ... if taken: the damaged original of a first recover
+    stays, whatever later recovers keep (a second recover replaced it with the first one's output)."""
+    name, k = src + ".orig", 0
+    while os.path.exists(name):
+        k += 1
+        name = f"{src}.orig.{k}"
+    return name
+
+
 def recover(path: str, keep_backup: bool = True, compression: Optional[str] = None) -> RecoverReport:
     """Rebuild an indexed, summarised MCAP from an unfinished or damaged one and regenerate metadata.yaml.
 
@@ -178,8 +188,8 @@ def recover(path: str, keep_backup: bool = True, compression: Optional[str] = No
     (schemas, channels, metadata records, every complete chunk whose CRC
     matches, loose messages) up to the first truncated or corrupt record:
     only what was being written when the process died is lost.  The original
-    file is kept as ``<file>.orig`` unless ``keep_backup=False``.  A healthy
-    bag is rewritten unchanged in content.
+    file is kept as ``<file>.orig`` unless ``keep_backup=False`` (:func:`backup_name`: a second recover
+    never overwrites the first one's original).  A healthy bag is rewritten unchanged in content.
     """
     files = find_mcap_files(path)
     bag_dir = path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
@@ -220,7 +230,7 @@ def recover(path: str, keep_backup: bool = True, compression: Optional[str] = No
     lost = 0 if had_summary else max(0, total - good_bytes)
     backup = None
     if keep_backup:
-        backup = src + ".orig"
+        backup = backup_name(src)
         os.replace(src, backup)
     new_name = os.path.join(bag_dir, f"{name}_0.mcap")
     os.replace(w.file_path, new_name)

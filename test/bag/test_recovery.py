@@ -50,6 +50,27 @@ def test_recover_a_truncated_bag(run, offline, tmp_path):
     assert len(r.t) > 0 and r.t[0] == 0.0
 
 
+def test_a_second_recover_keeps_the_first_ones_damaged_original(offline, tmp_path, capsys):
+    """Recovering twice replaced <file>.orig, the damaged original, with the first recovery's output."""
+    import hashlib
+    from blfanbg_ros.cli import main as cli
+    d, _ = offline
+    bad = tmp_path / "step"
+    shutil.copytree(d, bad)
+    path = bad / "step_0.mcap"
+    with open(path, "r+b") as f:
+        f.truncate(os.path.getsize(path) * 2 // 3)
+    damaged = hashlib.sha256(path.read_bytes()).hexdigest()
+    assert cli.main(["bag", "recover", str(bad)]) == 0
+    first = hashlib.sha256(path.read_bytes()).hexdigest()
+    assert cli.main(["bag", "recover", str(bad)]) == 0
+    out = capsys.readouterr().out
+    assert hashlib.sha256((bad / "step_0.mcap.orig").read_bytes()).hexdigest() == damaged
+    assert hashlib.sha256((bad / "step_0.mcap.orig.1").read_bytes()).hexdigest() == first
+    assert "step_0.mcap.orig.1" in out  # the line names the backup this recover made
+    assert B.bag_info(str(bad))["message_count"] > 0
+
+
 def test_cli_bag_info_and_recover(offline, tmp_path, capsys):
     from blfanbg_ros.cli import main as cli
     d, meta = offline
