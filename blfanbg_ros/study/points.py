@@ -13,7 +13,7 @@ import numpy as np
 from blfanbg_ros.bag.manifest import canonical_json
 from blfanbg_ros.core.schema import (NODE_NAMES, ParameterError, load_params_file, load_schema, read_params_file,
                                      validate_params)
-from blfanbg_ros.core.simulation import scenario_from_params
+from blfanbg_ros.core.simulation import run_steps, scenario_from_params
 from blfanbg_ros.study.errors import SpecError
 from blfanbg_ros.study.spec import Axis, SweepSpec
 
@@ -119,9 +119,10 @@ def expand(spec: SweepSpec) -> List[Point]:
             raw["controller"]["controller.type"] = controller
         where = ", ".join([f"controller={controller}"] * (controller is not None)
                           + [f"{k}={v}" for k, v in swept.items()])
+        where = f" ({where})" if where else ""  # a spec without axes is one point: the base file
         point = _validated(spec, index, where, raw, swept)
         if point.key in seen:
-            raise SpecError(f"{spec.path}: point {index} ({where}): is the same run as point {seen[point.key]}, "
+            raise SpecError(f"{spec.path}: point {index}{where}: is the same run as point {seen[point.key]}, "
                             "rule: every point of a sweep is a different run")
         seen[point.key] = index
         points.append(point)
@@ -130,7 +131,7 @@ def expand(spec: SweepSpec) -> List[Point]:
 
 def _validated(spec: SweepSpec, index: int, where: str, raw: Dict[str, Dict], swept: Dict[str, Any]) -> Point:
     def fail(text: str) -> SpecError:
-        return SpecError(f"{spec.path}: point {index} ({where}): {text}")
+        return SpecError(f"{spec.path}: point {index}{where}: {text}")
     blocks = {}
     for node in NODE_NAMES:
         try:
@@ -142,10 +143,9 @@ def _validated(spec: SweepSpec, index: int, where: str, raw: Dict[str, Dict], sw
         if sim[name] != ctl[name]:
             raise fail(f"{name}: blfanbg_sim has {sim[name]!r} but blfanbg_controller has {ctl[name]!r}, "
                        "rule: both nodes must agree (sweep it with node: both)")
-    if not int(round(spec.duration / sim["dt"])) >= 1:
-        raise fail(f"duration: {spec.duration} s is shorter than dt = {sim['dt']} s, rule: duration >= dt")
     try:
-        scenario_from_params("sweep", sim, ctl)  # the start inside the constraints, the arm loads
+        scenario = scenario_from_params("sweep", sim, ctl)  # the start inside the constraints, the arm loads
+        run_steps(scenario, spec.duration)  # simulate's own rule: at least one period, series that fit in memory
     except ParameterError as exc:
         raise fail(str(exc)) from None
     return Point(index, point_key(sim, ctl, spec.duration), ctl["controller.type"], spec.duration, sim, ctl, swept)

@@ -113,6 +113,10 @@ BAD = [
      "point 1 (drive.motor_damping=6.0): is the same run as point 0, rule: every point of a sweep is a different run"),
     ("duration: 0.1\naxes:\n  - param: initial.position\n    values: [2.0]\n",
      "point 0 (initial.position=2.0): initial.position: element 0 is 2.0 but the constraint at t = 0"),
+    # simulate's own rule on a run's length (simulation.run_steps): every point was recorded as an error and
+    # the sweep exited 0
+    ("duration: 1.0e+9\n", "point 0: duration: 1000000000.0 s is 10000000000000 steps, whose series need"),
+    ("duration: 0.00001\n", "point 0: duration: 1e-05 s is shorter than one period dt = 0.0001 s"),
 ]
 
 
