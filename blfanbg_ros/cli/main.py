@@ -54,8 +54,20 @@ def build_parser() -> argparse.ArgumentParser:
 EXIT_BROKEN_PIPE = 141
 
 
+def parse(argv: Optional[List[str]] = None) -> argparse.Namespace:
+    """The command line as a Namespace.  ``sweep`` hands everything after its name to its own parsers
+    (cli/sweep.py: a sweep, ``plot`` or ``summary``), so its options may come before the spec: a REMAINDER
+    positional at this level refused ``blfanbg sweep --workers 1 SPEC --out DIR`` as unrecognized."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if argv[:1] == ["sweep"] and argv[1:] and argv[1] not in ("-h", "--help"):
+        from blfanbg_ros.cli import sweep
+        return argparse.Namespace(command="sweep", args=argv[1:], _run=sweep.run)
+    return parser.parse_args(argv)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(argv)
     try:
         rc = int(args._run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not as "Exception ignored" at exit

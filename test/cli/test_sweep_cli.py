@@ -119,3 +119,17 @@ def test_sigkill_halfway_then_rerun_loses_nothing_and_repeats_nothing(tmp_path):
     before = {(r["key"], r["joint"]): r["sweep_run"] for r in survived.to_pylist()}
     assert all(r["sweep_run"] == before[(r["key"], r["joint"])]
                for r in resumed.to_pylist() if (r["key"], r["joint"]) in before)  # finished points not run again
+
+
+def test_a_sweeps_options_may_come_before_its_spec():
+    """``blfanbg sweep --workers 1 SPEC --out DIR`` was refused as unrecognized arguments (a REMAINDER
+    positional): the sweep's own parser takes every word after ``sweep``."""
+    from blfanbg_ros.cli import main as cli
+    from blfanbg_ros.cli.sweep import run_parser
+    for argv in (["--workers", "1", "s.yaml", "--out", "o"], ["--out", "o", "s.yaml", "--workers", "1"],
+                 ["s.yaml", "--out", "o", "--workers", "1"]):
+        args = cli.parse(["sweep", *argv])
+        assert args.command == "sweep" and args.args == argv
+        a = run_parser().parse_args(args.args)
+        assert (a.spec, a.out, a.workers) == ("s.yaml", "o", 1)
+    assert cli.parse(["sweep", "plot", "r", "--x", "a"]).args == ["plot", "r", "--x", "a"]
