@@ -15,7 +15,7 @@ def add_arguments(p) -> None:
     info.add_argument("--full", action="store_true", help="with --manifest: every value whole")
     rec = sub.add_parser("recover", help="rebuild the index, summary and metadata.yaml of a bag whose "
                                          "recorder died (SIGKILL, power loss)")
-    rec.add_argument("bag", help="bag directory")
+    rec.add_argument("bag", help="bag directory or .mcap file")
     rec.add_argument("--no-backup", action="store_true", help="do not keep the damaged file as <file>.orig")
 
 
