@@ -76,6 +76,9 @@ class _Fields:
 
     def mapping(self, field: str, value: Any, allowed: Tuple[str, ...]) -> Dict[str, Any]:
         if not isinstance(value, dict):
+            if not field:  # the file itself: empty, or a list
+                raise self.fail("spec", "is empty" if value is None else f"is {_show(value)}",
+                                f"a mapping of {', '.join(allowed)}")
             raise self.fail(field, f"is {_show(value)}", "must be a mapping")
         for key in value:
             if key not in allowed:
@@ -170,7 +173,7 @@ def _axis(f: _Fields, field: str, raw: Any, random: bool) -> Axis:
     kinds = [k for k in ("values", "grid") + DISTRIBUTIONS if k in a]
     allowed = DISTRIBUTIONS if random else ("values", "grid")
     if len(kinds) != 1 or kinds[0] not in allowed:
-        raise f.fail(field, f"has {', '.join(kinds) or 'none'} of {', '.join(allowed)}",
+        raise f.fail(field, f"has {' and '.join(kinds)}" if kinds else f"has none of {', '.join(allowed)}",
                      f"exactly one of {', '.join(allowed)}" + (" (random axes draw; grids go under axes)" if random
                                                               else " (draws go under random.axes)"))
     kind = kinds[0]

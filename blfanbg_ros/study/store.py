@@ -206,7 +206,8 @@ def read_results(out: str) -> pa.Table:
     if journal:  # a sweep running, or killed: its batches not yet in a part
         tables.append(_journal_table(journal, tables[0].schema if tables else None))
     if not tables:
-        raise ResultsError(f"RESULTS: {out} holds no part-*.parquet, rule: a directory written by blfanbg sweep")
+        problem = "does not exist" if not os.path.exists(out) else "holds no part-*.parquet"
+        raise ResultsError(f"RESULTS: {out} {problem}, rule: a directory written by blfanbg sweep")
     table = pa.concat_tables(tables, promote_options="default")
     first: Dict[tuple, int] = {}
     for i, k in enumerate(zip(table.column("key").to_pylist(), table.column("joint_index").to_pylist())):

@@ -123,6 +123,11 @@ def test_a_results_directory_without_the_metrics_is_one_line(tmp_path):
 def test_paper_refuses_unusable_montecarlo_results_before_any_run(tmp_path, capsys):
     assert main(["paper", "--montecarlo", str(tmp_path / "none"), "--out", str(tmp_path / "p")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"blfanbg paper: error: RESULTS: {tmp_path / 'none'} holds no part-*.parquet, rule: a directory "
+    assert err == [f"blfanbg paper: error: RESULTS: {tmp_path / 'none'} does not exist, rule: a directory "
                    "written by blfanbg sweep"]
+    (tmp_path / "empty").mkdir()
+    assert main(["paper", "--montecarlo", str(tmp_path / "empty"), "--out", str(tmp_path / "p")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"blfanbg paper: error: RESULTS: {tmp_path / 'empty'} holds no part-*.parquet, rule: a directory written by "
+        "blfanbg sweep"]
     assert not (tmp_path / "p").exists()

@@ -101,7 +101,11 @@ BAD = [
     ("duration: 0.1\naxes:\n  - param: drive.motor_damping\n    grid: {start: 0.0, stop: 2.0, num: 3, scale: log}\n",
      "axes[0].grid.start: start 0.0, stop 2.0, rule: a log grid needs start > 0"),
     ("duration: 0.1\naxes:\n  - param: drive.motor_damping\n    uniform: [0.0, 1.0]\n",
-     "axes[0]: has uniform of values, grid, rule: exactly one of values, grid"),
+     "axes[0]: has uniform, rule: exactly one of values, grid"),
+    ("duration: 0.1\naxes:\n  - param: drive.motor_damping\n    values: [1.0]\n    grid: {start: 1.0, stop: 2.0, num: 2}\n",
+     "axes[0]: has values and grid, rule: exactly one of values, grid"),
+    ("duration: 0.1\naxes:\n  - param: drive.motor_damping\n", "axes[0]: has none of values, grid, rule: exactly one"),
+
     ("duration: 0.1\ncontrollers: [blf_anbg, spline]\n",
      "point 1 (controller=spline): blfanbg_controller: controller.type: value is 'spline', rule one_of<>"),
     ("duration: 0.1\naxes:\n  - param: drive.motor_damping\n    values: [6.0, -1.0]\n",
@@ -162,3 +166,13 @@ def test_a_variant_with_fewer_draws_is_a_prefix_of_the_full_study(tmp_path):
     assert [p.key for p in a] == [p.key for p in b][:3] and len(set(p.key for p in b)) == 5
     with pytest.raises(SpecError, match=r"random: missing, rule: a spec with random draws"):
         write_variant(spec_file(tmp_path, "duration: 1.0\n"), str(tmp_path / "a"), draws=2)
+
+
+@pytest.mark.parametrize("text, needle", [("", "spec: is empty, rule: a mapping of base, controllers"),
+                                          ("- 1\n- 2\n", "spec: is [1, 2], rule: a mapping of base, controllers")])
+def test_a_spec_that_is_no_mapping_is_named_as_the_spec(tmp_path, text, needle):
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    with pytest.raises(SpecError) as info:
+        load_spec(str(path))
+    assert str(info.value).startswith(f"{path}: {needle}"), str(info.value)
