@@ -23,6 +23,8 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="dask: the scheduler's address, tcp://host:port")
     p.add_argument("--connect-timeout", type=float, metavar="SECONDS",
                    help="dask: how long to wait for the scheduler before giving up (default 10)")
+    p.add_argument("--worker-timeout", type=float, metavar="SECONDS",
+                   help="dask: how long the cluster may have no worker at all before the sweep stops (default 60)")
     return p
 
 
@@ -102,7 +104,7 @@ def summary(a) -> int:
 def sweep(a) -> int:
     from blfanbg_ros.study.backends import make_backend
     from blfanbg_ros.study.sweep import run_sweep
-    backend = make_backend(a.backend, a.scheduler, a.workers, a.connect_timeout)
+    backend = make_backend(a.backend, a.scheduler, a.workers, a.connect_timeout, a.worker_timeout)
     try:
         s = run_sweep(a.spec, a.out, backend)
     except KeyboardInterrupt:  # the workers are stopped (study.backends); what finished is in the journal

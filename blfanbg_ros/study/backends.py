@@ -9,12 +9,14 @@ Each backend's :meth:`run` yields the outcomes in batches as they finish, in any
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import multiprocessing
 import os
 import re
 import signal
+import threading
 from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, ProcessPoolExecutor, wait
 from typing import Iterator, List, Optional, Sequence
 
@@ -61,12 +63,12 @@ class LocalBackend(_Backend):
         # of a 10,000-point sweep submitted at once the parent spent ~20 ms a point in it (O(n^2) in all)
         window = IN_FLIGHT_PER_WORKER * workers
         queue = iter(tasks)
-        # Ctrl-C is the sweep's, not each worker's: a terminal sends SIGINT to the whole process group, and
-        # workers interrupted in their queue's get() printed tracebacks
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         pending = set()
         try:
-            pending = {pool.submit(run_point, t) for t in itertools.islice(queue, window)}
+            with _workers_ignore_sigint():  # each of the first submits starts a worker (none is idle yet)
+                pending = {pool.submit(run_point, t) for t in itertools.islice(queue, workers)}
+            pending |= {pool.submit(run_point, t) for t in itertools.islice(queue, window - workers)}
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 pending |= {pool.submit(run_point, t) for t in itertools.islice(queue, len(done))}
@@ -83,8 +85,22 @@ class LocalBackend(_Backend):
             pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Ctrl-C is the sweep's, not each worker's: a terminal sends SIGINT to the whole process group, and workers
+    interrupted while they started (in site's imports) or waited on their queue printed tracebacks.  While the
+    pool starts its workers, SIGINT is ignored here: an ignored signal stays ignored across exec, and Python then
+    installs no handler for it, so the workers ignore it from their first instruction.  (A Ctrl-C in those
+    milliseconds, one fork and exec per worker, is lost; the next one stops the sweep.)  Only the main thread can
+    set a handler."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _stop_now(pool: ProcessPoolExecutor, pending) -> None:
@@ -99,6 +115,7 @@ def _stop_now(pool: ProcessPoolExecutor, pending) -> None:
 
 
 CONNECT_TIMEOUT = 10.0  # s, distributed's own default for Client(timeout=)
+WORKER_TIMEOUT = 60.0   # s a Dask sweep waits with no worker in the cluster before it stops (--worker-timeout)
 
 
 class DaskBackend(_Backend):
@@ -106,10 +123,11 @@ class DaskBackend(_Backend):
     name = "dask"
 
     def __init__(self, address: str, max_points_per_task: int = POINTS_PER_TASK,
-                 connect_timeout: float = CONNECT_TIMEOUT) -> None:
+                 connect_timeout: float = CONNECT_TIMEOUT, worker_timeout: float = WORKER_TIMEOUT) -> None:
         self.address = address
         self.max_points_per_task = max_points_per_task
         self.connect_timeout = connect_timeout  # s, how long to wait for the scheduler before giving up
+        self.worker_timeout = worker_timeout    # s with no worker at all before the sweep stops
         self.workers = 0   # the cluster's worker threads, counted at the start of run
 
     def describe(self) -> str:
@@ -135,8 +153,13 @@ class DaskBackend(_Backend):
             queue = (list(tasks[i:i + size]) for i in range(0, len(tasks), size))
             live = {submit(c) for c in itertools.islice(queue, IN_FLIGHT_PER_WORKER * max(1, self.workers))}
             finished = as_completed(list(live))
+            # distributed hands a lost worker's tasks to the others; with none left the sweep waited silently
+            # for good, so a watcher cancels what is in flight once the cluster has had no worker for a while
+            watcher = _NoWorkerWatch(client, self.worker_timeout, lambda: list(live))
             try:
                 for batch in finished.batches():
+                    if watcher.reason:
+                        raise BackendError(f"--scheduler {self.address}: {watcher.reason}, {RERUN}")
                     live.difference_update(batch)
                     for c in itertools.islice(queue, len(batch)):
                         f = submit(c)
@@ -144,7 +167,47 @@ class DaskBackend(_Backend):
                         finished.add(f)
                     yield [o for f in batch for o in _result(f)]
             finally:
+                watcher.stop()
                 client.cancel([f for f in live if not f.done()])
+
+
+class _NoWorkerWatch:
+    """A thread that asks the scheduler for its workers every second; once it has had none for ``timeout`` s it
+    sets :attr:`reason` and cancels the futures ``in_flight()`` returns (so the sweep's wait for them ends)."""
+
+    def __init__(self, client, timeout: float, in_flight) -> None:
+        import threading
+        self.client, self.timeout, self.in_flight = client, timeout, in_flight
+        self.reason = ""
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="blfanbg-no-worker-watch", daemon=True)
+        self._thread.start()
+
+    def _watch(self) -> None:
+        import time
+        since = None
+        while not self._done.wait(1.0):
+            try:
+                workers = len(self.client.nthreads())
+            except Exception:  # noqa: BLE001 - the scheduler is gone: the sweep's own calls say so
+                continue
+            now = time.monotonic()
+            since = None if workers else (since if since is not None else now)
+            if since is not None and now - since >= self.timeout:
+                self.reason = (f"the cluster has had no worker for {self.timeout:g} s (--worker-timeout to wait "
+                               "longer)")
+                while True:
+                    try:
+                        futures = self.in_flight()
+                        break
+                    except RuntimeError:  # the set changed while it was copied: copy again
+                        continue
+                self.client.cancel(futures)
+                return
+
+    def stop(self) -> None:
+        self._done.set()
+        self._thread.join(timeout=5.0)
 
 
 # Dask's nanny starts each worker with MALLOC_TRIM_THRESHOLD_=65536 (distributed's default
@@ -195,14 +258,17 @@ def check_scheduler_address(address: str) -> None:
 
 
 def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[int] = None,
-                 connect_timeout: Optional[float] = None):
-    if connect_timeout is not None and not (math.isfinite(connect_timeout) and connect_timeout > 0.0):
-        raise SweepError(f"--connect-timeout: {connect_timeout}, rule: a finite number of seconds > 0")
+                 connect_timeout: Optional[float] = None, worker_timeout: Optional[float] = None):
+    for option, value in (("--connect-timeout", connect_timeout), ("--worker-timeout", worker_timeout)):
+        if value is not None and not (math.isfinite(value) and value > 0.0):
+            raise SweepError(f"{option}: {value}, rule: a finite number of seconds > 0")
     if name == "local":
         if scheduler:
             raise SweepError("--scheduler: goes with --backend dask, rule: the local backend has no scheduler")
         if connect_timeout is not None:
             raise SweepError("--connect-timeout: goes with --backend dask, rule: the local backend connects to nothing")
+        if worker_timeout is not None:
+            raise SweepError("--worker-timeout: goes with --backend dask, rule: the local backend owns its workers")
         if workers is not None and workers < 1:
             raise SweepError(f"--workers: {workers}, rule: >= 1")
         return LocalBackend(workers)
@@ -212,5 +278,6 @@ def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[i
         if workers is not None:
             raise SweepError("--workers: goes with --backend local, rule: a Dask cluster has its own workers")
         check_scheduler_address(scheduler)
-        return DaskBackend(scheduler, connect_timeout=CONNECT_TIMEOUT if connect_timeout is None else connect_timeout)
+        return DaskBackend(scheduler, connect_timeout=CONNECT_TIMEOUT if connect_timeout is None else connect_timeout,
+                           worker_timeout=WORKER_TIMEOUT if worker_timeout is None else worker_timeout)
     raise SweepError(f"--backend: {name!r}, rule: one of local, dask")

@@ -11,8 +11,8 @@ class CountingPool(ThreadPoolExecutor):
     """A thread pool in the process pool's place that records how many submitted points were unfinished."""
     most_in_flight = 0
 
-    def __init__(self, max_workers, mp_context=None, initializer=None):
-        super().__init__(max_workers=max_workers)  # (the process pool's initializer ignores SIGINT: not for threads)
+    def __init__(self, max_workers, mp_context=None):
+        super().__init__(max_workers=max_workers)
         self.lock, self.in_flight = threading.Lock(), 0
 
     def submit(self, fn, *args):
@@ -71,9 +71,12 @@ def start_sweep(tmp_path):
     spec = tmp_path / "long.yaml"
     spec.write_text(LONG_SPEC.format(base=config("step.yaml")))
     out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-m", "blfanbg_ros.cli.main", "sweep", str(spec), "--out", str(out),
-                          "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+    # Python's own SIGINT handler, set in the child: a test process started in the background (CI's shell
+    # without job control) ignores SIGINT, an ignored signal stays ignored across exec, and the sweep would run on
+    command = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+               "from blfanbg_ros.cli.main import main; sys.exit(main(sys.argv[1:]))")
+    p = subprocess.Popen([sys.executable, "-c", command, "sweep", str(spec), "--out", str(out), "--workers", "2"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     return p, out
 
 
@@ -96,9 +99,13 @@ def workers_of(pid):
 
 
 def wait_for_workers(p, count=2, timeout=60.0):
+    """The workers, as soon as ``count`` exist: while they are still starting up (their interpreter's imports),
+    the moment a Ctrl-C made them print tracebacks.  (The sweep ignores SIGINT for the few milliseconds in which
+    it starts them, study.backends._workers_ignore_sigint: 50 ms after the last has appeared that is over.)"""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if len(workers_of(p.pid)) >= count and p.poll() is None:
+            time.sleep(0.05)
             return workers_of(p.pid)
         assert p.poll() is None, p.communicate()[1][-2000:]
         time.sleep(0.05)

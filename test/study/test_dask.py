@@ -1,5 +1,7 @@
 """The Dask backend on a LocalCluster of 2 worker processes: the same table as the local pool, bit for bit."""
 
+import re
+
 import psutil
 import pytest
 
@@ -129,3 +131,62 @@ def test_a_batched_dask_sweep_equals_the_local_backend(tmp_path, monkeypatch):
     assert tasks == [4] * 16 and len(keys) == len(set(keys)) == 64
     local, dask = read_results(str(tmp_path / "local")), read_results(str(tmp_path / "dask"))
     assert dask.num_rows == 128 and data_columns(local.sort_by("key")).equals(data_columns(dask.sort_by("key")))
+
+
+def test_a_cluster_without_workers_stops_the_sweep_in_one_line(tmp_path):
+    """A sweep whose cluster has no worker (none started, or the last one lost: distributed hands a lost worker's
+    tasks to the others, and with none left they wait) waited silently for good; after --worker-timeout s with no
+    worker it stops with one line.  Run in a thread, so that a sweep that hangs fails the test."""
+    import threading
+    raised = []
+
+    def sweep():
+        try:
+            run_sweep(tiny_spec(tmp_path), str(tmp_path / "r"), backend, progress=False)
+        except BackendError as exc:
+            raised.append(str(exc))
+    before = children()
+    with local_cluster(0) as cluster:
+        backend = DaskBackend(cluster.scheduler_address, worker_timeout=2.0)
+        runner = threading.Thread(target=sweep, daemon=True)
+        runner.start()
+        runner.join(timeout=120)
+        assert not runner.is_alive(), "the sweep still waits for a cluster without workers"
+    assert len(raised) == 1 and re.match(r"^--scheduler tcp://127\.0\.0\.1:\d+: the cluster has had no worker for 2 s "
+                                         r"\(--worker-timeout to wait longer\), rule: points that did", raised[0]), raised
+    assert_no_process_left(before)
+
+
+def test_the_no_worker_watch_waits_for_workers_that_come_back():
+    """The watch counts only an unbroken stretch without workers: a worker joining resets it."""
+    import time
+    from blfanbg_ros.study.backends import _NoWorkerWatch
+
+    class Client:
+        def __init__(self):
+            self.answers, self.cancelled = [{}, {}, {"w": 1}, {}, {}, {}, {}], None
+
+        def nthreads(self):
+            return self.answers.pop(0) if len(self.answers) > 1 else self.answers[0]
+
+        def cancel(self, futures):
+            self.cancelled = futures
+    client = Client()
+    watch = _NoWorkerWatch(client, 2.5, lambda: ["f1", "f2"])
+    t0 = time.monotonic()
+    while not watch.reason and time.monotonic() - t0 < 20:
+        time.sleep(0.1)
+    watch.stop()
+    assert watch.reason.startswith("the cluster has had no worker for 2.5 s") and client.cancelled == ["f1", "f2"]
+    assert time.monotonic() - t0 >= 2.5 + 2  # not the first two empty answers: the worker at the third reset it
+
+
+def test_worker_timeout_is_a_dask_option_of_finite_seconds():
+    from blfanbg_ros.study.backends import make_backend
+    from blfanbg_ros.study.errors import SweepError
+    for value in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(SweepError, match=r"^--worker-timeout: .*, rule: a finite number of seconds > 0"):
+            make_backend("dask", "tcp://127.0.0.1:8786", worker_timeout=value)
+    with pytest.raises(SweepError, match=r"^--worker-timeout: goes with --backend dask"):
+        make_backend("local", worker_timeout=5.0)
+    assert make_backend("dask", "tcp://127.0.0.1:8786", worker_timeout=5.0).worker_timeout == 5.0
