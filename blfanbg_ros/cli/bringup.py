@@ -44,6 +44,7 @@ import tempfile
 import time
 from typing import Dict, List, Optional
 
+from blfanbg_ros.core.processes import set_parent_death_signal
 from blfanbg_ros.core.metrics import run_metrics, table_and_note
 from blfanbg_ros.core.run_series import SeriesError, load_series, merge_series
 from blfanbg_ros.cli.simulate import check_bag_dir
@@ -79,16 +80,6 @@ def add_arguments(p) -> None:
                    help="the view's port (default 8765; 0: any free port; bringup prints the address)")
 
 
-def _set_parent_death_signal() -> None:  # pragma: no cover - runs in the child before exec
-    """Linux: the child gets SIGTERM if bringup dies without stopping it (no orphans)."""
-    try:
-        import ctypes
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except Exception:  # noqa: BLE001 - not Linux: best effort only
-        pass
-
-
 class NodeProcess:
     """One child process, its console log, and an orderly stop."""
 
@@ -100,7 +91,7 @@ class NodeProcess:
         self._log = out
         self.proc = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL,
                                      stdout=out if out else None, stderr=subprocess.STDOUT if out else None,
-                                     start_new_session=True, preexec_fn=_set_parent_death_signal)
+                                     start_new_session=True, preexec_fn=set_parent_death_signal)
 
     def running(self) -> bool:
         return self.proc.poll() is None
@@ -218,7 +209,7 @@ def run(args) -> int:
     if args.duration < 0 or (0 < args.duration < scenario.dt):
         raise ParameterError(f"--duration: {args.duration} s, rule: 0 (until Ctrl-C) or >= dt = {scenario.dt} s")
     check_output_file("--json", args.json)  # the outputs, before any node starts (not found out after the run)
-    if args.record:
+    if args.record is not None:  # given: "" is refused, not dropped
         check_bag_dir("--record", args.record)
     if args.foxglove:
         from blfanbg_ros.ros.foxglove_bridge_node import foxglove_available

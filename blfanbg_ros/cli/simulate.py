@@ -32,6 +32,8 @@ def check_bag_dir(name: str, path: str) -> None:
     """A bag directory the run will create or fill (``--bag``, bringup's ``--record``): checked before the run,
     not found out after it."""
     rule = "must be a new or empty directory that can be created"
+    if not path:  # before abspath, which makes "" the current directory
+        check_output_dir(name, path, rule)
     path = os.path.abspath(path)
     from blfanbg_ros.bag.outputs import holds_bag
     if holds_bag(path):
@@ -55,15 +57,15 @@ def check_outputs(args) -> None:
     for name, path in (("--json", args.json), ("--plot", args.plot)):
         check_output_file(name, path)
     check_figure_options(args.plot, args.fig_format, args.dpi)
-    if args.bag:
+    if args.bag is not None:  # given: "" is refused, not dropped
         check_bag_dir("--bag", args.bag)
 
 
 def check_option_pairs(args) -> None:
     """An option that only shapes another output (--bag-every of --bag, --format of --plot) is refused without it:
     it would do nothing, silently."""
-    for option, value, needs, given in (("--bag-every", args.bag_every, "--bag", args.bag),
-                                        ("--bag-compression", args.bag_compression, "--bag", args.bag),
+    for option, value, needs, given in (("--bag-every", args.bag_every, "--bag", args.bag is not None),
+                                        ("--bag-compression", args.bag_compression, "--bag", args.bag is not None),
                                         ("--format", args.fig_format, "--plot", args.plot),
                                         ("--dpi", args.dpi, "--plot", args.plot)):
         if value is not None and not given:
@@ -99,7 +101,7 @@ def run(args) -> int:
     if args.plot:
         from blfanbg_ros.paper.plotting import plot_run
         plot_run(result, args.plot, fmt=args.fig_format, dpi=args.dpi)
-    if args.bag:
+    if args.bag is not None:
         from blfanbg_ros.bag import write_result_bag
         write_result_bag(result, scenario, args.bag, compression=args.bag_compression, every=args.bag_every)
     return 0

@@ -20,7 +20,7 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("local", "dask"), default="local",
                    help="local process pool (default) or a Dask distributed scheduler")
     p.add_argument("--workers", type=int, metavar="N", help="local: worker processes (default: every core)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="dask: the scheduler's address, tcp://host:port")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="dask: the scheduler's address, [tcp://]host:port")
     p.add_argument("--connect-timeout", type=float, metavar="SECONDS",
                    help="dask: how long to wait for the scheduler before giving up (default 10)")
     p.add_argument("--worker-timeout", type=float, metavar="SECONDS",
@@ -104,13 +104,20 @@ def summary(a) -> int:
 def sweep(a) -> int:
     from blfanbg_ros.study.backends import make_backend
     from blfanbg_ros.study.sweep import run_sweep
+    import signal
     backend = make_backend(a.backend, a.scheduler, a.workers, a.connect_timeout, a.worker_timeout)
+
+    def on_sigterm(signum, frame):  # timeout's, systemd's, CI's stop: the same clean stop as Ctrl-C
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         s = run_sweep(a.spec, a.out, backend)
     except KeyboardInterrupt:  # the workers are stopped (study.backends); what finished is in the journal
         print(f"blfanbg sweep: interrupted; the points that finished are in {a.out}: the same command runs the rest",
               file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(f"{s.out}: {s.points} points ({s.skipped} were there, {s.ran} run now: {s.errors} with an error, "
           f"{s.nonfinite} non-finite)")
     print(f"throughput: {s.throughput()}")

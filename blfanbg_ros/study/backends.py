@@ -20,6 +20,7 @@ import threading
 from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, ProcessPoolExecutor, wait
 from typing import Iterator, List, Optional, Sequence
 
+from blfanbg_ros.core.processes import set_parent_death_signal
 from blfanbg_ros.study.errors import BackendError, SweepError
 from blfanbg_ros.study.run import PointOutcome, PointTask, run_point, run_points
 
@@ -63,7 +64,9 @@ class LocalBackend(_Backend):
         # of a 10,000-point sweep submitted at once the parent spent ~20 ms a point in it (O(n^2) in all)
         window = IN_FLIGHT_PER_WORKER * workers
         queue = iter(tasks)
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        # a worker ends with the sweep even when the sweep cannot stop it (SIGKILL): no orphan keeps computing
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=set_parent_death_signal,
+                                   initargs=(signal.SIGTERM, os.getpid()))
         pending = set()
         try:
             with _workers_ignore_sigint():  # each of the first submits starts a worker (none is idle yet)
@@ -76,7 +79,7 @@ class LocalBackend(_Backend):
         except BrokenExecutor as exc:  # a worker died (killed, out of memory): submit() says so, not a result
             raise BackendError(f"backend lost a worker process ({type(exc).__name__}: {' '.join(str(exc).split())}),"
                                f" {RERUN}") from None
-        except BaseException:  # KeyboardInterrupt, SIGTERM's SystemExit, a failed journal write
+        except BaseException:  # KeyboardInterrupt (Ctrl-C, or SIGTERM: cli/sweep.py), a failed journal write
             _stop_now(pool, pending)
             raise
         finally:
@@ -202,7 +205,10 @@ class _NoWorkerWatch:
                         break
                     except RuntimeError:  # the set changed while it was copied: copy again
                         continue
-                self.client.cancel(futures)
+                try:
+                    self.client.cancel(futures)
+                except Exception:  # noqa: BLE001 - the scheduler went too: the sweep's own wait says so
+                    pass
                 return
 
     def stop(self) -> None:
@@ -245,16 +251,19 @@ def _result(future) -> PointOutcome:
                            f"{RERUN}") from None
 
 
-SCHEDULER_ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):([0-9]{1,5})$")
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")  # distributed's network transports (inproc: one process)
+SCHEDULER_ADDRESS = re.compile(r"^(?:([a-z]+)://)?(\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):([0-9]{1,5})$")
 
 
 def check_scheduler_address(address: str) -> None:
-    """``tcp://host:port`` (or ``tls://``), the port in 1-65535: refused in one line before any work
-    (distributed raised a ValueError traceback for a missing port or an unknown scheme)."""
+    """``[scheme://]host:port``, a scheme distributed takes (tcp when none is given), the port in 1-65535:
+    refused in one line before any work (distributed raised a ValueError traceback for a missing port or an
+    unknown scheme)."""
     match = SCHEDULER_ADDRESS.match(address)
-    if not match or not 1 <= int(match.group(3)) <= 65535:
-        raise SweepError(f"--scheduler: {address!r}, rule: tcp://host:port (or tls://host:port) of a running Dask "
-                         "scheduler, the port in 1-65535")
+    if (not match or (match.group(1) is not None and match.group(1) not in SCHEDULER_SCHEMES)
+            or not 1 <= int(match.group(3)) <= 65535):
+        raise SweepError(f"--scheduler: {address!r}, rule: [scheme://]host:port of a running Dask scheduler, the "
+                         f"scheme one of {', '.join(SCHEDULER_SCHEMES)} (tcp if none), the port in 1-65535")
 
 
 def make_backend(name: str, scheduler: Optional[str] = None, workers: Optional[int] = None,

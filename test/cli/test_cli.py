@@ -200,7 +200,11 @@ def test_every_command_checks_its_outputs_before_any_work(tmp_path, monkeypatch,
             (["sweep", "summary", str(tmp_path), "--markdown", ""], "--markdown: '' is not a file name"),
             (["docs", "--out", ""], "--out: '' is not a file name"),
             (["simulate", ROOT + "/config/step.yaml", "--json", ""], "--json: '' is not a file name"),
-            (["bench", "--json", ""], "--json: '' is not a file name")):
+            (["bench", "--json", ""], "--json: '' is not a file name"),
+            (["simulate", ROOT + "/config/step.yaml", "--bag", ""], "--bag: '' is not a directory name"),
+            (["simulate", ROOT + "/config/step.yaml", "--bag", "", "--bag-every", "2"],
+             "--bag: '' is not a directory name"),  # not "--bag-every: 2 without --bag"
+            (["bringup", ROOT + "/config/step.yaml", "--record", ""], "--record: '' is not a directory name")):
         assert cli.main(args) == 2, args
         err = capsys.readouterr().err
         assert needle in err and len(err.strip().splitlines()) == 1 and "rule:" in err, (args, err)

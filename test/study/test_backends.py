@@ -11,7 +11,7 @@ class CountingPool(ThreadPoolExecutor):
     """A thread pool in the process pool's place that records how many submitted points were unfinished."""
     most_in_flight = 0
 
-    def __init__(self, max_workers, mp_context=None):
+    def __init__(self, max_workers, mp_context=None, initializer=None, initargs=()):
         super().__init__(max_workers=max_workers)
         self.lock, self.in_flight = threading.Lock(), 0
 
@@ -100,12 +100,11 @@ def workers_of(pid):
 
 def wait_for_workers(p, count=2, timeout=60.0):
     """The workers, as soon as ``count`` exist: while they are still starting up (their interpreter's imports),
-    the moment a Ctrl-C made them print tracebacks.  (The sweep ignores SIGINT for the few milliseconds in which
-    it starts them, study.backends._workers_ignore_sigint: 50 ms after the last has appeared that is over.)"""
+    the moment a Ctrl-C made them print tracebacks, and once the sweep itself takes SIGINT again (it ignores it
+    for the few milliseconds in which it starts them, study.backends._workers_ignore_sigint)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if len(workers_of(p.pid)) >= count and p.poll() is None:
-            time.sleep(0.05)
+        if len(workers_of(p.pid)) >= count and p.poll() is None and not ignores_sigint(p.pid):
             return workers_of(p.pid)
         assert p.poll() is None, p.communicate()[1][-2000:]
         time.sleep(0.05)
@@ -123,6 +122,16 @@ def act_and_wait(p, act) -> str:
             p.communicate()
 
 
+def ignores_sigint(pid) -> bool:
+    """SIGINT's bit in the process's ignored-signal mask (/proc/PID/status, SigIgn)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigIgn:"))
+    except (OSError, StopIteration):
+        return True
+    return bool(mask & (1 << (signal.SIGINT - 1)))
+
+
 def group_is_gone(pgid) -> bool:
     try:
         os.killpg(pgid, 0)
@@ -131,12 +140,15 @@ def group_is_gone(pgid) -> bool:
     return False
 
 
-@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c (the process group)", "the parent only"])
-def test_an_interrupted_local_sweep_stops_its_workers_and_says_how_to_go_on(tmp_path, to_group):
-    """Ctrl-C sends SIGINT to the whole group, `timeout -s INT` to the parent only.  Before, workers printed
-    KeyboardInterrupt tracebacks, and 3 of 13 parent-only interrupts hung for good in the executor's join."""
+@pytest.mark.parametrize("how", ["ctrl-c", "sigint to the parent", "sigterm"])
+def test_an_interrupted_local_sweep_stops_its_workers_and_says_how_to_go_on(tmp_path, how):
+    """Ctrl-C sends SIGINT to the whole group, `timeout -s INT` to the parent only, `timeout` SIGTERM.  Before,
+    workers printed KeyboardInterrupt tracebacks, 3 of 13 parent-only interrupts hung for good in the executor's
+    join, and a SIGTERM killed the parent alone, its workers left running as orphans."""
     p, out = start_sweep(tmp_path)
-    err = act_and_wait(p, lambda: (wait_for_workers(p), (os.killpg if to_group else os.kill)(p.pid, signal.SIGINT)))
+    send = {"ctrl-c": lambda: os.killpg(p.pid, signal.SIGINT), "sigint to the parent": lambda: os.kill(p.pid, signal.SIGINT),
+            "sigterm": lambda: os.kill(p.pid, signal.SIGTERM)}[how]
+    err = act_and_wait(p, lambda: (wait_for_workers(p), send()))
     assert p.returncode == 130, err[-2000:]
     assert "Traceback" not in err, err[-2000:]
     assert err.strip().splitlines()[-1] == (f"blfanbg sweep: interrupted; the points that finished are in {out}: "
@@ -158,12 +170,25 @@ def test_a_lost_local_worker_stops_the_sweep_in_one_line(tmp_path):
 
 
 @pytest.mark.parametrize("address", ["notanaddress", "tcp://127.0.0.1", "tcp://h:notaport", "foo://x:1",
-                                     "tcp://h:70000", "tcp://:8786"])
+                                     "tcp://h:70000", "tcp://:8786", "inproc://x:1"])
 def test_a_malformed_scheduler_address_is_one_line_before_any_work(address):
-    with pytest.raises(SweepError, match=r"^--scheduler: .*, rule: tcp://host:port \(or tls://host:port\)"):
+    with pytest.raises(SweepError, match=r"^--scheduler: .*, rule: \[scheme://\]host:port of a running Dask scheduler"):
         backends.make_backend("dask", address)
 
 
 def test_a_well_formed_scheduler_address_passes():
-    for address in ("tcp://127.0.0.1:8786", "tls://scheduler.lab:8786", "tcp://[::1]:8786"):
+    for address in ("tcp://127.0.0.1:8786", "tls://scheduler.lab:8786", "tcp://[::1]:8786", "10.0.0.5:8786",
+                    "ws://h:8786", "ucx://h:8786"):
         assert backends.make_backend("dask", address).address == address
+
+
+def test_the_workers_of_a_killed_sweep_end_with_it(tmp_path):
+    """SIGKILL gives the sweep no chance to stop its pool: each worker has asked the kernel for SIGTERM when its
+    parent dies (core.processes.set_parent_death_signal), so none is left computing."""
+    p, out = start_sweep(tmp_path)
+    workers = []
+    act_and_wait(p, lambda: (workers.extend(wait_for_workers(p)), os.kill(p.pid, signal.SIGKILL)))
+    deadline = time.monotonic() + 20
+    while any(os.path.exists(f"/proc/{w}") for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [w for w in workers if os.path.exists(f"/proc/{w}")], "a worker outlived its killed sweep"
