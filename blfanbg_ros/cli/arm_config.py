@@ -94,6 +94,6 @@ def run(args) -> int:
     c = sc.controller
     for line in outside_position_limits(sc.sim["arm.urdf"], sc.joints, sc.sim["initial.position"],
                                         c["bounds.lower.offset"], c["bounds.upper.offset"]):
-        print(f"blfanbg arm-config: warning: {line}: fine in simulation, not on the arm; choose --q0 inside the "
-              "limits", file=sys.stderr)
+        print(f"blfanbg arm-config: warning: {line}: fine in simulation, not on the arm; choose --q0 and --size so "
+              "that the start and the bounds lie inside the limits", file=sys.stderr)
     return 0

@@ -25,16 +25,13 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    import math
-
     from blfanbg_ros import bag as B
-    from blfanbg_ros.core.replay_options import CLI_NAMES, replay_option_problem
-    if args.clock is not None and not (math.isfinite(args.clock) and args.clock > 0):  # given: a rate, not "off"
-        problem = f"--clock: {args.clock}, rule: a finite rate > 0 Hz (leave --clock out for the bag's own /clock)"
-    else:
-        problem = replay_option_problem({"rate": args.rate, "delay": args.delay,
-                                         "wait_subscribers": args.wait_for_subscribers,
-                                         "wait_acked": args.wait_for_all_acked}, CLI_NAMES)
+    from blfanbg_ros.core.replay_options import CLI_CLOCK_RULE, CLI_NAMES, replay_option_problem
+    values = {"rate": args.rate, "delay": args.delay, "wait_subscribers": args.wait_for_subscribers,
+              "wait_acked": args.wait_for_all_acked}
+    if args.clock is not None:  # given: a rate, never "off"
+        values = {"clock": args.clock, **values}
+    problem = replay_option_problem(values, CLI_NAMES, {"clock": CLI_CLOCK_RULE})
     if problem is None and args.clock is not None and args.topics and set(args.topics) == {"/clock"}:
         problem = ("--topics: only /clock with --clock leaves nothing to replay, rule: name a recorded topic besides "
                    "/clock (--clock makes /clock from the replayed messages' times)")

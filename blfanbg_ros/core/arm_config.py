@@ -89,9 +89,10 @@ def outside_position_limits(robot: str, joints: Sequence[str], q0: Sequence[floa
         if name not in limits:
             continue
         lo, hi = limits[name]
-        if not (lo <= q0[j] <= hi and lo <= lower[j] and upper[j] <= hi):
-            lines.append(f"{name}: start {q0[j]:g} rad, bounds [{lower[j]:g}, {upper[j]:g}] rad, outside the URDF's "
-                         f"position limits [{lo:g}, {hi:g}] rad")
+        out = ([f"start {q0[j]:g} rad"] * (not lo <= q0[j] <= hi)
+               + [f"bounds [{lower[j]:g}, {upper[j]:g}] rad"] * (not (lo <= lower[j] and upper[j] <= hi)))
+        if out:
+            lines.append(f"{name}: {' and '.join(out)} outside the URDF's position limits [{lo:g}, {hi:g}] rad")
     return lines
 
 

@@ -19,15 +19,21 @@ RULES = {
     "wait_acked": ("a finite wait >= 0 s", lambda v: math.isfinite(v) and v >= 0),
 }
 
+# ``blfanbg replay --clock`` given on the command line: a rate (leaving it out is what "no /clock of its own" is)
+CLI_CLOCK_RULE = ("a finite rate > 0 Hz (leave --clock out for the bag's own /clock)",
+                  lambda v: math.isfinite(v) and v > 0)
+
 # the same options as ``blfanbg replay`` names them
 CLI_NAMES = {"rate": "--rate", "clock": "--clock", "delay": "--delay", "wait_subscribers": "--wait-for-subscribers",
              "wait_acked": "--wait-for-all-acked"}
 
 
-def replay_option_problem(values: Mapping[str, float], names: Mapping[str, str] = None) -> Optional[str]:
-    """The first option of ``values`` (parameter name -> value) that breaks its rule, as one line; None if none."""
+def replay_option_problem(values: Mapping[str, float], names: Mapping[str, str] = None,
+                          rules: Mapping[str, tuple] = None) -> Optional[str]:
+    """The first option of ``values`` (parameter name -> value) that breaks its rule (``rules`` over
+    :data:`RULES`), as one line; None if none."""
     for key, value in values.items():
-        rule, holds = RULES[key]
+        rule, holds = {**RULES, **(rules or {})}[key]
         if not holds(value):
             return f"{(names or {}).get(key, key)}: {value}, rule: {rule}"
     return None

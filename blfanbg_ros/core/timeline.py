@@ -159,8 +159,8 @@ class TimeBase:
             return "no state yet"
         if self.source == STEPS:
             return f"step {key}"
-        sec, nsec = divmod(key, NS_PER_S)
-        return f"{'stamp' if self.source == STAMPS else 'receive time'} {sec}.{nsec:09d} s"
+        sec, nsec = divmod(abs(key), NS_PER_S)  # of the magnitude: divmod floors, so -1 ns read -1.999999999 s
+        return f"{'stamp' if self.source == STAMPS else 'receive time'} {'-' if key < 0 else ''}{sec}.{nsec:09d} s"
 
     def seconds(self, keys: int) -> float:
         """A difference of keys in s."""

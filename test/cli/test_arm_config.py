@@ -91,12 +91,18 @@ def test_a_start_or_bounds_outside_the_urdf_position_limits_is_warned_of_joint_b
     out = tmp_path / "panda.yaml"
     assert cli.main(["arm-config", "panda", "--out", str(out)]) == 0
     warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    advice = "fine in simulation, not on the arm; choose --q0 and --size so that the start and the bounds lie inside"
     assert warnings == [
-        "blfanbg arm-config: warning: panda_joint4: start 0 rad, bounds [-0.1, 0.35] rad, outside the URDF's "
-        "position limits [-3.0718, -0.0698] rad: fine in simulation, not on the arm; choose --q0 inside the limits",
-        "blfanbg arm-config: warning: panda_joint6: start 0 rad, bounds [-0.1, 0.35] rad, outside the URDF's "
-        "position limits [-0.0175, 3.7525] rad: fine in simulation, not on the arm; choose --q0 inside the limits"]
+        "blfanbg arm-config: warning: panda_joint4: start 0 rad and bounds [-0.1, 0.35] rad outside the URDF's "
+        f"position limits [-3.0718, -0.0698] rad: {advice} the limits",
+        "blfanbg arm-config: warning: panda_joint6: bounds [-0.1, 0.35] rad outside the URDF's "  # 0 itself is inside
+        f"position limits [-0.0175, 3.7525] rad: {advice} the limits"]
     assert out.is_file()
+    # a start inside whose step's bounds (q0 - 0.5 s, q0 + 1.75 s) are not: the bounds alone are named
+    assert cli.main(["arm-config", "panda", "--q0", "0", "0", "0", "-0.1", "0", "1.5", "0", "--out", str(out)]) == 0
+    assert [line for line in capsys.readouterr().err.splitlines() if "warning" in line] == [
+        "blfanbg arm-config: warning: panda_joint4: bounds [-0.2, 0.25] rad outside the URDF's position limits "
+        f"[-3.0718, -0.0698] rad: {advice} the limits"]
     assert cli.main(["arm-config", "panda", "--q0", "0", "0", "0", "-1.5", "0", "1.5", "0", "--out", str(out)]) == 0
     assert "warning" not in capsys.readouterr().err
 

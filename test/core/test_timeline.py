@@ -111,3 +111,5 @@ def test_log_lines_name_a_key_in_its_own_time_base():
     assert TL.TimeBase(TL.STAMPS, 1e-3).describe(1_798_107_553_187_000_001) == "stamp 1798107553.187000001 s"
     assert TL.TimeBase(TL.CLOCK, 1e-3).describe(5_000_000) == "receive time 0.005000000 s"
     assert TL.TimeBase(TL.STAMPS, 1e-3).describe(None) == "no state yet"
+    assert TL.TimeBase(TL.STAMPS, 1e-3).describe(-1) == "stamp -0.000000001 s"
+    assert TL.TimeBase(TL.STAMPS, 1e-3).describe(-1_500_000_000) == "stamp -1.500000000 s"
