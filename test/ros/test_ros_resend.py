@@ -109,5 +109,7 @@ def test_lockstep_with_the_controller_node_survives_a_resend(ros_env, tmp_path):
     np.testing.assert_allclose(run["q"], offline.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(run["dq"], offline.dq, rtol=0, atol=1e-9)
     assert "states re-sent for want of an answer" in err
-    assert "state of step 0 came again (the simulator did not get our command, or the publisher stamps" in cerr
-    assert "sending it again" in cerr
+    # whichever state came again first (not always step 0), named as a step of the simulator's time line
+    assert re.search(r"state of step \d+ came again \(the simulator did not get our command, or the publisher "
+                     r"stamps every state alike: timing.time_source: clock for one that does not stamp\); sending it "
+                     r"again", cerr), cerr[-3000:]
