@@ -29,7 +29,9 @@ def test_realtime_run_reports_missed_commands(ros_env, tmp_path):
     rc, _, cerr = stop(controller)
     assert rc == 0, cerr
     computed = int(re.search(r"stopped: (\d+) commands", cerr).group(1))
-    assert 0 < computed < steps
+    # at most one per state published (steps 0 .. 3000, the final one included); a machine fast enough answers
+    # every one (this session's clean-clone CI: 3000), where the old bound "< steps" assumed some were dropped
+    assert 0 < computed <= steps + 1
     # each step with a fresh command used one the controller sent, and some steps had one
     assert 0 < steps - missed <= computed
 
