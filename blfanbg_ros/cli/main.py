@@ -59,11 +59,10 @@ def parse(argv: Optional[List[str]] = None) -> argparse.Namespace:
     (cli/sweep.py: a sweep, ``plot`` or ``summary``), so its options may come before the spec: a REMAINDER
     positional at this level refused ``blfanbg sweep --workers 1 SPEC --out DIR`` as unrecognized."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
     if argv[:1] == ["sweep"] and argv[1:] and argv[1] not in ("-h", "--help"):
         from blfanbg_ros.cli import sweep
         return argparse.Namespace(command="sweep", args=argv[1:], _run=sweep.run)
-    return parser.parse_args(argv)
+    return build_parser().parse_args(argv)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

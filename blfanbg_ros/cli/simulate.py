@@ -32,13 +32,11 @@ def check_bag_dir(name: str, path: str) -> None:
     """A bag directory the run will create or fill (``--bag``, bringup's ``--record``): checked before the run,
     not found out after it."""
     rule = "must be a new or empty directory that can be created"
-    if not path:  # before abspath, which makes "" the current directory
-        check_output_dir(name, path, rule)
+    check_output_dir(name, path, rule)  # first: it refuses "", which abspath would make the current directory
     path = os.path.abspath(path)
     from blfanbg_ros.bag.outputs import holds_bag
     if holds_bag(path):
         raise ParameterError(f"{name}: {path} already holds a bag, rule: {rule}")
-    check_output_dir(name, path, rule)
 
 
 def check_figure_options(path, fmt, dpi) -> None:

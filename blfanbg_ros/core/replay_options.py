@@ -32,8 +32,9 @@ def replay_option_problem(values: Mapping[str, float], names: Mapping[str, str] 
                           rules: Mapping[str, tuple] = None) -> Optional[str]:
     """The first option of ``values`` (parameter name -> value) that breaks its rule (``rules`` over
     :data:`RULES`), as one line; None if none."""
+    rules = {**RULES, **(rules or {})}
     for key, value in values.items():
-        rule, holds = {**RULES, **(rules or {})}[key]
+        rule, holds = rules[key]
         if not holds(value):
             return f"{(names or {}).get(key, key)}: {value}, rule: {rule}"
     return None

@@ -597,6 +597,10 @@ class ControllerNode(Node):
                 f"{wdog.timeout:g} s); publishing {self.options['state_timeout_action']} torque "
                 f"{self.fallback_torque()} on {self.shown[topics.COMMANDS]} every {wdog.period:g} s")
             self.publish_diagnostics()
+        self.publish_fallback()
+
+    def publish_fallback(self) -> None:
+        """The fallback torque (``state_timeout_action``) on the command topic, labelled ``watchdog``."""
         self.fallback_msg.data = self.fallback_torque()
         self.command_pub.publish(self.fallback_msg)
         self.fallback_commands += 1
@@ -663,9 +667,7 @@ class ControllerNode(Node):
                 or wdog.timed_out or not WD.command_consumer_present(self.command_pub.get_subscription_count(),
                                                                       self.options["timing.listeners"])):
             return False
-        self.fallback_msg.data = self.fallback_torque()
-        self.command_pub.publish(self.fallback_msg)
-        self.fallback_commands += 1
+        self.publish_fallback()
         wait_for_acks([self.command_pub], 1.0)
         self.get_logger().info(f"exiting mid-run: published {self.options['state_timeout_action']} torque "
                                f"{list(self.fallback_msg.data)} on {self.shown[topics.COMMANDS]} once")

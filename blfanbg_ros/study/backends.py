@@ -17,6 +17,7 @@ import os
 import re
 import signal
 import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, ProcessPoolExecutor, wait
 from typing import Iterator, List, Optional, Sequence
 
@@ -80,7 +81,7 @@ class LocalBackend(_Backend):
             raise BackendError(f"backend lost a worker process ({type(exc).__name__}: {' '.join(str(exc).split())}),"
                                f" {RERUN}") from None
         except BaseException:  # KeyboardInterrupt (Ctrl-C, or SIGTERM: cli/sweep.py), a failed journal write
-            _stop_now(pool, pending)
+            _stop_now(pool)
             raise
         finally:
             for f in pending:
@@ -106,12 +107,11 @@ def _workers_ignore_sigint():
         signal.signal(signal.SIGINT, previous)
 
 
-def _stop_now(pool: ProcessPoolExecutor, pending) -> None:
+def _stop_now(pool: ProcessPoolExecutor) -> None:
     """End a local pool at once: the points in flight are lost (the next sweep with the same spec and --out runs
     them).  A plain shutdown after an interrupt could hang for good: in 3 of 13 Ctrl-C's the parent waited in
-    the executor's join at exit while both workers waited on their call queue."""
-    for f in pending:
-        f.cancel()
+    the executor's join at exit while both workers waited on their call queue.  (run's finally cancels what is
+    pending.)"""
     for process in list(getattr(pool, "_processes", {}).values()):  # the executor's own map (CPython 3.8-3.13)
         if process.is_alive():
             process.terminate()
@@ -179,7 +179,6 @@ class _NoWorkerWatch:
     sets :attr:`reason` and cancels the futures ``in_flight()`` returns (so the sweep's wait for them ends)."""
 
     def __init__(self, client, timeout: float, in_flight) -> None:
-        import threading
         self.client, self.timeout, self.in_flight = client, timeout, in_flight
         self.reason = ""
         self._done = threading.Event()
@@ -187,7 +186,6 @@ class _NoWorkerWatch:
         self._thread.start()
 
     def _watch(self) -> None:
-        import time
         since = None
         while not self._done.wait(1.0):
             try:
