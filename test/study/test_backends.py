@@ -1,9 +1,19 @@
 """study/backends.py: the local pool keeps a bounded window of points in flight and yields every outcome once."""
 
+import os
+import signal
+import subprocess
+import sys
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 
+import psutil
+import pytest
+
+from conftest import config
 from blfanbg_ros.study import backends
+from blfanbg_ros.study.errors import SweepError
 from blfanbg_ros.study.run import OK, PointOutcome, PointTask
 
 
@@ -46,16 +56,6 @@ def test_the_local_pool_keeps_a_bounded_window_of_points_in_flight(monkeypatch):
 
 # ---------------------------------------------------------------- a sweep interrupted, a worker lost
 
-import os
-import signal
-import subprocess
-import sys
-import time
-
-import pytest
-
-from conftest import config
-from blfanbg_ros.study.errors import SweepError
 
 LONG_SPEC = """base: {base}
 controllers: [blf_anbg]
@@ -81,20 +81,19 @@ def start_sweep(tmp_path):
 
 
 def workers_of(pid):
-    """The pool's worker processes: the sweep's children running multiprocessing's spawn_main."""
+    """The pool's worker processes: the sweep's children running multiprocessing's spawn_main (psutil, as
+    test_dask.children walks a process's children)."""
     found = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
+    try:
+        children = psutil.Process(pid).children()
+    except psutil.NoSuchProcess:
+        return found
+    for child in children:
         try:
-            with open(f"/proc/{entry}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            with open(f"/proc/{entry}/cmdline", "rb") as f:
-                cmd = f.read()
-        except OSError:
-            continue
-        if ppid == pid and b"spawn_main" in cmd:
-            found.append(int(entry))
+            if "spawn_main" in " ".join(child.cmdline()):
+                found.append(child.pid)
+        except psutil.NoSuchProcess:
+            pass
     return found
 
 
