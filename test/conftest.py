@@ -18,6 +18,7 @@ from __future__ import annotations
 import fcntl
 import itertools
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -129,6 +130,29 @@ def ros_env(tmp_path, monkeypatch):
     # run on this machine (another test, `make run`), and unlinking it stalls that run for good (docs/safety.md,
     # Known problems: the lockstep stall).
     remove_stale_shm(before)
+
+
+def hung_process_report(proc, what: str) -> str:
+    """Why ``proc`` (started with ``ros_env.spawn``) did not exit: its native stacks (gdb, when installed and
+    allowed to attach) and its Python stacks (SIGUSR1: our commands and nodes register faulthandler for it),
+    then its group is SIGKILLed and its stderr returned with both.  For the failure message of a test that
+    waited in vain: a hang once seen in CI can then be read, not guessed."""
+    native = "(gdb is not installed)"
+    if shutil.which("gdb"):
+        try:
+            native = subprocess.run(["gdb", "-p", str(proc.pid), "-batch", "-ex", "thread apply all bt 30"],
+                                    capture_output=True, text=True, timeout=120).stdout
+        except subprocess.TimeoutExpired:
+            native = "(gdb did not answer within 120 s)"
+    try:
+        os.kill(proc.pid, signal.SIGUSR1)
+        time.sleep(1.0)  # faulthandler writes from the handler; give the pipe a moment
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    _, err = proc.communicate(timeout=30)
+    return (f"{what}; pid {proc.pid} was SIGKILLed.\n--- its stderr (the Python stacks last) ---\n{(err or '')[-12000:]}"
+            f"\n--- native stacks ---\n{native[-20000:]}")
 
 
 def config(name):

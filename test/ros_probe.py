@@ -134,9 +134,15 @@ def stop(proc, timeout: float = 10.0):
     import os
     import signal
 
+    import subprocess
+
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=timeout)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        from conftest import hung_process_report
+        raise AssertionError(hung_process_report(proc, f"no exit {timeout:g} s after SIGINT")) from None
     return proc.returncode, out, err
 
 

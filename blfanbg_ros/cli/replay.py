@@ -46,15 +46,24 @@ def run(args) -> int:
         return 2
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     from blfanbg_ros.ros.replay_node import ReplayNode
-    rclpy.init()
+    from blfanbg_ros.ros.runtime import StopSignal, install_stack_dump
+    # Not rclpy's signal handlers: they raise KeyboardInterrupt at whatever line runs while their own thread
+    # shuts the context down beside it.  A signal only asks the playback to stop (replay_node's doc, Signals).
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    install_stack_dump()
+    stop = StopSignal().install()
     node = None
     try:
         node = ReplayNode(bag=args.bag, rate=args.rate, clock=args.clock or 0.0, loop=args.loop, topics=args.topics,
                           delay=args.delay, wait_subscribers=args.wait_for_subscribers,
                           wait_acked=args.wait_for_all_acked, namespace=args.namespace)
-        n = node.play()
+        n = node.play(lambda: stop.requested)
+        if stop.requested:
+            print(f"{node.summary(n)}; interrupted", file=sys.stderr)
+            return 130
         print(node.summary(n), file=sys.stderr)
         return 0
     except B.BagError as exc:

@@ -22,6 +22,11 @@ topics go back into that namespace (``/joint_states`` of a bag recorded in
 ``/diagnostics`` stay global); ``-r __ns:=/other`` on the node, or
 ``namespace``, moves them elsewhere.  Other topics keep their recorded name.
 
+Signals: the first SIGINT or SIGTERM asks the playback to stop; it ends within 0.1 s, before the next
+message, and the node logs what it published, in one thread and with the context still valid (rclpy's
+own handlers are not installed, as for the other nodes: ``runtime.StopSignal``).  A second signal
+interrupts at once.  SIGUSR1 prints every thread's Python stack (``runtime.install_stack_dump``).
+
 Why ``wait_acked``: a process that exits right after its last publish can
 take unsent samples with it, so a subscriber would miss the bag's tail.
 ``ros2 bag play --wait-for-all-acked`` does the same, but is off by default.
@@ -54,19 +59,6 @@ def publisher_qos(offered: List[Dict]) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
-
-
-def _publish(pub, msg) -> bool:
-    """Publish; False when rclpy's context went down first (a Ctrl-C between the loop's rclpy.ok() check and
-    this call: rclpy's signal handler shuts the context, and publishing then raises RCLError, a traceback and
-    exit 1 seen in CI's `replay --loop` test).  Any other failure is raised."""
-    try:
-        pub.publish(msg)
-    except Exception:  # noqa: BLE001 - rclpy raises its private RCLError here
-        if rclpy.ok():
-            raise
-        return False
-    return True
 
 
 class ReplayNode(Node):
@@ -146,13 +138,11 @@ class ReplayNode(Node):
         """Where a recorded topic goes: a contract topic into our namespace, any other as recorded."""
         return T.resolve(name, self.namespace) if name in T.TYPES else name
 
-    def _publish_clock(self, bag_ns: int) -> bool:
+    def _publish_clock(self, bag_ns: int) -> None:
         m = self._Clock()
         m.clock.sec, m.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
-        if not _publish(self.clock_pub, m):
-            return False
+        self.clock_pub.publish(m)
         self.clock_published += 1
-        return True
 
     def summary(self, messages: int) -> str:
         """The stop line: the bag's messages published, and the /clock messages made beside them."""
@@ -178,8 +168,7 @@ class ReplayNode(Node):
                 now = time.monotonic()
                 if period is not None and now >= next_clock:
                     pos = first + int((now - start_wall) * self.rate * 1e9)
-                    if not self._publish_clock(min(pos, log_time)):
-                        return count
+                    self._publish_clock(min(pos, log_time))
                     next_clock = now + period
                 if now >= target:
                     break
@@ -187,9 +176,8 @@ class ReplayNode(Node):
                 if period is not None:
                     wait = min(wait, max(0.0, next_clock - now))
                 if wait > 0:
-                    time.sleep(wait)
-            if not _publish(self.pubs[topic], bytes(data)):
-                return count
+                    time.sleep(min(wait, 0.1))  # a stop request is seen within 0.1 s, however sparse the bag
+            self.pubs[topic].publish(bytes(data))
             self.published[topic] += 1
             count += 1
         if self.clock_pub is not None and first is not None:
@@ -240,10 +228,15 @@ class ReplayNode(Node):
 
 
 def main(args=None) -> None:
-    from blfanbg_ros.ros.runtime import print_usage_if_asked
+    from rclpy.signals import SignalHandlerOptions
+
+    from blfanbg_ros.ros.runtime import StopSignal, init_rclpy, install_stack_dump, print_usage_if_asked
     if print_usage_if_asked(NODE_NAME, __doc__, args):
         return
-    rclpy.init(args=args)
+    if not init_rclpy(NODE_NAME, args, signal_handler_options=SignalHandlerOptions.NO):
+        raise SystemExit(2)
+    install_stack_dump()
+    stop = StopSignal().install()
     node = None
     try:
         try:
@@ -251,7 +244,7 @@ def main(args=None) -> None:
         except B.BagError as exc:
             rclpy.logging.get_logger(NODE_NAME).error(str(exc))
             raise SystemExit(2)
-        n = node.play()
+        n = node.play(lambda: stop.requested)
         node.get_logger().info(node.summary(n))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

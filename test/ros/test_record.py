@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import freeze
+from conftest import freeze, hung_process_report
 
 from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
@@ -63,7 +63,10 @@ def publish(ros_env, topics, count, rate, dt=1e-3, linger=1.0, extra=()):
 
 def stop(proc, sig, timeout=30.0):
     os.killpg(proc.pid, sig)
-    out, err = proc.communicate(timeout=timeout)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(hung_process_report(proc, f"no exit {timeout:g} s after signal {sig}"), pytrace=False)
     return proc.returncode, out, err
 
 
@@ -258,9 +261,40 @@ def test_replay_loop_starts_again_at_the_end(ros_env, tmp_path):
                          "--wait-for-subscribers", "1")
     got = json.loads(wait_line(listen, "{", timeout=40))
     rc, _, err = stop(rep, signal.SIGINT)
-    assert rc in (0, 130), err
+    # the signal asks the loop to stop: it ends before the next message and says what it published
+    assert rc == 130 and re.search(r"published \d+ messages; interrupted", err), err
     once = [1_000_000_000 + i * 20_000_000 for i in range(5)]
     assert [v for _, v in got[T.JOINT_STATES]][:15] == once * 3
+
+
+@pytest.mark.parametrize("entry", ["cli", "node"])
+def test_replay_stops_on_a_signal_in_a_long_gap_between_messages(ros_env, tmp_path, entry):
+    """A bag whose second message comes 600 s after the first: SIGINT (CLI) or SIGTERM (node) during that gap
+    ends the replay, with its count (a stop request is seen within 0.1 s, not at the next message).  The
+    parent here ignores SIGINT, as a shell without job control does, and the child inherits it: the replay
+    installs its own handler, so the signal still stops it."""
+    d = str(tmp_path / "sparse")
+    small_bag(d, n=2, spacing_ns=600_000_000_000)
+    listen = ros_env.spawn([sys.executable, LISTEN, "--topics", T.JOINT_STATES, "--count", "1", "--timeout", "30"])
+    wait_line(listen, "READY")
+    if entry == "cli":
+        argv = [sys.executable, "-m", "blfanbg_ros.cli.main", "replay", d, "--topics", T.JOINT_STATES,
+                "--wait-for-subscribers", "1"]
+        sig = signal.SIGINT
+    else:
+        argv = [sys.executable, "-m", "blfanbg_ros.ros.replay_node", "--ros-args", "-p", f"bag:={d}",
+                "-p", f"topics:=[{T.JOINT_STATES}]", "-p", "wait_subscribers:=1"]
+        sig = signal.SIGTERM
+    # SIGINT ignored, then exec (an ignored signal stays ignored across exec; no preexec_fn in a threaded parent)
+    ignoring = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); os.execv(sys.argv[1], sys.argv[1:])"
+    rep = ros_env.spawn([sys.executable, "-c", ignoring, *argv])
+    got = json.loads(wait_line(listen, "{", timeout=40))
+    assert [v for _, v in got[T.JOINT_STATES]] == [1_000_000_000]
+    rc, _, err = stop(rep, sig)
+    if entry == "cli":
+        assert rc == 130 and "published 1 message; interrupted" in err, err
+    else:
+        assert rc == 0 and "published 1 message" in err, err
 
 
 def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):
