@@ -125,7 +125,13 @@ def first_of_step(states, k: int, dt: float = 1e-4):
 
 def wait_exit(proc, timeout: float = 60.0):
     """Wait for a node process to exit by itself; return (returncode, stdout, stderr)."""
-    out, err = proc.communicate(timeout=timeout)
+    import subprocess
+
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        from conftest import hung_process_report
+        raise AssertionError(hung_process_report(proc, f"no exit within {timeout:g} s")) from None
     return proc.returncode, out, err
 
 

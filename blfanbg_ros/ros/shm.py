@@ -29,19 +29,17 @@ def tracing_wait_files() -> set:
 
 
 def referenced_shm(exiting_pid: int = 0) -> set:
-    """Paths under /dev/shm that some live process maps or has open (``exiting_pid``'s own do not count)."""
+    """Paths under /dev/shm that some live process maps or has open (``exiting_pid``'s own do not count).
+
+    Per process the open files are read before the mappings.  A process that makes a segment opens it,
+    maps it and may then close it; read in the other order, a scan that saw the mappings just before the
+    mmap and the descriptors just after the close would miss a live file (and its removal would stall
+    that process's peers).  In this order a closed descriptor means the mapping already exists.
+    """
     used = set()
     for pid in os.listdir("/proc"):
         if not pid.isdigit() or int(pid) == exiting_pid:
             continue
-        try:
-            with open(f"/proc/{pid}/maps", "r", encoding="utf-8", errors="replace") as f:
-                for line in f:
-                    i = line.find("/dev/shm/")
-                    if i >= 0:
-                        used.add(line[i:].strip().replace(" (deleted)", ""))
-        except OSError:
-            pass
         try:
             for fd in os.listdir(f"/proc/{pid}/fd"):
                 try:
@@ -50,6 +48,14 @@ def referenced_shm(exiting_pid: int = 0) -> set:
                     continue
                 if target.startswith("/dev/shm/"):
                     used.add(target)
+        except OSError:
+            pass
+        try:
+            with open(f"/proc/{pid}/maps", "r", encoding="utf-8", errors="replace") as f:
+                for line in f:
+                    i = line.find("/dev/shm/")
+                    if i >= 0:
+                        used.add(line[i:].strip().replace(" (deleted)", ""))
         except OSError:
             pass
     return used
