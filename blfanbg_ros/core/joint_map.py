@@ -14,7 +14,7 @@ from typing import Dict, Sequence, Tuple
 
 # the kinds of rejected (or remapped) states the controller counts on /diagnostics
 INPUT_FAULTS = ("non_finite", "size_mismatch", "unknown_joint", "missing_joint", "duplicate_joint", "reordered",
-                "stale_stamp")
+                "stale_stamp", "old_stamp")
 
 
 class JointStateRejected(ValueError):

@@ -356,6 +356,15 @@ def _rule_two_link(values):
     return None
 
 
+def _rule_state_age_source(values):
+    age, source = values.get("timing.max_state_age", 0.0), values.get("timing.time_source", "stamps")
+    if age > 0.0 and source != "stamps":
+        return ("timing.max_state_age", f"is {age:g} s with timing.time_source {source}",
+                "a state's age needs timing.time_source stamps (steps stamps are sim time; clock does not read "
+                "stamps); set it to 0 or use stamps")
+    return None
+
+
 CROSS_RULES: Tuple[Tuple[str, Callable[[Mapping[str, Any]], Optional[Tuple[str, str, str]]]], ...] = (
     ("delta > xi (eq. 19)", _rule_delta_gt_xi),
     ("torque.min < torque.max (eq. 9)", _rule_torque_order),
@@ -364,6 +373,7 @@ CROSS_RULES: Tuple[Tuple[str, Callable[[Mapping[str, Any]], Optional[Tuple[str, 
     ("one width per neuron", _rule_network_layout),
     ("two_link has 2 joints", _rule_two_link),
     ("link masses and lengths: one per joint (two_link, planar_chain); arm.urdf set (urdf)", _rule_arm_layout),
+    ("timing.max_state_age only with timing.time_source stamps", _rule_state_age_source),
 )
 
 

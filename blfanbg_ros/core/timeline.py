@@ -198,6 +198,43 @@ class TimeBase:
                 "max_spacing_s": repr(self.max_spacing)}
 
 
+class StampAge:
+    """``timing.max_state_age``: how far a state's stamp may be from the node clock when it arrives (no ROS).
+
+    With ``timing.time_source: stamps`` the time line orders states by their stamps and sees gaps, but not
+    lateness: a backlog delivered seconds late, or a driver that stalled and then sent what it had, would be
+    controlled as if it were current.  The age is the node clock at arrival minus the stamp, both in integer
+    ns, so it needs the publisher's clock and this node's to agree (one machine, or PTP / chrony between
+    two).  A stamp ahead of the node clock by more than the limit is refused as well: then the two clocks
+    disagree and no age means anything.  A refused state is dropped like any bad input (never a command);
+    the state watchdog acts when no state passes for ``state_timeout``.
+    """
+
+    def __init__(self, max_age: float) -> None:
+        self.max_age = max_age   # s, 0 = off
+        self.largest = 0.0       # s, the largest |age| seen this run, refused or not (/diagnostics)
+
+    @property
+    def on(self) -> bool:
+        return self.max_age > 0.0
+
+    def problem(self, stamp: int, now: int) -> Optional[str]:
+        """None if the state stamped ``stamp`` (ns) may be used at node clock ``now`` (ns); else why not."""
+        age = (now - stamp) / NS_PER_S
+        self.largest = max(self.largest, abs(age))
+        if abs(age) <= self.max_age:
+            return None
+        where = f"{age:.3f} s old" if age > 0 else f"{-age:.3f} s ahead of this node's clock"
+        return (f"{where} when it arrived, rule: |node clock - stamp| <= timing.max_state_age = {self.max_age:g} s "
+                "(the publisher's clock and this node's must agree)")
+
+    def new_run(self) -> None:
+        self.largest = 0.0
+
+    def status(self) -> dict:
+        return {"max_state_age": repr(self.max_age), "largest_state_age_s": repr(self.largest) if self.on else "off"}
+
+
 def one_command_in_flight(mode: str, time_source: str) -> bool:
     """True when the controller runs against this package's simulator in lockstep (``timing.mode: lockstep``
     with ``timing.time_source: steps``): each command answers the one pending state, so the command topic can

@@ -22,7 +22,9 @@ non-finite torque is never published.  A repeated stamp, or one earlier than
 the last, is dropped (``stale_stamp``); a stamp of step 0 after a later one
 starts a new run (the controller's state reset) only once the simulator has
 left; an unbroken stream of old stamps for ``stamp_rebase_timeout`` is
-followed again (a new run if it began at step 0).
+followed again (a new run if it began at step 0).  With ``stamps`` and
+``timing.max_state_age`` > 0, a stamp that differs from the node clock at
+arrival by more than that is dropped first (``old_stamp``; core.timeline.StampAge).
 
 Lockstep re-send: every command names the state it answers,
 ``layout.dim[0].label = "step:<k>"`` (ros2_control's forward command
@@ -88,7 +90,7 @@ from blfanbg_ros.core.schema import ParameterError, check_output_file
 from blfanbg_ros.core import timeline as TL
 from blfanbg_ros.core import watchdog as WD
 from blfanbg_ros.core.joint_map import INPUT_FAULTS, JointMap, JointMismatch, JointStateRejected, NameReport
-from blfanbg_ros.core.timeline import StampTimeline, TimeBase, one_command_in_flight
+from blfanbg_ros.core.timeline import StampAge, StampTimeline, TimeBase, one_command_in_flight
 from blfanbg_ros.core.watchdog import StateWatchdog
 from blfanbg_ros.core.warmup import warm_up
 from blfanbg_ros.core.simulation import ControllerRunner
@@ -175,6 +177,7 @@ class ControllerNode(Node):
         self.name_report = NameReport()  # joint orders already mentioned
         self.timeline = StampTimeline(self.options["stamp_rebase_timeout"])
         self.time_base = TimeBase(self.options["timing.time_source"], self.dt, self.options["timing.max_dt"])
+        self.stamp_age = StampAge(self.options["timing.max_state_age"])  # > 0 only with time_source stamps
         self.computed = 0
         self.dropped_states = 0
         self.lost_states = 0            # states DDS lost before this node took them (sample-lost events)
@@ -267,6 +270,11 @@ class ControllerNode(Node):
         self.mismatch.valid()
         stamp = msg.header.stamp
         base = self.time_base
+        if self.stamp_age.on:  # timing.max_state_age: a late state is not controlled as current
+            late = self.stamp_age.problem(TL.stamp_ns(stamp.sec, stamp.nanosec), self.get_clock().now().nanoseconds)
+            if late:
+                self.reject("old_stamp", f"{base.describe(TL.stamp_ns(stamp.sec, stamp.nanosec))}: {late}")
+                return
         # the key the time line orders states by: the step (steps), the stamp in ns (stamps), the clock (clock)
         k = base.key(stamp.sec, stamp.nanosec,
                      self.get_clock().now().nanoseconds if base.source == TL.CLOCK else 0)
@@ -390,6 +398,7 @@ class ControllerNode(Node):
         self.breached_steps = 0
         self.repeated_states = 0
         self.input_faults = dict.fromkeys(INPUT_FAULTS, 0)
+        self.stamp_age.new_run()
         self.outside_start = None
         self.wall_start = None
         self.last_compute_wall = 0.0
@@ -539,7 +548,8 @@ class ControllerNode(Node):
         base = self.time_base
         timing = status("timing", DiagnosticStatus.WARN if base.gaps else DiagnosticStatus.OK,
                         f"{base.gaps} gaps longer than timing.max_dt = {base.max_dt:g} s (longest "
-                        f"{base.longest_gap:.6g} s)" if base.gaps else "ok", base.status())
+                        f"{base.longest_gap:.6g} s)" if base.gaps else "ok",
+                        {**base.status(), **self.stamp_age.status()})
         return [inp, wd, bar, timing]
 
     def publish_diagnostics(self) -> None:

@@ -89,6 +89,16 @@ def test_two_link_needs_two_joints():
     assert validate_params("sim", over)["arm.model"] == "planar_chain"
 
 
+def test_max_state_age_needs_time_source_stamps():
+    with pytest.raises(ParameterError) as exc:
+        validate_params("controller", {"timing.max_state_age": 0.5})  # time_source steps, the default
+    assert str(exc.value).startswith("timing.max_state_age: is 0.5 s with timing.time_source steps, rule: a state's "
+                                     "age needs timing.time_source stamps")
+    assert validate_params("controller", {"timing.max_state_age": 0.5, "timing.time_source": "stamps"}) is not None
+    with pytest.raises(ParameterError, match="timing.max_state_age: value is -1"):
+        validate_params("controller", {"timing.max_state_age": -1.0, "timing.time_source": "stamps"})
+
+
 def write(tmp_path, text):
     p = tmp_path / "c.yaml"
     p.write_text(text)

@@ -113,3 +113,21 @@ def test_log_lines_name_a_key_in_its_own_time_base():
     assert TL.TimeBase(TL.STAMPS, 1e-3).describe(None) == "no state yet"
     assert TL.TimeBase(TL.STAMPS, 1e-3).describe(-1) == "stamp -0.000000001 s"
     assert TL.TimeBase(TL.STAMPS, 1e-3).describe(-1_500_000_000) == "stamp -1.500000000 s"
+
+
+def test_stamp_age_refuses_a_late_or_an_early_stamp_beyond_max_state_age():
+    """timing.max_state_age: |node clock - stamp| up to the limit passes; beyond it, old or ahead, the state is
+    refused with the age and the rule; the largest age seen is kept for /diagnostics until a new run."""
+    now = WALL * NS_PER_S
+    age = TL.StampAge(0.5)
+    assert age.on and age.problem(now - 400_000_000, now) is None         # 0.4 s old
+    assert age.problem(now - 500_000_000, now) is None                    # the limit itself passes
+    late = age.problem(now - 2 * NS_PER_S, now)
+    assert late.startswith("2.000 s old when it arrived, rule: |node clock - stamp| <= timing.max_state_age = 0.5 s")
+    early = age.problem(now + NS_PER_S, now)
+    assert early.startswith("1.000 s ahead of this node's clock")
+    assert age.status() == {"max_state_age": "0.5", "largest_state_age_s": "2.0"}
+    age.new_run()
+    assert age.status()["largest_state_age_s"] == "0.0"
+    off = TL.StampAge(0.0)
+    assert not off.on and off.status()["largest_state_age_s"] == "off"

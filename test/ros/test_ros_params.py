@@ -70,7 +70,7 @@ NODE_OPTIONS = {
             "executor": "single_threaded"},
     "controller": {"state_timeout": 0.75, "stamp_rebase_timeout": 2.5, "state_timeout_action": "hold",
                    "output": {"diagnostic_topics": False}, "executor": "single_threaded",
-                   "timing": {"time_source": "stamps", "max_dt": 0.0005}, "joint_states": {"reliability": "best_effort"},
+                   "timing": {"time_source": "stamps", "max_dt": 0.0005, "max_state_age": 0.25}, "joint_states": {"reliability": "best_effort"},
                    "joint_mismatch_timeout": 4.0},
 }
 

@@ -53,3 +53,20 @@ def test_bringup_realtime(ros_env):
     rc, out, err = wait_exit(proc, timeout=60)
     assert rc == 0, err
     assert re.search(r"realtime: 1000 steps, \d+ ran without a fresh command", out), out
+
+
+def test_the_simulators_wall_stamps_pass_max_state_age(ros_env):
+    """The simulator stamping wall-clock due times (timing.stamps wall) and the controller checking their age
+    (time_source stamps, max_state_age) read one clock: the run is controlled and no state is called old.  The
+    limit is generous (2 s) because a loaded machine may run the simulator late, and a late state is old."""
+    cfg = config("step.yaml")
+    controller = ros_env.python("blfanbg_ros.ros.controller_node", *ros_args(
+        cfg, timing__mode="realtime", timing__time_source="stamps", timing__max_state_age=2.0))
+    sim = ros_env.python("blfanbg_ros.ros.sim_node", *ros_args(cfg, timing__mode="realtime", timing__stamps="wall",
+                                                              timing__duration=0.3))
+    rc, _, err = wait_exit(sim, timeout=60)
+    assert rc == 0, err
+    rc, _, cerr = stop(controller)
+    assert rc == 0, cerr
+    assert int(re.search(r"stopped: (\d+) commands", cerr).group(1)) > 0, cerr
+    assert "old_stamp" not in cerr, cerr

@@ -185,6 +185,29 @@ def test_a_publisher_that_stamps_every_state_alike_is_told_of_time_source_clock(
             "that stamps every state alike, e.g. 0, needs timing.time_source: clock)") in err
 
 
+def test_a_late_or_early_stamp_is_dropped_with_max_state_age(ros_env):
+    """timing.max_state_age with wall-clock stamps (time_source stamps): a state stamped 5 s before it is sent,
+    or 3 s ahead, is dropped as old_stamp and never answered; one stamped as it is sent is controlled.  The
+    probe and the controller read the same clock (this machine's), as the parameter requires."""
+    def stamped(ns):
+        m = state(0, J, [0.1, 0.2], [0.0, 0.0])
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        return m
+
+    with Probe() as probe:
+        h = Harness(ros_env, probe, timing__time_source="stamps", timing__max_state_age=1.5, state_timeout=0.0)
+        h.send(stamped(time.time_ns() - 5_000_000_000), expect=False)
+        h.send(stamped(time.time_ns() + 3_000_000_000), expect=False)
+        assert h.send(stamped(time.time_ns())) is not None
+        h.wait_status("blfanbg_controller: input", lambda s: values(s).get("old_stamp") == "2")
+        timing = h.wait_status("blfanbg_controller: timing", lambda s: "largest_state_age_s" in values(s))
+        assert float(values(timing)["largest_state_age_s"]) >= 4.9 and values(timing)["max_state_age"] == "1.5"
+        rc, _, err = stop(h.proc)
+    assert rc == 0, err
+    assert "dropped a state (old_stamp): stamp " in err and " s old when it arrived, rule: |node clock - stamp| <= " \
+        "timing.max_state_age = 1.5 s" in err
+
+
 def test_a_restart_the_poll_missed_is_a_new_run_after_the_rebase_timeout(ros_env):
     """States that start again at step 0 from a publisher that never left (a restart the 10 Hz poll did not
     see): after stamp_rebase_timeout of them the controller starts a new run, with a fresh state."""
