@@ -65,6 +65,10 @@ def test_a_rule_the_written_file_breaks_names_out_and_leaves_nothing(tmp_path, c
     def refuse(path, overrides=None):
         raise ParameterError(f"{path}: blfanbg_sim: dt: a rule the file breaks")
 
+    # every subcommand module imported first: cli.main builds its whole parser, and a module imported for the
+    # first time under the patch (bringup, simulate: `from ...simulation import load_scenario`) kept `refuse`
+    # for the rest of the worker, failing later tests there (seen: bringup and simulate refusing step.yaml)
+    cli.build_parser()
     monkeypatch.setattr(simulation, "load_scenario", refuse)
     out = tmp_path / "c.yaml"
     assert cli.main(["arm-config", "ur5", "--out", str(out)]) == 2
