@@ -132,26 +132,45 @@ def ros_env(tmp_path, monkeypatch):
     remove_stale_shm(before)
 
 
+def catches(pid: int, sig: int) -> bool:
+    """True if process ``pid`` has a handler for ``sig`` (the SigCgt mask of /proc/PID/status)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as stream:
+            mask = next(int(line.split()[1], 16) for line in stream if line.startswith("SigCgt:"))
+    except (OSError, StopIteration, ValueError):
+        return False
+    return bool(mask >> (sig - 1) & 1)
+
+
 def hung_process_report(proc, what: str) -> str:
     """Why ``proc`` (started with ``ros_env.spawn``) did not exit: its native stacks (gdb, when installed and
-    allowed to attach) and its Python stacks (SIGUSR1: our commands and nodes register faulthandler for it),
-    then its group is SIGKILLed and its stderr returned with both.  For the failure message of a test that
-    waited in vain: a hang once seen in CI can then be read, not guessed."""
+    allowed to attach) and its Python stacks (SIGUSR1, if the process handles it: our commands and nodes
+    register faulthandler for it, and to any other process it would be fatal), then its group is SIGKILLed and
+    its stderr returned with both.  For the failure message of a test that waited in vain: a hang once seen in
+    CI can then be read, not guessed."""
     native = "(gdb is not installed)"
     if shutil.which("gdb"):
         try:
-            native = subprocess.run(["gdb", "-p", str(proc.pid), "-batch", "-ex", "thread apply all bt 30"],
-                                    capture_output=True, text=True, timeout=120).stdout
+            done = subprocess.run(["gdb", "-p", str(proc.pid), "-batch", "-ex", "thread apply all bt 30"],
+                                  capture_output=True, text=True, timeout=120)
+            native = done.stdout + ("\n(gdb's stderr) " + done.stderr if done.stderr.strip() else "")
         except subprocess.TimeoutExpired:
             native = "(gdb did not answer within 120 s)"
+    python = "the Python stacks last"
     try:
-        os.kill(proc.pid, signal.SIGUSR1)
-        time.sleep(1.0)  # faulthandler writes from the handler; give the pipe a moment
+        if catches(proc.pid, signal.SIGUSR1):
+            os.kill(proc.pid, signal.SIGUSR1)
+            time.sleep(1.0)  # faulthandler writes from the handler; give the pipe a moment
+        else:
+            python = "no Python stacks: the process has no SIGUSR1 handler"
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
-    _, err = proc.communicate(timeout=30)
-    return (f"{what}; pid {proc.pid} was SIGKILLed.\n--- its stderr (the Python stacks last) ---\n{(err or '')[-12000:]}"
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:  # a child outside the group still holds the pipes
+        err = "(its stderr stayed open 30 s after the SIGKILL: a process outside its group holds it)"
+    return (f"{what}; pid {proc.pid} was SIGKILLed.\n--- its stderr ({python}) ---\n{(err or '')[-12000:]}"
             f"\n--- native stacks ---\n{native[-20000:]}")
 
 

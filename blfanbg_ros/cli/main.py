@@ -15,6 +15,7 @@ import os
 import sys
 from typing import List, Optional
 
+from blfanbg_ros.core.processes import install_stack_dump
 from blfanbg_ros.core.schema import ConfigFileError, ParameterError
 from blfanbg_ros.study.errors import SweepError
 
@@ -67,6 +68,7 @@ def parse(argv: Optional[List[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = parse(argv)
+    install_stack_dump()  # kill -USR1: every command prints its Python stacks and runs on
     try:
         rc = int(args._run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not as "Exception ignored" at exit

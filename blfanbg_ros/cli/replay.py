@@ -49,11 +49,10 @@ def run(args) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from blfanbg_ros.ros.replay_node import ReplayNode
-    from blfanbg_ros.ros.runtime import StopSignal, install_stack_dump
+    from blfanbg_ros.ros.runtime import StopSignal
     # Not rclpy's signal handlers: they raise KeyboardInterrupt at whatever line runs while their own thread
     # shuts the context down beside it.  A signal only asks the playback to stop (replay_node's doc, Signals).
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    install_stack_dump()
     stop = StopSignal().install()
     node = None
     try:

@@ -1009,7 +1009,7 @@ timing.max_state_age:
   type: double
   default_value: 0.0
   unit: s
-  description: "With timing.time_source stamps: the largest difference, either way, between the node clock and the stamp of a /joint_states message when it arrives (the node clock: the wall clock, or /clock with use_sim_time). A state outside is dropped (old_stamp, on /diagnostics blfanbg_controller: input) and never answered, so a backlog delivered late or a stalled driver's old states are not controlled as current; the state watchdog acts if none passes for state_timeout. The publisher's clock and this node's must agree (one machine, or PTP/chrony). The largest age seen is on /diagnostics (blfanbg_controller: timing). 0 = off; only with time_source stamps (steps are sim time, clock does not read stamps)."
+  description: "With timing.time_source stamps: the largest difference, either way, between the node clock and the stamp of a /joint_states message when it arrives (the node clock: the wall clock, or /clock with use_sim_time). A state outside is dropped (old_stamp, on /diagnostics blfanbg_controller: input) and never answered, so a backlog delivered late or a stalled driver's old states are not controlled as current; once a state has passed, the state watchdog acts if none passes for state_timeout. The age is taken when the callback runs (the controller's own queue counts). The publisher's clock and this node's must agree (one machine, or PTP/chrony). The largest age seen is on /diagnostics (blfanbg_controller: timing). 0 = off; only with time_source stamps (steps are sim time, clock does not read stamps)."
   nodes: [controller]
   scope: node
   read_only: true

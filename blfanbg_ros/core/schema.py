@@ -357,7 +357,7 @@ def _rule_two_link(values):
 
 
 def _rule_state_age_source(values):
-    age, source = values.get("timing.max_state_age", 0.0), values.get("timing.time_source", "stamps")
+    age, source = values.get("timing.max_state_age", 0.0), values.get("timing.time_source", "steps")
     if age > 0.0 and source != "stamps":
         return ("timing.max_state_age", f"is {age:g} s with timing.time_source {source}",
                 "a state's age needs timing.time_source stamps (steps stamps are sim time; clock does not read "

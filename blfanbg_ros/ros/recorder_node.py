@@ -390,12 +390,14 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     """Exit status: 0, 2 for a start-up error (one line), 1 if the bag could not be written in full."""
+    from blfanbg_ros.core.processes import install_stack_dump
     from blfanbg_ros.ros.runtime import init_rclpy, print_usage_if_asked, shutdown_executor
     from blfanbg_ros.core.schema import ConfigFileError, ParameterError
     if print_usage_if_asked(NODE_NAME, __doc__, args):
         return 0
     if not init_rclpy(NODE_NAME, args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO):
         return 2
+    install_stack_dump()
     stop = threading.Event()
 
     def on_signal(signum, frame):

@@ -25,7 +25,7 @@ topics go back into that namespace (``/joint_states`` of a bag recorded in
 Signals: the first SIGINT or SIGTERM asks the playback to stop; it ends within 0.1 s, before the next
 message, and the node logs what it published, in one thread and with the context still valid (rclpy's
 own handlers are not installed, as for the other nodes: ``runtime.StopSignal``).  A second signal
-interrupts at once.  SIGUSR1 prints every thread's Python stack (``runtime.install_stack_dump``).
+interrupts at once.  SIGUSR1 prints every thread's Python stack (``core.processes.install_stack_dump``).
 
 Why ``wait_acked``: a process that exits right after its last publish can
 take unsent samples with it, so a subscriber would miss the bag's tail.
@@ -116,6 +116,7 @@ class ReplayNode(Node):
             self.clock_pub = self.create_publisher(Clock, T.CLOCK, QoSProfile(depth=10))
         self.published = {t: 0 for t in self.topics}
         self.clock_published = 0  # /clock messages made here (--clock), not from the bag
+        self.last_span_ns = 0     # ns of bag time the last full pass covered (play_once)
         self.get_logger().info(f"replaying {self.bag} ({len(self.topics)} topic{'' if len(self.topics) == 1 else 's'}) "
                                f"at rate {self.rate:g}"
                                + (f", /clock at {self.clock_hz:g} Hz" if self.clock_pub else "")
@@ -180,6 +181,7 @@ class ReplayNode(Node):
             self.pubs[topic].publish(bytes(data))
             self.published[topic] += 1
             count += 1
+        self.last_span_ns = 0 if first is None else log_time - first  # bag time from the pass's first to its last
         if self.clock_pub is not None and first is not None:
             self._publish_clock(first + int((time.monotonic() - start_wall) * self.rate * 1e9))
         return count
@@ -190,7 +192,9 @@ class ReplayNode(Node):
             pubs = list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else [])
             deadline = time.monotonic() + 60.0
             while any(p.get_subscription_count() < self.wait_subscribers for p in pubs):
-                if time.monotonic() > deadline or should_stop() or not rclpy.ok():
+                if should_stop() or not rclpy.ok():
+                    return 0
+                if time.monotonic() > deadline:
                     self.get_logger().warn("replay: not every topic has a subscriber after 60 s; playing anyway")
                     break
                 time.sleep(0.05)
@@ -198,8 +202,14 @@ class ReplayNode(Node):
         while time.monotonic() < end and rclpy.ok() and not should_stop():
             time.sleep(min(0.05, max(0.0, end - time.monotonic())))
         while True:
-            total += self.play_once(should_stop)
+            played = self.play_once(should_stop)
+            total += played
             if not self.loop or should_stop() or not rclpy.ok():
+                break
+            if played < 2 or self.last_span_ns == 0:
+                # nothing, or one instant, to loop over: another pass would publish at once, a busy loop
+                self.get_logger().warn(f"replay: the replayed topics hold {played} message"
+                                       f"{'' if played == 1 else 's'} at one instant; --loop played them once")
                 break
         if self.wait_acked > 0 and rclpy.ok() and not should_stop():
             self.wait_for_acks(self.wait_acked, should_stop)
@@ -230,7 +240,8 @@ class ReplayNode(Node):
 def main(args=None) -> None:
     from rclpy.signals import SignalHandlerOptions
 
-    from blfanbg_ros.ros.runtime import StopSignal, init_rclpy, install_stack_dump, print_usage_if_asked
+    from blfanbg_ros.core.processes import install_stack_dump
+    from blfanbg_ros.ros.runtime import StopSignal, init_rclpy, print_usage_if_asked
     if print_usage_if_asked(NODE_NAME, __doc__, args):
         return
     if not init_rclpy(NODE_NAME, args, signal_handler_options=SignalHandlerOptions.NO):
@@ -245,7 +256,7 @@ def main(args=None) -> None:
             rclpy.logging.get_logger(NODE_NAME).error(str(exc))
             raise SystemExit(2)
         n = node.play(lambda: stop.requested)
-        node.get_logger().info(node.summary(n))
+        node.get_logger().info(node.summary(n) + ("; interrupted" if stop.requested else ""))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

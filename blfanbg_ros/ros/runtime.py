@@ -19,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from blfanbg_ros.core import topics
+from blfanbg_ros.core.processes import install_stack_dump
 from blfanbg_ros.core.schema import namespaced_key
 from blfanbg_ros.core.timeline import ns_of_step, step_of_ns
 
@@ -181,23 +182,10 @@ def spin(node, executor, stop: StopSignal) -> None:
             pass
 
 
-def install_stack_dump(stream=None) -> None:
-    """``kill -USR1 PID`` prints every thread's Python stack to ``stream`` (stderr) and the node runs on.
-
-    For a node that looks hung (docs/ros.md, "A node that looks hung"): the main thread's stack says
-    whether it is waiting in the executor for work (``spin_once``) or stuck in a callback, and where.
-    faulthandler writes from the signal handler itself, so it answers even while the thread is
-    blocked inside C++ (the EventsExecutor's wait, a DDS call).
-    """
-    import faulthandler
-    import sys
-    faulthandler.register(signal.SIGUSR1, file=stream if stream is not None else sys.stderr, all_threads=True)
-
-
 def run_node(node_class, node_name: str, args=None) -> int:
     """The nodes' main(): the ros2/examples (jazzy) shape, plus a signal flag and a clean close.
 
-    SIGUSR1 dumps the Python stacks (:func:`install_stack_dump`).  ``rclpy.init``; build the node (a :class:`~blfanbg_ros.core.schema.ParameterError` at start-up ends
+    SIGUSR1 dumps the Python stacks (:func:`blfanbg_ros.core.processes.install_stack_dump`).  ``rclpy.init``; build the node (a :class:`~blfanbg_ros.core.schema.ParameterError` at start-up ends
     with its one-line message and exit 2); spin until SIGINT/SIGTERM; then ``node.close()`` (logged),
     ``destroy_node`` and ``rclpy.try_shutdown()``.  Returns the node's exit code.
     """

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from conftest import freeze, hung_process_report
+from ros_probe import wait_exit
 
 from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
@@ -295,6 +296,33 @@ def test_replay_stops_on_a_signal_in_a_long_gap_between_messages(ros_env, tmp_pa
         assert rc == 130 and "published 1 message; interrupted" in err, err
     else:
         assert rc == 0 and "published 1 message" in err, err
+
+
+def test_replay_loop_over_one_instant_plays_it_once(ros_env, tmp_path):
+    """--loop over messages that all share one log time would publish them again at once, for ever (a busy
+    loop): the replay says so and ends after one pass."""
+    d = str(tmp_path / "one")
+    small_bag(d, n=1)
+    rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--loop", "--topics", T.JOINT_STATES,
+                         "--wait-for-all-acked", "0")
+    rc, _, err = wait_exit(rep, timeout=60)
+    assert rc == 0 and "hold 1 message at one instant; --loop played them once" in err and "published 1 message" in err, err
+
+
+def test_replay_interrupted_while_waiting_for_subscribers_and_its_stacks_on_sigusr1(ros_env, tmp_path):
+    """Stopped before anything was played: no "playing anyway" warning, 0 published, exit 130.  Before that, kill
+    -USR1 prints the Python stacks (every blfanbg command registers it) and the replay goes on waiting."""
+    d = str(tmp_path / "small")
+    small_bag(d, n=5)
+    rep = ros_env.python("blfanbg_ros.cli.main", "replay", d, "--wait-for-subscribers", "1")
+    line = rep.stderr.readline()
+    assert "replaying" in line, line
+    os.kill(rep.pid, signal.SIGUSR1)
+    dump = [rep.stderr.readline() for _ in range(3)]
+    assert any("Thread 0x" in x or "Current thread" in x for x in dump), dump
+    assert rep.poll() is None
+    rc, _, err = stop(rep, signal.SIGINT)
+    assert rc == 130 and "published 0 messages; interrupted" in err and "playing anyway" not in err, err
 
 
 def test_a_controller_node_follows_a_replayed_run(ros_env, tmp_path):

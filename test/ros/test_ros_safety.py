@@ -200,8 +200,9 @@ def test_a_late_or_early_stamp_is_dropped_with_max_state_age(ros_env):
         h.send(stamped(time.time_ns() + 3_000_000_000), expect=False)
         assert h.send(stamped(time.time_ns())) is not None
         h.wait_status("blfanbg_controller: input", lambda s: values(s).get("old_stamp") == "2")
-        timing = h.wait_status("blfanbg_controller: timing", lambda s: "largest_state_age_s" in values(s))
-        assert float(values(timing)["largest_state_age_s"]) >= 4.9 and values(timing)["max_state_age"] == "1.5"
+        timing = h.wait_status("blfanbg_controller: timing",
+                               lambda s: float(values(s).get("largest_state_age_s", "0")) >= 4.9)
+        assert values(timing)["max_state_age"] == "1.5"
         rc, _, err = stop(h.proc)
     assert rc == 0, err
     assert "dropped a state (old_stamp): stamp " in err and " s old when it arrived, rule: |node clock - stamp| <= " \
