@@ -343,7 +343,9 @@ def test_controller_watchdog_acts_when_the_sim_is_killed(ros_env):
         # Seen in about one full-suite run in three on 2026-12-16, never in this test alone (35 runs): the
         # controller crashed inside rclpy while tearing down (Node.destroy_node, or an EventsExecutor event
         # handler's __exit__) after its peer had been SIGKILLed.  Its work was done and logged; the crash is
-        # upstream, not fixed here, and reported rather than hidden (docs/safety.md, "Known problems").
+        # upstream, not fixed here, and reported rather than hidden (docs/safety.md, "Known problems").  A core
+        # file of 2026-12-24 puts it in Fast DDS 2.14.5: deleting the participant closes a shared-memory input
+        # channel whose port segment the clean-up after the killed peer had already unmapped.
         pytest.xfail("known rclpy/Fast DDS teardown crash after a SIGKILLed peer: " + err[-300:])
     assert rc == 0, err
 
