@@ -208,8 +208,8 @@ class ReplayNode(Node):
                 break
             if played < 2 or self.last_span_ns == 0:
                 # nothing, or one instant, to loop over: another pass would publish at once, a busy loop
-                self.get_logger().warn(f"replay: the replayed topics hold {played} message"
-                                       f"{'' if played == 1 else 's'} at one instant; --loop played them once")
+                held = "no message" if played == 0 else f"{played} message{'' if played == 1 else 's'} at one instant"
+                self.get_logger().warn(f"replay: the replayed topics hold {held}; --loop played them once")
                 break
         if self.wait_acked > 0 and rclpy.ok() and not should_stop():
             self.wait_for_acks(self.wait_acked, should_stop)
