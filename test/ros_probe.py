@@ -123,33 +123,28 @@ def first_of_step(states, k: int, dt: float = 1e-4):
     return next(m for m in states if steps([m], dt) == [k])
 
 
-def wait_exit(proc, timeout: float = 60.0):
-    """Wait for a node process to exit by itself; return (returncode, stdout, stderr)."""
+def wait_exit(proc, timeout: float = 60.0, after: str = ""):
+    """Wait for a node process to exit (by itself, or ``after`` a signal); return (returncode, stdout, stderr).
+    One that does not fails with its stacks (conftest.hung_process_report)."""
     import subprocess
 
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         from conftest import hung_process_report
-        raise AssertionError(hung_process_report(proc, f"no exit within {timeout:g} s")) from None
+        raise AssertionError(hung_process_report(proc, f"no exit within {timeout:g} s{after}")) from None
     return proc.returncode, out, err
 
 
-def stop(proc, timeout: float = 10.0):
-    """SIGINT a node process (its own group) and wait; return (returncode, stdout, stderr)."""
+def stop(proc, timeout: float = 10.0, sig: int = None):
+    """Signal a node process (its own group; SIGINT unless ``sig``) and wait; return (returncode, stdout, stderr)."""
     import os
     import signal
 
-    import subprocess
-
+    sig = signal.SIGINT if sig is None else sig
     if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        from conftest import hung_process_report
-        raise AssertionError(hung_process_report(proc, f"no exit {timeout:g} s after SIGINT")) from None
-    return proc.returncode, out, err
+        os.killpg(proc.pid, sig)
+    return wait_exit(proc, timeout, f" after signal {sig}")
 
 
 def command(label: str, torque, session: str = "") -> Float64MultiArray:

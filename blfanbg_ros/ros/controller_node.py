@@ -271,9 +271,10 @@ class ControllerNode(Node):
         stamp = msg.header.stamp
         base = self.time_base
         if self.stamp_age.on:  # timing.max_state_age: a late state is not controlled as current
-            late = self.stamp_age.problem(TL.stamp_ns(stamp.sec, stamp.nanosec), self.get_clock().now().nanoseconds)
+            stamped = TL.stamp_ns(stamp.sec, stamp.nanosec)
+            late = self.stamp_age.problem(stamped, self.get_clock().now().nanoseconds)
             if late:
-                self.reject("old_stamp", f"{base.describe(TL.stamp_ns(stamp.sec, stamp.nanosec))}: {late}")
+                self.reject("old_stamp", f"{base.describe(stamped)}: {late}")
                 return
         # the key the time line orders states by: the step (steps), the stamp in ns (stamps), the clock (clock)
         k = base.key(stamp.sec, stamp.nanosec,
@@ -586,12 +587,16 @@ class ControllerNode(Node):
         drive = self.runner.controller.drive
         return [min(max(0.0, lo), hi) for lo, hi in zip(drive.tau_min, drive.tau_max)]
 
+    def command_consumer_present(self) -> bool:
+        """Anything besides the listeners takes our commands (core.watchdog.command_consumer_present): judged by
+        the command topic alone, since a robot whose state publisher died still applies our last command."""
+        return self.command_pub is not None and WD.command_consumer_present(
+            self.command_pub.get_subscription_count(), self.options["timing.listeners"])
+
     def check_state_timeout(self) -> None:
         """Wall timer: no valid state for state_timeout s after the first one -> the fallback torque (core.watchdog)."""
         wdog = self.watchdog
-        # the command topic alone: a robot whose state publisher died still applies our last command
-        present = self.command_pub is not None and WD.command_consumer_present(
-            self.command_pub.get_subscription_count(), self.options["timing.listeners"])
+        present = self.command_consumer_present()
         was_out = wdog.timed_out
         action = wdog.check(time.monotonic(), present)
         if action == WD.IDLE:
@@ -673,9 +678,8 @@ class ControllerNode(Node):
         ros2_control forward-command effort controller holds its last command).  Not after the simulator's
         end of run, not when only listeners take the commands, not when the watchdog has sent it already."""
         wdog = self.watchdog
-        if (self.command_pub is None or not self.command_matched or wdog.last_state is None or wdog.awaiting_new_run
-                or wdog.timed_out or not WD.command_consumer_present(self.command_pub.get_subscription_count(),
-                                                                      self.options["timing.listeners"])):
+        if (not self.command_matched or wdog.last_state is None or wdog.awaiting_new_run or wdog.timed_out
+                or not self.command_consumer_present()):
             return False
         self.publish_fallback()
         wait_for_acks([self.command_pub], 1.0)

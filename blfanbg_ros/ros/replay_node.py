@@ -206,8 +206,9 @@ class ReplayNode(Node):
             total += played
             if not self.loop or should_stop() or not rclpy.ok():
                 break
-            if played < 2 or self.last_span_ns == 0:
-                # nothing, or one instant, to loop over: another pass would publish at once, a busy loop
+            if self.last_span_ns == 0:
+                # nothing, or one instant, to loop over (no message or one spans no time): another pass would
+                # publish at once, a busy loop
                 held = "no message" if played == 0 else f"{played} message{'' if played == 1 else 's'} at one instant"
                 self.get_logger().warn(f"replay: the replayed topics hold {held}; --loop played them once")
                 break

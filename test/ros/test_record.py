@@ -17,8 +17,8 @@ import time
 import numpy as np
 import pytest
 
-from conftest import freeze, hung_process_report
-from ros_probe import wait_exit
+from conftest import freeze
+from ros_probe import stop as probe_stop, wait_exit
 
 from blfanbg_ros import bag as B
 from blfanbg_ros.core import topics as T
@@ -63,12 +63,8 @@ def publish(ros_env, topics, count, rate, dt=1e-3, linger=1.0, extra=()):
 
 
 def stop(proc, sig, timeout=30.0):
-    os.killpg(proc.pid, sig)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        pytest.fail(hung_process_report(proc, f"no exit {timeout:g} s after signal {sig}"), pytrace=False)
-    return proc.returncode, out, err
+    """ros_probe.stop with the signal first and 30 s: a recorder finishes its bag before it exits."""
+    return probe_stop(proc, timeout, sig)
 
 
 def counts(meta):
